@@ -1,0 +1,81 @@
+"""The ``dflog`` command line.
+
+Each sub-command lives in its own module exposing ``configure(parser)`` (add the arguments)
+and ``run(args) -> int``. Modules are imported only when their command runs, so ``dflog --help``
+and quick commands stay fast and a heavy dependency of one command never slows another.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from dflog.errors import DflogError
+
+# name -> (module, one-line summary). The summary is here, not in the module, so the top-level
+# help needs no imports.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("dflog.commands.demo", "run the whole pipeline on the shipped sample data"),
+    "info": ("dflog.commands.info", "summarise a recording: channels, rates, gaps, rig, problems"),
+    "recover": ("dflog.commands.recover", "turn a cut or crashed recording into a valid file"),
+    "simulate": ("recorders.commands.simulate", "simulate the rig in a shipped environment"),
+    "record": ("recorders.commands.record", "record a field session from the real sensors"),
+    "emulate": ("recorders.commands.emulate", "run device emulators on pseudo-terminals"),
+    "import": ("recorders.commands.importer", "convert CARMEN logs or ROS 2 bags to recordings"),
+    "build": ("analysis.commands.build", "rebuild LGMs, conventional, DF and fused maps"),
+    "view": ("analysis.commands.view", "scrub through the mapping in Rerun"),
+    "metrics": ("analysis.commands.metrics", "Table 1 and blueprint metrics over many recordings"),
+    "tune": ("analysis.commands.tune", "search dedicated-filter presets against blueprints"),
+    "bench": ("dflog.commands.bench", "speed and memory benchmarks against named baselines"),
+}
+
+
+def _top_level_help() -> str:
+    width = max(len(name) for name in COMMANDS)
+    lines = [
+        "usage: dflog COMMAND [options]",
+        "",
+        "Record, rebuild, view and measure sonar + laser occupancy-grid maps.",
+        "",
+        "commands:",
+    ]
+    lines += [f"  {name:<{width}}  {summary}" for name, (_, summary) in COMMANDS.items()]
+    lines += ["", "Run 'dflog COMMAND --help' for a command's options.",
+              "Start with 'dflog demo'."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in {"-h", "--help", "help"}:
+        print(_top_level_help())
+        return 0
+    if argv[0] == "--version":
+        from dflog import __version__
+
+        print(f"dflog {__version__}")
+        return 0
+    name = argv[0]
+    if name not in COMMANDS:
+        print(_top_level_help(), file=sys.stderr)
+        print(f"\ndflog: error: unknown command {name!r}", file=sys.stderr)
+        return 2
+    module_name, summary = COMMANDS[name]
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser(prog=f"dflog {name}", description=module.__doc__ or summary,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    module.configure(parser)
+    args = parser.parse_args(argv[1:])
+    try:
+        return int(module.run(args) or 0)
+    except DflogError as error:
+        print(f"dflog {name}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"dflog {name}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

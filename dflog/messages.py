@@ -1,0 +1,140 @@
+"""The messages a recording holds, as plain Python/numpy values.
+
+Each class mirrors one ROS 2 message type (the ``TYPE`` attribute) field for field, flattened
+where ROS nests small structs (a header becomes ``stamp_ns`` + ``frame_id``; a pose becomes
+position and quaternion fields). Times are integer nanoseconds since the Unix epoch; the codec
+splits them into ROS ``builtin_interfaces/Time`` (sec, nanosec).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+ULTRASOUND = 0  # sensor_msgs/Range radiation_type
+INFRARED = 1
+
+# rcl_interfaces/msg/Log levels
+DEBUG, INFO, WARN, ERROR, FATAL = 10, 20, 30, 40, 50
+
+
+@dataclass
+class Range:
+    """sensor_msgs/msg/Range: one sonar reading (metres; field_of_view is the full cone, 2 beta)."""
+
+    TYPE = "sensor_msgs/msg/Range"
+    stamp_ns: int
+    frame_id: str
+    radiation_type: int
+    field_of_view: float
+    min_range: float
+    max_range: float
+    range: float
+
+
+@dataclass
+class LaserScan:
+    """sensor_msgs/msg/LaserScan: one scan; invalid steps are NaN or +inf (REP 117)."""
+
+    TYPE = "sensor_msgs/msg/LaserScan"
+    stamp_ns: int
+    frame_id: str
+    angle_min: float
+    angle_max: float
+    angle_increment: float
+    time_increment: float
+    scan_time: float
+    range_min: float
+    range_max: float
+    ranges: np.ndarray  # float32, one per step
+    intensities: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+
+
+@dataclass
+class PoseStamped:
+    """geometry_msgs/msg/PoseStamped: the robot pose in the map frame."""
+
+    TYPE = "geometry_msgs/msg/PoseStamped"
+    stamp_ns: int
+    frame_id: str
+    x: float
+    y: float
+    z: float = 0.0
+    qx: float = 0.0
+    qy: float = 0.0
+    qz: float = 0.0
+    qw: float = 1.0
+
+
+@dataclass
+class TransformStamped:
+    """geometry_msgs/msg/TransformStamped: parent ``frame_id`` -> ``child_frame_id``."""
+
+    TYPE = "geometry_msgs/msg/TransformStamped"
+    stamp_ns: int
+    frame_id: str
+    child_frame_id: str
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    qx: float = 0.0
+    qy: float = 0.0
+    qz: float = 0.0
+    qw: float = 1.0
+
+
+@dataclass
+class TFMessage:
+    """tf2_msgs/msg/TFMessage: the rig's static transforms."""
+
+    TYPE = "tf2_msgs/msg/TFMessage"
+    transforms: list[TransformStamped]
+
+
+@dataclass
+class OccupancyGrid:
+    """nav_msgs/msg/OccupancyGrid: row-major, row 0 at the origin; -1 unknown, 0..100 percent."""
+
+    TYPE = "nav_msgs/msg/OccupancyGrid"
+    stamp_ns: int
+    frame_id: str
+    map_load_time_ns: int
+    resolution: float
+    width: int
+    height: int
+    origin_x: float
+    origin_y: float
+    origin_z: float
+    origin_qx: float
+    origin_qy: float
+    origin_qz: float
+    origin_qw: float
+    data: np.ndarray  # int8, height * width
+
+
+@dataclass
+class Log:
+    """rcl_interfaces/msg/Log: an event the recorder saw (checksum error, resync, station...)."""
+
+    TYPE = "rcl_interfaces/msg/Log"
+    stamp_ns: int
+    level: int
+    name: str
+    msg: str
+    file: str = ""
+    function: str = ""
+    line: int = 0
+
+
+Message = Range | LaserScan | PoseStamped | TFMessage | OccupancyGrid | Log
+
+
+def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """(qx, qy, qz, qw) of a rotation by ``yaw`` radians about z."""
+    return 0.0, 0.0, float(np.sin(yaw / 2.0)), float(np.cos(yaw / 2.0))
+
+
+def quaternion_to_yaw(qx: float, qy: float, qz: float, qw: float) -> float:
+    """Yaw (radians, about z) of a quaternion; exact for planar rotations."""
+    return float(np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
