@@ -1,0 +1,225 @@
+"""Blueprint metrics: how well a probability grid matches the reference map.
+
+Pure functions of arrays on one grid frame (see ``analysis.align`` to put a blueprint on it):
+
+- ``prob``: float64[H, W] occupancy probability, 0.5 = never observed;
+- ``known``: bool[H, W], the cells the map has evidence for;
+- ``truth``: int8[H, W] blueprint raster, -1 unknown / 0 free / 100 occupied.
+
+Every metric is evaluated over the *evaluation region*: the cells the blueprint knows (truth 0 or
+100). A map cell is *occupied* when its probability is above 0.5 and *free* when below. A metric
+that has nothing to measure (no occupied truth, no occupied map cell...) is NaN. The formulas are
+in docs/metrics.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage, stats
+
+from analysis.match import match_bits
+
+OCCUPIED = 100  # MapGrid value of an occupied blueprint cell
+FREE = 0
+OCCUPIED_THRESHOLD = 0.5
+# Same clamp as MATCH, so that cross-entropy stays finite on a cell the map got certainly wrong.
+PROBABILITY_CLAMP = (0.001, 0.999)
+
+
+@dataclass(frozen=True)
+class MetricOptions:
+    """Parameters of the geometric metrics, in cells of the evaluated grid."""
+
+    near_wall_cells: float = 3.0          # occupied-thickness neighbourhood of a true wall
+    double_boundary_min_cells: float = 2.0  # nearest a second boundary can be
+    double_boundary_max_cells: float = 6.0  # farthest offset still counted as a double boundary
+
+
+METRIC_NAMES: tuple[str, ...] = (
+    "match_bits", "brier", "cross_entropy_bits", "roc_auc",
+    "precision", "recall", "f1", "iou",
+    "chamfer_map_to_blueprint_mean_m", "chamfer_map_to_blueprint_p95_m",
+    "chamfer_blueprint_to_map_mean_m", "chamfer_blueprint_to_map_p95_m",
+    "hausdorff_p95_m", "occupied_thickness_ratio", "double_boundary_share", "unknown_fraction",
+)
+
+# For tuning: +1 when larger is better.
+METRIC_SENSE: dict[str, int] = {
+    "match_bits": 1, "brier": -1, "cross_entropy_bits": -1, "roc_auc": 1,
+    "precision": 1, "recall": 1, "f1": 1, "iou": 1,
+    "chamfer_map_to_blueprint_mean_m": -1, "chamfer_map_to_blueprint_p95_m": -1,
+    "chamfer_blueprint_to_map_mean_m": -1, "chamfer_blueprint_to_map_p95_m": -1,
+    "hausdorff_p95_m": -1, "occupied_thickness_ratio": 0, "double_boundary_share": -1,
+    "unknown_fraction": -1,
+}
+
+
+def _region(truth: np.ndarray) -> np.ndarray:
+    return (truth == FREE) | (truth == OCCUPIED)
+
+
+def _ratio(numerator: float, denominator: float) -> float:
+    return float(numerator / denominator) if denominator else float("nan")
+
+
+def brier_score(prob: np.ndarray, truth: np.ndarray) -> float:
+    """Mean squared error of the probability against the blueprint state (0 free, 1 occupied)."""
+    region = _region(truth)
+    if not region.any():
+        return float("nan")
+    target = (truth[region] == OCCUPIED).astype(np.float64)
+    return float(np.mean((prob[region] - target) ** 2))
+
+
+def cross_entropy_bits(prob: np.ndarray, truth: np.ndarray) -> float:
+    """Mean -log2 P(true state), P clamped to PROBABILITY_CLAMP; equals 1 - MATCH."""
+    region = _region(truth)
+    if not region.any():
+        return float("nan")
+    p = np.clip(prob[region], *PROBABILITY_CLAMP)
+    p_true = np.where(truth[region] == OCCUPIED, p, 1.0 - p)
+    return float(np.mean(-np.log2(p_true)))
+
+
+def roc_auc(prob: np.ndarray, truth: np.ndarray) -> float:
+    """Area under the ROC curve of ``prob`` separating occupied from free blueprint cells.
+
+    Mann-Whitney form with mid-ranks, so a tie between an occupied and a free cell counts 1/2.
+    """
+    region = _region(truth)
+    positive = truth[region] == OCCUPIED
+    n_pos = int(positive.sum())
+    n_neg = int(positive.size - n_pos)
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    ranks = stats.rankdata(prob[region])
+    return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def occupancy_confusion(prob: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Precision, recall, F1 and IoU of map-occupied (P > 0.5) against blueprint-occupied cells."""
+    region = _region(truth)
+    predicted = (prob > OCCUPIED_THRESHOLD) & region
+    actual = truth == OCCUPIED
+    tp = float(np.sum(predicted & actual))
+    fp = float(np.sum(predicted & ~actual))
+    fn = float(np.sum(~predicted & actual))
+    return {
+        "precision": _ratio(tp, tp + fp),
+        "recall": _ratio(tp, tp + fn),
+        "f1": _ratio(2 * tp, 2 * tp + fp + fn),
+        "iou": _ratio(tp, tp + fp + fn),
+    }
+
+
+def _distance_to(cells: np.ndarray) -> np.ndarray:
+    """Euclidean distance, in cells, from every cell to the nearest cell of ``cells``."""
+    return ndimage.distance_transform_edt(~cells)
+
+
+def chamfer_distances(prob: np.ndarray, truth: np.ndarray,
+                      resolution: float) -> dict[str, float]:
+    """Distances (metres) between map-occupied and blueprint-occupied cells, both ways.
+
+    map->blueprint: for each map-occupied cell of the evaluation region, the distance to the
+    nearest blueprint-occupied cell; blueprint->map the reverse. Mean and 95th percentile of each,
+    and the 95th-percentile Hausdorff distance: the larger of the two percentiles.
+    """
+    region = _region(truth)
+    mapped = (prob > OCCUPIED_THRESHOLD) & region
+    actual = truth == OCCUPIED
+    nan = float("nan")
+    out = dict.fromkeys(("chamfer_map_to_blueprint_mean_m", "chamfer_map_to_blueprint_p95_m",
+                         "chamfer_blueprint_to_map_mean_m", "chamfer_blueprint_to_map_p95_m",
+                         "hausdorff_p95_m"), nan)
+    if not mapped.any() or not actual.any():
+        return out
+    to_truth = _distance_to(actual)[mapped] * resolution
+    to_map = _distance_to(mapped)[actual] * resolution
+    out["chamfer_map_to_blueprint_mean_m"] = float(to_truth.mean())
+    out["chamfer_map_to_blueprint_p95_m"] = float(np.percentile(to_truth, 95))
+    out["chamfer_blueprint_to_map_mean_m"] = float(to_map.mean())
+    out["chamfer_blueprint_to_map_p95_m"] = float(np.percentile(to_map, 95))
+    out["hausdorff_p95_m"] = max(out["chamfer_map_to_blueprint_p95_m"],
+                                 out["chamfer_blueprint_to_map_p95_m"])
+    return out
+
+
+def occupied_thickness_ratio(prob: np.ndarray, truth: np.ndarray,
+                             near_wall_cells: float = 3.0) -> float:
+    """Map-occupied cells within ``near_wall_cells`` of a true wall, per blueprint-occupied cell.
+
+    1 means walls as thick as the blueprint's; 2 means twice as thick (sonar's wide beam); below 1
+    means walls with gaps.
+    """
+    actual = truth == OCCUPIED
+    if not actual.any():
+        return float("nan")
+    mapped = (prob > OCCUPIED_THRESHOLD) & _region(truth)
+    near = _distance_to(actual) <= near_wall_cells
+    return float(np.sum(mapped & near) / np.sum(actual))
+
+
+def double_boundary_share(prob: np.ndarray, truth: np.ndarray, min_cells: float = 2.0,
+                          max_cells: float = 6.0) -> float:
+    """Share of map-occupied cells that form a second boundary beside a true wall.
+
+    A map-occupied cell c counts when its distance d to the nearest blueprint-occupied cell t is
+    in [min_cells, max_cells] and at least one map-free cell (P < 0.5) lies on the straight segment
+    between c and t: a parallel, offset copy of the wall rather than a thick wall. The share is
+    taken over all map-occupied cells of the evaluation region.
+    """
+    actual = truth == OCCUPIED
+    mapped = (prob > OCCUPIED_THRESHOLD) & _region(truth)
+    if not actual.any() or not mapped.any():
+        return float("nan")
+    distance, nearest = ndimage.distance_transform_edt(~actual, return_indices=True)
+    candidate = mapped & (distance >= min_cells) & (distance <= max_cells)
+    rows, cols = np.nonzero(candidate)
+    if rows.size == 0:
+        return 0.0
+    wall_rows = nearest[0][rows, cols]
+    wall_cols = nearest[1][rows, cols]
+    # Points along each segment, dense enough (quarter-cell steps) to visit every cell it crosses.
+    t = np.linspace(0.0, 1.0, int(np.ceil(4 * max_cells)) + 1)[None, :]
+    seg_rows = np.floor(rows[:, None] + t * (wall_rows - rows)[:, None] + 0.5).astype(np.int64)
+    seg_cols = np.floor(cols[:, None] + t * (wall_cols - cols)[:, None] + 0.5).astype(np.int64)
+    between = ~(((seg_rows == rows[:, None]) & (seg_cols == cols[:, None]))
+                | ((seg_rows == wall_rows[:, None]) & (seg_cols == wall_cols[:, None])))
+    free = prob[seg_rows, seg_cols] < OCCUPIED_THRESHOLD
+    separated = np.any(free & between, axis=1)
+    return float(separated.sum() / mapped.sum())
+
+
+def unknown_fraction(known: np.ndarray, truth: np.ndarray) -> float:
+    """Fraction of the blueprint's known cells that the map has no evidence for."""
+    region = _region(truth)
+    if not region.any():
+        return float("nan")
+    return float(np.mean(~known[region]))
+
+
+def blueprint_metrics(prob: np.ndarray, known: np.ndarray, truth: np.ndarray, resolution: float,
+                      options: MetricOptions | None = None) -> dict[str, float]:
+    """Every metric of METRIC_NAMES for one grid against its aligned blueprint raster."""
+    options = options or MetricOptions()
+    if prob.shape != truth.shape or known.shape != truth.shape:
+        raise ValueError(f"grid {prob.shape}, known {known.shape} and blueprint {truth.shape} "
+                         "must have the same shape (align the blueprint first)")
+    region = _region(truth)
+    values: dict[str, float] = {
+        "match_bits": match_bits(prob, truth) if region.any() else float("nan"),
+        "brier": brier_score(prob, truth),
+        "cross_entropy_bits": cross_entropy_bits(prob, truth),
+        "roc_auc": roc_auc(prob, truth),
+    }
+    values.update(occupancy_confusion(prob, truth))
+    values.update(chamfer_distances(prob, truth, resolution))
+    values["occupied_thickness_ratio"] = occupied_thickness_ratio(prob, truth,
+                                                                  options.near_wall_cells)
+    values["double_boundary_share"] = double_boundary_share(
+        prob, truth, options.double_boundary_min_cells, options.double_boundary_max_cells)
+    values["unknown_fraction"] = unknown_fraction(known, truth)
+    return {name: values[name] for name in METRIC_NAMES}
