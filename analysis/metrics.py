@@ -19,13 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage, stats
 
-from analysis.match import match_bits
+from analysis.match import MATCH_CLAMP, match_bits
 
 OCCUPIED = 100  # MapGrid value of an occupied blueprint cell
 FREE = 0
 OCCUPIED_THRESHOLD = 0.5
-# Same clamp as MATCH, so that cross-entropy stays finite on a cell the map got certainly wrong.
-PROBABILITY_CLAMP = (0.001, 0.999)
 
 
 @dataclass(frozen=True)
@@ -74,11 +72,14 @@ def brier_score(prob: np.ndarray, truth: np.ndarray) -> float:
 
 
 def cross_entropy_bits(prob: np.ndarray, truth: np.ndarray) -> float:
-    """Mean -log2 P(true state), P clamped to PROBABILITY_CLAMP; equals 1 - MATCH."""
+    """Mean -log2 P(true state), P clamped as MATCH clamps it (finite on a certainly wrong cell).
+
+    Equals 1 - MATCH; kept because it is the form the literature reports.
+    """
     region = _region(truth)
     if not region.any():
         return float("nan")
-    p = np.clip(prob[region], *PROBABILITY_CLAMP)
+    p = np.clip(prob[region], *MATCH_CLAMP)
     p_true = np.where(truth[region] == OCCUPIED, p, 1.0 - p)
     return float(np.mean(-np.log2(p_true)))
 
@@ -208,9 +209,8 @@ def blueprint_metrics(prob: np.ndarray, known: np.ndarray, truth: np.ndarray, re
     if prob.shape != truth.shape or known.shape != truth.shape:
         raise ValueError(f"grid {prob.shape}, known {known.shape} and blueprint {truth.shape} "
                          "must have the same shape (align the blueprint first)")
-    region = _region(truth)
     values: dict[str, float] = {
-        "match_bits": match_bits(prob, truth) if region.any() else float("nan"),
+        "match_bits": match_bits(prob, truth),
         "brier": brier_score(prob, truth),
         "cross_entropy_bits": cross_entropy_bits(prob, truth),
         "roc_auc": roc_auc(prob, truth),
