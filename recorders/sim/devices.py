@@ -1,0 +1,204 @@
+"""Physics of the simulated devices: the Hokuyo laser, the MaxSonar EZ1 sonars, odometry.
+
+Each device measures the World from a robot pose and reports what the real device would send:
+the laser millimetres per step with SCIP error codes, a sonar whole inches as in its ``R###``
+line. Every random draw comes from the ``numpy.random.Generator`` the device was given, so a seed
+fixes every reading. The emulators (pseudo-terminal devices) reuse these classes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from recorders.sim.world import ABSORBENT, GLASS, NO_MATERIAL, World
+
+if TYPE_CHECKING:
+    from dflog.rig import LaserSpec, Mount, SonarSpec
+
+# SCIP 2.0: any value below 20 is an error code, never a distance.
+SCIP_ERROR_LIMIT_MM = 20
+NO_OBJECT = 0  # no object within range
+WEAK_REFLECTION = 1  # weak reflection: grazing incidence
+WEAK_FAR_REFLECTION = 2  # weak reflection: dark target far away
+STRONG_REFLECTOR = 18
+UNMEASURABLE = 19
+
+# MaxSonar EZ1: R### in whole inches, 6..254; closer targets read 6, no echo reads 254.
+METRES_PER_INCH = 0.0254
+SONAR_MIN_INCHES = 6
+SONAR_MAX_INCHES = 254
+
+
+def sensor_pose(x: float, y: float, theta: float, mount: Mount) -> tuple[float, float, float]:
+    """World pose of a sensor mounted at ``mount`` (base_link frame) on a robot at (x, y, theta)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return (x + c * mount.x - s * mount.y, y + s * mount.x + c * mount.y, theta + mount.yaw)
+
+
+def laser_accuracy(distance: np.ndarray) -> np.ndarray:
+    """The UBG-04LX-F01 accuracy (m) per its datasheet: +-10 mm up to 1 m, +-1 % beyond."""
+    return np.where(distance <= 1.0, 0.010, 0.01 * distance)
+
+
+def to_scan_ranges(millimetres: np.ndarray) -> np.ndarray:
+    """LaserScan ranges (float32 metres) of Hokuyo step values, per REP 117: code 0 (no object
+    within range) becomes +inf, every other error code NaN; an error code is never a distance."""
+    mm = np.asarray(millimetres)
+    metres = mm.astype(np.float32) / np.float32(1000.0)
+    invalid = mm < SCIP_ERROR_LIMIT_MM
+    metres[invalid] = np.where(mm[invalid] == NO_OBJECT, np.float32(np.inf), np.float32(np.nan))
+    return metres
+
+
+@dataclass(frozen=True)
+class LaserPhysics:
+    """How surfaces look to the laser (probabilities per ray)."""
+
+    glass_transmission: float = 0.9  # a ray passes through a window...
+    glass_weak: float = 0.05  # ...or reads a weak-reflection code; otherwise it hits the glass
+    grazing_onset: float = np.radians(70.0)  # weak-reflection probability rises from 0 here...
+    grazing_full: float = np.radians(88.0)  # ...to 1 here
+    dark_onset: float = 2.0  # metres: absorbent (dark) targets start reading weak here...
+    dark_full: float = 4.5  # ...and always do from here
+    spurious: float = 2e-4  # chance of a stray code 18 or 19 on any step
+
+
+class SimulatedLaser:
+    """A Hokuyo UBG-04LX-F01 scanning the world.
+
+    Steps first_step..last_step at angle(step) = (step - front_step) * 2 pi / steps_per_turn,
+    counter-clockwise from the sensor's x axis.
+    """
+
+    def __init__(self, spec: LaserSpec, world: World, rng: np.random.Generator,
+                 physics: LaserPhysics | None = None) -> None:
+        self.spec = spec
+        self.world = world
+        self.rng = rng
+        self.physics = physics or LaserPhysics()
+        steps = np.arange(spec.first_step, spec.last_step + 1)
+        self.step_angles = (steps - spec.front_step) * (2.0 * np.pi / spec.steps_per_turn)
+
+    def measure(self, x: float, y: float, theta: float) -> np.ndarray:
+        """One scan from robot pose (x, y, theta): int64 mm per step, values < 20 error codes."""
+        spec, physics, rng = self.spec, self.physics, self.rng
+        sx, sy, stheta = sensor_pose(x, y, theta, spec.mount)
+        angles = stheta + self.step_angles
+        # Cast a little beyond the maximum so that noise can push a far hit out of range.
+        reach = spec.max_range * 1.05
+        hits = self.world.cast(sx, sy, angles, reach)
+        n = len(angles)
+
+        on_glass = hits.material == GLASS
+        glass_draw = rng.random(n)
+        passes = on_glass & (glass_draw < physics.glass_transmission)
+        glass_weak = on_glass & ~passes & (glass_draw < physics.glass_transmission
+                                           + physics.glass_weak)
+        if passes.any():
+            behind = self.world.cast(sx, sy, angles[passes], reach, skip=(GLASS,))
+            for field in ("distance", "material", "incidence"):
+                getattr(hits, field)[passes] = getattr(behind, field)
+
+        distance = hits.distance
+        hit = hits.material != NO_MATERIAL
+        accuracy = laser_accuracy(np.where(hit, distance, 0.0))
+        noise = np.clip(rng.normal(0.0, accuracy / 2.0), -accuracy, accuracy)
+        reading = np.rint(np.where(hit, distance + noise, 0.0) * 1000.0).astype(np.int64)
+        in_range = hit & (reading <= round(spec.max_range * 1000.0))
+        mm = np.where(in_range, reading, NO_OBJECT)
+        mm[in_range & (reading < SCIP_ERROR_LIMIT_MM)] = UNMEASURABLE  # too close to measure
+
+        grazing = np.clip((hits.incidence - physics.grazing_onset)
+                          / (physics.grazing_full - physics.grazing_onset), 0.0, 1.0)
+        dark = np.clip((distance - physics.dark_onset)
+                       / (physics.dark_full - physics.dark_onset), 0.0, 1.0)
+        dark = np.where(hits.material == ABSORBENT, dark, 0.0)
+        weak_draw = rng.random(n)
+        measured = mm >= SCIP_ERROR_LIMIT_MM
+        mm[measured & (weak_draw < np.nan_to_num(grazing))] = WEAK_REFLECTION
+        mm[measured & (weak_draw >= 1.0 - dark)] = WEAK_FAR_REFLECTION
+        mm[glass_weak] = WEAK_REFLECTION
+
+        stray = rng.random(n) < physics.spurious
+        mm[stray] = np.where(rng.random(n)[stray] < 0.5, STRONG_REFLECTOR, UNMEASURABLE)
+        return mm
+
+
+@dataclass(frozen=True)
+class SonarPhysics:
+    """How the EZ1's wide beam meets surfaces."""
+
+    rays: int = 41  # rays sampled evenly over the cone [-beta, beta]
+    critical_incidence: float = np.radians(35.0)  # beyond it a smooth surface echoes elsewhere
+    range_sigma: float = 0.01  # metres of timing noise before the 1-inch quantisation
+
+
+class SimulatedSonar:
+    """An LV-MaxSonar-EZ1: the nearest echo within its cone of half-angle beta.
+
+    Every ray of the cone that meets a reflecting surface (wall, obstacle, glass) at an incidence
+    below the critical angle echoes; the reading is the nearest such echo, which is why a wide
+    beam thickens and doubles boundaries. Absorbent surfaces and specular (grazing) hits return
+    nothing from that ray. Multipath echoes are not modelled.
+    """
+
+    def __init__(self, spec: SonarSpec, world: World, rng: np.random.Generator,
+                 physics: SonarPhysics | None = None) -> None:
+        self.spec = spec
+        self.world = world
+        self.rng = rng
+        self.physics = physics or SonarPhysics()
+        self.cone = np.linspace(-spec.beta, spec.beta, self.physics.rays)
+        self.reach = min(spec.max_range, SONAR_MAX_INCHES * METRES_PER_INCH)
+
+    def measure(self, x: float, y: float, theta: float) -> int:
+        """One reading from robot pose (x, y, theta): whole inches, 6..254 (254: no echo)."""
+        sx, sy, stheta = sensor_pose(x, y, theta, self.spec.mount)
+        hits = self.world.cast(sx, sy, stheta + self.cone, self.reach)
+        echoes = ((hits.material != NO_MATERIAL) & (hits.material != ABSORBENT)
+                  & (hits.incidence <= self.physics.critical_incidence))
+        if not echoes.any():
+            return SONAR_MAX_INCHES
+        distance = hits.distance[echoes].min() + self.rng.normal(0.0, self.physics.range_sigma)
+        inches = int(np.rint(distance / METRES_PER_INCH))
+        return min(max(inches, SONAR_MIN_INCHES), SONAR_MAX_INCHES)
+
+
+class Odometry:
+    """Wheel odometry that drifts: it integrates the true motion with noise whose variance grows
+    with the distance driven and the angle turned (a random walk, deterministic from the rng)."""
+
+    def __init__(self, start: tuple[float, float, float], rng: np.random.Generator, *,
+                 translation_sigma: float = 0.01, heading_sigma_per_metre: float = 0.005,
+                 heading_sigma_per_radian: float = 0.01) -> None:
+        """Sigmas are the standard deviations after one metre driven (m and rad per sqrt m) and
+        one radian turned (rad per sqrt rad)."""
+        self.rng = rng
+        self.translation_sigma = translation_sigma
+        self.heading_sigma_per_metre = heading_sigma_per_metre
+        self.heading_sigma_per_radian = heading_sigma_per_radian
+        self._true = np.array(start, np.float64)
+        self.pose = np.array(start, np.float64)
+
+    def update(self, true_pose: tuple[float, float, float]) -> tuple[float, float, float]:
+        """Integrate the true motion since the last call; return the odometry pose (x, y, theta)."""
+        x0, y0, theta0 = self._true
+        x1, y1, theta1 = true_pose
+        dx, dy = x1 - x0, y1 - y0
+        distance = float(np.hypot(dx, dy))
+        turn = float(np.arctan2(np.sin(theta1 - theta0), np.cos(theta1 - theta0)))
+        # Direction of travel in the robot frame (0 forwards, pi backwards).
+        bearing = float(np.arctan2(dy, dx) - theta0) if distance > 0.0 else 0.0
+        noisy_distance = distance + self.rng.normal(0.0, self.translation_sigma
+                                                    * np.sqrt(distance))
+        noisy_turn = turn + self.rng.normal(0.0, np.sqrt(
+            self.heading_sigma_per_metre**2 * distance
+            + self.heading_sigma_per_radian**2 * abs(turn)))
+        heading = self.pose[2] + bearing + noisy_turn / 2.0
+        self.pose += (noisy_distance * np.cos(heading), noisy_distance * np.sin(heading),
+                      noisy_turn)
+        self._true = np.array(true_pose, np.float64)
+        return float(self.pose[0]), float(self.pose[1]), float(self.pose[2])
