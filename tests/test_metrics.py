@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from analysis.align import map_block, resample_nearest
-from analysis.gridframe import GridFrame
 from analysis.metrics import (
     METRIC_NAMES,
     blueprint_metrics,
@@ -21,6 +20,7 @@ from analysis.metrics import (
     roc_auc,
     unknown_fraction,
 )
+from dflog.blueprint import GridFrame
 from dflog.errors import DflogError
 
 OCC, FREE, UNK = 100, 0, -1  # blueprint raster values

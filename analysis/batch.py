@@ -1,0 +1,251 @@
+"""Blueprint metrics and Table 1 over many recordings, in parallel.
+
+One job per recording: build the maps, put the recording's blueprint on the grid frame, score every
+requested grid and fill the Table 1 rows of its sample blocks. Jobs run in this process, on local
+worker processes (spawned, so they work the same on every platform), or on a Dask cluster
+(``analysis.cluster``). A recording that fails is reported with its error; the others go on.
+"""
+
+from __future__ import annotations
+
+import glob
+import multiprocessing
+import traceback
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from analysis.align import resample_nearest
+from analysis.metrics import MetricOptions, blueprint_metrics
+from analysis.table1 import CONVENTIONAL_GRID, DF_GRID, table1_frame, table1_rows
+from dflog.blueprint import SampleBlock
+from dflog.errors import DflogError
+
+GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
+
+
+@dataclass(frozen=True)
+class MetricsJob:
+    """Everything a worker needs to evaluate one recording (picklable, small)."""
+
+    recording: str
+    grids: tuple[str, ...] = GRID_NAMES
+    per_step: bool = False
+    std_formula: str = "sample"
+    # Sample blocks given by the user (blueprint reference cells); None = the blueprint's own.
+    sample_blocks: tuple[SampleBlock, ...] | None = None
+    build_options: tuple[tuple[str, object], ...] = ()   # BuildConfig keyword arguments
+    options: MetricOptions = field(default_factory=MetricOptions)
+
+
+@dataclass
+class RecordingResult:
+    """The rows one recording contributes, and what went wrong with it."""
+
+    recording: str
+    environment: str = ""
+    metrics: list[dict[str, object]] = field(default_factory=list)
+    table1: list[dict[str, object]] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)  # the recording's other rows still count
+    failure: str | None = None                          # nothing of the recording counts
+
+
+@dataclass
+class BatchResult:
+    """Tidy metrics (recording, environment, grid, metric, value[, step]), Table 1, problems."""
+
+    metrics: pl.DataFrame
+    table1: pl.DataFrame
+    problems: list[tuple[str, str]]   # (recording or input, message)
+
+
+Evaluator = Callable[[MetricsJob], RecordingResult]
+
+
+def collect_recordings(inputs: Sequence[str]) -> tuple[list[str], list[tuple[str, str]]]:
+    """Recording paths named by files, directories (all ``*.mcap`` below) and glob patterns.
+
+    Returns the paths in input order without repeats, and a problem for each input that named
+    nothing (the others still count).
+    """
+    found: list[str] = []
+    problems: list[tuple[str, str]] = []
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            matches = sorted(str(p) for p in path.rglob("*.mcap"))
+            if not matches:
+                problems.append((item, f"directory {item} holds no .mcap recording"))
+        elif path.is_file():
+            matches = [item]
+        elif glob.has_magic(item):
+            matches = sorted(p for p in glob.glob(item, recursive=True) if Path(p).is_file())
+            if not matches:
+                problems.append((item, f"no recording matches {item!r}"))
+        else:
+            matches = []
+            problems.append((item, f"{item}: no such file or directory"))
+        found += [m for m in matches if m not in found]
+    return found, problems
+
+
+def evaluate_grids(recording: str, environment: str, grids: dict[str, object],
+                   blueprint: object, job: MetricsJob, step: int | None = None
+                   ) -> list[dict[str, object]]:
+    """Tidy metric rows of ``grids`` (name -> ProbabilityGrid) against the blueprint."""
+    rows: list[dict[str, object]] = []
+    truth_by_frame: dict[object, np.ndarray] = {}
+    for name in job.grids:
+        if name not in grids:
+            raise DflogError(f"{recording}: no grid {name!r}; the build made "
+                             f"{', '.join(sorted(grids))}")
+        grid = grids[name]
+        truth = truth_by_frame.get(grid.frame)
+        if truth is None:
+            truth = blueprint_on(blueprint, grid.frame)
+            truth_by_frame[grid.frame] = truth
+        values = blueprint_metrics(grid.prob, grid.known, truth, grid.frame.resolution,
+                                   job.options)
+        for metric, value in values.items():
+            row: dict[str, object] = {"recording": recording, "environment": environment,
+                                      "grid": name, "metric": metric, "value": value}
+            if step is not None:
+                row["step"] = step
+            rows.append(row)
+    return rows
+
+
+def blueprint_on(blueprint: object, frame: object) -> np.ndarray:
+    """The blueprint raster (-1/0/100) on ``frame``: rasterised at the grid's cell size when
+    possible, then resampled by nearest neighbour for any origin shift."""
+    raster = blueprint.rasterise(frame.resolution)
+    return resample_nearest(raster.data, raster, frame)
+
+
+def evaluate_recording(job: MetricsJob) -> RecordingResult:
+    """Build one recording's maps and measure them; never raises (a failure is in the result)."""
+    result = RecordingResult(recording=job.recording)
+    try:
+        _evaluate_into(job, result)
+    except DflogError as error:
+        result.failure = str(error)
+    except Exception as error:  # a bug must not stop the batch; keep where it happened
+        where = traceback.extract_tb(error.__traceback__)[-1]
+        result.failure = (f"{type(error).__name__}: {error} "
+                          f"(at {Path(where.filename).name}:{where.lineno})")
+    return result
+
+
+def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
+    from dflog.reader import open_recording
+
+    from analysis import BuildConfig, build_maps, iter_build
+
+    recording = open_recording(job.recording)
+    blueprint = recording.blueprint
+    if blueprint is None:
+        raise DflogError(f"{job.recording}: no blueprint attached (blueprint.toml): expected a "
+                         "recording of a known environment")
+    result.environment = recording.session.get("environment", Path(job.recording).stem)
+    config = BuildConfig(**dict(job.build_options))
+    if job.per_step:
+        final = None
+        for snapshot in iter_build(recording, config):
+            result.metrics += evaluate_grids(job.recording, result.environment, snapshot.grids,
+                                             blueprint, job, step=snapshot.step)
+            final = snapshot.grids
+        if final is None:
+            raise DflogError(f"{job.recording}: the build produced no snapshot")
+        grids = final
+    else:
+        grids = build_maps(recording, config).grids
+        result.metrics += evaluate_grids(job.recording, result.environment, grids, blueprint,
+                                         job)
+    blocks = blueprint.samples if job.sample_blocks is None else job.sample_blocks
+    for block in blocks:
+        try:
+            result.table1 += table1_rows(job.recording, result.environment,
+                                         grids[CONVENTIONAL_GRID].prob, grids[DF_GRID].prob,
+                                         grids[DF_GRID].frame, [block], blueprint.frame,
+                                         job.std_formula)
+        except DflogError as error:
+            result.problems.append(str(error))
+
+
+def _local_results(jobs: Sequence[MetricsJob], evaluate: Evaluator,
+                   workers: int) -> Iterator[tuple[int, RecordingResult]]:
+    if workers == 1:
+        for index, job in enumerate(jobs):
+            yield index, evaluate(job)
+        return
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
+        futures = {pool.submit(evaluate, job): index for index, job in enumerate(jobs)}
+        for future in as_completed(futures):
+            index = futures[future]
+            try:
+                yield index, future.result()
+            except Exception as error:  # the worker died or the result did not pickle
+                yield index, RecordingResult(jobs[index].recording,
+                                             failure=f"{type(error).__name__}: {error}")
+
+
+def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None = None,
+              evaluate: Evaluator = evaluate_recording, progress: bool = True) -> BatchResult:
+    """Run ``evaluate`` on every job: here (workers 1), on local processes, or on a cluster.
+
+    Results are in job order whatever order they finish in, so every way of running gives the
+    same tables.
+    """
+    if workers < 1:
+        raise DflogError(f"--workers {workers}: expected at least 1")
+    if cluster is not None:
+        from analysis.cluster import cluster_results
+
+        results_iter = cluster_results(cluster, jobs, evaluate)
+    else:
+        results_iter = _local_results(jobs, evaluate, min(workers, max(1, len(jobs))))
+    results: list[RecordingResult | None] = [None] * len(jobs)
+    columns = (TextColumn("[progress.description]{task.description}"), BarColumn(),
+               MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=Console(stderr=True), disable=not progress,
+                  transient=True) as bar:
+        task = bar.add_task("recordings", total=len(jobs))
+        for index, result in results_iter:
+            results[index] = result
+            bar.advance(task)
+    return combine(results)
+
+
+def combine(results: Iterable[RecordingResult | None]) -> BatchResult:
+    """One BatchResult from per-recording results, in the given order."""
+    metric_rows: list[dict[str, object]] = []
+    table_rows: list[dict[str, object]] = []
+    problems: list[tuple[str, str]] = []
+    for result in results:
+        if result is None:
+            continue
+        if result.failure is not None:
+            problems.append((result.recording, result.failure))
+            continue
+        metric_rows += result.metrics
+        table_rows += result.table1
+        problems += [(result.recording, message) for message in result.problems]
+    return BatchResult(metrics_frame(metric_rows), table1_frame(table_rows), problems)
+
+
+def metrics_frame(rows: Sequence[dict[str, object]]) -> pl.DataFrame:
+    """Tidy metric rows as a DataFrame; a ``step`` column when the rows have one."""
+    schema: dict[str, pl.DataType] = {"recording": pl.String, "environment": pl.String,
+                                      "grid": pl.String, "metric": pl.String}
+    if rows and "step" in rows[0]:
+        schema["step"] = pl.Int64
+    schema["value"] = pl.Float64
+    return pl.DataFrame([{key: row[key] for key in schema} for row in rows], schema=schema,
+                        orient="row")

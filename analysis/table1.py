@@ -1,0 +1,151 @@
+"""The paper's Table 1: statistics of named sample blocks, conventional map against DF map.
+
+For each sample block (a rectangle of blueprint reference cells, e.g. P1..P4 in environment #1):
+the number of cells, the mean probability sum(x_i)/n and the standard deviation, for the
+conventional ("Stepan approach") map and the DF map (the fused map of the filtered LGMs).
+
+The paper prints the standard deviation as sqrt(sum (x - mean)^2) / (n - 1) (section 6), which is
+not a standard deviation; the default here is the sample standard deviation
+sqrt(sum (x - mean)^2 / (n - 1)). The printed form is kept as the named option "paper-misprint".
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from analysis.align import Frame, Placed, map_block
+from dflog.blueprint import TRUTHS, SampleBlock
+from dflog.errors import DflogError
+from dflog.rig import TomlChecker, parse_toml
+
+STD_FORMULAS = ("sample", "paper-misprint")
+
+# The two maps Table 1 compares, by their names in build_maps' result.grids.
+CONVENTIONAL_GRID = "conventional"
+DF_GRID = "fused"
+
+COLUMNS = ("recording", "environment", "sample", "total_cells",
+           "conventional_mean", "conventional_std", "df_mean", "df_std")
+
+_HEADER = ("Environment", "Sample (position)", "Total cells",
+           "Stepan approach: mean probability", "Stepan approach: standard deviation",
+           "Proposed approach using DF: mean probability",
+           "Proposed approach using DF: standard deviation")
+
+
+def standard_deviation(values: np.ndarray, formula: str = "sample") -> float:
+    """Spread of ``values``: "sample" sqrt(sum (x-mean)^2/(n-1)), or the paper's printed formula.
+
+    "paper-misprint" is sqrt(sum (x-mean)^2)/(n-1), as section 6 prints it. NaN for n < 2.
+    """
+    if formula not in STD_FORMULAS:
+        raise DflogError(f"standard deviation formula {formula!r}: expected one of "
+                         f"{', '.join(STD_FORMULAS)}")
+    n = values.size
+    if n < 2:
+        return float("nan")
+    squares = float(np.sum((values - values.mean()) ** 2))
+    if formula == "sample":
+        return math.sqrt(squares / (n - 1))
+    return math.sqrt(squares) / (n - 1)
+
+
+def block_statistics(prob: np.ndarray, row: int, col: int, rows: int, cols: int,
+                     formula: str = "sample") -> tuple[int, float, float]:
+    """(total cells, mean probability, standard deviation) of a block of ``prob``."""
+    values = prob[row:row + rows, col:col + cols].astype(np.float64).ravel()
+    return values.size, float(values.mean()), standard_deviation(values, formula)
+
+
+def table1_rows(recording: str, environment: str, conventional: np.ndarray, fused: np.ndarray,
+                grid_frame: Frame, blocks: Iterable[SampleBlock], block_frame: Placed,
+                formula: str = "sample") -> list[dict[str, object]]:
+    """One Table 1 row per sample block; blocks are in ``block_frame`` cells (the blueprint's).
+
+    Raises DflogError naming the block when it does not lie inside the grid.
+    """
+    rows: list[dict[str, object]] = []
+    for block in blocks:
+        placed = map_block(block.name, block.row, block.col, block.rows, block.cols,
+                           block_frame, grid_frame)
+        total, conv_mean, conv_std = block_statistics(conventional, *placed, formula=formula)
+        _, df_mean, df_std = block_statistics(fused, *placed, formula=formula)
+        rows.append({"recording": recording, "environment": environment, "sample": block.name,
+                     "total_cells": total, "conventional_mean": conv_mean,
+                     "conventional_std": conv_std, "df_mean": df_mean, "df_std": df_std})
+    return rows
+
+
+def table1_frame(rows: Sequence[dict[str, object]]) -> pl.DataFrame:
+    """Table 1 rows as a DataFrame with COLUMNS, in the given order."""
+    schema = {"recording": pl.String, "environment": pl.String, "sample": pl.String,
+              "total_cells": pl.Int64, "conventional_mean": pl.Float64,
+              "conventional_std": pl.Float64, "df_mean": pl.Float64, "df_std": pl.Float64}
+    return pl.DataFrame(list(rows), schema=schema, orient="row")
+
+
+def _fmt(value: float) -> str:
+    return "n/a" if math.isnan(value) else f"{value:.3f}"
+
+
+def _environment_labels(table: pl.DataFrame) -> list[str]:
+    """Environment names, qualified by the recording where one environment has several."""
+    per_env = table.group_by("environment").agg(pl.col("recording").n_unique())
+    several = set(per_env.filter(pl.col("recording") > 1)["environment"].to_list())
+    return [f"{env} ({rec})" if env in several else env
+            for env, rec in zip(table["environment"], table["recording"], strict=True)]
+
+
+def to_markdown(table: pl.DataFrame) -> str:
+    """The paper's layout: the environment on the first row of its group, then one row a sample."""
+    lines = ["| " + " | ".join(_HEADER) + " |", "|" + "---|" * 2 + "---:|" * 5]
+    previous = None
+    for label, row in zip(_environment_labels(table), table.iter_rows(named=True), strict=True):
+        shown = label if label != previous else ""
+        previous = label
+        cells = [shown, row["sample"], str(row["total_cells"]),
+                 _fmt(row["conventional_mean"]), _fmt(row["conventional_std"]),
+                 _fmt(row["df_mean"]), _fmt(row["df_std"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def to_csv(table: pl.DataFrame) -> str:
+    """Every column on every row (tidy), full precision."""
+    return table.write_csv()
+
+
+def load_sample_blocks(path: Path) -> list[SampleBlock]:
+    """Sample blocks from a TOML file of ``[[sample]]`` tables, laid out as in a blueprint file.
+
+    Each table: ``name``, ``row``, ``col``, ``rows``, ``cols`` (blueprint reference cells, row 0
+    at the blueprint origin) and ``truth`` ("occupied" or "free").
+    """
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise DflogError(f"{path}: cannot read sample blocks ({error})") from error
+    checker = TomlChecker(str(path))
+    tables = checker.tables(parse_toml(text, str(path)), "sample")
+    if not tables:
+        raise checker.fail("sample", "expected one or more [[sample]] tables")
+    blocks = []
+    for index, table in enumerate(tables):
+        where = f"sample[{index}]"
+        checker.check_keys(table, where, {"name", "row", "col", "rows", "cols", "truth"})
+        blocks.append(SampleBlock(name=checker.string(table, "name", where),
+                                  row=checker.integer(table, "row", where),
+                                  col=checker.integer(table, "col", where),
+                                  rows=checker.integer(table, "rows", where, minimum=1),
+                                  cols=checker.integer(table, "cols", where, minimum=1),
+                                  truth=checker.choice(table, "truth", where, TRUTHS)))
+    names = [block.name for block in blocks]
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise checker.fail("sample", f"names must be unique, repeated: {', '.join(repeated)}")
+    return blocks
