@@ -1,0 +1,106 @@
+"""Local grid maps (LGMs): the recursive Bayes update of eq. 8, held in log-odds.
+
+Eq. 8 with the prior P_old of a cell and the likelihood P(s|O) of a reading, P(s|E) = 1 - P(s|O),
+
+    P_new = P(s|O) P_old / [P(s|O) P_old + (1 - P(s|O)) (1 - P_old)],
+
+is exactly a sum in log-odds, logit(P_new) = logit(P(s|O)) + logit(P_old), with the prior 0.5
+(log-odds 0) for a cell never observed. Log-odds are fast and do not saturate at 1.0 in floating
+point. Eq. 9 is redundant (P(e|s) = 1 - P(o|s)).
+
+Which cells a reading touches, and the likelihood each gets, are in ``analysis.kernels``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.special import expit
+
+from analysis import kernels
+from analysis.sensor_model import ConeModel, LaserModel
+from dflog.errors import DflogError
+
+if TYPE_CHECKING:
+    from dflog.blueprint import GridFrame
+
+
+def logit(p: float) -> float:
+    """log(p / (1 - p))."""
+    return math.log(p / (1.0 - p))
+
+
+class LogOddsGrid:
+    """One sensor's LGM on ``frame``: log-odds of occupancy per cell and how often each cell was
+    touched.
+
+    ``clamp`` = (p_min, p_max), probabilities, bounds the log-odds after every update the way
+    OctoMap does (its defaults are (0.1192, 0.971)); ``None`` (the paper's reading, the default)
+    leaves them unbounded.
+    """
+
+    def __init__(self, frame: GridFrame, clamp: tuple[float, float] | None = None) -> None:
+        if frame.width < 1 or frame.height < 1 or not frame.resolution > 0.0:
+            raise DflogError(f"grid frame {frame}: expected width, height >= 1 and resolution > 0")
+        if clamp is not None and not 0.0 < clamp[0] < 0.5 < clamp[1] < 1.0:
+            raise DflogError(f"LGM clamp {clamp!r}: expected (p_min, p_max), 0 < p_min < 0.5 < "
+                             "p_max < 1")
+        self.frame = frame
+        self.clamp = clamp
+        self._clamp_logodds = (-math.inf, math.inf) if clamp is None else (logit(clamp[0]),
+                                                                             logit(clamp[1]))
+        self.logodds = np.zeros((frame.height, frame.width), np.float64)
+        self.updates = np.zeros((frame.height, frame.width), np.int32)
+
+    def update_cone(self, x: float, y: float, yaw: float, range_m: float,
+                    model: ConeModel) -> None:
+        """Add one sonar reading from sensor pose (x, y, yaw), map frame (eq. 2-5, 8)."""
+        f = self.frame
+        kernels.cone_update(self.logodds, self.updates, f.origin_x, f.origin_y, f.resolution,
+                            float(x), float(y), float(yaw), float(range_m), model.beta,
+                            model.max_range, model.tolerance, model.max_occupied, model.epsilon,
+                            *self._clamp_logodds)
+
+    def update_scan(self, x: float, y: float, yaw: float, angles: np.ndarray,
+                    ranges: np.ndarray, model: LaserModel) -> None:
+        """Add one laser scan taken from sensor pose (x, y, yaw) in the map frame.
+
+        ``angles`` (rad, sensor frame, within [-pi, pi]) and ``ranges`` (m) per beam; NaN (or
+        -inf) beams update nothing, +inf (no return) clears up to the model's max_range. After
+        grouping (``model.group``), every cell gets the update of its nearest kept beam.
+        """
+        angles = np.asarray(angles, np.float64)
+        ranges = np.asarray(ranges, np.float64)
+        if angles.ndim != 1 or angles.shape != ranges.shape:
+            raise DflogError(f"laser scan: {angles.shape} angles for {ranges.shape} ranges, "
+                             "expected two 1-D arrays of the same length")
+        if model.group > 1:
+            angles, ranges = angles[::model.group], ranges[::model.group]
+        if angles.size > 1 and not np.all(np.diff(angles) > 0.0):
+            order = np.argsort(angles, kind="stable")
+            angles, ranges = angles[order], ranges[order]
+            if not np.all(np.diff(angles) > 0.0):
+                raise DflogError("laser scan: repeated beam angles, expected distinct angles")
+        f = self.frame
+        kernels.scan_update(self.logodds, self.updates, f.origin_x, f.origin_y, f.resolution,
+                            float(x), float(y), float(yaw), np.ascontiguousarray(angles),
+                            np.ascontiguousarray(ranges), model.beam_half_angle, model.max_range,
+                            model.tolerance, model.max_occupied, model.epsilon,
+                            *self._clamp_logodds)
+
+    def probability(self) -> np.ndarray:
+        """P(occupied) per cell, float64 [H, W]; 0.5 where never updated."""
+        return expit(self.logodds)
+
+    def known(self) -> np.ndarray:
+        """Cells touched by at least one reading, bool [H, W]."""
+        return self.updates > 0
+
+    def copy(self) -> LogOddsGrid:
+        """An independent copy (for snapshots)."""
+        other = LogOddsGrid(self.frame, self.clamp)
+        other.logodds[...] = self.logodds
+        other.updates[...] = self.updates
+        return other

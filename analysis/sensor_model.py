@@ -1,0 +1,124 @@
+"""Murphy's cone sensor model (paper eq. 2-5; Murphy, *Introduction to AI Robotics*, eq. 11.1-2).
+
+The equations give *likelihoods* of a reading s given a cell's state, P(s|Occupied) and
+P(s|Empty) = 1 - P(s|Occupied), for a cell at distance r from the sensor and angle alpha from its
+axis. A reading touches the cells inside the cone, |alpha| <= beta and r <= min(s + tolerance, R):
+
+- Region I, the arc at the reading, |r - s| <= tolerance (eq. 2, 3):
+  P(s|O) = ((R - r)/R + (beta - |alpha|)/beta) / 2 * max_occupied.
+- Region II, between the sensor and the reading, r < s - tolerance (eq. 4, 5):
+  P(s|E) = ((R - r)/R + (beta - |alpha|)/beta) / 2, P(s|O) = 1 - P(s|E).
+- A reading at or beyond R is a *no echo*: Region II runs up to R and nothing is marked occupied.
+- A NaN (or negative, or -inf) reading is invalid and touches nothing.
+
+Likelihoods are clamped to [epsilon, 1 - epsilon]: the model reaches exactly 0 (Region I at r = R
+or |alpha| = beta) and exactly 1 (Region II at r = 0 on the axis), and a likelihood of 0 or 1 is an
+infinite log-odds under eq. 8, which would freeze the cell forever whatever later readings say.
+
+The laser uses "a similar relation ... where the elements of the optic axis are considered": the
+same model per beam with a narrow cone (``LaserModel``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dflog.errors import DflogError
+
+
+def _check(name: str, beta: float, max_range: float, tolerance: float, max_occupied: float,
+           epsilon: float) -> None:
+    if not 0.0 < beta < math.pi / 2:
+        raise DflogError(f"{name}: half-angle {beta!r} rad, expected 0 < beta < pi/2")
+    if not (max_range > 0.0 and math.isfinite(max_range)):
+        raise DflogError(f"{name}: max_range {max_range!r} m, expected a positive finite range")
+    if not (tolerance >= 0.0 and math.isfinite(tolerance)):
+        raise DflogError(f"{name}: tolerance {tolerance!r} m, expected >= 0")
+    if not 0.0 < max_occupied <= 1.0:
+        raise DflogError(f"{name}: max_occupied {max_occupied!r}, expected in (0, 1]")
+    if not 0.0 < epsilon < 0.5:
+        raise DflogError(f"{name}: epsilon {epsilon!r}, expected in (0, 0.5)")
+
+
+@dataclass(frozen=True)
+class ConeModel:
+    """Murphy's sonar cone: half-angle ``beta`` (rad), maximum range R and Region I half-width
+    ``tolerance`` (m)."""
+
+    beta: float
+    max_range: float
+    tolerance: float
+    max_occupied: float = 0.98
+    epsilon: float = 1e-3
+
+    def __post_init__(self) -> None:
+        _check("sonar cone model", self.beta, self.max_range, self.tolerance, self.max_occupied,
+               self.epsilon)
+
+
+@dataclass(frozen=True)
+class LaserModel:
+    """The cone model applied per laser beam, with a narrow cone of half-angle
+    ``beam_half_angle`` (rad, of the order of half the beam spacing times ``group``).
+
+    ``group`` is the beam grouping of the paper's footnote 1: the scan is cut into consecutive
+    groups of ``group`` beams and each group is represented by its first beam (decimation).
+    """
+
+    beam_half_angle: float
+    max_range: float
+    tolerance: float
+    max_occupied: float = 0.98
+    group: int = 1
+    epsilon: float = 1e-3
+
+    def __post_init__(self) -> None:
+        _check("laser beam model", self.beam_half_angle, self.max_range, self.tolerance,
+               self.max_occupied, self.epsilon)
+        if not (isinstance(self.group, int) and self.group >= 1):
+            raise DflogError(f"laser beam model: group {self.group!r}, expected an integer >= 1")
+
+    @classmethod
+    def for_scan(cls, angle_increment: float, max_range: float, tolerance: float,
+                 group: int = 1, max_occupied: float = 0.98,
+                 epsilon: float = 1e-3) -> LaserModel:
+        """The model whose beams tile the scan: half-angle = half the spacing of the kept beams."""
+        return cls(abs(angle_increment) * group / 2.0, max_range, tolerance, max_occupied, group,
+                   epsilon)
+
+    def as_cone(self) -> ConeModel:
+        """One beam as a cone model (same likelihoods, eq. 2-5)."""
+        return ConeModel(self.beam_half_angle, self.max_range, self.tolerance,
+                         self.max_occupied, self.epsilon)
+
+
+def cone_likelihood(model: ConeModel, r: np.ndarray, alpha: np.ndarray,
+                    s: float) -> tuple[np.ndarray, np.ndarray]:
+    """P(s|Occupied) per cell (eq. 2 in Region I, eq. 4-5 in Region II) and a mask of the cells the
+    reading touches (Region I or II).
+
+    ``r`` (m) and ``alpha`` (rad, from the axis, either sign) are broadcast together; ``s`` is the
+    measured range (m). Untouched cells get 0.5 (no evidence). Likelihoods are clamped to
+    [epsilon, 1 - epsilon] (see the module docstring).
+    """
+    r, alpha = np.broadcast_arrays(np.asarray(r, np.float64), np.asarray(alpha, np.float64))
+    p_occ = np.full(r.shape, 0.5)
+    touched = np.zeros(r.shape, bool)
+    if not (s >= 0.0):  # NaN, -inf or negative: an invalid reading
+        return p_occ, touched
+    big_r, beta, tol = model.max_range, model.beta, model.tolerance
+    abs_alpha = np.abs(alpha)
+    no_echo = s >= big_r
+    reach = big_r if no_echo else min(s + tol, big_r)
+    touched = (abs_alpha <= beta) & (r <= reach)
+    belief = ((big_r - r) / big_r + (beta - abs_alpha) / beta) / 2.0
+    region_one = touched & (np.abs(r - s) <= tol) if not no_echo else np.zeros(r.shape, bool)
+    region_two = touched & ~region_one
+    p_occ[region_one] = belief[region_one] * model.max_occupied
+    p_occ[region_two] = 1.0 - belief[region_two]
+    eps = model.epsilon
+    np.clip(p_occ, eps, 1.0 - eps, out=p_occ)
+    return p_occ, touched

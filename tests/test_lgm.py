@@ -1,0 +1,192 @@
+"""Local grid maps: eq. 8 in log-odds equals the literal per-cell eq. 8, the cell sets are exact."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from analysis.bench import literal_cone_update
+from analysis.lgm import LogOddsGrid
+from analysis.sensor_model import ConeModel, LaserModel
+from dflog.blueprint import GridFrame
+from dflog.errors import DflogError
+
+FRAME = GridFrame(-1.0, -0.5, 0.1, 36, 30)  # 3.6 m x 3.0 m, 10 cm cells
+SONAR = ConeModel(beta=math.radians(15), max_range=3.0, tolerance=0.1)
+
+
+def eq8(prior: float, p_occ: float) -> float:
+    """Eq. 8 in probabilities."""
+    return p_occ * prior / (p_occ * prior + (1.0 - p_occ) * (1.0 - prior))
+
+
+def test_single_reading_hand_computed_cells() -> None:
+    grid = LogOddsGrid(GridFrame(0.0, 0.0, 0.5, 8, 3))
+    model = ConeModel(beta=math.radians(10), max_range=5.0, tolerance=0.25)
+    # Sensor at (0.25, 0.75) (the centre of cell (0, 1)) facing +x, reading 2.5 m: cells of row 1
+    # lie on the axis at r = 0, 0.5, ..., 3.5.
+    grid.update_cone(0.25, 0.75, 0.0, 2.5, model)
+    prob = grid.probability()
+    # r = 0: P(E) = 1 -> P(O) = epsilon.  r = 1: P(E) = (0.8 + 1)/2 = 0.9.
+    assert prob[1, 0] == pytest.approx(1e-3, abs=1e-12)
+    assert prob[1, 2] == pytest.approx(0.1, abs=1e-12)
+    # r = 2.5 in Region I: (0.5 + 1)/2 * 0.98 = 0.735; r = 3 is beyond s + tolerance.
+    assert prob[1, 5] == pytest.approx(0.735, abs=1e-12)
+    assert prob[1, 6] == 0.5
+    # Rows 0 and 2 are at +-0.5 m: at 2 m that is 14 deg off axis, outside the 10 deg cone...
+    assert not grid.known()[0].any() and not grid.known()[2].any()
+    assert grid.known()[1].tolist() == [True] * 6 + [False] * 2
+    # ... and a second identical reading is eq. 8 applied again: 0.735 -> 0.8850...
+    grid.update_cone(0.25, 0.75, 0.0, 2.5, model)
+    assert grid.probability()[1, 5] == pytest.approx(eq8(0.735, 0.735), abs=1e-12)
+    assert grid.updates[1].tolist() == [2] * 6 + [0] * 2
+
+
+def test_sonar_lgm_equals_literal_eq8_on_random_readings() -> None:
+    rng = np.random.default_rng(7)
+    grid = LogOddsGrid(FRAME)
+    literal = [[0.5] * FRAME.width for _ in range(FRAME.height)]
+    touched = np.zeros((FRAME.height, FRAME.width), np.int32)
+    for _ in range(40):
+        x, y = rng.uniform(-1.2, 2.8), rng.uniform(-0.7, 2.7)  # some poses off the grid
+        yaw = rng.uniform(-math.pi, math.pi)
+        s = rng.choice([rng.uniform(0.05, 2.5), 3.0, math.inf, math.nan], p=[.85, .05, .05, .05])
+        before = np.array(literal)
+        grid.update_cone(x, y, yaw, s, SONAR)
+        literal_cone_update(literal, FRAME, x, y, yaw, s, SONAR)
+        touched += np.array(literal) != before
+    expected = np.array(literal)
+    assert np.abs(grid.logodds).max() < 30  # far from saturating the literal's probabilities
+    assert grid.known().sum() > 300
+    np.testing.assert_allclose(grid.probability(), expected, rtol=0, atol=1e-9)
+    # The same cells were touched (every touch moves a probability: no likelihood is 0.5 here).
+    assert (grid.known() == (touched > 0)).all()
+
+
+def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: float,
+                        yaw: float, angles: list[float], ranges: list[float],
+                        model: LaserModel) -> None:
+    """Nearest beam per cell by brute force, Murphy's model per beam, eq. 8 per cell."""
+    beta, big_r, tol = model.beam_half_angle, model.max_range, model.tolerance
+    angles, ranges = angles[::model.group], ranges[::model.group]
+    for row in range(frame.height):
+        for col in range(frame.width):
+            dx = frame.origin_x + (col + 0.5) * frame.resolution - x
+            dy = frame.origin_y + (row + 0.5) * frame.resolution - y
+            r = math.sqrt(dx * dx + dy * dy)
+            bearing = 0.0
+            if r > 0:
+                bearing = (math.atan2(dy, dx) - yaw + math.pi) % (2 * math.pi) - math.pi
+            k = min(range(len(angles)), key=lambda i: abs(bearing - angles[i]))
+            s, alpha = ranges[k], abs(bearing - angles[k])
+            if not s >= 0 or alpha > beta:
+                continue
+            no_echo = s >= big_r
+            if r > (big_r if no_echo else min(s + tol, big_r)):
+                continue
+            belief = ((big_r - r) / big_r + (beta - alpha) / beta) / 2
+            p = belief * model.max_occupied if not no_echo and abs(r - s) <= tol else 1 - belief
+            p = min(max(p, model.epsilon), 1 - model.epsilon)
+            prob[row][col] = eq8(prob[row][col], p)
+
+
+@pytest.mark.parametrize("group", [1, 3])
+def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int) -> None:
+    rng = np.random.default_rng(11 + group)
+    step = math.radians(4.0)
+    angles = (np.arange(61) - 30) * step  # 240 deg, 4 deg apart
+    model = LaserModel.for_scan(step, 2.5, 0.1, group=group)
+    grid = LogOddsGrid(FRAME)
+    literal = [[0.5] * FRAME.width for _ in range(FRAME.height)]
+    for _ in range(6):
+        x, y, yaw = rng.uniform(-0.5, 2.3), rng.uniform(0.0, 2.0), rng.uniform(-math.pi, math.pi)
+        ranges = rng.uniform(0.2, 2.4, angles.size)
+        ranges[rng.random(angles.size) < 0.1] = math.nan
+        ranges[rng.random(angles.size) < 0.1] = math.inf
+        ranges[rng.random(angles.size) < 0.05] = 3.0  # beyond max_range: no echo
+        grid.update_scan(x, y, yaw, angles, ranges, model)
+        literal_scan_update(literal, FRAME, x, y, yaw, angles.tolist(), ranges.tolist(), model)
+    assert grid.known().sum() > 200
+    np.testing.assert_allclose(grid.probability(), np.array(literal), rtol=0, atol=1e-9)
+
+
+def test_laser_beam_hits_one_cell_and_clears_before_it() -> None:
+    # One beam along +x from the centre of cell (0, 2); 0.5 m cells; reading 2 m.
+    frame = GridFrame(0.0, 0.0, 0.5, 8, 5)
+    grid = LogOddsGrid(frame)
+    model = LaserModel(math.radians(1), 3.0, 0.1)
+    grid.update_scan(0.25, 1.25, 0.0, np.array([0.0]), np.array([2.0]), model)
+    known = grid.known()
+    assert known[2].tolist() == [True] * 5 + [False] * 3
+    assert known.sum() == 5
+    prob = grid.probability()
+    # Region I at r = 2: ((3 - 2)/3 + 1)/2 * 0.98 = 0.65333...; Region II at r = 1: P(E) =
+    # (2/3 + 1)/2 = 0.8333...
+    assert prob[2, 4] == pytest.approx((1 / 3 + 1) / 2 * 0.98, abs=1e-12)
+    assert prob[2, 2] == pytest.approx(1 - (2 / 3 + 1) / 2, abs=1e-12)
+
+
+def test_laser_invalid_beams_update_nothing_and_no_return_clears_to_max_range() -> None:
+    frame = GridFrame(0.0, 0.0, 0.5, 8, 5)
+    model = LaserModel(math.radians(1), 3.0, 0.1)
+    grid = LogOddsGrid(frame)
+    grid.update_scan(0.25, 1.25, 0.0, np.array([0.0]), np.array([math.nan]), model)
+    grid.update_scan(0.25, 1.25, 0.0, np.array([0.0]), np.array([-math.inf]), model)
+    assert not grid.known().any()
+    grid.update_scan(0.25, 1.25, 0.0, np.array([0.0]), np.array([math.inf]), model)
+    # Cells at r = 0 .. 3 m (cols 0-6) cleared, nothing occupied.
+    assert grid.known()[2].tolist() == [True] * 7 + [False]
+    assert (grid.probability()[2, :7] <= 0.5).all()
+
+
+def test_unsorted_angles_are_sorted_with_their_ranges() -> None:
+    frame = GridFrame(-2.0, -2.0, 0.1, 40, 40)
+    model = LaserModel(math.radians(5), 3.0, 0.1)
+    angles = np.radians([-60.0, -30.0, 0.0, 30.0, 60.0])
+    ranges = np.array([1.0, 1.5, 2.0, 1.2, math.nan])
+    ordered, shuffled = LogOddsGrid(frame), LogOddsGrid(frame)
+    ordered.update_scan(0.0, 0.0, 0.3, angles, ranges, model)
+    order = [3, 0, 4, 2, 1]
+    shuffled.update_scan(0.0, 0.0, 0.3, angles[order], ranges[order], model)
+    assert ordered.known().sum() > 50
+    assert (ordered.logodds == shuffled.logodds).all()
+
+
+def test_clamp_bounds_the_logodds() -> None:
+    frame = GridFrame(0.0, 0.0, 0.5, 8, 3)
+    model = ConeModel(beta=math.radians(10), max_range=5.0, tolerance=0.25)
+    grid = LogOddsGrid(frame, clamp=(0.1192, 0.971))
+    for _ in range(20):
+        grid.update_cone(0.25, 0.75, 0.0, 2.5, model)
+    prob = grid.probability()
+    assert prob[1, 5] == pytest.approx(0.971, abs=1e-12)
+    assert prob[1, 2] == pytest.approx(0.1192, abs=1e-12)
+    unclamped = LogOddsGrid(frame)
+    for _ in range(20):
+        unclamped.update_cone(0.25, 0.75, 0.0, 2.5, model)
+    assert unclamped.probability()[1, 5] > 0.999
+
+
+def test_probability_is_half_where_never_updated_and_copy_is_independent() -> None:
+    grid = LogOddsGrid(FRAME)
+    grid.update_cone(0.5, 1.0, 0.0, 1.0, SONAR)
+    snapshot = grid.copy()
+    grid.update_cone(0.5, 1.0, 0.0, 1.0, SONAR)
+    assert (snapshot.updates.max(), grid.updates.max()) == (1, 2)
+    assert (snapshot.probability()[~snapshot.known()] == 0.5).all()
+    assert snapshot.frame == grid.frame
+
+
+def test_bad_grid_and_scan_inputs_are_refused() -> None:
+    with pytest.raises(DflogError, match="clamp"):
+        LogOddsGrid(FRAME, clamp=(0.6, 0.9))
+    with pytest.raises(DflogError, match="width"):
+        LogOddsGrid(GridFrame(0.0, 0.0, 0.1, 0, 4))
+    grid = LogOddsGrid(FRAME)
+    model = LaserModel(0.01, 3.0, 0.1)
+    with pytest.raises(DflogError, match="same length"):
+        grid.update_scan(0, 0, 0, np.zeros(3), np.zeros(4), model)
+    with pytest.raises(DflogError, match="repeated"):
+        grid.update_scan(0, 0, 0, np.zeros(3), np.ones(3), model)
