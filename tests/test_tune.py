@@ -1,0 +1,104 @@
+"""Dedicated-filter tuning on small synthetic LGMs whose best filter is known by hand."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.filters import Band, apply_filter, load_preset
+from analysis.tune import (
+    Scorer,
+    SearchGrid,
+    TuningCase,
+    folds_of,
+    preset_toml,
+    tune_filter,
+    tune_with_validation,
+)
+from dflog.errors import DflogError
+
+PERFECT = 1.0 + math.log2(0.999)   # MATCH of a certain, right cell (the clamp)
+
+
+def sonar_case(name: str, occupied: int, free: int) -> TuningCase:
+    """Sonar says 0.65 on every wall cell and 0.35 on every free cell; no laser evidence."""
+    n = occupied + free
+    return TuningCase(name, np.array([0.65] * occupied + [0.35] * free), np.ones(n, bool),
+                      np.full(n, 0.5), np.zeros(n, bool),
+                      np.array([100] * occupied + [0] * free, np.int8))
+
+
+def paper_match(occupied: int, free: int) -> float:
+    """The paper preset maps 0.65 to 0.8 (band .52-.76) and leaves 0.35 alone (no band)."""
+    return (occupied * (1 + math.log2(0.8)) + free * (1 + math.log2(0.65))) / (occupied + free)
+
+
+def test_scorer_applies_filter_fusion_and_match() -> None:
+    paper = load_preset("paper")
+    case = sonar_case("a", 2, 2)
+    assert Scorer("match", "bayes").score([case], paper) == pytest.approx(paper_match(2, 2))
+    assert Scorer("neg_brier", "bayes").score([case], paper) == pytest.approx(
+        -(0.2 ** 2 + 0.35 ** 2) / 2)
+    with pytest.raises(DflogError, match="tuning metric 'iou'"):
+        Scorer("iou")
+
+
+def test_coordinate_descent_finds_the_perfect_sonar_filter() -> None:
+    paper = load_preset("paper")
+    tuned, score = tune_filter([sonar_case("a", 2, 2)], paper, "sonar", Scorer())
+    assert score == pytest.approx(PERFECT)
+    assert tuned.laser == paper.laser
+    case = sonar_case("a", 2, 2)
+    filtered = apply_filter(case.sonar_prob, tuned.sonar, case.sonar_known)
+    assert filtered.tolist() == [1.0, 1.0, 0.0, 0.0]
+
+
+def test_laser_tuning_moves_the_laser_bands_only() -> None:
+    paper = load_preset("paper")
+    # Laser 0.7 on walls (below eq. 11's .81), 0.3 on floor (above .26); no sonar evidence.
+    case = TuningCase("l", np.full(4, 0.5), np.zeros(4, bool), np.array([0.7, 0.7, 0.3, 0.3]),
+                      np.ones(4, bool), np.array([100, 100, 0, 0], np.int8))
+    tuned, score = tune_filter([case], paper, "laser", Scorer(), SearchGrid(edge_step=0.05))
+    assert score == pytest.approx(PERFECT)
+    assert tuned.sonar == paper.sonar
+    assert tuned.laser != paper.laser
+
+
+def test_leave_one_out_scores_each_recording_it_did_not_tune_on() -> None:
+    paper = load_preset("paper")
+    counts = {"a": (2, 2), "b": (1, 3), "c": (3, 1)}
+    cases = [sonar_case(name, *n) for name, n in counts.items()]
+    report = tune_with_validation(cases, paper, "sonar", Scorer(), name="lab")
+    assert [fold.held_out for fold in report.folds] == [("a",), ("b",), ("c",)]
+    for fold in report.folds:
+        assert fold.tuned == pytest.approx(PERFECT)
+        assert fold.base == pytest.approx(paper_match(*counts[fold.held_out[0]]))
+    assert report.preset.name == "lab"
+    assert report.base_score == pytest.approx(np.mean([paper_match(*n)
+                                                       for n in counts.values()]))
+    assert "held-out (cross-validation)" in report.summary()
+
+
+def test_folds_deal_recordings_round_robin_and_refuse_impossible_counts() -> None:
+    assert folds_of(5, 2) == [[0, 2, 4], [1, 3]]
+    assert folds_of(3, None) == [[0], [1], [2]]
+    with pytest.raises(DflogError, match=r"--folds 4: expected 2\.\.3"):
+        folds_of(3, 4)
+    with pytest.raises(DflogError, match="needs at least 2 recordings"):
+        tune_with_validation([sonar_case("a", 1, 1)], load_preset("paper"), "sonar", Scorer(),
+                             folds=2)
+
+
+def test_written_preset_loads_back_identically(tmp_path: Path) -> None:
+    paper = load_preset("paper")
+    report = tune_with_validation([sonar_case("a", 2, 2)], paper, "sonar", Scorer(),
+                                  name="lab")
+    path = tmp_path / "lab.toml"
+    path.write_text(preset_toml(report.preset))
+    loaded = load_preset(str(path))
+    assert loaded == report.preset
+    assert loaded.sonar[0] == Band(report.preset.sonar[0].lower, math.inf,
+                                   report.preset.sonar[0].output)
