@@ -1,0 +1,87 @@
+"""Serial ports the way the drivers need them: exclusive, buffered by the driver, never blocking.
+
+pyserial's ``readline()`` without a timeout can block forever and spins; the drivers instead read
+``in_waiting or 1`` bytes with a short timeout into their own buffers. An unplugged USB device
+shows up as a read that reports readiness but returns no data (a ``SerialException``); the drivers
+then close the port and reopen it with :class:`Backoff`.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import time
+
+import serial
+
+from dflog.errors import DflogError
+
+READ_TIMEOUT_S = 0.05
+
+
+def open_port(path: str, baudrate: int, what: str) -> serial.Serial:
+    """Open ``path`` exclusively (8N1, no flow control); DflogError naming the port otherwise."""
+    if not os.path.exists(path):
+        raise DflogError(f"{what}: port {path} does not exist (is the device plugged in?)")
+    try:
+        return serial.Serial(path, baudrate, timeout=READ_TIMEOUT_S, write_timeout=1.0,
+                             exclusive=True)
+    except serial.SerialException as error:
+        cause = error.args[0] if error.args else None
+        text = str(error)
+        if cause == errno.EAGAIN or "exclusively lock" in text:
+            raise DflogError(f"{what}: port {path} is busy (another program holds it)") from None
+        if cause == errno.EACCES or "Permission denied" in text:
+            raise DflogError(f"{what}: no permission to open {path} (is the user in the "
+                             "dialout group?)") from None
+        raise DflogError(f"{what}: cannot open port {path}: {text}") from None
+
+
+class PortReader:
+    """Reads whatever a port has (``in_waiting or 1`` bytes, short timeout) and writes requests."""
+
+    def __init__(self, port: serial.Serial) -> None:
+        self.port = port
+
+    def read(self) -> bytes:
+        """The bytes waiting, or what arrives within the port timeout (b"" if nothing)."""
+        return self.port.read(self.port.in_waiting or 1)
+
+    def write(self, data: bytes) -> None:
+        self.port.write(data)
+
+    def fileno(self) -> int:
+        return self.port.fileno()
+
+    def close(self) -> None:
+        try:
+            self.port.close()
+        except (serial.SerialException, OSError):
+            pass  # the device is already gone
+
+
+class Backoff:
+    """Growing delays between reconnection attempts (0.1 s doubling up to ``limit``)."""
+
+    def __init__(self, first: float = 0.1, limit: float = 2.0) -> None:
+        self.first = first
+        self.limit = limit
+        self._delay = first
+        self._since = time.monotonic()
+
+    def start(self) -> None:
+        """The device was lost now."""
+        self._delay = self.first
+        self._since = time.monotonic()
+
+    def next_delay(self) -> float:
+        delay = self._delay
+        self._delay = min(self._delay * 2.0, self.limit)
+        return delay
+
+    def elapsed(self) -> float:
+        """Seconds since the device was lost."""
+        return time.monotonic() - self._since
+
+    def reset(self) -> None:
+        self._delay = self.first
