@@ -38,6 +38,18 @@ class Frame(Placed, Protocol):
     height: int
 
 
+class Raster(Placed, Protocol):
+    """A placed trinary raster (MapGrid)."""
+
+    data: np.ndarray
+
+
+class Rasterisable(Protocol):
+    """Anything that rasterises at a cell size (Blueprint)."""
+
+    def rasterise(self, resolution: float | None = None) -> Raster: ...
+
+
 def _extent(placed: Placed, width: int, height: int) -> tuple[float, float, float, float]:
     res = placed.resolution
     return (placed.origin_x, placed.origin_x + width * res,
@@ -136,3 +148,10 @@ def _covered(source_origin: float, source_res: float, start: int, count: int,
     first = math.ceil(round((low - target_origin) / target_res - 0.5, 9))
     stop = math.ceil(round((high - target_origin) / target_res - 0.5, 9))
     return first, stop
+
+
+def blueprint_on(blueprint: Rasterisable, frame: Frame) -> np.ndarray:
+    """The blueprint raster (-1/0/100) on ``frame``: rasterised at the grid's cell size (so thin
+    walls survive), then resampled by nearest neighbour for any shift of origin."""
+    raster = blueprint.rasterise(frame.resolution)
+    return resample_nearest(raster.data, raster, frame)

@@ -21,7 +21,7 @@ import polars as pl
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from analysis.align import resample_nearest
+from analysis.align import blueprint_on
 from analysis.metrics import MetricOptions, blueprint_metrics
 from analysis.table1 import CONVENTIONAL_GRID, DF_GRID, table1_frame, table1_rows
 from dflog.blueprint import SampleBlock
@@ -119,13 +119,6 @@ def evaluate_grids(recording: str, environment: str, grids: dict[str, object],
                 row["step"] = step
             rows.append(row)
     return rows
-
-
-def blueprint_on(blueprint: object, frame: object) -> np.ndarray:
-    """The blueprint raster (-1/0/100) on ``frame``: rasterised at the grid's cell size when
-    possible, then resampled by nearest neighbour for any origin shift."""
-    raster = blueprint.rasterise(frame.resolution)
-    return resample_nearest(raster.data, raster, frame)
 
 
 def evaluate_recording(job: MetricsJob) -> RecordingResult:

@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import tomli_w
 
+from analysis.align import blueprint_on
 from analysis.filters import Band, FilterPreset, apply_filter
 from analysis.fusion import fuse
 from analysis.match import match_bits
@@ -228,7 +229,6 @@ def tune_with_validation(cases: Sequence[TuningCase], base: FilterPreset, sensor
 def load_case(path: str, build_options: dict[str, object]) -> TuningCase:
     """Build one recording once and keep its unfiltered LGMs and blueprint for tuning."""
     from analysis import BuildConfig, build_maps
-    from analysis.batch import blueprint_on
     from dflog.reader import open_recording
 
     recording = open_recording(path)

@@ -1,0 +1,125 @@
+"""Measure rebuilt maps against their blueprints over many recordings, and the paper's Table 1.
+
+Every recording is rebuilt (the same as `dflog build`), each requested grid is scored against the
+blueprint attached to the recording (docs/metrics.md defines every metric), and the sample
+blocks (the blueprint's, or --samples FILE.toml) give Table 1: conventional map against DF map.
+
+Output: --out FILE.parquet or FILE.csv holds one row per (recording, grid, metric[, step]); the
+Table 1 view is printed and written beside it as FILE.table1.md and FILE.table1.csv. --out
+FILE.md holds both tables. A recording that fails is reported and the others go on; the exit
+status is then 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import polars as pl
+
+from analysis.batch import GRID_NAMES, BatchResult, MetricsJob, collect_recordings, run_batch
+from analysis.table1 import STD_FORMULAS, load_sample_blocks, to_csv, to_markdown
+from dflog.errors import DflogError
+
+OUTPUT_SUFFIXES = (".parquet", ".csv", ".md")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recordings", nargs="+", metavar="REC|DIR|GLOB",
+                        help="recordings: .mcap files, directories (searched below) or globs")
+    parser.add_argument("--out", required=True, type=Path, metavar="FILE",
+                        help="FILE.parquet, FILE.csv (tidy metrics) or FILE.md (both tables)")
+    parser.add_argument("--grids", nargs="+", choices=GRID_NAMES, default=list(GRID_NAMES),
+                        metavar="GRID",
+                        help=f"grids to score (default all: {' '.join(GRID_NAMES)})")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                        help="local worker processes (default: one per core)")
+    parser.add_argument("--cluster", metavar="tcp://HOST:PORT",
+                        help="run on this Dask scheduler instead (needs dflog[cluster])")
+    parser.add_argument("--per-step", action="store_true",
+                        help="score every build snapshot, adding a 'step' column")
+    parser.add_argument("--samples", type=Path, metavar="FILE.toml",
+                        help="sample blocks ([[sample]] tables, blueprint cells) for Table 1 "
+                             "instead of the blueprint's own")
+    parser.add_argument("--std-formula", choices=STD_FORMULAS, default="sample",
+                        help="Table 1 standard deviation: the sample standard deviation "
+                             "(default) or the paper's printed sqrt(sum (x-mean)^2)/(n-1)")
+    parser.add_argument("--resolution", type=float, metavar="M",
+                        help="grid cell size in metres (default: the build's)")
+    parser.add_argument("--preset", metavar="NAME|FILE.toml",
+                        help="dedicated-filter preset (default: the build's, 'paper')")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.out.suffix not in OUTPUT_SUFFIXES:
+        raise DflogError(f"--out {args.out}: expected a file ending in "
+                         f"{', '.join(OUTPUT_SUFFIXES)}")
+    paths, problems = collect_recordings(args.recordings)
+    for _, message in problems:
+        print(f"dflog metrics: {message}", file=sys.stderr)
+    if not paths:
+        raise DflogError(f"no recordings found in {' '.join(args.recordings)}: expected .mcap "
+                         "files, directories holding them, or globs matching them")
+    blocks = None if args.samples is None else tuple(load_sample_blocks(args.samples))
+    build_options = tuple((key, value) for key, value in
+                          (("resolution", args.resolution), ("filter_preset", args.preset))
+                          if value is not None)
+    jobs = [MetricsJob(path, grids=tuple(args.grids), per_step=args.per_step,
+                       std_formula=args.std_formula, sample_blocks=blocks,
+                       build_options=build_options) for path in paths]
+    result = run_batch(jobs, workers=args.workers, cluster=args.cluster,
+                       progress=not args.no_progress)
+    for recording, message in result.problems:
+        print(f"dflog metrics: {recording}: {message}", file=sys.stderr)
+    print(to_markdown(result.table1), end="")
+    write_outputs(result, args.out)
+    failed = len(problems) + len(result.problems)
+    print(f"{len(paths)} recording(s), {result.metrics.height} metric rows, "
+          f"{result.table1.height} Table 1 rows -> {args.out}"
+          + (f"; {failed} problem(s)" if failed else ""), file=sys.stderr)
+    return 1 if failed else 0
+
+
+def write_outputs(result: BatchResult, out: Path) -> None:
+    """The tidy metrics in ``out``'s format; Table 1 inside (.md) or beside it."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix == ".md":
+        out.write_text("# Table 1\n\n" + to_markdown(result.table1)
+                       + "\n# Blueprint metrics\n\n" + metrics_markdown(result.metrics),
+                       encoding="utf-8")
+        return
+    if out.suffix == ".parquet":
+        result.metrics.write_parquet(out)
+    else:
+        result.metrics.write_csv(out)
+    stem = out.with_suffix("")
+    Path(f"{stem}.table1.md").write_text(to_markdown(result.table1), encoding="utf-8")
+    Path(f"{stem}.table1.csv").write_text(to_csv(result.table1), encoding="utf-8")
+
+
+def metrics_markdown(metrics: pl.DataFrame) -> str:
+    """One table per recording: a row per metric, a column per grid (the last step if per-step)."""
+    if "step" in metrics.columns:
+        last = metrics.group_by("recording").agg(pl.col("step").max().alias("last"))
+        metrics = metrics.join(last, on="recording").filter(pl.col("step") == pl.col("last"))
+    sections = []
+    for (recording,), rows in metrics.group_by("recording", maintain_order=True):
+        grids = rows["grid"].unique(maintain_order=True).to_list()
+        values = {(row["metric"], row["grid"]): row["value"] for row in rows.iter_rows(named=True)}
+        environment = rows["environment"][0]
+        lines = [f"## {recording} ({environment})", "",
+                 "| metric | " + " | ".join(grids) + " |", "|---|" + "---:|" * len(grids)]
+        for metric in rows["metric"].unique(maintain_order=True):
+            cells = [_fmt(values.get((metric, grid))) for grid in grids]
+            lines.append(f"| {metric} | " + " | ".join(cells) + " |")
+        sections.append("\n".join(lines) + "\n")
+    return "\n".join(sections)
+
+
+def _fmt(value: float | None) -> str:
+    if value is None or value != value:
+        return "n/a"
+    return f"{value:.4g}"

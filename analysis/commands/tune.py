@@ -1,0 +1,84 @@
+"""Search one sensor's dedicated-filter bands (eq. 10 sonar, eq. 11 laser) against blueprints.
+
+Each recording is built once; then coordinate descent over the band edges and outputs of the
+chosen sensor's filter maximises the metric of the fused map against the recordings' blueprints.
+The preset tuned on all recordings is written to --out (use it with --preset FILE.toml); with two
+or more recordings, the report also scores each held-out fold (leave-one-out, or --folds K) with
+the preset tuned without it, next to the base preset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from analysis.batch import collect_recordings
+from analysis.filters import DEFAULT_PRESET, load_preset
+from analysis.fusion import FUSION_RULES
+from analysis.tune import (
+    SENSORS,
+    TUNING_METRICS,
+    Scorer,
+    SearchGrid,
+    load_case,
+    preset_toml,
+    tune_with_validation,
+)
+from dflog.errors import DflogError
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recordings", nargs="+", metavar="REC|DIR|GLOB",
+                        help="recordings with blueprints: .mcap files, directories or globs")
+    parser.add_argument("--sensor", required=True, choices=SENSORS,
+                        help="whose dedicated filter to tune")
+    parser.add_argument("--metric", choices=sorted(TUNING_METRICS), default="match",
+                        help="score of the fused map to maximise (default match)")
+    parser.add_argument("--out", required=True, type=Path, metavar="PRESET.toml",
+                        help="where to write the tuned preset")
+    parser.add_argument("--folds", type=int, metavar="K",
+                        help="K-fold cross-validation (default: leave one recording out)")
+    parser.add_argument("--base", default=DEFAULT_PRESET, metavar="NAME|FILE.toml",
+                        help="preset to start from and compare with (default paper)")
+    parser.add_argument("--fusion", choices=FUSION_RULES,
+                        help="fusion rule of the scored map (default: the build's)")
+    parser.add_argument("--resolution", type=float, metavar="M",
+                        help="grid cell size in metres (default: the build's)")
+    parser.add_argument("--edge-step", type=float, default=SearchGrid.edge_step,
+                        help=f"band edge search step (default {SearchGrid.edge_step:g})")
+    parser.add_argument("--output-step", type=float, default=SearchGrid.output_step,
+                        help=f"band output search step (default {SearchGrid.output_step:g})")
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis import BuildConfig
+
+    if args.out.suffix != ".toml":
+        raise DflogError(f"--out {args.out}: expected a .toml preset file")
+    for name, step in (("--edge-step", args.edge_step), ("--output-step", args.output_step)):
+        if not 0.0 < step <= 0.5:
+            raise DflogError(f"{name} {step:g}: expected a step in (0, 0.5]")
+    base = load_preset(args.base)
+    paths, problems = collect_recordings(args.recordings)
+    for _, message in problems:
+        print(f"dflog tune: {message}", file=sys.stderr)
+    if not paths:
+        raise DflogError(f"no recordings found in {' '.join(args.recordings)}")
+    build_options: dict[str, object] = {"filter_preset": args.base}
+    if args.resolution is not None:
+        build_options["resolution"] = args.resolution
+    cases = []
+    for path in paths:
+        print(f"dflog tune: building {path}", file=sys.stderr, flush=True)
+        cases.append(load_case(path, build_options))
+    fusion = args.fusion or BuildConfig().fusion
+    report = tune_with_validation(cases, base, args.sensor, Scorer(args.metric, fusion),
+                                  folds=args.folds,
+                                  grid=SearchGrid(args.edge_step, args.output_step),
+                                  name=args.out.stem)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(preset_toml(report.preset), encoding="utf-8")
+    print(report.summary())
+    print(f"preset written to {args.out}")
+    return 0
