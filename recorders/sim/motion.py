@@ -1,0 +1,162 @@
+"""How the simulated robot moves: stop-and-go between planned stations, or along a path.
+
+The robot turns on the spot towards its next goal, then drives straight at constant speed, so its
+true pose is exactly piecewise linear in time between keyframes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dflog.errors import DflogError
+
+Pose = tuple[float, float, float]
+
+DEFAULT_SPEED = 0.3  # m/s
+DEFAULT_TURN_RATE = 0.6  # rad/s
+NUDGE_DISTANCE = 0.1  # m: closer goals are reached without turning (the operator nudges it)
+
+
+@dataclass(frozen=True)
+class Stop:
+    """Stop-and-go station ``index``: the robot stands still from ``begin_s`` to ``end_s``.
+
+    ``true_pose`` is where it really stands; ``entered_pose`` is the planned station the operator
+    enters, off the truth by the placement error.
+    """
+
+    index: int
+    begin_s: float
+    end_s: float
+    true_pose: Pose
+    entered_pose: Pose
+
+
+@dataclass(frozen=True)
+class Motion:
+    """The true trajectory as keyframes (times in s from the start; theta unwrapped) and the
+    stops of a stop-and-go run (empty for a continuous run)."""
+
+    times: np.ndarray  # float64[K], non-decreasing
+    poses: np.ndarray  # float64[K, 3]
+    stops: tuple[Stop, ...]
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the start to the last keyframe."""
+        return float(self.times[-1])
+
+    def interpolate(self, t: np.ndarray | float) -> np.ndarray:
+        """True pose(s) at time(s) ``t`` in s: float64[..., 3], theta unwrapped."""
+        t = np.asarray(t, np.float64)
+        return np.stack([np.interp(t, self.times, self.poses[:, axis]) for axis in range(3)],
+                        axis=-1)
+
+    def pose_at(self, t: np.ndarray | float) -> np.ndarray:
+        """True pose(s) at time(s) ``t`` in s: float64[..., 3], theta wrapped to (-pi, pi]."""
+        pose = self.interpolate(t)
+        pose[..., 2] = np.arctan2(np.sin(pose[..., 2]), np.cos(pose[..., 2]))
+        return pose
+
+
+class _Driver:
+    """Accumulates keyframes: turn on the spot, drive straight, wait."""
+
+    def __init__(self, start: Pose, speed: float, turn_rate: float) -> None:
+        if speed <= 0.0 or turn_rate <= 0.0:
+            raise DflogError(f"speed {speed} m/s and turn rate {turn_rate} rad/s must be > 0")
+        self.speed = speed
+        self.turn_rate = turn_rate
+        self.times = [0.0]
+        self.poses = [np.array(start, np.float64)]
+
+    @property
+    def now(self) -> float:
+        return self.times[-1]
+
+    @property
+    def pose(self) -> np.ndarray:
+        return self.poses[-1]
+
+    def _append(self, seconds: float, pose: np.ndarray) -> None:
+        self.times.append(self.now + seconds)
+        self.poses.append(pose)
+
+    def turn_to(self, heading: float) -> None:
+        x, y, theta = self.pose
+        delta = float(np.arctan2(np.sin(heading - theta), np.cos(heading - theta)))
+        if delta != 0.0:
+            self._append(abs(delta) / self.turn_rate, np.array([x, y, theta + delta]))
+
+    def drive_to(self, x: float, y: float) -> None:
+        x0, y0, _ = self.pose
+        distance = float(np.hypot(x - x0, y - y0))
+        if distance == 0.0:
+            return
+        if distance >= NUDGE_DISTANCE:
+            self.turn_to(float(np.arctan2(y - y0, x - x0)))
+        self._append(distance / self.speed, np.array([x, y, self.pose[2]]))
+
+    def wait(self, seconds: float) -> None:
+        self._append(seconds, self.pose.copy())
+
+    def motion(self, stops: tuple[Stop, ...] = ()) -> Motion:
+        return Motion(np.array(self.times), np.array(self.poses), stops)
+
+
+def stop_and_go(start: Pose, stations: np.ndarray, rng: np.random.Generator, *,
+                dwell: float = 3.0, speed: float = DEFAULT_SPEED,
+                turn_rate: float = DEFAULT_TURN_RATE, placement_sigma: float = 0.015,
+                heading_sigma: float = np.radians(1.0)) -> Motion:
+    """Drive to each planned station (x, y, theta) in turn and stand there ``dwell`` seconds.
+
+    The robot ends up at the station plus a Gaussian placement error (``placement_sigma`` m per
+    axis, ``heading_sigma`` rad), as when an operator pushes it onto a floor mark.
+    """
+    stations = np.asarray(stations, np.float64).reshape(-1, 3)
+    if len(stations) == 0:
+        raise DflogError("stop-and-go run: the blueprint plans no stations")
+    driver = _Driver(start, speed, turn_rate)
+    stops = []
+    for index, planned in enumerate(stations):
+        error = rng.normal(0.0, [placement_sigma, placement_sigma, heading_sigma])
+        true_x, true_y, true_theta = planned + error
+        driver.drive_to(true_x, true_y)
+        driver.turn_to(true_theta)
+        begin = driver.now
+        driver.wait(dwell)
+        stops.append(Stop(index, begin, driver.now, (true_x, true_y, true_theta),
+                          tuple(float(v) for v in planned)))
+    return driver.motion(tuple(stops))
+
+
+def follow_path(start: Pose, waypoints: np.ndarray, *, duration: float | None = None,
+                speed: float = DEFAULT_SPEED, turn_rate: float = DEFAULT_TURN_RATE) -> Motion:
+    """Drive through the waypoints (x, y; extra columns ignored) once, or, given ``duration``
+    seconds, back and forth along them until that time (the last keyframe is at ``duration``)."""
+    waypoints = np.asarray(waypoints, np.float64)
+    if waypoints.ndim != 2 or waypoints.shape[1] < 2 or len(waypoints) == 0:
+        raise DflogError(f"path of shape {waypoints.shape}: expected at least one (x, y) waypoint")
+    if duration is not None and duration <= 0.0:
+        raise DflogError(f"duration {duration} s: expected a positive number of seconds")
+    driver = _Driver(start, speed, turn_rate)
+    outward = waypoints[:, :2]
+    for x, y in outward:
+        driver.drive_to(x, y)
+    if duration is None:
+        if driver.now == 0.0:
+            raise DflogError("path: every waypoint is at the start pose, nothing to drive")
+        return driver.motion()
+    # Back to the first waypoint, out to the last again, and so on until the time is up.
+    legs = np.vstack([outward[-2::-1], outward[1:]])
+    while driver.now < duration:
+        before = driver.now
+        for x, y in legs:
+            driver.drive_to(x, y)
+        if driver.now == before:
+            driver.wait(duration - driver.now)  # a path of one point: stand there
+    motion = driver.motion()
+    times = np.append(motion.times[motion.times < duration], duration)
+    return Motion(times, motion.interpolate(times), ())

@@ -1,0 +1,313 @@
+"""A simulated session: the rig driven through a blueprint's world, written as a recording.
+
+Every time comes from the seed, never from the wall clock, and every random draw from a
+generator spawned from the seed, so the same inputs give the same bytes. ``header.stamp`` is the
+measurement time; ``log_time`` adds the latency a real host would see (the laser's scan
+transfer, the sonar's serial line).
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dflog import __version__, channels
+from dflog.blueprint import Blueprint, load_blueprint
+from dflog.environments import resolve_environment
+from dflog.errors import DflogError
+from dflog.messages import (
+    INFO,
+    ULTRASOUND,
+    LaserScan,
+    Message,
+    PoseStamped,
+    Range,
+    TFMessage,
+    TransformStamped,
+    yaw_to_quaternion,
+)
+from dflog.rig import LaserSpec, Rig, SonarSpec, load_rig
+from dflog.writer import RecordingWriter
+from recorders.sim.devices import (
+    METRES_PER_INCH,
+    Odometry,
+    SimulatedLaser,
+    SimulatedSonar,
+    to_scan_ranges,
+)
+from recorders.sim.motion import Motion, follow_path, stop_and_go
+from recorders.sim.world import World
+
+DEFAULT_RIG = Path(__file__).resolve().parents[1] / "rigs" / "paper-robot.toml"
+MAP_FRAME = "map"
+POSE_RATE_HZ = 50.0
+STATION_DWELL_S = 3.0  # standing still at each station
+STATION_SETTLE_S = 0.25  # after stopping, before the first reading is taken
+# Sessions start on 2024-01-01 09:00 UTC plus one day per seed: plausible, and never the clock.
+_EPOCH_NS = 1_704_099_600 * 10**9
+_DAY_NS = 86_400 * 10**9
+# Host latency: the laser's data arrives after its scan; a sonar's R### line takes ~5 ms at
+# 9600 baud; odometry samples are read at once. Plus up to 0.5 ms of scheduling jitter.
+_SCAN_TRANSFER_NS = 2_000_000
+_SONAR_SERIAL_NS = 5_200_000
+_POSE_LATENCY_NS = 1_000_000
+_JITTER_NS = 500_000
+_PROGRESS_EVERY = 500  # messages between progress callbacks
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What a simulated session wrote."""
+
+    path: Path
+    environment: str
+    mode: str  # "stations" | "continuous"
+    seed: int
+    start_ns: int
+    duration_s: float
+    messages: dict[str, int]  # per topic
+    stations: int
+    size_bytes: int
+
+
+def start_time_ns(seed: int) -> int:
+    """The session's start time (ns since the epoch), derived from the seed alone."""
+    return _EPOCH_NS + (seed % 3650) * _DAY_NS
+
+
+def load_environment(environment: str | Path) -> Blueprint:
+    """The blueprint of a shipped environment name (``env1``) or of a blueprint file path."""
+    return load_blueprint(resolve_environment(environment))
+
+
+def simulate(environment: str | Path, out: str | Path, *, seed: int,
+             duration: float | None = None, stations: bool = False,
+             rig: str | Path | None = None,
+             progress: Callable[[int, int], None] | None = None) -> Summary:
+    """Simulate the rig in ``environment`` and write the recording ``out``.
+
+    ``stations``: stop-and-go through the blueprint's planned stations, readings only while
+    stopped, ``/pose`` = the pose the operator enters. Otherwise a continuous drive along the
+    blueprint's first path (or through its stations) for ``duration`` seconds (default: once
+    along it), ``/pose`` = drifting odometry. ``/pose/truth`` always carries the true pose.
+    ``progress(done, total)`` is called now and then with counts of messages.
+    """
+    if seed < 0:
+        raise DflogError(f"seed {seed}: expected an integer >= 0")
+    if stations and duration is not None:
+        raise DflogError("a stop-and-go run (stations) takes as long as its stations; "
+                         "give either stations or a duration, not both")
+    blueprint = load_environment(environment)
+    if not blueprint.features:
+        raise DflogError(f"blueprint {blueprint.name!r} has no vector features (a raster map): "
+                         "the simulator needs walls to cast rays against")
+    rig_path = Path(rig) if rig is not None else DEFAULT_RIG
+    rig_spec = load_rig(rig_path)
+    world = World.from_blueprint(blueprint)
+    streams = np.random.SeedSequence(seed).spawn(4 + len(rig_spec.sonars))
+    motion_rng, odometry_rng, laser_rng, jitter, *sonar_rngs = (
+        np.random.default_rng(stream) for stream in streams)
+
+    start = blueprint.start_pose()
+    if stations:
+        motion = stop_and_go(start, blueprint.stations, motion_rng, dwell=STATION_DWELL_S)
+    else:
+        waypoints = blueprint.paths[0].waypoints if blueprint.paths else blueprint.stations
+        if len(waypoints) == 0:
+            raise DflogError(f"blueprint {blueprint.name!r} has neither a [[path]] nor "
+                             "[[station]]s to drive through")
+        motion = follow_path(start, waypoints, duration=duration)
+
+    t0 = start_time_ns(seed)
+    timeline = _Timeline(motion, t0, stations)
+    sources = [_tf_static(rig_spec, t0), _truth(timeline)]
+    sources.append(_entered_poses(timeline, rig_spec) if stations
+                   else _odometry(timeline, rig_spec, Odometry(start, odometry_rng), jitter))
+    if rig_spec.laser is not None:
+        sources.append(_scans(timeline, rig_spec.laser,
+                              SimulatedLaser(rig_spec.laser, world, laser_rng), jitter))
+    if rig_spec.sonars:
+        devices = {spec.name: SimulatedSonar(spec, world, rng)
+                   for spec, rng in zip(rig_spec.sonars, sonar_rngs, strict=True)}
+        sources.append(_sonar_ring(timeline, rig_spec, devices, jitter))
+    total = sum(count for count, _ in sources) + 2 * len(motion.stops)
+
+    mode = "stations" if stations else "continuous"
+    session = {"environment": blueprint.name, "seed": str(seed), "mode": mode,
+               "software_version": f"dflog {__version__}",
+               "start_time_ns": str(t0),
+               "start_time": str(np.datetime64(t0, "ns").astype("datetime64[ms]")) + "Z",
+               "duration_s": f"{motion.duration:.3f}", "source": "simulator",
+               "rig": rig_spec.name}
+    out = Path(out)
+    counts: dict[str, int] = {}
+    written = 0
+    with RecordingWriter(out, session=session, rig_text=rig_path.read_text(encoding="utf-8"),
+                         blueprint=blueprint, live=False) as writer:
+        merged = heapq.merge(*(items for _, items in sources), _station_events(timeline),
+                             key=lambda item: item[0])
+        for log_ns, topic, message in merged:
+            if topic == channels.EVENTS:
+                writer.event(log_ns, INFO, "dflog.station", message)
+            else:
+                writer.write(topic, message, log_ns, publish_time_ns=_stamp(message, log_ns))
+            counts[topic] = counts.get(topic, 0) + 1
+            written += 1
+            if progress is not None and written % _PROGRESS_EVERY == 0:
+                progress(written, total)
+    if progress is not None:
+        progress(written, total)
+    return Summary(out, blueprint.name, mode, seed, t0, motion.duration, counts,
+                   len(motion.stops), out.stat().st_size)
+
+
+Item = tuple[int, str, Any]  # (log_time_ns, topic, message or event text)
+Source = tuple[int, Iterator[Item]]  # (number of items, the items in log-time order)
+
+
+def _stamp(message: Message, log_ns: int) -> int:
+    return getattr(message, "stamp_ns", log_ns)
+
+
+class _Timeline:
+    """When the rig measures: every slot of a periodic device in the session (continuous), or
+    only the slots inside each stop after it settled (stations)."""
+
+    def __init__(self, motion: Motion, t0_ns: int, stations: bool) -> None:
+        self.motion = motion
+        self.t0_ns = t0_ns
+        self.stations = stations
+        self.duration_ns = round(motion.duration * 1e9)
+
+    def slots(self, period_s: float, busy_s: float, settle_s: float = 0.0) -> np.ndarray:
+        """Offsets (ns from t0) of a device's slots, every ``period_s``, whose ``busy_s``-long
+        measurement lies wholly in the session (or in a stop, ``settle_s`` after it began)."""
+        period_ns, busy_ns = round(period_s * 1e9), round(busy_s * 1e9)
+        every = np.arange(0, self.duration_ns - busy_ns + 1, period_ns, dtype=np.int64)
+        if not self.stations:
+            return every
+        inside = np.zeros(len(every), bool)
+        for stop in self.motion.stops:
+            begin = round((stop.begin_s + settle_s) * 1e9)
+            inside |= (every >= begin) & (every + busy_ns <= round(stop.end_s * 1e9))
+        return every[inside]
+
+    def poses(self, offsets_ns: np.ndarray) -> np.ndarray:
+        return self.motion.pose_at(offsets_ns / 1e9)
+
+
+def _pose_message(stamp_ns: int, pose: np.ndarray) -> PoseStamped:
+    qx, qy, qz, qw = yaw_to_quaternion(float(pose[2]))
+    return PoseStamped(stamp_ns, MAP_FRAME, float(pose[0]), float(pose[1]), 0.0, qx, qy, qz, qw)
+
+
+def _tf_static(rig: Rig, t0_ns: int) -> Source:
+    sensors: list[SonarSpec | LaserSpec] = [*rig.sonars, *([rig.laser] if rig.laser else [])]
+    transforms = []
+    for sensor in sensors:
+        qx, qy, qz, qw = yaw_to_quaternion(sensor.mount.yaw)
+        transforms.append(TransformStamped(t0_ns, rig.base_frame, sensor.frame_id,
+                                           sensor.mount.x, sensor.mount.y, 0.0, qx, qy, qz, qw))
+    return 1, iter([(t0_ns, channels.TF_STATIC, TFMessage(transforms))])
+
+
+def _pose_slots(timeline: _Timeline) -> np.ndarray:
+    return timeline.slots(1.0 / POSE_RATE_HZ, 0.0)
+
+
+def _truth(timeline: _Timeline) -> Source:
+    offsets = np.arange(0, timeline.duration_ns + 1, round(1e9 / POSE_RATE_HZ), dtype=np.int64)
+    poses = timeline.poses(offsets)
+
+    def items() -> Iterator[Item]:
+        for offset, pose in zip(offsets, poses, strict=True):
+            stamp = timeline.t0_ns + int(offset)
+            yield stamp, channels.TRUE_POSE, _pose_message(stamp, pose)
+
+    return len(offsets), items()
+
+
+def _entered_poses(timeline: _Timeline, rig: Rig) -> Source:
+    """Stop-and-go: while the robot stands at a station, the pose the operator entered."""
+    offsets = _pose_slots(timeline)
+    stops = timeline.motion.stops
+    begins = np.array([round(stop.begin_s * 1e9) for stop in stops])
+    which = np.searchsorted(begins, offsets, side="right") - 1
+
+    def items() -> Iterator[Item]:
+        for offset, stop_index in zip(offsets, which, strict=True):
+            stamp = timeline.t0_ns + int(offset)
+            pose = np.array(stops[stop_index].entered_pose)
+            yield stamp + _POSE_LATENCY_NS, rig.odometry.topic, _pose_message(stamp, pose)
+
+    return len(offsets), items()
+
+
+def _odometry(timeline: _Timeline, rig: Rig, odometry: Odometry,
+              jitter: np.random.Generator) -> Source:
+    offsets = _pose_slots(timeline)
+    poses = timeline.poses(offsets)
+    delays = _POSE_LATENCY_NS + jitter.integers(0, _JITTER_NS, len(offsets))
+
+    def items() -> Iterator[Item]:
+        for offset, pose, delay in zip(offsets, poses, delays, strict=True):
+            stamp = timeline.t0_ns + int(offset)
+            measured = np.array(odometry.update(tuple(pose)))
+            yield stamp + int(delay), rig.odometry.topic, _pose_message(stamp, measured)
+
+    return len(offsets), items()
+
+
+def _scans(timeline: _Timeline, spec: LaserSpec, laser: SimulatedLaser,
+           jitter: np.random.Generator) -> Source:
+    offsets = timeline.slots(spec.scan_period, spec.scan_period, STATION_SETTLE_S)
+    poses = timeline.poses(offsets)
+    scan_ns = round(spec.scan_period * 1e9)
+    delays = scan_ns + _SCAN_TRANSFER_NS + jitter.integers(0, _JITTER_NS, len(offsets))
+    increment = spec.angle_increment
+
+    def items() -> Iterator[Item]:
+        for offset, pose, delay in zip(offsets, poses, delays, strict=True):
+            stamp = timeline.t0_ns + int(offset)
+            ranges = to_scan_ranges(laser.measure(*pose))
+            scan = LaserScan(stamp, spec.frame_id, spec.step_angle(spec.first_step),
+                             spec.step_angle(spec.last_step), increment,
+                             spec.scan_period / spec.steps_per_turn, spec.scan_period,
+                             spec.min_range, spec.max_range, ranges)
+            yield stamp + int(delay), spec.topic, scan
+
+    return len(offsets), items()
+
+
+def _sonar_ring(timeline: _Timeline, rig: Rig, devices: dict[str, SimulatedSonar],
+                jitter: np.random.Generator) -> Source:
+    """The ring fires one sonar per slot, in the rig's firing order, ``spacing`` apart."""
+    order = rig.firing.order
+    spacing_ns = round(rig.firing.spacing * 1e9)
+    offsets = timeline.slots(rig.firing.spacing, rig.firing.spacing, STATION_SETTLE_S)
+    poses = timeline.poses(offsets)
+    delays = _SONAR_SERIAL_NS + jitter.integers(0, _JITTER_NS, len(offsets))
+
+    def items() -> Iterator[Item]:
+        for offset, pose, delay in zip(offsets, poses, delays, strict=True):
+            device = devices[order[int(offset) // spacing_ns % len(order)]]
+            stamp = timeline.t0_ns + int(offset)
+            spec = device.spec
+            inches = device.measure(*pose)
+            reading = Range(stamp, spec.frame_id, ULTRASOUND, spec.field_of_view,
+                            spec.min_range, spec.max_range, inches * METRES_PER_INCH)
+            yield stamp + int(delay), spec.topic, reading
+
+    return len(offsets), items()
+
+
+def _station_events(timeline: _Timeline) -> Iterator[Item]:
+    for stop in timeline.motion.stops:
+        yield (timeline.t0_ns + round(stop.begin_s * 1e9), channels.EVENTS,
+               f"begin {stop.index}")
+        yield timeline.t0_ns + round(stop.end_s * 1e9), channels.EVENTS, f"end {stop.index}"

@@ -1,0 +1,270 @@
+"""The robot's motion, and simulated sessions end to end: channels, rates, times, determinism."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from dflog import cli
+from dflog.errors import DflogError
+from recorders.sim.motion import follow_path, stop_and_go
+from recorders.sim.session import simulate, start_time_ns
+
+# A 4 x 3 m room with a 1.5 m window in its north wall and a box; the robot starts at
+# (2.025, 1.025) facing north, 1.975 m short of the window.
+ROOM = """
+[blueprint]
+name = "test-room"
+start_cell = [50, 30]
+start_theta_deg = 90.0
+
+[frame]
+origin_x = -0.5
+origin_y = -0.5
+resolution = 0.05
+width = 100
+height = 80
+
+[[feature]]
+name = "walls"
+kind = "segment"
+material = "wall"
+points = [[1.0, 3.0], [0.0, 3.0], [0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [2.5, 3.0]]
+
+[[feature]]
+name = "window"
+kind = "segment"
+material = "glass"
+points = [[1.0, 3.0], [2.5, 3.0]]
+
+[[feature]]
+name = "box"
+kind = "polygon"
+material = "obstacle"
+points = [[3.2, 0.4], [3.6, 0.4], [3.6, 0.8], [3.2, 0.8]]
+
+[[station]]
+x = 2.025
+y = 1.025
+theta_deg = 90.0
+
+[[station]]
+x = 1.0
+y = 1.5
+theta_deg = 180.0
+
+[[path]]
+name = "across"
+waypoints = [[1.0, 1.0], [3.0, 1.0]]
+"""
+
+
+def open_recording(path: Path) -> Any:  # dflog.reader is being written alongside
+    return pytest.importorskip("dflog.reader").open_recording(path)
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("env") / "room.toml"
+    path.write_text(ROOM, encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def continuous(room: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("rec") / "continuous.mcap"
+    simulate(room, out, seed=3, duration=10.0)
+    return out
+
+
+@pytest.fixture(scope="module")
+def stations(room: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("rec") / "stations.mcap"
+    simulate(room, out, seed=3, stations=True)
+    return out
+
+
+# --- motion -------------------------------------------------------------------------------------
+
+def test_follow_path_turns_then_drives_at_constant_speed() -> None:
+    motion = follow_path((0.0, 0.0, 0.0), np.array([[1.0, 0.0], [1.0, 1.0]]), speed=0.5,
+                         turn_rate=1.0)
+    # 2 s to (1, 0), pi/2 s turning left, 2 s to (1, 1).
+    np.testing.assert_allclose(motion.times, [0.0, 2.0, 2.0 + math.pi / 2, 4.0 + math.pi / 2])
+    np.testing.assert_allclose(motion.pose_at(1.0), [0.5, 0.0, 0.0])
+    np.testing.assert_allclose(motion.pose_at(2.0 + math.pi / 4), [1.0, 0.0, math.pi / 4])
+    np.testing.assert_allclose(motion.pose_at(3.0 + math.pi / 2), [1.0, 0.5, math.pi / 2])
+    assert motion.stops == ()
+
+
+def test_follow_path_for_a_duration_goes_back_and_forth() -> None:
+    motion = follow_path((0.0, 0.0, 0.0), np.array([[1.0, 0.0], [2.0, 0.0]]), speed=1.0,
+                         turn_rate=math.pi, duration=5.5)
+    assert motion.duration == pytest.approx(5.5)
+    # Out to x = 2 at t = 2, a half turn (1 s), back to x = 1 at t = 4, a half turn, out again.
+    np.testing.assert_allclose(motion.pose_at(3.5)[:2], [1.5, 0.0])
+    assert abs(motion.pose_at(3.5)[2]) == pytest.approx(math.pi)
+    np.testing.assert_allclose(motion.pose_at(5.5), [1.5, 0.0, 0.0], atol=1e-12)
+
+
+def test_stop_and_go_places_the_robot_near_each_station() -> None:
+    planned = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, math.pi / 2]])
+    motion = stop_and_go((0.0, 0.0, 0.0), planned, np.random.default_rng(0), dwell=2.0,
+                         speed=1.0, turn_rate=1.0, placement_sigma=0.0, heading_sigma=0.0)
+    first, second = motion.stops
+    assert (first.begin_s, first.end_s) == (0.0, 2.0)
+    # 3 m at 1 m/s, then a quarter turn at 1 rad/s.
+    assert second.begin_s == pytest.approx(5.0 + math.pi / 2)
+    assert second.end_s == pytest.approx(7.0 + math.pi / 2)
+    assert second.true_pose == pytest.approx((3.0, 0.0, math.pi / 2))
+    np.testing.assert_allclose(motion.pose_at(4.0), [2.0, 0.0, 0.0])
+
+
+def test_stop_and_go_placement_error_is_small_and_seeded() -> None:
+    planned = np.array([[1.0, 1.0, 0.0]] * 200)
+    motion = stop_and_go((0.0, 0.0, 0.0), planned, np.random.default_rng(4))
+    errors = np.array([np.subtract(s.true_pose, s.entered_pose) for s in motion.stops])
+    assert all(s.entered_pose == (1.0, 1.0, 0.0) for s in motion.stops)
+    assert errors[:, :2].std() == pytest.approx(0.015, rel=0.15)
+    assert errors[:, 2].std() == pytest.approx(math.radians(1.0), rel=0.15)
+    again = stop_and_go((0.0, 0.0, 0.0), planned, np.random.default_rng(4))
+    assert again.stops == motion.stops
+
+
+# --- sessions -----------------------------------------------------------------------------------
+
+def test_continuous_channels_run_at_their_nominal_rates(continuous: Path) -> None:
+    rec = open_recording(continuous)
+    t0 = start_time_ns(3)
+    # 10 s: scans every 28 ms whose 28 ms fit (357), one sonar every 49 ms (204: s1 fires 30
+    # times, the others 29), poses at 50 Hz from 0 to 10 s inclusive (501).
+    counts = {topic: info.message_count for topic, info in rec.channels.items()}
+    assert counts == {"/scan": 357, "/pose": 501, "/pose/truth": 501, "/tf_static": 1,
+                      "/sonar/s1": 30, **{f"/sonar/s{k}": 29 for k in range(2, 8)}}
+    scans = rec.scans()
+    np.testing.assert_array_equal(scans.stamp_ns, t0 + 28_000_000 * np.arange(357))
+    sonar = rec.sonar()
+    np.testing.assert_array_equal(sonar["stamp_ns"].to_numpy(), t0 + 49_000_000 * np.arange(204))
+    assert sonar["topic"].to_list()[:8] == [f"/sonar/s{k}" for k in (1, 2, 3, 4, 5, 6, 7, 1)]
+    poses = rec.poses()
+    np.testing.assert_array_equal(poses["stamp_ns"].to_numpy(), t0 + 20_000_000 * np.arange(501))
+
+
+def test_log_time_is_stamp_plus_a_small_latency(continuous: Path) -> None:
+    rec = open_recording(continuous)
+    scans = rec.scans()
+    delay = scans.log_time_ns - scans.stamp_ns
+    assert delay.min() >= 30_000_000 and delay.max() < 30_500_000  # scan + 2 ms transfer
+    sonar = rec.sonar()
+    delay = (sonar["log_time_ns"] - sonar["stamp_ns"]).to_numpy()
+    assert delay.min() >= 5_200_000 and delay.max() < 5_700_000  # R### at 9600 baud
+
+
+def test_laser_scan_geometry_and_error_codes(continuous: Path) -> None:
+    scans = open_recording(continuous).scans()
+    assert scans.ranges.shape == (357, 682)
+    assert scans.angle_min == pytest.approx((44 - 384) * 2 * math.pi / 1024)
+    assert scans.angle_increment == pytest.approx(2 * math.pi / 1024)
+    assert scans.time_increment == pytest.approx(0.028 / 1024)
+    assert scans.scan_time == pytest.approx(0.028)
+    finite = scans.ranges[np.isfinite(scans.ranges)]
+    assert finite.min() >= 0.02 and finite.max() <= 5.6
+    assert np.isposinf(scans.ranges).any() and np.isnan(scans.ranges).any()
+
+
+def test_glass_seen_by_sonar_and_missed_by_laser(continuous: Path) -> None:
+    rec = open_recording(continuous)
+    # The first scan and the first s4 reading are taken at the start pose, facing the window:
+    # the front sonar (0.2 m ahead) hears the glass 1.775 m away (69.9 in); the front laser
+    # beams mostly pass through it into the open.
+    s4 = rec.sonar().filter(topic="/sonar/s4")["range_m"].to_numpy()
+    assert abs(s4[0] / 0.0254 - 70) <= 1
+    front = rec.scans().ranges[0, 384 - 44 - 20:384 - 44 + 21]
+    assert np.isposinf(front).mean() > 0.75
+
+
+def test_tf_static_and_file_records(continuous: Path) -> None:
+    rec = open_recording(continuous)
+    transforms = {t.child_frame_id: t for t in rec.transforms()}
+    assert set(transforms) == {f"sonar_s{k}" for k in range(1, 8)} | {"laser"}
+    s1 = transforms["sonar_s1"]
+    assert (s1.frame_id, s1.x, s1.y) == ("base_link", 0.0, -0.2)
+    assert (s1.qz, s1.qw) == pytest.approx((-math.sqrt(0.5), math.sqrt(0.5)))
+    session = rec.session
+    assert session["environment"] == "test-room"
+    assert session["seed"] == "3"
+    assert session["mode"] == "continuous"
+    assert session["start_time_ns"] == str(start_time_ns(3))
+    assert rec.rig.name == "paper-robot"
+    assert rec.blueprint.name == "test-room"
+
+
+def test_stations_read_only_while_stopped(stations: Path) -> None:
+    rec = open_recording(stations)
+    events = rec.events()
+    assert events["msg"].to_list() == ["begin 0", "end 0", "begin 1", "end 1"]
+    assert set(events["name"].to_list()) == {"dflog.station"}
+    bounds = events["stamp_ns"].to_numpy().reshape(-1, 2)
+    within = [(begin, end) for begin, end in bounds]
+
+    def inside(stamps: np.ndarray) -> bool:
+        return all(any(b <= s <= e for b, e in within) for s in stamps)
+
+    scans = rec.scans()
+    sonar = rec.sonar()
+    poses = rec.poses()
+    assert inside(scans.stamp_ns) and inside(sonar["stamp_ns"].to_numpy())
+    assert inside(poses["stamp_ns"].to_numpy())
+    # 3 s stops, readings from 0.25 s after the stop: ~98 scans and ~56 sonar readings each.
+    assert 2 * 95 <= len(scans.stamp_ns) <= 2 * 99
+    assert 2 * 54 <= len(sonar) <= 2 * 57
+    # /pose is the station the operator enters; /pose/truth runs all along, also while driving.
+    entered = np.unique(poses.select("x", "y").to_numpy(), axis=0)
+    np.testing.assert_allclose(entered, [[1.0, 1.5], [2.025, 1.025]])
+    truth = rec.poses("/pose/truth")
+    assert len(truth) > len(poses)
+
+
+def test_same_seed_same_bytes(room: Path, tmp_path: Path) -> None:
+    first, again, other = tmp_path / "a.mcap", tmp_path / "b.mcap", tmp_path / "c.mcap"
+    simulate(room, first, seed=5, duration=2.0)
+    simulate(room, again, seed=5, duration=2.0)
+    simulate(room, other, seed=6, duration=2.0)
+    assert first.read_bytes() == again.read_bytes()
+    assert first.read_bytes() != other.read_bytes()
+
+
+def test_cli_simulate_prints_a_summary(room: Path, tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "cli.mcap"
+    assert cli.main(["simulate", str(room), "--out", str(out), "--duration", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert f"{out}: test-room, continuous, seed 1, 1.0 s simulated" in printed
+    assert re.search(r"\n +/scan +36\n", printed)  # floor(0.972 / 0.028) + 1 scans
+    assert out.stat().st_size > 0
+
+
+@pytest.mark.parametrize(("arguments", "expected"), [
+    (["--seed", "-1"], "seed -1: expected an integer >= 0"),
+    (["--duration", "0"], "duration 0.0 s: expected a positive number of seconds"),
+])
+def test_cli_bad_input_is_one_line(room: Path, tmp_path: Path,
+                                   capsys: pytest.CaptureFixture[str], arguments: list[str],
+                                   expected: str) -> None:
+    out = tmp_path / "bad.mcap"
+    assert cli.main(["simulate", str(room), "--out", str(out), *arguments]) == 2
+    assert capsys.readouterr().err.strip() == f"dflog simulate: error: {expected}"
+
+
+def test_a_raster_blueprint_cannot_be_simulated(tmp_path: Path) -> None:
+    raster = ROOM.split("[[feature]]")[0] + '[raster]\nrows = [' + ", ".join(
+        ['"' + "." * 100 + '"'] * 80) + "]\n"
+    path = tmp_path / "raster.toml"
+    path.write_text(raster, encoding="utf-8")
+    with pytest.raises(DflogError, match="no vector features"):
+        simulate(path, tmp_path / "x.mcap", seed=1)
