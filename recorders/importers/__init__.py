@@ -1,0 +1,88 @@
+"""Importers: other formats' logs become dflog recordings.
+
+``carmen`` reads CARMEN text logs (FLASER, ROBOTLASER1, ODOM, SONAR ... lines), ``ros2`` reads
+ROS 2 MCAP bags. Both write through ``dflog.writer.RecordingWriter(live=False)``, so the same
+input gives the same bytes, and both return an ``ImportSummary``: what was read, what was
+written, what was skipped and why, and the decisions the importer took on the reader's behalf.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dflog.errors import DflogError
+from dflog.messages import TFMessage, TransformStamped, yaw_to_quaternion
+from dflog.rig import Mount, Rig
+
+MAX_LISTED_PROBLEMS = 20  # the summary lists this many malformed inputs, then only counts
+
+
+@dataclass
+class ImportSummary:
+    """Counts of one import, for the command's report and for tests."""
+
+    source: str
+    read: Counter[str] = field(default_factory=Counter)  # input records by kind
+    written: Counter[str] = field(default_factory=Counter)  # output messages by channel
+    skipped: Counter[str] = field(default_factory=Counter)  # input records by reason
+    problems: list[str] = field(default_factory=list)  # malformed inputs, "where: what"
+    notes: list[str] = field(default_factory=list)  # decisions taken, one sentence each
+    problem_count: int = 0  # malformed inputs, listed or not
+
+    def skip(self, reason: str, problem: str | None = None) -> None:
+        """Count one skipped record; ``problem`` (where and what) is listed for malformed ones."""
+        self.skipped[reason] += 1
+        if problem is not None:
+            self.problem_count += 1
+            if len(self.problems) < MAX_LISTED_PROBLEMS:
+                self.problems.append(problem)
+
+    def report(self) -> str:
+        """The summary as text, one fact per line."""
+        lines = [f"imported {self.source}"]
+        lines.append("read: " + _counts(self.read))
+        lines.append("written: " + _counts(self.written))
+        lines.append("skipped: " + (_counts(self.skipped) if self.skipped else "nothing"))
+        lines += [f"  {problem}" for problem in self.problems]
+        if self.problem_count > len(self.problems):
+            lines.append(f"  ... and {self.problem_count - len(self.problems)} more")
+        lines += [f"note: {note}" for note in self.notes]
+        return "\n".join(lines)
+
+
+def _counts(counter: Counter[str]) -> str:
+    return ", ".join(f"{count} {kind}" for kind, count in sorted(counter.items())) or "nothing"
+
+
+def static_transforms(rig: Rig, stamp_ns: int,
+                      extra: tuple[tuple[str, Mount], ...] = ()) -> TFMessage:
+    """The rig's mounts as /tf_static (base frame -> each sensor frame), plus ``extra`` mounts
+    (frame, mount) of sensors the rig cannot describe (a second laser)."""
+    mounts = [(s.frame_id, s.mount) for s in (*rig.sonars, *([rig.laser] if rig.laser else []))]
+    transforms = []
+    for frame_id, mount in (*mounts, *extra):
+        qx, qy, qz, qw = yaw_to_quaternion(mount.yaw)
+        transforms.append(TransformStamped(stamp_ns, rig.base_frame, frame_id, mount.x, mount.y,
+                                           0.0, qx, qy, qz, qw))
+    return TFMessage(transforms)
+
+
+@contextmanager
+def output_file(path: Path, force: bool) -> Iterator[Path]:
+    """A temporary path beside ``path`` that becomes ``path`` only when the import succeeds,
+    so a failed import never leaves a half-written recording under the requested name."""
+    if path.exists() and not force:
+        raise DflogError(f"{path}: the output exists; pass --force to replace it")
+    if not path.parent.is_dir():
+        raise DflogError(f"{path}: the output's folder {path.parent} does not exist")
+    partial = path.with_name(path.name + ".partial")
+    try:
+        yield partial
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
