@@ -482,7 +482,7 @@ class _BlueprintReader(TomlChecker):
         return MapGrid(data, frame.resolution, frame.origin_x, frame.origin_y)
 
     def blueprint(self, document: dict[str, Any]) -> Blueprint:
-        self.check_keys(document, "<top>", {"blueprint", "frame"},
+        self.check_keys(document, "", {"blueprint", "frame"},
                         {"feature", "sample", "station", "path", "raster"})
         head = self.table(document, "blueprint", "blueprint")
         self.check_keys(head, "blueprint", {"name", "start_cell"},

@@ -289,13 +289,17 @@ class TomlChecker:
 
     def check_keys(self, table: dict[str, Any], path: str, required: set[str],
                    optional: frozenset[str] | set[str] = frozenset()) -> None:
+        """Reject keys outside ``required | optional`` and missing required ones (``path`` ""
+        is the document's top level)."""
+        def where(key: str) -> str:
+            return f"{path}.{key}" if path else key
         for key in table:
             if key not in required | optional:
                 allowed = ", ".join(sorted(required | optional))
-                raise self.fail(f"{path}.{key}", f"unknown key (expected one of: {allowed})")
+                raise self.fail(where(key), f"unknown key (expected one of: {allowed})")
         for key in sorted(required):
             if key not in table:
-                raise self.fail(f"{path}.{key}", "missing key")
+                raise self.fail(where(key), "missing key")
 
     def string(self, table: dict[str, Any], key: str, path: str) -> str:
         value = table[key]
@@ -444,7 +448,7 @@ class _RigReader(TomlChecker):
                            spacing=self.positive(table, "spacing_s", "sonar_firing"))
 
     def rig(self, document: dict[str, Any]) -> Rig:
-        self.check_keys(document, "<top>", {"rig", "odometry"},
+        self.check_keys(document, "", {"rig", "odometry"},
                         {"sonar", "sonar_firing", "laser", "emulation"})
         head = self.table(document, "rig", "rig")
         self.check_keys(head, "rig", {"name", "base_frame"})
