@@ -1,0 +1,41 @@
+"""Rebuilding the maps from a recording: the Python API (see docs/python-api.md).
+
+    from analysis import BuildConfig, build_maps, iter_build, open_recording
+    result = build_maps("session.mcap", BuildConfig(resolution=0.05))
+    result.grids["fused"].prob          # float64 [H, W], 0.5 = never observed
+    for snapshot in iter_build("session.mcap", BuildConfig(snapshot="station")):
+        snapshot.step, snapshot.stamp_ns, snapshot.grids
+
+The names are imported on first use, so that ``import analysis.<module>`` stays light.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_HOMES = {
+    "GRID_NAMES": "analysis.build",
+    "BuildConfig": "analysis.build",
+    "BuildReport": "analysis.build",
+    "BuildResult": "analysis.build",
+    "MapBuild": "analysis.build",
+    "Snapshot": "analysis.build",
+    "build_maps": "analysis.build",
+    "iter_build": "analysis.build",
+    "ProbabilityGrid": "analysis.outputs",
+    "open_recording": "dflog.reader",
+}
+
+__all__ = [  # each imported on first use by __getattr__
+    "GRID_NAMES", "BuildConfig", "BuildReport", "BuildResult", "MapBuild", "ProbabilityGrid",
+    "Snapshot", "build_maps", "iter_build", "open_recording",
+]
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _HOMES:
+        raise AttributeError(f"module 'analysis' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_HOMES[name]), name)
+    globals()[name] = value
+    return value

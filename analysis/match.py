@@ -10,12 +10,24 @@ nothing scores below 0.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Protocol
+
 import numpy as np
 
+from analysis.align import resample_nearest
+from dflog.blueprint import Blueprint, GridFrame
 from dflog.errors import DflogError
 
 FREE, OCCUPIED = 0, 100  # blueprint raster values; -1 (unknown) and anything else is not scored
 MATCH_CLAMP = (0.001, 0.999)
+
+
+class Grid(Protocol):
+    """A probability map on a grid frame (``analysis.ProbabilityGrid``)."""
+
+    prob: np.ndarray
+    frame: GridFrame
 
 
 def match_bits(prob: np.ndarray, truth: np.ndarray) -> float:
@@ -33,3 +45,16 @@ def match_bits(prob: np.ndarray, truth: np.ndarray) -> float:
     p = np.clip(prob.astype(np.float64), *MATCH_CLAMP)
     bits = np.log2(p[occupied]).sum() + np.log2(1.0 - p[free]).sum()
     return float(1.0 + bits / scored)
+
+
+def match_grids(grids: Mapping[str, Grid], blueprint: Blueprint) -> dict[str, float]:
+    """MATCH of each grid against the blueprint rasterised at the grid's resolution and put on
+    its frame (nearest cell; blueprint cells outside the grid are not scored)."""
+    scores, truths = {}, {}
+    for name, grid in grids.items():
+        frame = grid.frame
+        if frame not in truths:
+            raster = blueprint.rasterise(frame.resolution)
+            truths[frame] = resample_nearest(raster.data, raster, frame)
+        scores[name] = match_bits(grid.prob, truths[frame])
+    return scores

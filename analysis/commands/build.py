@@ -1,0 +1,99 @@
+"""Rebuild the maps of a recording: the sonar and laser LGMs, the conventional (thresholding)
+baseline, the dedicated-filter grids and their fusion.
+
+Writes into DIR, for each grid: <grid>.yaml + <grid>.pgm (ROS map_server), <grid>.prob.npy
+(float32 probabilities) and <grid>.known.npy (bool mask); grids.mcap, a derived recording with
+one nav_msgs/msg/OccupancyGrid channel per grid (/grid/<grid>) at every snapshot; and
+summary.json. The source recording is never modified; the same input gives the same bytes.
+
+Prints each grid's MATCH score against the recording's blueprint, when it has one: the mean over
+the blueprint's known cells of 1 + log2 of the probability the map gives to the true state
+(1 is perfect, 0 knows nothing, below 0 is worse than knowing nothing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from analysis.build import DEFAULT_FUSION, SNAPSHOT_MODES, BuildConfig, BuildResult, build_maps
+from analysis.filters import DEFAULT_PRESET
+from analysis.fusion import FUSION_RULES
+
+
+def _snapshot(text: str) -> str | float:
+    if text in SNAPSHOT_MODES:
+        return text
+    try:
+        seconds = float(text)
+    except ValueError:
+        seconds = math.nan
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected {', '.join(SNAPSHOT_MODES)} or a period in seconds (> 0)")
+    return seconds
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", metavar="REC", help="the recording (.mcap)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    parser.add_argument("--resolution", type=float, default=0.05, metavar="M",
+                        help="cell size in metres (default 0.05)")
+    parser.add_argument("--filter-preset", default=DEFAULT_PRESET,
+                        metavar="paper|paper-as-printed|FILE.toml",
+                        help=f"dedicated filter preset (default {DEFAULT_PRESET})")
+    parser.add_argument("--fusion", choices=FUSION_RULES, default=DEFAULT_FUSION,
+                        help=f"how the filtered LGMs are fused (default {DEFAULT_FUSION})")
+    parser.add_argument("--snapshot", type=_snapshot, default="station",
+                        metavar="station|end|SECONDS|reading",
+                        help="when grids.mcap gets a snapshot: at the end of each station "
+                             "(default), only at the end, every SECONDS of recording time, or "
+                             "after every reading")
+
+
+def run(args: argparse.Namespace) -> int:
+    config = BuildConfig(resolution=args.resolution, filter_preset=args.filter_preset,
+                         fusion=args.fusion, snapshot=args.snapshot)
+    console = Console(stderr=True)
+    started = time.perf_counter()
+    with Progress(TextColumn("building"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("readings"), TimeRemainingColumn(), console=console,
+                  transient=True) as bar:
+        task = bar.add_task("build", total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        result = build_maps(args.recording, config, args.out, progress)
+    _print_result(result, args.out, time.perf_counter() - started)
+    return 0
+
+
+def _print_result(result: BuildResult, out: str, elapsed_s: float) -> None:
+    report = result.report
+    frame = report.frame
+    print(f"{report.source}: {frame.width} x {frame.height} cells at {frame.resolution:g} m, "
+          f"{report.steps} readings mapped, {result.snapshots_written} snapshots, "
+          f"{elapsed_s:.1f} s")
+    for channel, counts in report.counts.items():
+        total = sum(counts.values())
+        if total:
+            refused = ", ".join(f"{reason} {n}" for reason, n in counts.items()
+                                if n and reason not in ("echo", "no_echo", "mapped"))
+            print(f"  {channel}: {total} ({refused or 'none refused'})")
+    for what, why in report.skipped.items():
+        print(f"  not built: {what} ({why})")
+    for note in report.notes:
+        print(f"  note: {note}")
+    width = max(len(name) for name in result.grids)
+    header = "MATCH (bits/cell)" if result.match else "MATCH: no blueprint"
+    print(f"  {'grid':<{width}}  {'known cells':>11}  {header}")
+    for name, grid in result.grids.items():
+        score = result.match.get(name)
+        shown = "" if score is None else f"{score:.4f}"
+        print(f"  {name:<{width}}  {int(grid.known.sum()):>11}  {shown}")
+    print(f"  written to {out}")

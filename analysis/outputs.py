@@ -1,0 +1,96 @@
+"""What a build produces, and writing it: map_server YAML + PGM, NumPy arrays, a derived MCAP
+with one ``nav_msgs/msg/OccupancyGrid`` channel per grid, and a summary JSON.
+
+Every writer here is deterministic: the same grids give the same bytes (no wall clock, no
+machine paths).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dflog.blueprint import Blueprint, GridFrame, MapGrid, save_map_server
+from dflog.channels import grid_topic
+from dflog.messages import OccupancyGrid
+from dflog.writer import RecordingWriter
+
+GRIDS_MCAP = "grids.mcap"
+SUMMARY_JSON = "summary.json"
+MAP_FRAME = "map"
+UNKNOWN = -1  # OccupancyGrid / MapGrid value of a cell without evidence
+
+
+@dataclass(frozen=True)
+class ProbabilityGrid:
+    """A map: P(occupied) per cell (float64 [H, W], 0.5 = never observed), the cells with
+    evidence, and where the grid lies (row 0 at ``frame.origin_y``, as ``MapGrid``)."""
+
+    prob: np.ndarray
+    known: np.ndarray
+    frame: GridFrame
+
+    def occupancy(self) -> np.ndarray:
+        """int8 [H, W] in ROS terms: percent occupied (0..100), -1 where nothing is known."""
+        percent = np.rint(np.clip(self.prob, 0.0, 1.0) * 100.0).astype(np.int8)
+        return np.where(self.known, percent, np.int8(UNKNOWN))
+
+    def to_map_grid(self) -> MapGrid:
+        """The grid as a ``MapGrid`` (percent occupied, -1 unknown) for map_server files."""
+        f = self.frame
+        return MapGrid(self.occupancy(), f.resolution, f.origin_x, f.origin_y)
+
+    def message(self, stamp_ns: int) -> OccupancyGrid:
+        """The grid as a ``nav_msgs/msg/OccupancyGrid`` in the map frame at ``stamp_ns``."""
+        f = self.frame
+        return OccupancyGrid(stamp_ns=stamp_ns, frame_id=MAP_FRAME, map_load_time_ns=stamp_ns,
+                             resolution=f.resolution, width=f.width, height=f.height,
+                             origin_x=f.origin_x, origin_y=f.origin_y, origin_z=0.0,
+                             origin_qx=0.0, origin_qy=0.0, origin_qz=0.0, origin_qw=1.0,
+                             data=self.occupancy().reshape(-1))
+
+
+def write_grid_files(out_dir: Path, name: str, grid: ProbabilityGrid) -> list[Path]:
+    """``<name>.yaml`` + ``.pgm`` (map_server), ``<name>.prob.npy`` (float32 probabilities) and
+    ``<name>.known.npy`` (bool mask) in ``out_dir``; returns the files written."""
+    yaml_path = out_dir / f"{name}.yaml"
+    save_map_server(grid.to_map_grid(), yaml_path)
+    prob_path, known_path = out_dir / f"{name}.prob.npy", out_dir / f"{name}.known.npy"
+    np.save(prob_path, grid.prob.astype(np.float32))
+    np.save(known_path, grid.known.astype(bool))
+    return [yaml_path, yaml_path.with_suffix(".pgm"), prob_path, known_path]
+
+
+def open_grid_recording(path: Path, session: dict[str, str], rig_text: str | None,
+                        blueprint: Blueprint | None) -> RecordingWriter:
+    """The derived MCAP (offline mode: same grids, same bytes); the source is never touched."""
+    return RecordingWriter(path, session=session, rig_text=rig_text, blueprint=blueprint)
+
+
+def write_snapshot(writer: RecordingWriter, stamp_ns: int,
+                   grids: dict[str, ProbabilityGrid]) -> None:
+    """One snapshot: each grid on ``/grid/<name>`` at the snapshot's recording time, in name
+    order so that the file's bytes are stable."""
+    for name in sorted(grids):
+        writer.write(grid_topic(name), grids[name].message(stamp_ns), stamp_ns)
+
+
+def write_summary(path: Path, summary: dict[str, Any]) -> Path:
+    """The summary as sorted, indented JSON (NaN written as null)."""
+    path.write_text(json.dumps(_json_safe(summary), indent=2, sort_keys=True) + "\n",
+                    encoding="utf-8")
+    return path
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
