@@ -245,7 +245,7 @@ def test_cli_simulate_prints_a_summary(room: Path, tmp_path: Path,
     assert cli.main(["simulate", str(room), "--out", str(out), "--duration", "1"]) == 0
     printed = capsys.readouterr().out
     assert f"{out}: test-room, continuous, seed 1, 1.0 s simulated" in printed
-    assert re.search(r"\n +/scan +36\n", printed)  # floor(0.972 / 0.028) + 1 scans
+    assert re.search(r"\n +/scan +35\n", printed)  # floor(0.972 / 0.028) + 1 scans
     assert out.stat().st_size > 0
 
 
