@@ -367,9 +367,10 @@ def monotonic_times(stamps_s: np.ndarray) -> tuple[np.ndarray, str | None]:
             missing += 1
             time = 0 if previous_time is None else previous_time + SYNTHETIC_STEP_NS
         else:
-            if previous_stamp is not None and stamp < previous_stamp - CLOCK_RESTART_NS:
+            if previous_time is not None and previous_stamp is not None \
+                    and stamp < previous_stamp - CLOCK_RESTART_NS:
                 restarts += 1
-                offset += previous_stamp - stamp
+                offset = previous_time + SYNTHETIC_STEP_NS - stamp
             time = stamp + offset
             previous_stamp = stamp
             if previous_time is not None and time < previous_time:
