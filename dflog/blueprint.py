@@ -61,7 +61,7 @@ from PIL import Image
 from scipy import ndimage
 
 from dflog.errors import DflogError
-from dflog.rig import TomlChecker, parse_toml
+from dflog.rig import TomlChecker, file_degrees, parse_toml
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 KINDS = ("segment", "polygon")
@@ -258,7 +258,7 @@ class Blueprint:
         if self.description:
             head["description"] = self.description
         head["start_cell"] = list(self.start_cell)
-        head["start_theta_deg"] = _degrees(self.start_theta)
+        head["start_theta_deg"] = file_degrees(self.start_theta)
         head["segment_thickness"] = self.segment_thickness
         document: dict[str, Any] = {
             "blueprint": head,
@@ -278,7 +278,8 @@ class Blueprint:
             document["sample"] = [{"name": s.name, "row": s.row, "col": s.col, "rows": s.rows,
                                    "cols": s.cols, "truth": s.truth} for s in self.samples]
         if len(self.stations):
-            document["station"] = [{"x": float(x), "y": float(y), "theta_deg": _degrees(theta)}
+            document["station"] = [{"x": float(x), "y": float(y),
+                                    "theta_deg": file_degrees(theta)}
                                    for x, y, theta in self.stations]
         if self.paths:
             document["path"] = [{"name": p.name, "waypoints": p.waypoints.tolist()}
@@ -289,11 +290,6 @@ class Blueprint:
         return isinstance(other, Blueprint) and self.to_toml() == other.to_toml()
 
     __hash__ = None  # type: ignore[assignment]
-
-
-def _degrees(radians: float) -> float:
-    # Rounded so that an angle written in degrees reads back to the very same radians.
-    return round(math.degrees(radians), 9)
 
 
 # --- rasterisation -----------------------------------------------------------------------------

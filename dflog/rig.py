@@ -222,19 +222,21 @@ def parse_rig(text: str, source: str = "<rig>") -> Rig:
     return _RigReader(source).rig(parse_toml(text, source))
 
 
-def _degrees(radians: float) -> float:
-    # Rounded so that a yaw written in degrees reads back to the very same radians.
+def file_degrees(radians: float) -> float:
+    """An angle in degrees for a file, rounded to 1e-9 deg so that the degrees written for an
+    angle read from a file give back the very same radians."""
     return round(math.degrees(radians), 9)
 
 
 def _mount_keys(mount: Mount) -> dict[str, float]:
-    return {"x": mount.x, "y": mount.y, "yaw_deg": _degrees(mount.yaw)}
+    return {"x": mount.x, "y": mount.y, "yaw_deg": file_degrees(mount.yaw)}
 
 
 def _sonar_table(sonar: SonarSpec) -> dict[str, Any]:
-    table: dict[str, Any] = {"name": sonar.name, "frame": sonar.frame_id, "topic": sonar.topic,
-                             **_mount_keys(sonar.mount), "beta_deg": _degrees(sonar.beta),
-                             "min_range": sonar.min_range, "max_range": sonar.max_range}
+    table: dict[str, Any] = {
+        "name": sonar.name, "frame": sonar.frame_id, "topic": sonar.topic,
+        **_mount_keys(sonar.mount), "beta_deg": file_degrees(sonar.beta),
+        "min_range": sonar.min_range, "max_range": sonar.max_range}
     if sonar.transport:
         table["transport"] = dict(sonar.transport)
     return table
