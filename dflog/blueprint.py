@@ -213,7 +213,7 @@ class Blueprint:
         Occupied: every cell a feature's footprint overlaps (glass and absorbent surfaces are
         real boundaries, so they count). A cell is covered when its centre lies within half a
         cell of the footprint (a segment's footprint is ``segment_thickness`` wide, a polygon's
-        is its filled interior), so thin walls never leave gaps. Free: the occupied-free cells
+        is its filled interior), so thin walls never leave gaps. Free: the unoccupied cells
         4-connected to the start. Unknown: the rest (beyond the walls).
         """
         frame = self.frame if resolution is None else self.frame.at_resolution(resolution)
