@@ -27,10 +27,11 @@ readings. Times are kept: log and publish time from the bag, stamps from the hea
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -63,6 +64,7 @@ KIND_OF_TYPE = {
     "rcl_interfaces/Log": EVENTS,
 }
 DEFAULT_BASE_FRAME = "base_link"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 MIN_FIRING_SPACING_S = 0.001  # sonars read at the same instant still need a positive spacing
 
 
@@ -308,18 +310,27 @@ def _laser_spec(ros: Any, messages: list[Any], frame: str, mount: Mount) -> Lase
 # The import
 
 
-def _open_bag(path: Path) -> tuple[Any, McapReader]:
+def _open_bag(path: Path) -> tuple[BinaryIO, McapReader]:
     try:
         stream = open(path, "rb")  # noqa: SIM115 - closed by the caller
     except OSError as error:
         raise DflogError(f"{path}: cannot open the bag ({error.strerror})") from None
     try:
+        head = stream.read(len(MCAP_MAGIC))
+        if head != MCAP_MAGIC:
+            raise DflogError(f"{path}: not an MCAP file (it starts with {head[:8]!r}, expected "
+                             f"the MCAP magic {MCAP_MAGIC!r})")
+        stream.seek(-len(MCAP_MAGIC), os.SEEK_END)
+        if stream.read() != MCAP_MAGIC:
+            raise DflogError(f"{path}: the bag ends without an MCAP footer (cut or still being "
+                             f"written); run 'dflog recover {path} FIXED.mcap' first")
+        stream.seek(0)
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         if reader.get_summary() is None:
-            raise DflogError(f"{path}: the bag has no summary section (a cut file?); "
-                             f"run 'dflog recover' on it first")
+            raise DflogError(f"{path}: the bag has no summary section (no index); run "
+                             f"'dflog recover {path} FIXED.mcap' first")
         return stream, reader
-    except (McapError, ValueError, EOFError) as error:
+    except (McapError, ValueError, EOFError, OSError) as error:
         stream.close()
         raise DflogError(f"{path}: not a readable MCAP file ({error})") from None
     except DflogError:
