@@ -136,9 +136,8 @@ def evaluate_recording(job: MetricsJob) -> RecordingResult:
 
 
 def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
-    from dflog.reader import open_recording
-
     from analysis import BuildConfig, build_maps, iter_build
+    from dflog.reader import open_recording
 
     recording = open_recording(job.recording)
     blueprint = recording.blueprint
@@ -171,9 +170,9 @@ def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
             result.problems.append(str(error))
 
 
-def _local_results(jobs: Sequence[MetricsJob], evaluate: Evaluator,
-                   workers: int) -> Iterator[tuple[int, RecordingResult]]:
-    if workers == 1:
+def _local_results(jobs: Sequence[MetricsJob], evaluate: Evaluator, workers: int,
+                   in_process: bool) -> Iterator[tuple[int, RecordingResult]]:
+    if in_process:
         for index, job in enumerate(jobs):
             yield index, evaluate(job)
         return
@@ -190,8 +189,12 @@ def _local_results(jobs: Sequence[MetricsJob], evaluate: Evaluator,
 
 
 def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None = None,
-              evaluate: Evaluator = evaluate_recording, progress: bool = True) -> BatchResult:
-    """Run ``evaluate`` on every job: here (workers 1), on local processes, or on a cluster.
+              evaluate: Evaluator = evaluate_recording, progress: bool = True,
+              in_process: bool | None = None) -> BatchResult:
+    """Run ``evaluate`` on every job: here, on ``workers`` local processes, or on a cluster.
+
+    ``in_process`` (default: when there is one worker) runs the jobs in this process; False
+    uses worker processes even for one worker (the benchmark's like-for-like baseline).
 
     Results are in job order whatever order they finish in, so every way of running gives the
     same tables.
@@ -203,7 +206,9 @@ def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None 
 
         results_iter = cluster_results(cluster, jobs, evaluate)
     else:
-        results_iter = _local_results(jobs, evaluate, min(workers, max(1, len(jobs))))
+        workers = min(workers, max(1, len(jobs)))
+        results_iter = _local_results(jobs, evaluate, workers,
+                                      workers == 1 if in_process is None else in_process)
     results: list[RecordingResult | None] = [None] * len(jobs)
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(),
                MofNCompleteColumn(), TimeElapsedColumn())

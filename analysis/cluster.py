@@ -39,7 +39,8 @@ def _distributed() -> ModuleType:
 
 
 def cluster_results(address: str, jobs: Sequence[MetricsJob],
-                    evaluate: Callable[[MetricsJob], RecordingResult]
+                    evaluate: Callable[[MetricsJob], RecordingResult],
+                    connect_timeout_s: float = CONNECT_TIMEOUT_S
                     ) -> Iterator[tuple[int, RecordingResult]]:
     """(job index, result) as the cluster's workers finish them.
 
@@ -51,10 +52,10 @@ def cluster_results(address: str, jobs: Sequence[MetricsJob],
     check_address(address)
     distributed = _distributed()
     try:
-        client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S)
+        client = distributed.Client(address, timeout=connect_timeout_s)
     except (OSError, TimeoutError) as error:
         raise DflogError(f"cannot reach the Dask scheduler at {address} within "
-                         f"{CONNECT_TIMEOUT_S:g} s ({error}): expected a running "
+                         f"{connect_timeout_s:g} s ({error}): expected a running "
                          "'dask scheduler' there") from error
     try:
         futures = client.map(evaluate, list(jobs), pure=False)

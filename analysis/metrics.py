@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, stats
+from scipy import ndimage
 
 from analysis.match import MATCH_CLAMP, match_bits
 
@@ -87,16 +87,18 @@ def cross_entropy_bits(prob: np.ndarray, truth: np.ndarray) -> float:
 def roc_auc(prob: np.ndarray, truth: np.ndarray) -> float:
     """Area under the ROC curve of ``prob`` separating occupied from free blueprint cells.
 
-    Mann-Whitney form with mid-ranks, so a tie between an occupied and a free cell counts 1/2.
+    Mann-Whitney form: the share of (occupied, free) pairs where the occupied cell scores
+    higher, a tie counting 1/2.
     """
     region = _region(truth)
+    scores = prob[region]
     positive = truth[region] == OCCUPIED
-    n_pos = int(positive.sum())
-    n_neg = int(positive.size - n_pos)
-    if n_pos == 0 or n_neg == 0:
+    occupied, free = scores[positive], np.sort(scores[~positive])
+    if occupied.size == 0 or free.size == 0:
         return float("nan")
-    ranks = stats.rankdata(prob[region])
-    return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+    below = np.searchsorted(free, occupied, side="left")
+    tied = np.searchsorted(free, occupied, side="right") - below
+    return float((below.sum() + 0.5 * tied.sum()) / (occupied.size * free.size))
 
 
 def occupancy_confusion(prob: np.ndarray, truth: np.ndarray) -> dict[str, float]:

@@ -1,0 +1,54 @@
+"""The Dask path: the same jobs on a real two-process LocalCluster give exactly the local tables."""
+
+from __future__ import annotations
+
+import pytest
+
+from analysis.batch import MetricsJob, run_batch
+from analysis.cluster import check_address, cluster_results
+from dflog.errors import DflogError
+from recorders.sim.session import simulate
+
+distributed = pytest.importorskip("distributed")
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory: pytest.TempPathFactory) -> list[str]:
+    folder = tmp_path_factory.mktemp("cluster")
+    paths = []
+    for seed, environment in enumerate(("env1", "env3"), start=1):
+        path = folder / f"{environment}.mcap"
+        simulate(environment, path, seed=seed, duration=2.0)
+        paths.append(str(path))
+    (folder / "broken.mcap").write_bytes(b"not an mcap file")
+    return [*paths, str(folder / "broken.mcap")]
+
+
+def test_local_cluster_equals_the_local_run(recordings: list[str]) -> None:
+    jobs = [MetricsJob(path, grids=("laser", "fused", "conventional")) for path in recordings]
+    local = run_batch(jobs, workers=1, progress=False)
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None) as cluster:
+        remote = run_batch(jobs, cluster=cluster.scheduler_address, progress=False)
+    assert local.metrics.height == 2 * 3 * 16
+    assert remote.metrics.equals(local.metrics)
+    assert remote.table1.equals(local.table1)
+    assert local.table1.height == 8      # env1 P1-P4, env3 H1-H4
+    assert [recording for recording, _ in remote.problems] == [recordings[2]]
+    assert remote.problems == local.problems
+
+
+def test_unreachable_scheduler_is_a_clear_error() -> None:
+    # Port 9 (discard) on loopback: nothing listens there.
+    with pytest.raises(DflogError,
+                       match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:9 "):
+        list(cluster_results("tcp://127.0.0.1:9", [MetricsJob("a.mcap")], lambda job: None,
+                             connect_timeout_s=0.5))
+
+
+@pytest.mark.parametrize("address", ["127.0.0.1:8786", "tcp://host", "tcp://host:0",
+                                     "http://host:8786", "tcp://host:99999"])
+def test_scheduler_address_must_be_tcp_host_port(address: str) -> None:
+    with pytest.raises(DflogError, match="expected a scheduler address tcp://HOST:PORT"):
+        check_address(address)
+    assert check_address("tcp://10.0.0.5:8786") == "tcp://10.0.0.5:8786"
