@@ -339,3 +339,13 @@ def test_a_simulated_station_session_end_to_end(tmp_path: Path) -> None:
     assert build.frame == rec.blueprint.frame.at_resolution(0.1)
     assert set(snapshots[-1].grids) == {"sonar", "laser", "conventional", "df_sonar",
                                         "df_laser", "fused"}
+
+
+def test_the_python_api_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                     capsys: pytest.CaptureFixture) -> None:
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "python-api.md").read_text()
+    example = doc.split("```python\n", 1)[1].split("```", 1)[0]
+    monkeypatch.chdir(tmp_path)
+    exec(compile(example, "docs/python-api.md", "exec"), {})
+    assert "MATCH" in capsys.readouterr().out
+    assert json.loads((tmp_path / "maps" / "summary.json").read_text())["config"]["fusion"] == "max"
