@@ -14,6 +14,7 @@ clock and reconnects after an unplug.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -646,10 +647,10 @@ class Scip2Laser:
                     self._bring_up()
                 except (DflogError, serial.SerialException, OSError) as error:
                     self.close()
-                    delay = backoff.next_delay()
-                    self.sink.event(self.source, "reconnect-failed",
-                                    f"{error}; retrying in {delay:.1f} s", INFO)
-                    stop.wait(delay)
+                    if backoff.attempts == 0:
+                        self.sink.event(self.source, "waiting",
+                                        f"{error}; retrying with backoff", INFO)
+                    stop.wait(backoff.next_delay())
                     continue
                 self.sink.event(self.source, "reconnect",
                                 f"reconnected to {self.port} after {backoff.elapsed():.1f} s")
@@ -665,8 +666,6 @@ class Scip2Laser:
     def _quit(self) -> None:
         """Stop streaming and turn the laser off before closing (best effort)."""
         if self._reader is not None:
-            try:
+            with contextlib.suppress(serial.SerialException, OSError):
                 self._write(b"QT")
-            except (serial.SerialException, OSError):
-                pass
             self.close()

@@ -8,6 +8,7 @@ then close the port and reopen it with :class:`Backoff`.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import time
@@ -54,10 +55,8 @@ class PortReader:
         return self.port.fileno()
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(serial.SerialException, OSError):  # the device is gone
             self.port.close()
-        except (serial.SerialException, OSError):
-            pass  # the device is already gone
 
 
 class Backoff:
@@ -68,13 +67,15 @@ class Backoff:
         self.limit = limit
         self._delay = first
         self._since = time.monotonic()
+        self.attempts = 0  # failed attempts since the device was lost
 
     def start(self) -> None:
         """The device was lost now."""
-        self._delay = self.first
+        self.reset()
         self._since = time.monotonic()
 
     def next_delay(self) -> float:
+        self.attempts += 1
         delay = self._delay
         self._delay = min(self._delay * 2.0, self.limit)
         return delay
@@ -85,3 +86,4 @@ class Backoff:
 
     def reset(self) -> None:
         self._delay = self.first
+        self.attempts = 0

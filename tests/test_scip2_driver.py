@@ -1,0 +1,250 @@
+"""The SCIP 2.0 laser driver against the emulated UBG-04LX-F01 over real pseudo-terminals."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import serial
+
+from dflog.errors import DflogError
+from dflog.rig import LaserSpec, Mount
+from recorders.drivers.scip2 import Scip2Laser
+from recorders.drivers.sink import CollectingSink
+from recorders.emulators.device import FaultPlan
+from recorders.emulators.pty import PtyPort
+from recorders.emulators.scip2 import Scip2Emulator
+
+SPEC = LaserSpec(name="hokuyo", topic="/scan", frame_id="laser", mount=Mount(0.1, 0.0, 0.0),
+                 min_range=0.02, max_range=5.6, first_step=44, last_step=725, front_step=384,
+                 steps_per_turn=1024, scan_period=0.028)
+STEPS = SPEC.last_step - SPEC.first_step + 1
+
+
+def ramp(world_time: float) -> np.ndarray:
+    """1000 mm everywhere, with error codes 0 and 7 at two steps."""
+    values = np.full(STEPS, 1000, np.int64)
+    values[10], values[20] = 0, 7
+    return values
+
+
+def wait_until(predicate, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not reached in time")
+        time.sleep(0.01)
+
+
+@contextlib.contextmanager
+def laser(tmp_path, spec: LaserSpec = SPEC, **options) -> Iterator[tuple]:
+    """An emulator on a pty and a connected, streaming driver."""
+    port = PtyPort(tmp_path / "laser")
+    emulator = Scip2Emulator(port, spec, options.pop("measure", ramp), **options)
+    emulator.start()
+    sink = CollectingSink()
+    driver = Scip2Laser(spec, sink, str(port.path))
+    stop = threading.Event()
+    thread = None
+    try:
+        driver.connect()
+        thread = threading.Thread(target=driver.run, args=(stop,), daemon=True)
+        thread.start()
+        yield emulator, driver, sink
+    finally:
+        stop.set()
+        if thread is not None:
+            thread.join(timeout=5)
+        driver.close()
+        emulator.stop()
+
+
+def scans(sink: CollectingSink) -> list:
+    return sink.on("/scan")
+
+
+def drained(emulator: Scip2Emulator, sink: CollectingSink) -> int:
+    """Pause the device, wait until every scan it sent is in, return how many it sent intact."""
+    emulator.pause()
+    time.sleep(0.1)
+    wait_until(lambda: len(scans(sink)) >= emulator.stats["scan"], timeout=3)
+    return emulator.stats["scan"]
+
+
+@pytest.mark.parametrize("start_mode", ["scip1.1", "time_adjust", "streaming", "scip2"])
+def test_bring_up_from_every_start_mode(tmp_path, start_mode):
+    with laser(tmp_path, start_mode=start_mode) as (emulator, driver, sink):
+        assert driver.identity.pp["AFRT"] == "384"
+        assert driver.identity.vv["PROT"] == "SCIP 2.0"
+        assert driver.identity.ii["STAT"] == "Sensor works well."
+        wait_until(lambda: len(scans(sink)) >= 5)
+        texts = [text for _, kind, text, _ in sink.events if kind == "bring-up"]
+        if start_mode == "scip1.1":
+            assert any("SCIP2.0" in text for text in texts)
+        elif start_mode == "time_adjust":
+            assert any("TM2" in text for text in texts)
+        else:
+            assert texts == []
+
+
+def test_scans_carry_pp_geometry_and_never_an_error_code_as_distance(tmp_path):
+    with laser(tmp_path) as (emulator, driver, sink):
+        wait_until(lambda: len(scans(sink)) >= 3)
+    scan = scans(sink)[0]
+    assert scan.ranges.shape == (STEPS,)
+    assert scan.angle_min == pytest.approx((44 - 384) * 2 * np.pi / 1024)
+    assert scan.angle_increment == pytest.approx(2 * np.pi / 1024)
+    assert scan.scan_time == pytest.approx(60 / 2143)  # PP SCAN in rpm
+    assert scan.time_increment == pytest.approx(60 / 2143 / 1024)
+    assert (scan.range_min, scan.range_max) == (pytest.approx(0.02), pytest.approx(5.6))
+    assert np.isposinf(scan.ranges[10]) and np.isnan(scan.ranges[20])
+    assert scan.ranges[0] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(("fault", "kinds"), [("flip", {"checksum", "resync"}),
+                                               ("garbage", {"resync"}),
+                                               ("cut", {"resync"})])
+def test_damaged_stream_costs_only_the_damaged_scan(tmp_path, fault, kinds):
+    with laser(tmp_path, seed=3) as (emulator, driver, sink):
+        wait_until(lambda: len(scans(sink)) >= 3)
+        for injected in range(1, 4):
+            emulator.inject(fault)
+            wait_until(lambda: emulator.stats[fault] == injected)  # noqa: B023
+            count = len(scans(sink))
+            wait_until(lambda: len(scans(sink)) >= count + 2)  # noqa: B023
+        emitted = drained(emulator, sink)
+        assert len(scans(sink)) == emitted  # every intact scan is in, damaged ones are not
+        seen = [kind for kind in sink.kinds() if kind in kinds]
+        assert len(seen) >= 3
+
+
+def test_periodic_faults_each_leave_an_event(tmp_path):
+    faults = FaultPlan(flip_every=7, garbage_every=11, cut_every=13)
+    with laser(tmp_path, faults=faults, seed=5) as (emulator, driver, sink):
+        wait_until(lambda: emulator.stats["cut"] >= 2)
+        emulator.faults = FaultPlan()  # a cut shows only when the next frame comes: let it come
+        count = len(scans(sink))
+        wait_until(lambda: len(scans(sink)) >= count + 3)
+        emitted = drained(emulator, sink)
+        injected = sum(emulator.stats[kind] for kind in ("flip", "garbage", "cut"))
+        events = [k for k in sink.kinds() if k in {"checksum", "resync"}]
+        assert len(scans(sink)) == emitted
+        assert len(events) >= injected
+
+
+def test_reconnects_after_the_port_closes_and_reopens(tmp_path):
+    with laser(tmp_path) as (emulator, driver, sink):
+        wait_until(lambda: len(scans(sink)) >= 3)
+        emulator.unplug_for(0.4)
+        wait_until(lambda: "reconnect" in sink.kinds())
+        before = len(scans(sink))
+        wait_until(lambda: len(scans(sink)) >= before + 5)
+    kinds = sink.kinds()
+    assert kinds.index("disconnect") < kinds.index("reconnect")
+    assert emulator.stats["unplug"] == 1
+
+
+def test_timestamp_wrap_keeps_stamps_continuous(tmp_path):
+    start = (1 << 24) - 300  # the 24-bit millisecond timer wraps 0.3 s after power-up
+    with laser(tmp_path, clock_start_ms=start) as (emulator, driver, sink):
+        wait_until(lambda: len(scans(sink)) >= 40)
+    stamps = np.array([scan.stamp_ns for scan in scans(sink)])
+    gaps = np.diff(stamps) / 1e9
+    assert (gaps > 0).all()
+    assert gaps.max() < 0.5  # no 4.66 h leap at the wrap
+    assert "clock" not in sink.kinds()
+
+
+def test_clock_mapping_within_two_milliseconds(tmp_path):
+    with laser(tmp_path, clock_start_ms=123_456, clock_drift_ppm=80) as (emulator, driver, sink):
+        wait_until(lambda: len(scans(sink)) >= 60)
+    latched = np.array([host for _, host in emulator.latched])
+    first_step_ns = SPEC.first_step * (60 / 2143 / 1024) * 1e9
+    errors = [np.abs(latched - (scan.stamp_ns - first_step_ns)).min() for scan in scans(sink)]
+    assert max(errors) < 2e6
+
+
+def test_clock_jump_is_an_event_and_stamps_stay_continuous(tmp_path):
+    with laser(tmp_path) as (emulator, driver, sink):
+        wait_until(lambda: len(scans(sink)) >= 10)
+        emulator.jump_clock(5000)
+        wait_until(lambda: "clock" in sink.kinds())
+        count = len(scans(sink))
+        wait_until(lambda: len(scans(sink)) >= count + 10)
+    # The first scan after the jump re-anchors the mapping: its own arrival jitter (well under a
+    # scan period, even on a loaded host) is all the stamps may wobble by, never the 5 s.
+    gaps = np.diff([scan.stamp_ns for scan in scans(sink)]) / 1e9
+    assert gaps.max() < 0.5 and gaps.min() > -0.028
+    jumps = [float(text.split("by ")[1].split(" ms")[0]) for _, kind, text, _ in sink.events
+             if kind == "clock"]
+    assert jumps == [pytest.approx(5000, abs=28)]
+
+
+def test_missing_port_is_named(tmp_path):
+    driver = Scip2Laser(SPEC, CollectingSink(), str(tmp_path / "ttyACM9"))
+    with pytest.raises(DflogError, match="ttyACM9 does not exist"):
+        driver.connect()
+
+
+def test_busy_port_is_named(tmp_path):
+    port = PtyPort(tmp_path / "laser")
+    holder = serial.Serial(str(port.path), exclusive=True)
+    try:
+        with pytest.raises(DflogError, match="busy"):
+            Scip2Laser(SPEC, CollectingSink(), str(port.path)).connect()
+    finally:
+        holder.close()
+        port.close()
+
+
+def test_a_device_that_answers_something_else_is_refused(tmp_path):
+    port = PtyPort(tmp_path / "sonar")
+    stop = threading.Event()
+
+    def chatter() -> None:  # a MaxSonar: R### lines whatever it is told
+        while not stop.is_set():
+            port.read(0.02)
+            port.write(b"R045\r")
+
+    thread = threading.Thread(target=chatter, daemon=True)
+    thread.start()
+    try:
+        driver = Scip2Laser(SPEC, CollectingSink(), str(port.path), reply_timeout=0.2)
+        with pytest.raises(DflogError, match="no SCIP 2.0 device answered QT"):
+            driver.connect()
+    finally:
+        stop.set()
+        thread.join()
+        port.close()
+
+
+def test_rig_disagreeing_with_pp_is_refused_by_key(tmp_path):
+    port = PtyPort(tmp_path / "laser")
+    emulator = Scip2Emulator(port, SPEC, ramp)
+    emulator.start()
+    wrong = LaserSpec(**{**SPEC.__dict__, "front_step": 380})
+    try:
+        with pytest.raises(DflogError, match=r"laser.front_step = 380 .* AFRT = 384"):
+            Scip2Laser(wrong, CollectingSink(), str(port.path)).connect()
+    finally:
+        emulator.stop()
+
+
+def test_single_gd_scan(tmp_path):
+    with laser(tmp_path) as (emulator, driver, sink):
+        pass
+    port = PtyPort(tmp_path / "laser2")
+    emulator = Scip2Emulator(port, SPEC, ramp)
+    emulator.start()
+    driver = Scip2Laser(SPEC, CollectingSink(), str(port.path))
+    try:
+        driver.connect()
+        scan = driver.grab_scan()
+    finally:
+        driver.close()
+        emulator.stop()
+    assert scan is not None and scan.ranges[0] == pytest.approx(1.0)
