@@ -140,10 +140,10 @@ def scan(stamp_ns: int, beams: int = 683, seed: int = 0, frame_id: str = "laser"
     ranges = rng.uniform(0.02, 5.6, beams).astype(np.float32)
     ranges[rng.random(beams) < 0.05] = np.nan
     ranges[rng.random(beams) < 0.03] = np.inf
-    increment = np.float32(2 * np.pi / 1024)
-    angle_min = float(np.float32(-(beams - 1) / 2 * increment))
-    return LaserScan(stamp_ns, frame_id, angle_min, float(np.float32(-angle_min)),
-                     float(increment), float(np.float32(0.028 / 1024)), 0.028, 0.02, 5.6, ranges)
+    increment = 2 * np.pi / 1024
+    fields = np.array([-(beams - 1) / 2 * increment, (beams - 1) / 2 * increment, increment,
+                       0.028 / 1024, 0.028, 0.02, 5.6], np.float32)  # as a round trip gives
+    return LaserScan(stamp_ns, frame_id, *fields.tolist(), ranges=ranges)
 
 
 def sonar(stamp_ns: int, name: str = "s1", distance: float = 1.5) -> Range:

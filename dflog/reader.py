@@ -1,0 +1,570 @@
+"""Columnar access to a recording: numpy arrays and polars frames, streamed chunk by chunk.
+
+The reader uses the file's summary (chunk indexes) and each chunk's message indexes: a topic or
+a time range only reads and decompresses the chunks that hold it, and only the selected
+messages are decoded. Chunks are parsed here rather than through ``mcap``'s per-message record
+objects, which cost more than decoding a scan's ranges with numpy.
+
+Time ranges select by ``log_time``: ``start_ns <= log_time < end_ns``.
+"""
+
+from __future__ import annotations
+
+import functools
+import heapq
+import struct
+import zlib
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, BinaryIO
+
+import numpy as np
+import polars as pl
+import zstandard
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.reader import SeekingReader
+from mcap.records import ChunkIndex
+from mcap.summary import Summary
+
+from dflog import cdr
+from dflog.channels import EVENTS, POSE, SCAN, TF_STATIC
+from dflog.errors import DflogError
+from dflog.messages import (
+    LaserScan,
+    Log,
+    Message,
+    PoseStamped,
+    Range,
+    TFMessage,
+    TransformStamped,
+    quaternion_to_yaw,
+)
+from dflog.writer import BLUEPRINT_ATTACHMENT, RIG_METADATA, SESSION_METADATA
+
+if TYPE_CHECKING:
+    from dflog.blueprint import Blueprint
+    from dflog.rig import Rig
+
+MAGIC = b"\x89MCAP0\r\n"
+_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary start, offsets start, crc
+_CHUNK_HEADER = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+_RECORD_HEADER = struct.Struct("<BQ")
+_UINT64 = struct.Struct("<Q")
+_UINT32 = struct.Struct("<I")
+_MESSAGE_PREFIX = 1 + 8 + 22  # opcode, length, channel id, sequence, log and publish time
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    """One channel: message count and the log times of its first and last message."""
+
+    topic: str
+    schema_name: str
+    message_count: int
+    start_ns: int | None  # None when the channel has no messages
+    end_ns: int | None
+
+
+@dataclass
+class LaserScans:
+    """Scans of one layout (frame, angles, beam count) as arrays: row i is scan i."""
+
+    stamp_ns: np.ndarray  # int64[N]
+    log_time_ns: np.ndarray  # int64[N]
+    ranges: np.ndarray  # float32[N, B]; invalid steps NaN or +inf
+    angle_min: float
+    angle_increment: float
+    time_increment: float
+    scan_time: float
+    range_min: float
+    range_max: float
+    frame_id: str
+
+    def __len__(self) -> int:
+        return len(self.stamp_ns)
+
+    def angles(self) -> np.ndarray:
+        """Beam angles (rad, float64[B]) in the laser frame."""
+        return self.angle_min + np.arange(self.ranges.shape[1]) * self.angle_increment
+
+
+def open_recording(path: str | Path) -> Recording:
+    """Open a recording for reading (DflogError for a missing, non-MCAP or truncated file)."""
+    return Recording(Path(path))
+
+
+class Recording:
+    """A finished recording. Each query opens the file afresh, so nothing needs closing."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._summary = _read_summary(path)
+        self._topics = {channel.topic: channel for channel in self._summary.channels.values()}
+        # chunks in file order; for one channel that is log-time order (the writer ensures it)
+        self._chunks = sorted(self._summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        with self._open() as file:
+            self.channels: dict[str, ChannelInfo] = {
+                channel.topic: self._channel_info(file, channel.id)
+                for channel in sorted(self._summary.channels.values(), key=lambda c: c.topic)}
+
+    # --- file-level records -------------------------------------------------------------
+
+    @functools.cached_property
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """Metadata records by name (``dflog.rig``, ``dflog.session``, ...)."""
+        with self._open() as file:
+            return {record.name: record.metadata
+                    for record in self._mcap_reader(file).iter_metadata()}
+
+    @property
+    def session(self) -> dict[str, str]:
+        """The ``dflog.session`` metadata (empty when the recording has none)."""
+        return dict(self.metadata.get(SESSION_METADATA, {}))
+
+    @functools.cached_property
+    def attachments(self) -> dict[str, bytes]:
+        """Attachment contents by name (``rig.toml``, ``blueprint.toml``, ...)."""
+        with self._open() as file:
+            return {record.name: record.data
+                    for record in self._mcap_reader(file).iter_attachments()}
+
+    @functools.cached_property
+    def rig(self) -> Rig | None:
+        """The rig the session used, parsed from the ``dflog.rig`` metadata."""
+        from dflog.rig import parse_rig
+
+        text = self.metadata.get(RIG_METADATA, {}).get("toml")
+        return None if text is None else parse_rig(text, source=f"{self.path} ({RIG_METADATA})")
+
+    @functools.cached_property
+    def blueprint(self) -> Blueprint | None:
+        """The reference floor plan, parsed from the ``blueprint.toml`` attachment."""
+        from dflog.blueprint import parse_blueprint
+
+        data = self.attachments.get(BLUEPRINT_ATTACHMENT)
+        if data is None:
+            return None
+        return parse_blueprint(data.decode("utf-8"),
+                               source=f"{self.path} ({BLUEPRINT_ATTACHMENT})")
+
+    # --- columnar queries ---------------------------------------------------------------
+
+    def scans(self, topic: str = SCAN, start_ns: int | None = None,
+              end_ns: int | None = None) -> LaserScans:
+        """All scans on ``topic`` in the time range, as one block (they must share a layout)."""
+        batches = list(self.iter_scans(batch=2**62, topic=topic, start_ns=start_ns,
+                                       end_ns=end_ns))
+        if len(batches) > 1:
+            layouts = {(b.frame_id, b.ranges.shape[1]) for b in batches}
+            raise DflogError(f"{self.path}: {topic} changes layout {len(batches) - 1} times "
+                             f"(frame, beams: {sorted(layouts)}); read it with iter_scans(), "
+                             "which yields one batch per layout")
+        if not batches:
+            empty = np.zeros(0, np.int64)
+            return LaserScans(empty, empty.copy(), np.zeros((0, 0), np.float32),
+                              *[float("nan")] * 6, frame_id="")
+        return batches[0]
+
+    def iter_scans(self, batch: int = 2048, topic: str = SCAN, start_ns: int | None = None,
+                   end_ns: int | None = None) -> Iterator[LaserScans]:
+        """Scans in batches of ``batch`` (fewer at the end or where the layout changes).
+
+        Only one chunk and one batch are held in memory at a time.
+        """
+        if batch < 1:
+            raise DflogError(f"batch must be at least 1, got {batch}")
+        channel_id = self._channel_id(topic, LaserScan.TYPE)
+        batcher = _ScanBatcher(batch)
+        for _, selected in self._chunk_messages([channel_id], start_ns, end_ns):
+            for log_times, messages in selected.values():
+                yield from batcher.add(log_times, messages)
+        yield from batcher.flush()
+
+    def sonar(self, start_ns: int | None = None, end_ns: int | None = None) -> pl.DataFrame:
+        """Every sensor_msgs/Range reading (all Range channels), sorted by ``stamp_ns``."""
+        ids = {c.id: c.topic for c in self._summary.channels.values()
+               if _same_type(self._schema_name(c.id), Range.TYPE)}
+        rows: list[tuple] = []
+        for _, selected in self._chunk_messages(list(ids), start_ns, end_ns):
+            for channel_id, (log_times, messages) in selected.items():
+                topic = ids[channel_id]
+                for log_time, data in zip(log_times.tolist(), messages, strict=True):
+                    r = cdr.decode(Range.TYPE, data)
+                    rows.append((r.stamp_ns, log_time, topic, r.frame_id, r.range,
+                                 r.min_range, r.max_range, r.field_of_view))
+        frame = pl.DataFrame(rows, orient="row", schema={
+            "stamp_ns": pl.Int64, "log_time_ns": pl.Int64, "topic": pl.String,
+            "frame_id": pl.String, "range_m": pl.Float32, "min_range": pl.Float32,
+            "max_range": pl.Float32, "field_of_view": pl.Float32})
+        return frame.sort("stamp_ns", maintain_order=True)
+
+    def poses(self, topic: str = POSE, start_ns: int | None = None,
+              end_ns: int | None = None) -> pl.DataFrame:
+        """Poses on ``topic``: stamp, log time, frame, x, y and yaw ``theta`` (rad)."""
+        rows: list[tuple] = []
+        for log_time, pose in self._decoded(topic, PoseStamped.TYPE, start_ns, end_ns):
+            rows.append((pose.stamp_ns, log_time, pose.frame_id, pose.x, pose.y,
+                         quaternion_to_yaw(pose.qx, pose.qy, pose.qz, pose.qw)))
+        return pl.DataFrame(rows, orient="row", schema={
+            "stamp_ns": pl.Int64, "log_time_ns": pl.Int64, "frame_id": pl.String,
+            "x": pl.Float64, "y": pl.Float64, "theta": pl.Float64})
+
+    def events(self, start_ns: int | None = None, end_ns: int | None = None) -> pl.DataFrame:
+        """The /events log (empty when the recording has none)."""
+        rows: list[tuple] = []
+        if EVENTS in self._topics:
+            for log_time, log in self._decoded(EVENTS, Log.TYPE, start_ns, end_ns):
+                rows.append((log.stamp_ns, log_time, log.level, log.name, log.msg))
+        return pl.DataFrame(rows, orient="row", schema={
+            "stamp_ns": pl.Int64, "log_time_ns": pl.Int64, "level": pl.UInt8,
+            "name": pl.String, "msg": pl.String})
+
+    def transforms(self) -> list[TransformStamped]:
+        """Every transform on /tf_static (empty when the recording has none)."""
+        if TF_STATIC not in self._topics:
+            return []
+        return [transform for _, tf in self._decoded(TF_STATIC, TFMessage.TYPE, None, None)
+                for transform in tf.transforms]
+
+    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
+                 end_ns: int | None = None) -> Iterator[tuple[str, int, Message]]:
+        """(topic, log_time_ns, message) in log-time order (ties in file order).
+
+        Without ``topics``, every channel of a type the codec knows.
+        """
+        if topics is None:
+            ids = [c.id for c in self._summary.channels.values()
+                   if cdr.can_decode(self._schema_name(c.id))]
+        else:
+            ids = [self._channel_id(topic, None) for topic in topics]
+        chunks = sorted(self._chunks, key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        pending: list[tuple[int, int, int, int, memoryview]] = []
+        for ordinal, (chunk, selected) in enumerate(
+                self._chunk_messages(ids, start_ns, end_ns, chunks)):
+            # nothing in this or any later chunk is logged before this chunk's start time
+            while pending and pending[0][0] < chunk.message_start_time:
+                yield self._decode_pending(heapq.heappop(pending))
+            for channel_id, (log_times, messages) in selected.items():
+                for position, (log_time, data) in enumerate(
+                        zip(log_times.tolist(), messages, strict=True)):
+                    heapq.heappush(pending, (log_time, ordinal, position, channel_id, data))
+        while pending:
+            yield self._decode_pending(heapq.heappop(pending))
+
+    def log_times(self, topic: str) -> np.ndarray:
+        """Log times (int64 ns) of every message on ``topic``, in file order, from the indexes."""
+        channel_id = self._channel_id(topic, None)
+        with self._open() as file:
+            parts = [_read_index_entries(file, chunk, channel_id, self.path)[0]
+                     for chunk in self._chunks if _may_hold(chunk, channel_id)]
+        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+    # --- internals ----------------------------------------------------------------------
+
+    def _open(self) -> BinaryIO:
+        try:
+            return open(self.path, "rb")
+        except OSError as error:
+            raise DflogError(f"cannot read recording {self.path}: {error.strerror}") from error
+
+    def _mcap_reader(self, file: BinaryIO) -> SeekingReader:
+        reader = SeekingReader(file)
+        reader._summary = self._summary  # already read and checked; spare a second read
+        return reader
+
+    def _schema_name(self, channel_id: int) -> str:
+        schema = self._summary.schemas.get(self._summary.channels[channel_id].schema_id)
+        return "" if schema is None else schema.name
+
+    def _channel_id(self, topic: str, schema_name: str | None) -> int:
+        """The channel id of ``topic``, checking it carries ``schema_name`` (or a known type)."""
+        channel = self._topics.get(topic)
+        if channel is None:
+            raise DflogError(f"{self.path}: no channel {topic!r}; it has "
+                             f"{', '.join(sorted(self._topics)) or 'no channels'}")
+        found = self._schema_name(channel.id)
+        if schema_name is not None and not _same_type(found, schema_name):
+            raise DflogError(f"{self.path}: {topic} carries {found or 'no schema'}, "
+                             f"expected {schema_name}")
+        if not cdr.can_decode(found):
+            raise DflogError(f"{self.path}: {topic} carries {found or 'no schema'}, "
+                             "which dflog cannot decode")
+        return channel.id
+
+    def _channel_info(self, file: BinaryIO, channel_id: int) -> ChannelInfo:
+        chunks = [chunk for chunk in self._chunks if _may_hold(chunk, channel_id)]
+        statistics = self._summary.statistics
+        if statistics is not None:
+            count = statistics.channel_message_counts.get(channel_id, 0)
+        else:
+            count = sum(len(_read_index_entries(file, c, channel_id, self.path)[0])
+                        for c in chunks)
+        start = end = None
+        if count and chunks:
+            first = _read_index_entries(file, chunks[0], channel_id, self.path)[0]
+            last = _read_index_entries(file, chunks[-1], channel_id, self.path)[0]
+            start, end = int(first.min()), int(last.max())
+        channel = self._summary.channels[channel_id]
+        return ChannelInfo(channel.topic, self._schema_name(channel_id), count, start, end)
+
+    def _chunk_messages(self, channel_ids: list[int], start_ns: int | None, end_ns: int | None,
+                        chunks: list[ChunkIndex] | None = None,
+                        ) -> Iterator[tuple[ChunkIndex, dict[int, tuple[np.ndarray,
+                                                                        list[memoryview]]]]]:
+        """Per chunk overlapping the time range: channel -> (log times, CDR payloads).
+
+        Without ``chunks``, the recording's chunks in file order.
+        """
+        low = -1 if start_ns is None else start_ns
+        high = 2**64 if end_ns is None else end_ns
+        wanted = [chunk for chunk in (self._chunks if chunks is None else chunks)
+                  if chunk.message_end_time >= low and chunk.message_start_time < high
+                  and any(_may_hold(chunk, c) for c in channel_ids)]
+        for chunk, blob, records in self._loaded(wanted):
+            selected = {}
+            for channel_id in channel_ids:
+                log_times, offsets = _chunk_index_entries(chunk, channel_id, blob, records)
+                if chunk.message_start_time < low or chunk.message_end_time >= high:
+                    keep = (log_times >= low) & (log_times < high)
+                    log_times, offsets = log_times[keep], offsets[keep]
+                if len(log_times):
+                    selected[channel_id] = (log_times,
+                                            _payloads(records, offsets, channel_id, self.path))
+            yield chunk, selected
+
+    def _loaded(self, chunks: list[ChunkIndex]) -> Iterator[tuple[ChunkIndex, bytes, memoryview]]:
+        """(chunk, its record and message indexes, its decompressed records) of each chunk."""
+        zstd = zstandard.ZstdDecompressor()
+        with self._open() as file:
+            for chunk in chunks:
+                blob = _read_exactly(file, chunk.chunk_start_offset,
+                                     chunk.chunk_length + chunk.message_index_length, self.path)
+                yield chunk, blob, memoryview(_decompress_chunk(blob, chunk, self.path, zstd))
+
+    def _decoded(self, topic: str, schema_name: str, start_ns: int | None,
+                 end_ns: int | None) -> Iterator[tuple[int, Message]]:
+        channel_id = self._channel_id(topic, schema_name)
+        for _, selected in self._chunk_messages([channel_id], start_ns, end_ns):
+            for log_times, messages in selected.values():
+                for log_time, data in zip(log_times.tolist(), messages, strict=True):
+                    yield log_time, cdr.decode(schema_name, data)
+
+    def _decode_pending(self, item: tuple[int, int, int, int, memoryview],
+                        ) -> tuple[str, int, Message]:
+        log_time, _, _, channel_id, data = item
+        return (self._summary.channels[channel_id].topic, log_time,
+                cdr.decode(self._schema_name(channel_id), data))
+
+
+class _ScanBatcher:
+    """Gathers scans chunk by chunk and cuts them into batches of one layout.
+
+    Payloads of several chunks are decoded together (at least ``_DECODE_GROUP`` scans) so
+    numpy's per-call cost is spread over many scans.
+    """
+
+    _DECODE_GROUP = 512
+
+    def __init__(self, batch: int) -> None:
+        self.batch = batch
+        self.layout: cdr.ScanLayout | None = None
+        self.undecoded: list[tuple[np.ndarray, list[memoryview]]] = []
+        self.undecoded_count = 0
+        self.parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.count = 0
+
+    def add(self, log_times: np.ndarray, messages: list[memoryview]) -> Iterator[LaserScans]:
+        self.undecoded.append((log_times, messages))
+        self.undecoded_count += len(messages)
+        if self.undecoded_count >= min(self._DECODE_GROUP, self.batch):
+            yield from self._decode()
+
+    def flush(self) -> Iterator[LaserScans]:
+        yield from self._decode()
+        if self.count:
+            yield self._take(self.count)
+
+    def _decode(self) -> Iterator[LaserScans]:
+        if not self.undecoded:
+            return
+        log_times = np.concatenate([times for times, _ in self.undecoded])
+        messages = [message for _, group in self.undecoded for message in group]
+        self.undecoded, self.undecoded_count = [], 0
+        if self.layout is None:
+            self.layout = cdr.ScanLayout.of(messages[0])
+        decoded = cdr.decode_scans(messages, self.layout)
+        if decoded is not None:
+            yield from self._append(self.layout, log_times, *decoded)
+            return
+        for i, message in enumerate(messages):  # the general path: one scan at a time
+            layout = cdr.ScanLayout.of(message)
+            stamps, ranges = cdr.decode_scans([message], layout)
+            yield from self._append(layout, log_times[i:i + 1], stamps, ranges)
+
+    def _append(self, layout: cdr.ScanLayout, log_times: np.ndarray, stamps: np.ndarray,
+                ranges: np.ndarray) -> Iterator[LaserScans]:
+        if self.layout is not None and layout.signature != self.layout.signature and self.count:
+            yield self._take(self.count)
+        self.layout = layout
+        self.parts.append((stamps, log_times, ranges))
+        self.count += len(stamps)
+        while self.count >= self.batch:
+            yield self._take(self.batch)
+
+    def _take(self, n: int) -> LaserScans:
+        if len(self.parts) == 1:
+            stamps, log_times, ranges = self.parts[0]
+        else:
+            stamps, log_times, ranges = (np.concatenate(column)
+                                         for column in zip(*self.parts, strict=True))
+        self.parts = [(stamps[n:], log_times[n:], ranges[n:])] if n < len(stamps) else []
+        self.count -= n
+        layout = self.layout
+        return LaserScans(stamps[:n], log_times[:n], ranges[:n], layout.angle_min,
+                          layout.angle_increment, layout.time_increment, layout.scan_time,
+                          layout.range_min, layout.range_max, layout.frame_id)
+
+
+def _read_summary(path: Path) -> Summary:
+    if not path.is_file():
+        raise DflogError(f"{path}: no such recording")
+    size = path.stat().st_size
+    with open(path, "rb") as file:
+        head = file.read(len(MAGIC))
+        if head != MAGIC:
+            raise DflogError(f"{path}: not an MCAP file: it starts with bytes "
+                             f"{head.hex(' ') or '(none: empty file)'}, expected the MCAP magic "
+                             f"{MAGIC.hex(' ')}")
+        footer_at = size - len(MAGIC) - _FOOTER.size
+        file.seek(max(footer_at, 0))
+        tail = file.read()
+        recover = f"run `dflog recover {path} FIXED.mcap` to rebuild it"
+        if footer_at < len(MAGIC) or tail[-len(MAGIC):] != MAGIC or tail[0] != Opcode.FOOTER:
+            raise DflogError(f"{path}: truncated recording: no MCAP footer at the end (the "
+                             f"writer did not finish, e.g. it crashed); {recover}")
+        _, _, summary_start, _, summary_crc = _FOOTER.unpack_from(tail)
+        if summary_start == 0:
+            raise DflogError(f"{path}: the recording has no summary (index); {recover}")
+        if summary_crc:
+            summary = _read_exactly(file, summary_start, footer_at - summary_start, path)
+            if zlib.crc32(tail[:_FOOTER.size - 4], zlib.crc32(summary)) != summary_crc:
+                raise DflogError(f"{path}: the summary (index) fails its CRC check; {recover}")
+        file.seek(0)
+        try:
+            result = SeekingReader(file).get_summary()
+        except (McapError, ValueError, struct.error) as error:
+            raise DflogError(f"{path}: unreadable summary ({error}); {recover}") from error
+    if result is None or (not result.chunk_indexes and result.statistics is not None
+                          and result.statistics.message_count):
+        raise DflogError(f"{path}: the recording has no chunk index; {recover}")
+    return result
+
+
+def _same_type(schema_name: str, type_name: str) -> bool:
+    """``pkg/msg/Type`` and ``pkg/Type`` name the same type."""
+    return schema_name.replace("/msg/", "/") == type_name.replace("/msg/", "/")
+
+
+def _read_exactly(file: BinaryIO, offset: int, length: int, path: Path) -> bytes:
+    file.seek(offset)
+    data = file.read(length)
+    if len(data) != length:
+        raise DflogError(f"{path}: the index points at bytes {offset}..{offset + length}, past "
+                         "the end of the file")
+    return data
+
+
+def _may_hold(chunk: ChunkIndex, channel_id: int) -> bool:
+    """Whether a chunk can hold messages of a channel (always, if it lacks message indexes)."""
+    return not chunk.message_index_offsets or channel_id in chunk.message_index_offsets
+
+
+def _decompress_chunk(blob: bytes, chunk: ChunkIndex, path: Path,
+                      zstd: zstandard.ZstdDecompressor | None = None) -> bytes:
+    """The records of the chunk record that starts ``blob``."""
+    if blob[0] != Opcode.CHUNK:
+        raise DflogError(f"{path}: the chunk index points at byte {chunk.chunk_start_offset}, "
+                         f"which holds record opcode {blob[0]:#04x}, not a chunk")
+    *_, uncompressed_size, _, name_length = _CHUNK_HEADER.unpack_from(blob, 9)
+    at = 9 + _CHUNK_HEADER.size
+    compression = bytes(blob[at:at + name_length]).decode("ascii", "replace")
+    at += name_length
+    (data_length,) = _UINT64.unpack_from(blob, at)
+    data = memoryview(blob)[at + 8:at + 8 + data_length]
+    try:
+        if compression == "zstd":
+            zstd = zstd or zstandard.ZstdDecompressor()
+            return zstd.decompress(data, max_output_size=uncompressed_size)
+        if compression == "lz4":
+            import lz4.frame
+
+            return lz4.frame.decompress(data)
+        if compression == "":
+            return bytes(data)
+    except (zstandard.ZstdError, RuntimeError) as error:
+        raise DflogError(f"{path}: the chunk at byte {chunk.chunk_start_offset} does not "
+                         f"decompress ({error})") from error
+    raise DflogError(f"{path}: the chunk at byte {chunk.chunk_start_offset} uses compression "
+                     f"{compression!r}; expected zstd, lz4 or none")
+
+
+def _chunk_index_entries(chunk: ChunkIndex, channel_id: int, blob: bytes,
+                         records: memoryview) -> tuple[np.ndarray, np.ndarray]:
+    """(log times, offsets in ``records``) of a channel's messages in a loaded chunk.
+
+    ``blob`` holds the chunk record and its message indexes; a chunk without message indexes
+    is walked record by record.
+    """
+    if not chunk.message_index_offsets:
+        return _walk_messages(records, channel_id)
+    offset = chunk.message_index_offsets.get(channel_id)
+    if offset is None:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return _parse_message_index(blob, offset - chunk.chunk_start_offset)
+
+
+def _read_index_entries(file: BinaryIO, chunk: ChunkIndex, channel_id: int,
+                        path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """As ``_chunk_index_entries``, reading only the channel's message index when there is one."""
+    offset = chunk.message_index_offsets.get(channel_id)
+    if offset is None:
+        blob = _read_exactly(file, chunk.chunk_start_offset, chunk.chunk_length, path)
+        records = memoryview(_decompress_chunk(blob, chunk, path))
+        return _chunk_index_entries(chunk, channel_id, blob, records)
+    (byte_count,) = _UINT32.unpack(_read_exactly(file, offset + 11, 4, path))
+    return _parse_message_index(_read_exactly(file, offset, 15 + byte_count, path), 0)
+
+
+def _parse_message_index(data: bytes, at: int) -> tuple[np.ndarray, np.ndarray]:
+    """(log times, offsets) of the MessageIndex record at byte ``at`` of ``data``."""
+    (byte_count,) = _UINT32.unpack_from(data, at + 11)
+    entries = np.frombuffer(data, "<u8", count=byte_count // 8, offset=at + 15)
+    entries = entries.reshape(-1, 2).astype(np.int64)
+    return entries[:, 0], entries[:, 1]
+
+
+def _walk_messages(records: memoryview, channel_id: int) -> tuple[np.ndarray, np.ndarray]:
+    log_times, offsets = [], []
+    at, end = 0, len(records)
+    while at < end:
+        opcode, length = _RECORD_HEADER.unpack_from(records, at)
+        if opcode == Opcode.MESSAGE and struct.unpack_from("<H", records, at + 9)[0] == channel_id:
+            log_times.append(_UINT64.unpack_from(records, at + 15)[0])
+            offsets.append(at)
+        at += 9 + length
+    return np.array(log_times, np.int64), np.array(offsets, np.int64)
+
+
+def _payloads(records: memoryview, offsets: np.ndarray, channel_id: int,
+              path: Path) -> list[memoryview]:
+    """The CDR payload of each message record at ``offsets`` (views, not copies)."""
+    raw = np.frombuffer(records, np.uint8)
+    if len(offsets) and (offsets[-1] + _MESSAGE_PREFIX > len(raw)
+                         or (raw[offsets] != Opcode.MESSAGE).any()):
+        raise DflogError(f"{path}: a message index of channel {channel_id} points at bytes "
+                         "that are not message records")
+    unpack = _UINT64.unpack_from
+    return [records[at + _MESSAGE_PREFIX:at + 9 + unpack(records, at + 1)[0]]
+            for at in offsets.tolist()]

@@ -1,0 +1,314 @@
+"""RecordingWriter and open_recording: what is written is what is read, by dflog and by mcap."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers_format import NS, canonical, from_ros, scan, sonar
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+import dflog.reader
+from dflog.blueprint import load_blueprint
+from dflog.errors import DflogError
+from dflog.messages import (
+    INFO,
+    WARN,
+    OccupancyGrid,
+    PoseStamped,
+    TFMessage,
+    TransformStamped,
+    yaw_to_quaternion,
+)
+from dflog.reader import open_recording
+from dflog.writer import RecordingWriter
+
+REPO = Path(__file__).resolve().parents[1]
+RIG_TEXT = (REPO / "recorders" / "rigs" / "paper-robot.toml").read_text(encoding="utf-8")
+T0 = 1_700_000_000 * NS
+SCAN_NS = 28_000_000
+
+
+def pose(stamp_ns: int, x: float, y: float, theta: float) -> PoseStamped:
+    return PoseStamped(stamp_ns, "map", x, y, 0.0, *yaw_to_quaternion(theta))
+
+
+def write_sample(path: Path) -> list[tuple[str, int, object]]:
+    """3.5 s of every channel type; returns what was written as (topic, log time, message)."""
+    written = []
+    blueprint = load_blueprint(REPO / "recordings" / "env1" / "blueprint.toml")
+    with RecordingWriter(path, session={"environment": "env1", "operator": "ana"},
+                         rig_text=RIG_TEXT, blueprint=blueprint) as writer:
+        def put(topic: str, message: object, log_time: int) -> None:
+            writer.write(topic, message, log_time)
+            written.append((topic, log_time, message))
+
+        put("/tf_static", TFMessage([TransformStamped(T0, "base_link", "laser", x=0.1),
+                                     TransformStamped(T0, "base_link", "sonar_s1", y=-0.2,
+                                                      qz=-0.7071, qw=0.7071)]), T0)
+        for k in range(125):  # 3.5 s of scans at 28 ms, each logged 2 ms after its stamp
+            stamp = T0 + k * SCAN_NS
+            put("/scan", scan(stamp, beams=40, seed=k), stamp + 2_000_000)
+            if k % 5 == 0:
+                put("/sonar/s1", sonar(stamp + 1_000_000, "s1", 1.0 + k / 100), stamp + 3_000_000)
+                put("/sonar/s2", sonar(stamp, "s2", 2.0 + k / 100), stamp + 4_000_000)
+                put("/pose", pose(stamp, k / 10, -k / 20, k / 50), stamp + 5_000_000)
+        writer.event(T0 + 10**9, INFO, "dflog.station", "begin 0")
+        written.append(("/events", T0 + 10**9, None))
+        writer.event(T0 + 2 * 10**9, WARN, "dflog.driver.laser", "checksum error")
+        written.append(("/events", T0 + 2 * 10**9, None))
+        grid = OccupancyGrid(T0, "map", T0, 0.0625, 3, 2, -1.0, -2.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+                             np.array([-1, 0, 100, 50, 0, -1], np.int8))
+        put("/grid/sonar", grid, T0 + 3 * 10**9)
+    return written
+
+
+@pytest.fixture(scope="module")
+def sample(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list]:
+    path = tmp_path_factory.mktemp("rec") / "sample.mcap"
+    return path, write_sample(path)
+
+
+def test_channels_report_counts_and_log_time_ranges(sample):
+    path, _ = sample
+    rec = open_recording(path)
+    assert sorted(rec.channels) == ["/events", "/grid/sonar", "/pose", "/scan", "/sonar/s1",
+                                    "/sonar/s2", "/tf_static"]
+    scan_info = rec.channels["/scan"]
+    assert scan_info.schema_name == "sensor_msgs/msg/LaserScan"
+    assert scan_info.message_count == 125
+    assert scan_info.start_ns == T0 + 2_000_000
+    assert scan_info.end_ns == T0 + 124 * SCAN_NS + 2_000_000
+    assert rec.channels["/sonar/s2"].message_count == 25
+    assert rec.channels["/events"].schema_name == "rcl_interfaces/msg/Log"
+
+
+def test_scans_come_back_bit_for_bit(sample):
+    path, written = sample
+    scans = open_recording(path).scans()
+    expected = [m for topic, _, m in written if topic == "/scan"]
+    assert scans.ranges.shape == (125, 40) and scans.ranges.dtype == np.float32
+    assert scans.ranges.tobytes() == b"".join(m.ranges.tobytes() for m in expected)
+    assert scans.stamp_ns.tolist() == [m.stamp_ns for m in expected]
+    assert scans.log_time_ns.tolist() == [m.stamp_ns + 2_000_000 for m in expected]
+    first = expected[0]
+    as_float32 = [float(np.float32(v)) for v in (first.angle_min, first.angle_increment,
+                                                   first.scan_time, first.range_max)]
+    assert [scans.angle_min, scans.angle_increment, scans.scan_time, scans.range_max] == as_float32
+    assert scans.frame_id == "laser"
+    np.testing.assert_allclose(scans.angles(), as_float32[0] + np.arange(40) * as_float32[1])
+
+
+def test_sonar_frame_merges_channels_sorted_by_stamp(sample):
+    path, _ = sample
+    frame = open_recording(path).sonar()
+    assert frame.columns == ["stamp_ns", "log_time_ns", "topic", "frame_id", "range_m",
+                             "min_range", "max_range", "field_of_view"]
+    assert frame.height == 50
+    assert frame["stamp_ns"].is_sorted()
+    first, second = frame.row(0), frame.row(1)  # s2 is stamped 1 ms before s1
+    assert first[:4] == (T0, T0 + 4_000_000, "/sonar/s2", "sonar_s2")
+    assert second[:4] == (T0 + 1_000_000, T0 + 3_000_000, "/sonar/s1", "sonar_s1")
+    assert first[4] == pytest.approx(2.0) and second[4] == pytest.approx(1.0)
+    assert str(frame.schema["range_m"]) == "Float32"
+
+
+def test_poses_events_transforms_and_grid(sample):
+    path, _ = sample
+    rec = open_recording(path)
+    poses = rec.poses()
+    assert poses.height == 25
+    assert poses.row(3) == pytest.approx((T0 + 15 * SCAN_NS, T0 + 15 * SCAN_NS + 5_000_000,
+                                          "map", 1.5, -0.75, 0.3))
+    events = rec.events()
+    assert events.rows() == [(T0 + 10**9, T0 + 10**9, INFO, "dflog.station", "begin 0"),
+                             (T0 + 2 * 10**9, T0 + 2 * 10**9, WARN, "dflog.driver.laser",
+                              "checksum error")]
+    laser, sonar_s1 = rec.transforms()
+    assert (laser.child_frame_id, laser.x, sonar_s1.qz) == ("laser", 0.1, -0.7071)
+    ((topic, log_time, grid),) = rec.messages(["/grid/sonar"])
+    assert (topic, log_time, grid.width, grid.data.tolist()) == (
+        "/grid/sonar", T0 + 3 * 10**9, 3, [-1, 0, 100, 50, 0, -1])
+
+
+def test_messages_yield_everything_in_log_time_order(sample):
+    path, written = sample
+    read = list(open_recording(path).messages())
+    assert [(t, lt) for t, lt, _ in read] == sorted(((t, lt) for t, lt, _ in written),
+                                                    key=lambda item: item[1])
+    by_key = {(t, lt): m for t, lt, m in written if m is not None}
+    for topic, log_time, message in read:
+        if (topic, log_time) in by_key:
+            assert canonical(message) == canonical(by_key[(topic, log_time)])
+
+
+def test_file_level_records(sample):
+    path, _ = sample
+    rec = open_recording(path)
+    assert rec.session == {"environment": "env1", "operator": "ana"}
+    assert rec.metadata["dflog.rig"] == {"toml": RIG_TEXT}
+    assert sorted(rec.attachments) == ["blueprint.toml", "rig.toml"]
+    assert rec.attachments["rig.toml"] == RIG_TEXT.encode()
+    assert rec.rig.name == "paper-robot" and len(rec.rig.sonars) == 7
+    assert rec.blueprint.name == "env1"
+
+
+def test_mcap_ros2_decodes_every_message_as_written(sample):
+    path, written = sample
+    expected = {(t, lt): m for t, lt, m in written if m is not None}
+    with open(path, "rb") as file:
+        reader = make_reader(file, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        count = 0
+        for schema, channel, message, ros in reader.iter_decoded_messages():
+            assert (schema.encoding, channel.message_encoding) == ("ros2msg", "cdr")
+            original = expected.get((channel.topic, message.log_time))
+            if original is not None:
+                assert canonical(from_ros(schema.name, ros)) == canonical(original)
+            count += 1
+        assert count == len(written)
+
+
+def test_channels_offer_rosbag2_qos_and_tf_static_is_latched(sample):
+    path, _ = sample
+    with open(path, "rb") as file:
+        channels = {c.topic: c for c in make_reader(file).get_summary().channels.values()}
+    qos = {topic: c.metadata["offered_qos_profiles"] for topic, c in channels.items()}
+    assert "durability: 1\n" in qos["/tf_static"]  # transient_local, as ROS 2 latches it
+    assert all("durability: 2\n" in q for t, q in qos.items() if t != "/tf_static")
+    assert qos["/scan"].startswith("- history: 3\n  depth: 0\n  reliability: 1\n")
+
+
+def test_no_chunk_spans_more_than_a_second_of_log_time(sample):
+    path, _ = sample
+    with open(path, "rb") as file:
+        chunks = make_reader(file).get_summary().chunk_indexes
+    assert len(chunks) >= 4  # 3.5 s of data
+    assert all(c.message_end_time - c.message_start_time <= NS for c in chunks)
+    assert all(c.compression == "zstd" for c in chunks)
+
+
+def test_offline_writer_is_deterministic(tmp_path):
+    write_sample(tmp_path / "a.mcap")
+    write_sample(tmp_path / "b.mcap")
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+
+
+def test_time_range_reads_only_overlapping_chunks(sample, monkeypatch):
+    path, _ = sample
+    rec = open_recording(path)
+    start, end = T0 + 1_500_000_000, T0 + 2_100_000_000
+    with open(path, "rb") as file:
+        summary = make_reader(file).get_summary()
+    (scan_id,) = [c.id for c in summary.channels.values() if c.topic == "/scan"]
+    chunks = summary.chunk_indexes
+    overlapping = [c for c in chunks if c.message_end_time >= start
+                   and c.message_start_time < end and scan_id in c.message_index_offsets]
+    decompressed = []
+    real = dflog.reader._decompress_chunk
+    monkeypatch.setattr(dflog.reader, "_decompress_chunk",
+                        lambda blob, chunk, *rest: decompressed.append(chunk) or
+                        real(blob, chunk, *rest))
+    scans = rec.scans(start_ns=start, end_ns=end)
+    assert len(decompressed) == len(overlapping) < len(chunks)
+    assert scans.log_time_ns.min() >= start and scans.log_time_ns.max() < end
+    log_times = T0 + np.arange(125) * SCAN_NS + 2_000_000
+    assert scans.log_time_ns.tolist() == log_times[(log_times >= start)
+                                                   & (log_times < end)].tolist()
+
+
+def test_iter_scans_streams_fixed_batches(sample):
+    path, _ = sample
+    rec = open_recording(path)
+    batches = list(rec.iter_scans(batch=16))
+    assert [len(b) for b in batches] == [16] * 7 + [13]
+    whole = rec.scans()
+    assert np.concatenate([b.ranges for b in batches]).tobytes() == whole.ranges.tobytes()
+    assert np.concatenate([b.stamp_ns for b in batches]).tolist() == whole.stamp_ns.tolist()
+
+
+def test_a_layout_change_starts_a_new_batch(tmp_path):
+    path = tmp_path / "mixed.mcap"
+    with RecordingWriter(path) as writer:
+        for k in range(10):
+            beams = 30 if 4 <= k < 6 else 40  # two odd scans inside one chunk
+            writer.write("/scan", scan(T0 + k * SCAN_NS, beams=beams, seed=k), T0 + k * SCAN_NS)
+    rec = open_recording(path)
+    batches = list(rec.iter_scans(batch=100))
+    assert [(len(b), b.ranges.shape[1]) for b in batches] == [(4, 40), (2, 30), (4, 40)]
+    assert batches[1].ranges.tobytes() == b"".join(
+        scan(T0 + k * SCAN_NS, beams=30, seed=k).ranges.tobytes() for k in (4, 5))
+    with pytest.raises(DflogError, match="changes layout 2 times"):
+        rec.scans()
+
+
+def test_messages_merge_channels_whose_chunks_overlap_in_time(tmp_path):
+    path = tmp_path / "late.mcap"
+    with RecordingWriter(path) as writer:
+        for k in range(30):  # 3 s on /a, then 3 s on /b logged over the same times
+            writer.write("/a", sonar(T0 + k * 10**8, "a"), T0 + k * 10**8)
+        for k in range(30):
+            writer.write("/b", sonar(T0 + k * 10**8 + 5, "b"), T0 + k * 10**8 + 5)
+    log_times = [log_time for _, log_time, _ in open_recording(path).messages()]
+    assert log_times == sorted(T0 + k * 10**8 + d for k in range(30) for d in (0, 5))
+
+
+def test_writer_refuses_log_time_going_backwards(tmp_path):
+    with RecordingWriter(tmp_path / "r.mcap") as writer:
+        writer.write("/sonar/s1", sonar(T0), T0 + 10)
+        writer.write("/sonar/s1", sonar(T0), T0 + 10)  # equal is fine
+        writer.write("/sonar/s2", sonar(T0), T0)  # other channels keep their own order
+        with pytest.raises(DflogError, match=r"/sonar/s1: log time 1700000000000000009 ns goes "
+                                             r"backwards .*at 1700000000000000010 ns"):
+            writer.write("/sonar/s1", sonar(T0), T0 + 9)
+        with pytest.raises(DflogError, match="/sonar/s1 carries sensor_msgs/msg/Range, got a "
+                                             "sensor_msgs/msg/LaserScan"):
+            writer.write("/sonar/s1", scan(T0), T0 + 20)
+
+
+def test_writer_refuses_bad_session_and_closed_use(tmp_path):
+    with pytest.raises(DflogError, match=r"session metadata must map strings to strings; "
+                                         r"keys \['seed'\]"):
+        RecordingWriter(tmp_path / "r.mcap", session={"seed": 3})
+    writer = RecordingWriter(tmp_path / "s.mcap")
+    writer.close()
+    with pytest.raises(DflogError, match="already closed"):
+        writer.write("/scan", scan(T0), T0)
+    with pytest.raises(DflogError, match="cannot create recording"):
+        RecordingWriter(tmp_path / "no" / "such" / "dir.mcap")
+
+
+def test_reader_errors_name_the_file_and_the_fix(tmp_path, sample):
+    path, _ = sample
+    with pytest.raises(DflogError, match=r"nothing\.mcap: no such recording"):
+        open_recording(tmp_path / "nothing.mcap")
+    (tmp_path / "zip.mcap").write_bytes(b"PK\x03\x04" + bytes(40))
+    with pytest.raises(DflogError, match="starts with bytes 50 4b 03 04 00 00 00 00, expected "
+                                         "the MCAP magic 89 4d 43 41 50 30 0d 0a"):
+        open_recording(tmp_path / "zip.mcap")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:5000])
+    with pytest.raises(DflogError, match=r"truncated recording.*run `dflog recover"):
+        open_recording(cut)
+    rec = open_recording(path)
+    with pytest.raises(DflogError, match=r"no channel '/laser'; it has /events, /grid/sonar"):
+        rec.scans("/laser")
+    with pytest.raises(DflogError, match="/pose carries geometry_msgs/msg/PoseStamped, expected "
+                                         "sensor_msgs/msg/LaserScan"):
+        rec.scans("/pose")
+
+
+def test_rerun_finds_no_problem_in_a_recording(sample):
+    path, _ = sample
+    rerun = Path(sys.executable).parent / "rerun"
+    result = subprocess.run([str(rerun), "mcap", "check", str(path)], capture_output=True,
+                            text=True, timeout=120, env={**os.environ, "CI": "1"})
+    assert result.returncode == 0, result.stderr
+    rows = [line.split() for line in result.stdout.splitlines()
+            if line.startswith(("ok ", "warn", "error", "fail"))]
+    assert len(rows) == 7 and all(row[0] == "ok" and row[-1] == "—" for row in rows)
