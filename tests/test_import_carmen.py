@@ -209,6 +209,7 @@ SONAR_LOG = """\
 ODOM 0.0 0.0 0.0 0 0 0 1.0 host 1.0
 SONAR 0.5 2 1.25 3.0 0.1 0.05 0.3 0.1 -0.05 -0.3 1.5 host 1.5
 SONAR 0.5 2 2.5 1.75 0.1 0.05 0.3 0.1 -0.05 -0.3 2.0 host 2.0
+SONAR 0.5 1 2.5 0.1 0.05 0.3 2.2 host 2.2
 TRUEPOS 0.1 0.2 0.3 0.0 0.0 0.0 2.5 host 2.5
 ODOM 1.0 0.0 0.0 0 0 0 3.0 host 3.0
 """
@@ -230,6 +231,8 @@ def test_sonar_lines_make_the_ring_and_its_readings(tmp_path: Path) -> None:
     assert rec.poses("/pose/truth").select("x", "y").rows() == [(0.1, 0.2)]
     assert rec.rig.laser is None
     assert summary.written["/pose"] == 2
+    (problem,) = summary.problems
+    assert problem.endswith("test.log:4: SONAR: 1 sonars, the first line has 2")
 
 
 def test_a_given_rig_names_the_sensors(tmp_path: Path) -> None:

@@ -45,7 +45,15 @@ import numpy as np
 
 from dflog import channels
 from dflog.errors import DflogError
-from dflog.messages import INFO, ULTRASOUND, LaserScan, PoseStamped, Range, yaw_to_quaternion
+from dflog.messages import (
+    INFO,
+    ULTRASOUND,
+    LaserScan,
+    Message,
+    PoseStamped,
+    Range,
+    yaw_to_quaternion,
+)
 from dflog.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.writer import RecordingWriter
 from recorders.importers import ImportSummary, output_file, static_transforms
@@ -461,6 +469,19 @@ def _resolve_lasers(log: CarmenLog) -> list[_Laser]:
     return lasers
 
 
+def _drop_odd_sonar_lines(log: CarmenLog) -> None:
+    """Keep the SONAR lines with the first line's sonar count: the ring does not change."""
+    if not log.sonars:
+        return
+    count = log.sonars[0].ranges.size
+    for line in log.sonars:
+        if line.ranges.size != count:
+            log.summary.skip(f"SONAR lines with a sonar count other than {count}",
+                             f"{log.source}:{line.line}: SONAR: {line.ranges.size} sonars, "
+                             f"the first line has {count}")
+    log.sonars = [line for line in log.sonars if line.ranges.size == count]
+
+
 def import_carmen(log_path: Path, out_path: Path, rig: Rig | None = None,
                   force: bool = False) -> ImportSummary:
     """Convert a CARMEN log into a recording at ``out_path``; returns what was done.
@@ -474,6 +495,7 @@ def import_carmen(log_path: Path, out_path: Path, rig: Rig | None = None,
     if not lasers and not log.odometry:
         raise DflogError(f"{log_path}: no laser and no ODOM line could be read "
                          f"(expected a CARMEN log with FLASER or ROBOTLASER1 lines)")
+    _drop_odd_sonar_lines(log)
     rig = rig if rig is not None else built_rig(log, lasers, log_path)
     if log.sonars and len(rig.sonars) != log.sonars[0].ranges.size:
         raise DflogError(f"rig {rig.name!r} has {len(rig.sonars)} sonars, the SONAR lines of "
@@ -517,7 +539,7 @@ def _timed_records(log: CarmenLog, lasers: list[_Laser]) -> list[LaserLine | Pos
 
 def carmen_messages(log: CarmenLog, records: list[LaserLine | PoseLine | SonarLine],
                     lasers: list[_Laser], rig: Rig, corrected: bool,
-                    ) -> Iterator[tuple[str, object, int]]:
+                    ) -> Iterator[tuple[str, Message, int]]:
     """(topic, message, log time) of each output message, in file order."""
     laser_of = {id(line): laser for laser in lasers for line in laser.lines}
     truth = {id(line) for line in log.truth}
