@@ -46,6 +46,7 @@ from analysis.sensor_model import ConeModel, LaserModel
 from analysis.sync import (
     INVALID,
     MAPPED_CODES,
+    NO_ECHO,
     PLACED,
     REASONS,
     TOO_CLOSE,
@@ -232,7 +233,7 @@ class MapBuild:
             recording = open_recording(recording)
         self.recording = rec = recording
         self.progress = progress
-        source = Path(str(getattr(rec, "path", "recording"))).name
+        source = rec.path.name
         channels = rec.channels
         pose_topic = config.pose_topic or (rec.rig.odometry.topic if rec.rig else POSE)
         if pose_topic not in channels or channels[pose_topic].message_count == 0:
@@ -404,6 +405,8 @@ class _SonarFeed:
         mounted = np.array([f in sonars for f in frames])[self.which]
         codes[(codes == PLACED) & ~mounted] = UNKNOWN_FRAME
         by_range = classify_ranges(self.range_m, per_row["min_range"], per_row["max_range"])
+        # The model decides no-echo on the float64 limit; send +inf so that it agrees.
+        self.range_m[by_range == NO_ECHO] = np.inf
         codes = np.where(codes == PLACED, by_range, codes)
         tally = np.bincount(codes, minlength=len(REASONS))
         build.report.counts["sonar"] = dict(zip(REASONS, map(int, tally), strict=True))
@@ -463,8 +466,10 @@ class _LaserFeed:
         codes = classify_ranges(self.ranges, s.min_range, s.max_range)
         for code, total in enumerate(np.bincount(codes.ravel(), minlength=len(REASONS))):
             self.beam_counts[REASONS[code]] += int(total)
-        # The model maps every non-negative range; refused beams must touch nothing.
+        # The model maps every non-negative range: refused beams must touch nothing, and
+        # no-echo beams are sent as +inf so that the model's own float64 test agrees.
         self.ranges[(codes == INVALID) | (codes == TOO_CLOSE)] = np.nan
+        self.ranges[codes == NO_ECHO] = np.inf
         self.x, self.y, self.yaw = compose_mount(placed.x, placed.y, placed.theta, s.mount_x,
                                                  s.mount_y, s.mount_yaw)
         # Deskew: beam i of B is measured (i / (B - 1) - 1/2) of a sweep after mid-sweep, when
@@ -678,8 +683,7 @@ def summary(result: BuildResult, config: BuildConfig) -> dict[str, Any]:
 
 def _output_dir(out_dir: str | os.PathLike[str], rec: Recording) -> Path:
     out = Path(out_dir)
-    source = getattr(rec, "path", None)
-    if source is not None and Path(source).resolve() == (out / GRIDS_MCAP).resolve():
+    if rec.path.resolve() == (out / GRIDS_MCAP).resolve():
         raise DflogError(f"{out}: the output directory holds the source recording as "
                          f"{GRIDS_MCAP}: expected another directory (the source is never "
                          "overwritten)")

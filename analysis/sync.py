@@ -34,6 +34,9 @@ MAPPED_CODES = (ECHO, NO_ECHO)
 PLACED = ECHO  # a pose-track status: the track covers the time
 
 DEFAULT_GAP_FACTOR = 2.0
+# Ranges travel as float32: a reading of exactly the minimum or maximum range may come back a
+# few ulp (6e-8 relative) on the wrong side of the float64 limit.
+RANGE_LIMIT_TOLERANCE = 1e-6
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
@@ -132,11 +135,12 @@ def compose_mount(x: np.ndarray, y: np.ndarray, theta: np.ndarray, mount_x: floa
 def classify_ranges(ranges: np.ndarray, min_range: float | np.ndarray,
                     max_range: float | np.ndarray) -> np.ndarray:
     """Reason code of each range: ECHO, NO_ECHO (>= max range or +inf), INVALID (NaN) or
-    TOO_CLOSE (< min range or -inf)."""
+    TOO_CLOSE (< min range or -inf); the limits are widened by ``RANGE_LIMIT_TOLERANCE``."""
     ranges = np.asarray(ranges)
+    slack = 1.0 - RANGE_LIMIT_TOLERANCE
     with np.errstate(invalid="ignore"):
-        codes = np.where(ranges >= max_range, NO_ECHO, ECHO).astype(np.int8)
-        codes[ranges < min_range] = TOO_CLOSE
+        codes = np.where(ranges >= np.multiply(max_range, slack), NO_ECHO, ECHO).astype(np.int8)
+        codes[ranges < np.multiply(min_range, slack)] = TOO_CLOSE
     codes[np.isnan(ranges)] = INVALID
     return codes
 

@@ -152,15 +152,16 @@ def test_every_refused_reading_is_counted_by_reason(tmp_path: Path) -> None:
 def test_laser_scan_is_deskewed_by_the_turn_during_its_sweep(tmp_path: Path) -> None:
     # turning at 1 rad/s; a scan at 0.5 s with 1 ms between beams sweeps 8 ms: mapped from the
     # pose at 0.504 s, its beams turned by 8 mrad * (i / 8 - 1/2)
-    ranges = [1.0, math.nan, 2.0, math.inf, 1.5, 0.01, 1.2, 1.0, 1.1]
+    ranges = [1.0, math.nan, 2.0, math.inf, 1.5, 0.01, 1.2, 1.0, 5.6]
     rec = write_recording(tmp_path / "r.mcap", turning_poses(),
                           [scan(T0 + S // 2, ranges, time_increment=0.001)])
     # the message carries angle_min and angle_increment as float32
     increment = float(np.float32(LASER_INCREMENT))
-    model = LaserModel.for_scan(increment, float(np.float32(5.6)), 0.05)
+    model = LaserModel.for_scan(increment, 5.6, 0.05)
     base = float(np.float32(-4 * LASER_INCREMENT)) + np.arange(9) * increment
     sent = np.array(ranges, np.float32).astype(np.float64)
     sent[5] = np.nan  # too close: refused, must touch nothing
+    sent[8] = np.inf  # float32(5.6) < 5.6, yet the maximum range: a no-echo beam
     for deskew, turn in ((True, 0.008), (False, 0.0)):
         result = build_maps(rec, BuildConfig(extent=EXTENT, snapshot="end",
                                              laser_deskew=deskew))
@@ -174,7 +175,7 @@ def test_laser_scan_is_deskewed_by_the_turn_during_its_sweep(tmp_path: Path) -> 
     assert counts["laser_scans"] == {"mapped": 1, "before_pose_track": 0, "after_pose_track": 0,
                                      "in_pose_gap": 0, "unknown_frame": 0}
     assert {k: v for k, v in counts["laser_beams"].items() if v} == {
-        "echo": 6, "no_echo": 1, "invalid": 1, "too_close": 1}
+        "echo": 5, "no_echo": 2, "invalid": 1, "too_close": 1}
 
 
 def test_scan_overrunning_the_track_is_refused_with_all_its_beams(tmp_path: Path) -> None:

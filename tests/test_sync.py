@@ -120,6 +120,12 @@ def test_classify_ranges() -> None:
                               ECHO]
 
 
+def test_range_limits_survive_float32() -> None:
+    # float32(0.02) = 0.0199999996 and float32(5.6) = 5.5999999: still at the limits
+    ranges = np.array([0.02, 5.6, 0.0199, 5.599], dtype=np.float32)
+    assert classify_ranges(ranges, 0.02, 5.6).tolist() == [ECHO, NO_ECHO, TOO_CLOSE, ECHO]
+
+
 def test_scan_yaw_ramp_uses_mid_scan_pose_and_turn() -> None:
     # turning at 1 rad/s and moving at 1 m/s along x; a 20 ms scan starting at 10 ms
     stamps = np.arange(0, 101, 10) * MS
