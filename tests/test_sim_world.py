@@ -119,3 +119,10 @@ def test_bad_features_are_named(feature: Feature, expected: str) -> None:
     with pytest.raises(DflogError, match=r"plan: feature 0 \('w'\).*" + expected.replace(
             "(", r"\(").replace(")", r"\)")):
         World.from_features([feature], source="plan")
+
+
+def test_clearance_is_the_distance_to_the_nearest_segment() -> None:
+    world = World.from_features([room()])
+    np.testing.assert_allclose(world.clearance(np.array([[0.0, 0.0], [1.5, 0.0], [3.0, 3.0]])),
+                               [2.0, 0.5, np.sqrt(2.0)])
+    assert np.isinf(World.from_features([]).clearance(np.zeros((1, 2)))).all()

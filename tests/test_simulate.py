@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 from pathlib import Path
@@ -12,8 +13,9 @@ import pytest
 
 from dflog import cli
 from dflog.errors import DflogError
-from recorders.sim.motion import follow_path, stop_and_go
+from recorders.sim.motion import RoutePlanner, follow_path, stop_and_go
 from recorders.sim.session import simulate, start_time_ns
+from recorders.sim.world import World
 
 # A 4 x 3 m room with a 1.5 m window in its north wall and a box; the robot starts at
 # (2.025, 1.025) facing north, 1.975 m short of the window.
@@ -134,6 +136,53 @@ def test_stop_and_go_placement_error_is_small_and_seeded() -> None:
     assert errors[:, 2].std() == pytest.approx(math.radians(1.0), rel=0.15)
     again = stop_and_go((0.0, 0.0, 0.0), planned, np.random.default_rng(4))
     assert again.stops == motion.stops
+
+
+def fence() -> World:
+    """A 2 m wall along x = 0 from y = -1 to y = 1."""
+    from dflog.blueprint import Feature
+
+    return World.from_features([Feature("segment", "wall", np.array([[0.0, -1.0], [0.0, 1.0]]),
+                                        "fence")])
+
+
+def route_length(start: np.ndarray, waypoints: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(np.vstack([start, waypoints]), axis=0).T).sum())
+
+
+def test_route_goes_round_a_wall_keeping_clear_of_it() -> None:
+    start = np.array([-1.0, 0.0])
+    route = RoutePlanner(fence(), clearance=0.3).route(start, np.array([1.0, 0.0]))
+    np.testing.assert_array_equal(route[-1], [1.0, 0.0])
+    polyline = np.vstack([start, route])
+    samples = np.vstack([a + np.linspace(0, 1, 50)[:, None] * (b - a)
+                         for a, b in itertools.pairwise(polyline)])
+    assert fence().clearance(samples).min() > 0.29
+    # The shortest such route: tangent to the 0.3 m circle round a wall end, 2 x 1.382 m,
+    # plus 114.5 deg of arc over it, 0.6 m: 3.36 m; the grid route is a little longer.
+    assert 3.36 < route_length(start, route) < 3.6
+
+
+def test_route_is_straight_when_nothing_is_in_the_way() -> None:
+    route = RoutePlanner(fence()).route(np.array([1.0, -2.0]), np.array([1.0, 2.0]))
+    np.testing.assert_array_equal(route, [[1.0, 2.0]])
+
+
+def test_no_route_into_a_closed_box() -> None:
+    from dflog.blueprint import Feature
+
+    box = Feature("polygon", "wall", np.array([[2.0, 2.0], [4.0, 2.0], [4.0, 4.0], [2.0, 4.0]]),
+                  "box")
+    with pytest.raises(DflogError, match=r"no route from \(0.00, 0.00\) to \(3.00, 3.00\)"):
+        RoutePlanner(World.from_features([box])).route(np.zeros(2), np.array([3.0, 3.0]))
+
+
+def test_stop_and_go_drives_round_obstacles() -> None:
+    planned = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    motion = stop_and_go((-1.0, 0.0, 0.0), planned, np.random.default_rng(1), world=fence())
+    samples = motion.pose_at(np.linspace(0.0, motion.duration, 2000))[:, :2]
+    assert fence().clearance(samples).min() > 0.25
+    assert motion.stops[1].true_pose[0] == pytest.approx(1.0, abs=0.06)
 
 
 # --- sessions -----------------------------------------------------------------------------------

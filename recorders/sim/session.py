@@ -115,7 +115,8 @@ def simulate(environment: str | Path, out: str | Path, *, seed: int,
 
     start = blueprint.start_pose()
     if stations:
-        motion = stop_and_go(start, blueprint.stations, motion_rng, dwell=STATION_DWELL_S)
+        motion = stop_and_go(start, blueprint.stations, motion_rng, world=world,
+                             dwell=STATION_DWELL_S)
     else:
         waypoints = blueprint.paths[0].waypoints if blueprint.paths else blueprint.stations
         if len(waypoints) == 0:

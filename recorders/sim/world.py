@@ -132,6 +132,16 @@ class World:
         """The world of a ``dflog.blueprint.Blueprint``: every feature, with its material."""
         return cls.from_features(blueprint.features, source=f"blueprint {blueprint.name!r}")
 
+    def clearance(self, xy: np.ndarray) -> np.ndarray:
+        """Distance (m) from each point of ``xy`` float[N, 2] to the nearest segment
+        (+inf in an empty world)."""
+        points = np.asarray(xy, np.float64).reshape(-1, 1, 2)
+        a, b = self.segments[None, :, :2], self.segments[None, :, 2:]
+        edge = b - a
+        t = np.clip(np.sum((points - a) * edge, axis=2) / np.sum(edge * edge, axis=2), 0.0, 1.0)
+        nearest = np.linalg.norm(points - (a + t[..., None] * edge), axis=2)
+        return nearest.min(axis=1, initial=np.inf)
+
     def cast(self, x: float, y: float, angles: np.ndarray, max_range: float,
              skip: Iterable[int] = ()) -> Hits:
         """The nearest hit within ``max_range`` of each ray from (x, y) at world-frame ``angles``
