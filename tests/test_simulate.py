@@ -6,13 +6,13 @@ import itertools
 import math
 import re
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 
 from dflog import cli
 from dflog.errors import DflogError
+from dflog.reader import open_recording
 from recorders.sim.motion import RoutePlanner, follow_path, stop_and_go
 from recorders.sim.session import simulate, start_time_ns
 from recorders.sim.world import World
@@ -64,10 +64,6 @@ theta_deg = 180.0
 name = "across"
 waypoints = [[1.0, 1.0], [3.0, 1.0]]
 """
-
-
-def open_recording(path: Path) -> Any:  # dflog.reader is being written alongside
-    return pytest.importorskip("dflog.reader").open_recording(path)
 
 
 @pytest.fixture(scope="module")
