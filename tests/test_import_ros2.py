@@ -205,6 +205,7 @@ def test_a_foreign_bag_imports_by_type(imported_room: tuple) -> None:
     assert summary.written["/scan"] == 40 and summary.written["/pose"] == 81
     assert summary.written["/sonar/front"] == 40
     assert summary.skipped["messages on unmapped /chatter"] == 1
+    assert summary.read["/tf (transforms)"] == 82
     assert any("/chatter (std_msgs/msg/String, 1 messages)" in n for n in summary.notes)
     poses = rec.poses()
     assert poses["x"].to_list()[:3] == [1.0, 1.05, 1.1]
@@ -281,6 +282,9 @@ def test_bad_mappings_are_refused(foreign_bag: Path, recording: Path, tmp_path: 
         import_ros2(foreign_bag, out, {"/odom": "/chatter"})
     with pytest.raises(DflogError, match="two topics map to /pose"):
         import_ros2(recording, out, {"/pose": "/pose", "/pose/truth": "/pose"})
+    paper_robot = load_rig(REPO / "recorders" / "rigs" / "paper-robot.toml")
+    with pytest.raises(DflogError, match=r"--rig: /base_scan -> /scan: .* 'base_laser'"):
+        import_ros2(foreign_bag, out, rig=paper_robot)
     assert not out.exists()
 
 

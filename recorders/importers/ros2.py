@@ -367,8 +367,9 @@ def import_ros2(bag_path: Path, out_path: Path, mapping: dict[str, str] | None =
             listed = ", ".join(f"{t.topic} ({t.schema_name})" for t in topics) or "none"
             raise DflogError(f"{bag_path}: no topic to import (its topics: {listed}); expected "
                              f"LaserScan, Range, Odometry or PoseStamped topics")
-        for _, ros in _decoded(reader, [t for t in plan if kinds[t] == TF], bag_path):
+        for topic, ros in _decoded(reader, [t for t in plan if kinds[t] == TF], bag_path):
             tree.add(ros)
+            summary.read[f"{topic} ({TF})"] += 1
         for topic, channel in plan.items():
             if channel_kind(channel) in (SCAN, SONAR):
                 first[topic] = [ros for _, ros in _decoded(reader, [topic], bag_path, limit=2)]
@@ -394,10 +395,6 @@ def import_ros2(bag_path: Path, out_path: Path, mapping: dict[str, str] | None =
                 summary.read[f"{topic} ({kinds[topic]})"] += 1
                 writer.write(plan[topic], convert(kinds[topic], ros), log_time, publish_time)
                 summary.written[plan[topic]] += 1
-    for topic in plan:
-        if kinds[topic] == TF:
-            summary.read[f"{topic} (transforms)"] += next(
-                t.messages for t in topics if t.topic == topic)
     return summary
 
 
