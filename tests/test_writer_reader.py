@@ -9,63 +9,25 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers_format import NS, canonical, from_ros, scan, sonar
+from helpers_format import (
+    NS,
+    RIG_TEXT,
+    SCAN_NS,
+    T0,
+    canonical,
+    from_ros,
+    scan,
+    sonar,
+    write_sample,
+)
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 import dflog.reader
-from dflog.blueprint import load_blueprint
 from dflog.errors import DflogError
-from dflog.messages import (
-    INFO,
-    WARN,
-    OccupancyGrid,
-    PoseStamped,
-    TFMessage,
-    TransformStamped,
-    yaw_to_quaternion,
-)
+from dflog.messages import INFO, WARN
 from dflog.reader import open_recording
 from dflog.writer import RecordingWriter
-
-REPO = Path(__file__).resolve().parents[1]
-RIG_TEXT = (REPO / "recorders" / "rigs" / "paper-robot.toml").read_text(encoding="utf-8")
-T0 = 1_700_000_000 * NS
-SCAN_NS = 28_000_000
-
-
-def pose(stamp_ns: int, x: float, y: float, theta: float) -> PoseStamped:
-    return PoseStamped(stamp_ns, "map", x, y, 0.0, *yaw_to_quaternion(theta))
-
-
-def write_sample(path: Path) -> list[tuple[str, int, object]]:
-    """3.5 s of every channel type; returns what was written as (topic, log time, message)."""
-    written = []
-    blueprint = load_blueprint(REPO / "recordings" / "env1" / "blueprint.toml")
-    with RecordingWriter(path, session={"environment": "env1", "operator": "ana"},
-                         rig_text=RIG_TEXT, blueprint=blueprint) as writer:
-        def put(topic: str, message: object, log_time: int) -> None:
-            writer.write(topic, message, log_time)
-            written.append((topic, log_time, message))
-
-        put("/tf_static", TFMessage([TransformStamped(T0, "base_link", "laser", x=0.1),
-                                     TransformStamped(T0, "base_link", "sonar_s1", y=-0.2,
-                                                      qz=-0.7071, qw=0.7071)]), T0)
-        for k in range(125):  # 3.5 s of scans at 28 ms, each logged 2 ms after its stamp
-            stamp = T0 + k * SCAN_NS
-            put("/scan", scan(stamp, beams=40, seed=k), stamp + 2_000_000)
-            if k % 5 == 0:
-                put("/sonar/s1", sonar(stamp + 1_000_000, "s1", 1.0 + k / 100), stamp + 3_000_000)
-                put("/sonar/s2", sonar(stamp, "s2", 2.0 + k / 100), stamp + 4_000_000)
-                put("/pose", pose(stamp, k / 10, -k / 20, k / 50), stamp + 5_000_000)
-        writer.event(T0 + 10**9, INFO, "dflog.station", "begin 0")
-        written.append(("/events", T0 + 10**9, None))
-        writer.event(T0 + 2 * 10**9, WARN, "dflog.driver.laser", "checksum error")
-        written.append(("/events", T0 + 2 * 10**9, None))
-        grid = OccupancyGrid(T0, "map", T0, 0.0625, 3, 2, -1.0, -2.0, 0.0, 0.0, 0.0, 0.0, 1.0,
-                             np.array([-1, 0, 100, 50, 0, -1], np.int8))
-        put("/grid/sonar", grid, T0 + 3 * 10**9)
-    return written
 
 
 @pytest.fixture(scope="module")

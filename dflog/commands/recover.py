@@ -1,0 +1,26 @@
+"""Turn a cut or crashed recording into a valid indexed file.
+
+Copies every complete, CRC-valid record of BROKEN (chunks of messages, metadata, attachments)
+into OUT, a new file with fresh indexes, and prints what was kept and what was lost. A chunk
+cut by the end of the file is kept only as far as it can be decompressed.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from dflog.recover import recover
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("broken", type=Path, help="the cut or crashed .mcap recording")
+    parser.add_argument("out", type=Path, help="where to write the recovered recording")
+
+
+def run(args: argparse.Namespace) -> int:
+    report = recover(args.broken, args.out)
+    for line in report.lines():
+        print(line)
+    print(f"wrote {args.out}")
+    return 0
