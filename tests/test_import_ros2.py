@@ -85,6 +85,21 @@ def test_a_recording_imports_as_itself(recording: Path, tmp_path: Path) -> None:
     assert not summary.skipped
 
 
+def test_the_shipped_sample_imports_as_itself(tmp_path: Path) -> None:
+    sample = REPO / "recordings" / "env1" / "env1.mcap"
+    if not sample.is_file():
+        pytest.skip(f"no sample recording at {sample}")
+    summary = import_ros2(sample, tmp_path / "back.mcap")
+    original, back = open_recording(sample), open_recording(tmp_path / "back.mcap")
+    for topic in ("/pose", "/pose/truth"):
+        assert original.poses(topic).equals(back.poses(topic))
+    assert original.sonar().equals(back.sonar())
+    assert np.array_equal(original.scans().ranges, back.scans().ranges, equal_nan=True)
+    assert original.events().equals(back.events())  # stations and all: nothing to note
+    assert back.rig.firing == original.rig.firing
+    assert not summary.skipped
+
+
 def test_the_rig_built_from_a_recording_has_its_geometry(recording: Path,
                                                          tmp_path: Path) -> None:
     import_ros2(recording, tmp_path / "back.mcap")
