@@ -313,3 +313,19 @@ def test_a_raster_blueprint_cannot_be_simulated(tmp_path: Path) -> None:
     path.write_text(raster, encoding="utf-8")
     with pytest.raises(DflogError, match="no vector features"):
         simulate(path, tmp_path / "x.mcap", seed=1)
+
+
+@pytest.mark.parametrize("environment", ["env1", "env2", "env3", "env4"])
+def test_shipped_recordings_match_their_blueprint_and_rig(environment: str) -> None:
+    from dflog.blueprint import load_blueprint
+    from dflog.environments import resolve_environment
+    from dflog.rig import load_rig
+    from recorders.sim.session import DEFAULT_RIG
+
+    blueprint_path = resolve_environment(environment)
+    rec = open_recording(blueprint_path.parent / f"{environment}.mcap")
+    stale = f"{environment}.mcap is stale: regenerate it as recordings/REGENERATE.md says"
+    assert rec.blueprint == load_blueprint(blueprint_path), stale
+    assert rec.rig == load_rig(DEFAULT_RIG), stale
+    assert rec.session["mode"] == "stations" and rec.session["seed"] == "1"
+
