@@ -139,6 +139,17 @@ def test_malformed_lines_are_reported_with_their_number_and_skipped() -> None:
     assert "could not convert string to float: 'x'" in log.summary.problems[1]
 
 
+def test_the_report_lists_twenty_problems_and_counts_the_rest() -> None:
+    log = parse_carmen(["ODOM 1 2\n"] * 25 + ["ODOM 1 2 0.5 0 0 0 5.0 host 5.0\n"], "t.log")
+    lines = log.summary.report().splitlines()
+    assert lines[:3] == ["imported t.log", "read: 1 ODOM", "written: nothing"]
+    assert lines[3] == "skipped: 25 malformed ODOM lines"
+    assert lines[4] == ("  t.log:1: ODOM: pose: expected 3 values from field 1, "
+                        "the line has 2 fields")
+    assert lines[23].startswith("  t.log:20: ODOM:")
+    assert lines[24:] == ["  ... and 5 more"]
+
+
 def test_raw_log_maps_with_odometry(tmp_path: Path) -> None:
     summary, rec = imported(tmp_path, RAW_LOG)
     poses = rec.poses()

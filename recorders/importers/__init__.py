@@ -47,7 +47,7 @@ class ImportSummary:
         lines = [f"imported {self.source}"]
         lines.append("read: " + _counts(self.read))
         lines.append("written: " + _counts(self.written))
-        lines.append("skipped: " + (_counts(self.skipped) if self.skipped else "nothing"))
+        lines.append("skipped: " + _counts(self.skipped))
         lines += [f"  {problem}" for problem in self.problems]
         if self.problem_count > len(self.problems):
             lines.append(f"  ... and {self.problem_count - len(self.problems)} more")
