@@ -1,0 +1,205 @@
+"""Summarise a recording: channels, rates, gaps, rig, session, attachments and problems.
+
+A gap is a pause between two messages of a channel longer than twice its nominal period (the
+median time between its messages). Problems are what would spoil an analysis: channels without
+messages, log times going backwards, laser scans mostly invalid, header stamps far from log
+times, a rig or blueprint that does not parse.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import textwrap
+from collections import Counter
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dflog.errors import DflogError
+from dflog.messages import LaserScan
+from dflog.reader import Recording, open_recording
+
+GAP_FACTOR = 2.0  # a gap is longer than this many nominal periods
+INVALID_SCAN_FRACTION = 0.5  # more invalid laser steps than this is a problem
+STAMP_SKEW_S = 1.0  # median |log time - header stamp| above this is a problem
+_NS = 1e9
+_WIDTH = 80
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", type=Path, help="the .mcap recording")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    summary = summarise(open_recording(args.recording))
+    print(json.dumps(summary, indent=2) if args.json else render(summary))
+    return 0
+
+
+def summarise(rec: Recording) -> dict[str, Any]:
+    """Everything ``dflog info`` reports, as plain JSON-ready values (times in ns and s)."""
+    problems: list[str] = []
+    starts = [c.start_ns for c in rec.channels.values() if c.start_ns is not None]
+    ends = [c.end_ns for c in rec.channels.values() if c.end_ns is not None]
+    start_ns = min(starts) if starts else None
+    end_ns = max(ends) if ends else None
+    channels = [_channel_summary(rec, topic, problems) for topic in rec.channels]
+    return {
+        "path": str(rec.path),
+        "bytes": rec.path.stat().st_size,
+        "start_ns": start_ns,
+        "end_ns": end_ns,
+        "duration_s": (end_ns - start_ns) / _NS if start_ns is not None else 0.0,
+        "channels": channels,
+        "rig": _rig_summary(rec, problems),
+        "blueprint": _blueprint_name(rec, problems),
+        "session": rec.session,
+        "attachments": {name: len(data) for name, data in rec.attachments.items()},
+        "events": dict(Counter(rec.events()["name"].to_list()).most_common()),
+        "problems": problems,
+    }
+
+
+def _channel_summary(rec: Recording, topic: str, problems: list[str]) -> dict[str, Any]:
+    info = rec.channels[topic]
+    summary: dict[str, Any] = {
+        "topic": topic, "type": info.schema_name, "messages": info.message_count,
+        "first_ns": info.start_ns, "last_ns": info.end_ns, "rate_hz": 0.0,
+        "nominal_period_s": None, "gaps": 0, "longest_gaps": []}
+    if not info.message_count:
+        problems.append(f"{topic}: no messages")
+        return summary
+    times = rec.log_times(topic)
+    if len(times) > 1 and info.end_ns > info.start_ns:
+        summary["rate_hz"] = (len(times) - 1) / ((info.end_ns - info.start_ns) / _NS)
+    periods = np.diff(times)
+    backwards = int((periods < 0).sum())
+    if backwards:
+        problems.append(f"{topic}: log time goes backwards {backwards} times")
+    if len(periods) >= 2:
+        nominal = float(np.median(periods))
+        summary["nominal_period_s"] = nominal / _NS
+        gaps = np.flatnonzero(periods > GAP_FACTOR * nominal) if nominal > 0 else []
+        summary["gaps"] = len(gaps)
+        longest = sorted(gaps, key=lambda i: -periods[i])[:5]
+        summary["longest_gaps"] = [{"after_ns": int(times[i]), "length_s": periods[i] / _NS}
+                                   for i in longest]
+    if info.schema_name.replace("/msg/", "/") == LaserScan.TYPE.replace("/msg/", "/"):
+        _scan_checks(rec, topic, summary, problems)
+    return summary
+
+
+def _scan_checks(rec: Recording, topic: str, summary: dict[str, Any],
+                 problems: list[str]) -> None:
+    steps = invalid = 0
+    skews = []
+    beams: set[int] = set()
+    for scans in rec.iter_scans(topic=topic):
+        valid = (scans.ranges >= scans.range_min) & (scans.ranges <= scans.range_max)
+        steps += valid.size
+        invalid += int(valid.size - valid.sum())
+        beams.add(scans.ranges.shape[1])
+        skews.append(np.abs(scans.log_time_ns - scans.stamp_ns))
+    summary["beams"] = sorted(beams)
+    summary["invalid_fraction"] = invalid / steps if steps else 0.0
+    if summary["invalid_fraction"] > INVALID_SCAN_FRACTION:
+        problems.append(f"{topic}: {summary['invalid_fraction']:.0%} of laser steps are invalid "
+                        f"(NaN, inf or outside the scan's limits)")
+    skew = float(np.median(np.concatenate(skews))) / _NS
+    if skew > STAMP_SKEW_S:
+        problems.append(f"{topic}: header stamps are a median {skew:.1f} s away from log times "
+                        "(device clock not mapped onto the host clock?)")
+
+
+def _rig_summary(rec: Recording, problems: list[str]) -> dict[str, Any] | None:
+    try:
+        rig = rec.rig
+    except DflogError as error:
+        problems.append(f"the rig does not parse: {error}")
+        return None
+    if rig is None:
+        return None
+    return {"name": rig.name, "base_frame": rig.base_frame,
+            "sonars": [sonar.name for sonar in rig.sonars],
+            "laser": rig.laser.name if rig.laser else None,
+            "odometry": rig.odometry.source}
+
+
+def _blueprint_name(rec: Recording, problems: list[str]) -> str | None:
+    try:
+        blueprint = rec.blueprint
+    except DflogError as error:
+        problems.append(f"the blueprint does not parse: {error}")
+        return None
+    return None if blueprint is None else blueprint.name
+
+
+def _short_type(schema_name: str) -> str:
+    return schema_name.rsplit("/", 1)[-1] or "(no schema)"
+
+
+def _seconds_after(start_ns: int | None, stamp_ns: int | None) -> str:
+    return "-" if stamp_ns is None or start_ns is None else f"{(stamp_ns - start_ns) / _NS:.2f}"
+
+
+def _size(count: int) -> str:
+    for unit in ("B", "kB", "MB"):
+        if count < 1000:
+            return f"{count:.0f} {unit}" if unit == "B" else f"{count:.1f} {unit}"
+        count /= 1000
+    return f"{count:.1f} GB"
+
+
+def _field(label: str, lines: list[str]) -> list[str]:
+    """``label`` then ``lines`` wrapped to the terminal width, continuation lines indented."""
+    indent = " " * 13
+    out = []
+    for i, line in enumerate(lines or ["none"]):
+        first = f"{label:<12} " if i == 0 else indent
+        out += textwrap.wrap(line, _WIDTH, initial_indent=first, subsequent_indent=indent,
+                             break_on_hyphens=False) or [first.rstrip()]
+    return out
+
+
+def render(summary: dict[str, Any]) -> str:
+    """The summary as text that fits an 80-column terminal."""
+    start = summary["start_ns"]
+    lines = _field("recording", [f"{summary['path']} ({_size(summary['bytes'])})"])
+    if start is not None:
+        when = datetime.fromtimestamp(start / _NS, UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
+        lines += _field("start", [f"{when} UTC"])
+    lines += _field("duration", [f"{summary['duration_s']:.2f} s"])
+    topic_width = min(max([len(c["topic"]) for c in summary["channels"]] + [7]), 26)
+    lines += ["", f"{'channel':<{topic_width}} {'type':<13} {'messages':>8} {'rate Hz':>8} "
+                  f"{'first s':>8} {'last s':>8}"]
+    for c in summary["channels"]:
+        lines.append(f"{c['topic']:<{topic_width}} {_short_type(c['type'])[:13]:<13} "
+                     f"{c['messages']:>8} {c['rate_hz']:>8.2f} "
+                     f"{_seconds_after(start, c['first_ns']):>8} "
+                     f"{_seconds_after(start, c['last_ns']):>8}")
+    lines.append("")
+    gaps = [f"{c['topic']}: {c['gaps']} over {GAP_FACTOR:g} x {c['nominal_period_s']:.3f} s, "
+            f"longest {c['longest_gaps'][0]['length_s']:.2f} s after "
+            f"{_seconds_after(start, c['longest_gaps'][0]['after_ns'])} s"
+            for c in summary["channels"] if c["gaps"]]
+    lines += _field("gaps", gaps)
+    lasers = [f"{c['topic']}: {'/'.join(map(str, c['beams']))} beams, "
+              f"{c['invalid_fraction']:.1%} of steps invalid"
+              for c in summary["channels"] if "beams" in c]
+    if lasers:
+        lines += _field("laser", lasers)
+    rig = summary["rig"]
+    lines += _field("rig", [] if rig is None else [
+        f"{rig['name']}: {len(rig['sonars'])} sonars ({', '.join(rig['sonars'])}), "
+        f"laser {rig['laser'] or 'none'}, odometry {rig['odometry']}"])
+    lines += _field("blueprint", [summary["blueprint"]] if summary["blueprint"] else [])
+    lines += _field("session", [f"{key} = {value}" for key, value in summary["session"].items()])
+    lines += _field("attachments", [f"{name} ({_size(size)})"
+                                    for name, size in summary["attachments"].items()])
+    lines += _field("events", [f"{count} x {name}" for name, count in summary["events"].items()])
+    lines += _field("problems", summary["problems"])
+    return "\n".join(lines)
