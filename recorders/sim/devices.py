@@ -83,27 +83,32 @@ class SimulatedLaser:
         self.step_angles = (steps - spec.front_step) * (2.0 * np.pi / spec.steps_per_turn)
 
     def measure(self, x: float, y: float, theta: float) -> np.ndarray:
-        """One scan from robot pose (x, y, theta): int64 mm per step, values < 20 error codes."""
+        """One scan from robot pose (x, y, theta): int64 mm per step, values < 20 error codes.
+
+        The whole scan is taken from this one pose: during a 28 ms scan at 0.3 m/s the robot
+        moves 8 mm, below the laser's accuracy.
+        """
         spec, physics, rng = self.spec, self.physics, self.rng
         sx, sy, stheta = sensor_pose(x, y, theta, spec.mount)
         angles = stheta + self.step_angles
         # Cast a little beyond the maximum so that noise can push a far hit out of range.
         reach = spec.max_range * 1.05
         hits = self.world.cast(sx, sy, angles, reach)
+        distance, material, incidence = hits.distance, hits.material, hits.incidence
         n = len(angles)
 
-        on_glass = hits.material == GLASS
+        on_glass = material == GLASS
         glass_draw = rng.random(n)
         passes = on_glass & (glass_draw < physics.glass_transmission)
         glass_weak = on_glass & ~passes & (glass_draw < physics.glass_transmission
                                            + physics.glass_weak)
-        if passes.any():
+        if passes.any():  # what lies behind the window
             behind = self.world.cast(sx, sy, angles[passes], reach, skip=(GLASS,))
-            for field in ("distance", "material", "incidence"):
-                getattr(hits, field)[passes] = getattr(behind, field)
+            distance[passes] = behind.distance
+            material[passes] = behind.material
+            incidence[passes] = behind.incidence
 
-        distance = hits.distance
-        hit = hits.material != NO_MATERIAL
+        hit = material != NO_MATERIAL
         accuracy = laser_accuracy(np.where(hit, distance, 0.0))
         noise = np.clip(rng.normal(0.0, accuracy / 2.0), -accuracy, accuracy)
         reading = np.rint(np.where(hit, distance + noise, 0.0) * 1000.0).astype(np.int64)
@@ -111,11 +116,11 @@ class SimulatedLaser:
         mm = np.where(in_range, reading, NO_OBJECT)
         mm[in_range & (reading < SCIP_ERROR_LIMIT_MM)] = UNMEASURABLE  # too close to measure
 
-        grazing = np.clip((hits.incidence - physics.grazing_onset)
+        grazing = np.clip((incidence - physics.grazing_onset)
                           / (physics.grazing_full - physics.grazing_onset), 0.0, 1.0)
         dark = np.clip((distance - physics.dark_onset)
                        / (physics.dark_full - physics.dark_onset), 0.0, 1.0)
-        dark = np.where(hits.material == ABSORBENT, dark, 0.0)
+        dark = np.where(material == ABSORBENT, dark, 0.0)
         weak_draw = rng.random(n)
         measured = mm >= SCIP_ERROR_LIMIT_MM
         mm[measured & (weak_draw < np.nan_to_num(grazing))] = WEAK_REFLECTION
