@@ -11,10 +11,11 @@ from __future__ import annotations
 import glob
 import multiprocessing
 import traceback
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import polars as pl
@@ -22,13 +23,14 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from analysis.align import blueprint_on
+from analysis.build import GRID_NAMES
 from analysis.metrics import MetricOptions, blueprint_metrics
 from analysis.table1 import CONVENTIONAL_GRID, DF_GRID, table1_frame, table1_rows
-from dflog.blueprint import SampleBlock
+from dflog.blueprint import Blueprint, GridFrame, SampleBlock
 from dflog.errors import DflogError
 
-GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
-
+if TYPE_CHECKING:
+    from analysis.outputs import ProbabilityGrid
 
 @dataclass(frozen=True)
 class MetricsJob:
@@ -95,12 +97,14 @@ def collect_recordings(inputs: Sequence[str]) -> tuple[list[str], list[tuple[str
     return found, problems
 
 
-def evaluate_grids(recording: str, environment: str, grids: dict[str, object],
-                   blueprint: object, job: MetricsJob, step: int | None = None
+def evaluate_grids(recording: str, environment: str, grids: Mapping[str, ProbabilityGrid],
+                   blueprint: Blueprint, job: MetricsJob, step: int | None = None,
+                   truth_by_frame: dict[GridFrame, np.ndarray] | None = None
                    ) -> list[dict[str, object]]:
-    """Tidy metric rows of ``grids`` (name -> ProbabilityGrid) against the blueprint."""
+    """Tidy metric rows of ``grids`` against the blueprint; ``truth_by_frame`` caches the
+    blueprint raster of each frame across calls (snapshots of one build share a frame)."""
     rows: list[dict[str, object]] = []
-    truth_by_frame: dict[object, np.ndarray] = {}
+    truth_by_frame = {} if truth_by_frame is None else truth_by_frame
     for name in job.grids:
         if name not in grids:
             raise DflogError(f"{recording}: no grid {name!r}; the build made "
@@ -147,14 +151,14 @@ def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
     result.environment = recording.session.get("environment", Path(job.recording).stem)
     config = BuildConfig(**dict(job.build_options))
     if job.per_step:
-        final = None
-        for snapshot in iter_build(recording, config):
+        build = iter_build(recording, config)
+        final, truths = None, {}
+        for snapshot in build:
             result.metrics += evaluate_grids(job.recording, result.environment, snapshot.grids,
-                                             blueprint, job, step=snapshot.step)
+                                             blueprint, job, step=snapshot.step,
+                                             truth_by_frame=truths)
             final = snapshot.grids
-        if final is None:
-            raise DflogError(f"{job.recording}: the build produced no snapshot")
-        grids = final
+        grids = final if final is not None else build.grids()
     else:
         grids = build_maps(recording, config).grids
         result.metrics += evaluate_grids(job.recording, result.environment, grids, blueprint,

@@ -6,6 +6,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+import polars as pl
 import pytest
 
 from analysis.batch import (
@@ -16,8 +17,11 @@ from analysis.batch import (
     evaluate_grids,
     run_batch,
 )
+from analysis.metrics import METRIC_NAMES
 from dflog.blueprint import GridFrame
+from dflog.cli import main
 from dflog.errors import DflogError
+from recorders.sim.session import simulate
 
 
 def fake_evaluate(job: MetricsJob) -> RecordingResult:
@@ -116,3 +120,43 @@ def test_evaluate_grids_aligns_the_blueprint_and_scores_each_grid() -> None:
     assert values["sonar", "unknown_fraction"] == 0.0
     with pytest.raises(DflogError, match="no grid 'laser'"):
         evaluate_grids("r.mcap", "env1", grids, _Blueprint(), MetricsJob("r.mcap"))
+
+
+@pytest.fixture(scope="module")
+def env1_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("env1") / "env1.mcap"
+    simulate("env1", path, seed=3, duration=2.0)
+    return path
+
+
+def test_metrics_command_writes_both_tables_to_markdown(env1_recording: Path,
+                                                        tmp_path: Path) -> None:
+    out = tmp_path / "t.md"
+    status = main(["metrics", str(env1_recording.parent), "--out", str(out), "--workers", "1",
+                   "--no-progress", "--grids", "fused", "conventional"])
+    assert status == 0
+    text = out.read_text()
+    assert text.startswith("# Table 1\n")
+    # env1's blueprint blocks, on a grid of the blueprint's own frame: the same cell counts.
+    for sample, cells in (("P1", 136), ("P2", 140), ("P3", 88), ("P4", 110)):
+        assert f"| {sample} | {cells} |" in text
+    assert "# Blueprint metrics" in text and "| match_bits |" in text
+
+
+def test_metrics_command_tidy_parquet_with_table1_beside(env1_recording: Path,
+                                                         tmp_path: Path) -> None:
+    out = tmp_path / "m.parquet"
+    samples = tmp_path / "samples.toml"
+    samples.write_text('[[sample]]\nname = "S1"\nrow = 60\ncol = 70\nrows = 3\ncols = 4\n'
+                       'truth = "free"\n\n[[sample]]\nname = "OUT"\nrow = 139\ncol = 0\n'
+                       'rows = 5\ncols = 2\ntruth = "free"\n')
+    status = main(["metrics", str(env1_recording), "--out", str(out), "--workers", "1",
+                   "--no-progress", "--grids", "laser", "--samples", str(samples)])
+    assert status == 1   # the block OUT leaves the grid: reported, S1 still measured
+    metrics = pl.read_parquet(out)
+    assert metrics.columns == ["recording", "environment", "grid", "metric", "value"]
+    assert metrics["metric"].to_list() == list(METRIC_NAMES)
+    assert set(metrics["environment"]) == {"env1"}
+    table = pl.read_csv(tmp_path / "m.table1.csv")
+    assert table["sample"].to_list() == ["S1"] and table["total_cells"].to_list() == [12]
+    assert "| env1 | S1 | 12 |" in (tmp_path / "m.table1.md").read_text()
