@@ -294,6 +294,58 @@ def test_cli_simulate_prints_a_summary(room: Path, tmp_path: Path,
     assert out.stat().st_size > 0
 
 
+TWO_SONARS = """
+[rig]
+name = "pair"
+base_frame = "base_link"
+
+[[sonar]]
+name = "left"
+frame = "sonar_left"
+x = 0.0
+y = 0.1
+yaw_deg = 90.0
+beta_deg = 10.0
+min_range = 0.1524
+max_range = 6.4516
+
+[[sonar]]
+name = "right"
+frame = "sonar_right"
+x = 0.0
+y = -0.1
+yaw_deg = -90.0
+beta_deg = 10.0
+min_range = 0.1524
+max_range = 6.4516
+
+[sonar_firing]
+order = ["right", "left"]
+spacing_s = 0.1
+
+[odometry]
+source = "simulated"
+"""
+
+
+def test_another_rig_gives_its_own_channels(room: Path, tmp_path: Path) -> None:
+    rig = tmp_path / "pair.toml"
+    rig.write_text(TWO_SONARS, encoding="utf-8")
+    summary = simulate(room, tmp_path / "pair.mcap", seed=2, duration=1.0, rig=rig)
+    # Slots every 0.1 s whose 0.1 s fit in 1 s: 10, fired right, left, right, ...
+    assert summary.messages == {"/tf_static": 1, "/pose": 51, "/pose/truth": 51,
+                                "/sonar/right": 5, "/sonar/left": 5}
+    sonar = open_recording(summary.path).sonar()
+    assert sonar["frame_id"].to_list()[:2] == ["sonar_right", "sonar_left"]
+    assert sonar["field_of_view"].to_numpy() == pytest.approx(math.radians(20.0))
+    # Facing north from (2.025, 1.025) at t = 0, the right sonar (x + 0.1 m, facing east) hears
+    # the east wall 1.875 m away (73.8 in); at t = 0.1 s, turned 0.06 rad towards the first
+    # waypoint, the left one's 10 deg cone still holds the ray square to the west wall, 1.925 m
+    # away (75.8 in): the nearest echo.
+    first, second = sonar["range_m"].to_numpy()[:2] / 0.0254
+    assert abs(first - 74) <= 1 and abs(second - 76) <= 1
+
+
 @pytest.mark.parametrize(("arguments", "expected"), [
     (["--seed", "-1"], "seed -1: expected an integer >= 0"),
     (["--duration", "0"], "duration 0.0 s: expected a positive number of seconds"),
