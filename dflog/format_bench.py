@@ -1,8 +1,9 @@
 """Recording-format benchmark: writing and reading 683-beam LaserScans.
 
 Baseline: ``mcap_ros2``'s decoder (``mcap_ros2.decoder.DecoderFactory`` with ``mcap``'s reader),
-timed side by side with ``open_recording(...).scans()`` on the same file in the same run. Each
-figure is the best of a few repetitions, which damps noise from other processes.
+timed side by side with ``open_recording(...).scans()`` on the same file in the same run, the
+two taking turns. Each figure is the best of a few repetitions, which damps noise from other
+processes.
 """
 
 from __future__ import annotations
@@ -50,14 +51,16 @@ def room_scans(count: int, seed: int = 0) -> list[LaserScan]:
     return scans
 
 
-def _best_rate(count: int, action: Callable[[], object], repeats: int) -> float:
-    """Items per second of the fastest of ``repeats`` runs."""
-    best = float("inf")
+def _best_seconds(actions: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Fastest of ``repeats`` runs of each action; the actions take turns, so load from other
+    processes falls on all of them alike."""
+    best = dict.fromkeys(actions, float("inf"))
     for _ in range(repeats):
-        started = time.perf_counter()
-        action()
-        best = min(best, time.perf_counter() - started)
-    return count / best
+        for name, action in actions.items():
+            started = time.perf_counter()
+            action()
+            best[name] = min(best[name], time.perf_counter() - started)
+    return best
 
 
 def _decode_with_mcap_ros2(path: Path) -> int:
@@ -77,15 +80,15 @@ def run(quick: bool) -> dict[str, float]:
     scans = room_scans(count)
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "scans.mcap"
-        write_rate = _best_rate(count, lambda: _write(path, scans), repeats)
+        write = _best_seconds({"dflog": lambda: _write(path, scans)}, repeats)
         recording = open_recording(path)
         if not len(recording.scans()) == count == _decode_with_mcap_ros2(path):
             raise RuntimeError("the readers disagree on the number of scans written")
-        dflog_rate = _best_rate(count, recording.scans, repeats)
-        baseline_rate = _best_rate(count, lambda: _decode_with_mcap_ros2(path), repeats)
+        read = _best_seconds({"dflog": recording.scans,
+                              "mcap_ros2": lambda: _decode_with_mcap_ros2(path)}, repeats)
     return {
-        "decode_scans_per_s_dflog": dflog_rate,
-        "decode_scans_per_s_mcap_ros2": baseline_rate,
-        "decode_scans_per_s_ratio_vs_mcap_ros2": dflog_rate / baseline_rate,
-        "write_scans_per_s_dflog": write_rate,
+        "decode_scans_per_s_dflog": count / read["dflog"],
+        "decode_scans_per_s_mcap_ros2": count / read["mcap_ros2"],
+        "decode_scans_per_s_ratio_vs_mcap_ros2": read["mcap_ros2"] / read["dflog"],
+        "write_scans_per_s_dflog": count / write["dflog"],
     }

@@ -87,8 +87,11 @@ class _Copier:
 
     def __init__(self, out: Path, header: Header, report: RecoveryReport) -> None:
         self.report = report
-        self.writer = McapWriter(str(out), chunk_size=CHUNK_BYTES,
-                                 compression=CompressionType.ZSTD)
+        try:
+            self.writer = McapWriter(str(out), chunk_size=CHUNK_BYTES,
+                                     compression=CompressionType.ZSTD)
+        except OSError as error:
+            raise DflogError(f"cannot create {out}: {error.strerror}") from error
         self.writer.start(profile=header.profile, library=header.library)
         self.schemas: dict[int, int] = {}
         self.channels: dict[int, int] = {}

@@ -209,6 +209,9 @@ def test_cli_prints_what_was_kept_and_lost(sample, tmp_path, capsys):
     assert main(["recover", str(tmp_path / "text.mcap"), str(out)]) == 2
     assert "not an MCAP file: it starts with bytes 68 65 6c 6c 6f" in capsys.readouterr().err
     assert main(["recover", str(broken), str(broken)]) == 2
+    assert "the output must be a new file" in capsys.readouterr().err
+    assert main(["recover", str(broken), str(tmp_path / "no" / "out.mcap")]) == 2
+    assert "cannot create" in capsys.readouterr().err
 
 
 WRITER_SCRIPT = """

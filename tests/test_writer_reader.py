@@ -268,7 +268,7 @@ def test_reader_errors_name_the_file_and_the_fix(tmp_path, sample):
 def test_rerun_finds_no_problem_in_a_recording(sample):
     path, _ = sample
     rerun = Path(sys.executable).parent / "rerun"
-    result = subprocess.run([str(rerun), "mcap", "check", str(path)], capture_output=True,
+    result = subprocess.run([str(rerun), "mcap", "check", "--full", str(path)], capture_output=True,
                             text=True, timeout=120, env={**os.environ, "CI": "1"})
     assert result.returncode == 0, result.stderr
     rows = [line.split() for line in result.stdout.splitlines()
