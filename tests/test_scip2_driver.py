@@ -77,7 +77,7 @@ def drained(emulator: Scip2Emulator, sink: CollectingSink) -> int:
 
 @pytest.mark.parametrize("start_mode", ["scip1.1", "time_adjust", "streaming", "scip2"])
 def test_bring_up_from_every_start_mode(tmp_path, start_mode):
-    with laser(tmp_path, start_mode=start_mode) as (emulator, driver, sink):
+    with laser(tmp_path, start_mode=start_mode) as (_emulator, driver, sink):
         assert driver.identity.pp["AFRT"] == "384"
         assert driver.identity.vv["PROT"] == "SCIP 2.0"
         assert driver.identity.ii["STAT"] == "Sensor works well."
@@ -92,7 +92,7 @@ def test_bring_up_from_every_start_mode(tmp_path, start_mode):
 
 
 def test_scans_carry_pp_geometry_and_never_an_error_code_as_distance(tmp_path):
-    with laser(tmp_path) as (emulator, driver, sink):
+    with laser(tmp_path) as (_emulator, _driver, sink):
         wait_until(lambda: len(scans(sink)) >= 3)
     scan = scans(sink)[0]
     assert scan.ranges.shape == (STEPS,)
@@ -109,7 +109,7 @@ def test_scans_carry_pp_geometry_and_never_an_error_code_as_distance(tmp_path):
                                                ("garbage", {"resync"}),
                                                ("cut", {"resync"})])
 def test_damaged_stream_costs_only_the_damaged_scan(tmp_path, fault, kinds):
-    with laser(tmp_path, seed=3) as (emulator, driver, sink):
+    with laser(tmp_path, seed=3) as (emulator, _driver, sink):
         wait_until(lambda: len(scans(sink)) >= 3)
         for injected in range(1, 4):
             emulator.inject(fault)
@@ -124,7 +124,7 @@ def test_damaged_stream_costs_only_the_damaged_scan(tmp_path, fault, kinds):
 
 def test_periodic_faults_each_leave_an_event(tmp_path):
     faults = FaultPlan(flip_every=7, garbage_every=11, cut_every=13)
-    with laser(tmp_path, faults=faults, seed=5) as (emulator, driver, sink):
+    with laser(tmp_path, faults=faults, seed=5) as (emulator, _driver, sink):
         wait_until(lambda: emulator.stats["cut"] >= 2)
         emulator.faults = FaultPlan()  # a cut shows only when the next frame comes: let it come
         count = len(scans(sink))
@@ -137,7 +137,7 @@ def test_periodic_faults_each_leave_an_event(tmp_path):
 
 
 def test_reconnects_after_the_port_closes_and_reopens(tmp_path):
-    with laser(tmp_path) as (emulator, driver, sink):
+    with laser(tmp_path) as (emulator, _driver, sink):
         wait_until(lambda: len(scans(sink)) >= 3)
         emulator.unplug_for(0.4)
         wait_until(lambda: "reconnect" in sink.kinds())
@@ -150,7 +150,7 @@ def test_reconnects_after_the_port_closes_and_reopens(tmp_path):
 
 def test_timestamp_wrap_keeps_stamps_continuous(tmp_path):
     start = (1 << 24) - 300  # the 24-bit millisecond timer wraps 0.3 s after power-up
-    with laser(tmp_path, clock_start_ms=start) as (emulator, driver, sink):
+    with laser(tmp_path, clock_start_ms=start) as (_emulator, _driver, sink):
         wait_until(lambda: len(scans(sink)) >= 40)
     stamps = np.array([scan.stamp_ns for scan in scans(sink)])
     gaps = np.diff(stamps) / 1e9
@@ -160,7 +160,7 @@ def test_timestamp_wrap_keeps_stamps_continuous(tmp_path):
 
 
 def test_clock_mapping_within_two_milliseconds(tmp_path):
-    with laser(tmp_path, clock_start_ms=123_456, clock_drift_ppm=80) as (emulator, driver, sink):
+    with laser(tmp_path, clock_start_ms=123_456, clock_drift_ppm=80) as (emulator, _driver, sink):
         wait_until(lambda: len(scans(sink)) >= 60)
     latched = np.array([host for _, host in emulator.latched])
     first_step_ns = SPEC.first_step * (60 / 2143 / 1024) * 1e9
@@ -169,7 +169,7 @@ def test_clock_mapping_within_two_milliseconds(tmp_path):
 
 
 def test_clock_jump_is_an_event_and_stamps_stay_continuous(tmp_path):
-    with laser(tmp_path) as (emulator, driver, sink):
+    with laser(tmp_path) as (emulator, _driver, sink):
         wait_until(lambda: len(scans(sink)) >= 10)
         emulator.jump_clock(5000)
         wait_until(lambda: "clock" in sink.kinds())
@@ -214,7 +214,7 @@ def test_a_device_that_answers_something_else_is_refused(tmp_path):
     thread.start()
     try:
         driver = Scip2Laser(SPEC, CollectingSink(), str(port.path), reply_timeout=0.2)
-        with pytest.raises(DflogError, match="no SCIP 2.0 device answered QT"):
+        with pytest.raises(DflogError, match=r"no SCIP 2\.0 device answered QT"):
             driver.connect()
     finally:
         stop.set()
@@ -235,8 +235,6 @@ def test_rig_disagreeing_with_pp_is_refused_by_key(tmp_path):
 
 
 def test_single_gd_scan(tmp_path):
-    with laser(tmp_path) as (emulator, driver, sink):
-        pass
     port = PtyPort(tmp_path / "laser2")
     emulator = Scip2Emulator(port, SPEC, ramp)
     emulator.start()

@@ -79,7 +79,7 @@ class LineFramer:
             del self._buffer[:end + len(self._terminator)]
             if self._dropping:
                 self._dropping = False
-                self.discarded += len(line) + len(self._terminator)
+                self.discarded += end + len(self._terminator)
                 continue
             return line
 

@@ -4,6 +4,7 @@ A driver publishes messages with the host time they arrived (the recording's ``l
 reports events by kind. The session recorder turns an event into an ``rcl_interfaces/msg/Log``
 on ``/events`` named ``dflog.driver.<source>`` whose text starts with the kind
 (``checksum: ...``, ``resync: ...``, ``disconnect: ...``, ``reconnect: ...``, ``clock: ...``).
+``log`` writes a Log with any name (``dflog.station`` ``begin 3``, for instance).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import threading
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from dflog.messages import WARN, Message
+from dflog.messages import INFO, WARN, Message
 
 # kinds the status line counts as errors, resyncs and reconnects
 ERROR_KINDS = frozenset({"checksum", "device", "stall", "timeout", "clock"})
@@ -27,6 +28,9 @@ class Sink(Protocol):
     def event(self, source: str, kind: str, text: str, level: int = WARN) -> None:
         """Something a driver saw happen (``source`` is the sensor's name)."""
 
+    def log(self, name: str, text: str, level: int = INFO) -> None:
+        """A Log named ``name`` on /events, now."""
+
 
 @dataclass
 class CollectingSink:
@@ -34,6 +38,7 @@ class CollectingSink:
 
     messages: list[tuple[str, Message, int]] = field(default_factory=list)
     events: list[tuple[str, str, str, int]] = field(default_factory=list)
+    logs: list[tuple[str, str, int]] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def publish(self, topic: str, message: Message, log_time_ns: int) -> None:
@@ -43,6 +48,10 @@ class CollectingSink:
     def event(self, source: str, kind: str, text: str, level: int = WARN) -> None:
         with self._lock:
             self.events.append((source, kind, text, level))
+
+    def log(self, name: str, text: str, level: int = INFO) -> None:
+        with self._lock:
+            self.logs.append((name, text, level))
 
     def kinds(self) -> list[str]:
         with self._lock:

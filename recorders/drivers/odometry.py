@@ -1,0 +1,422 @@
+"""Where ``/pose`` comes from on the real robot: the odometry board, the stations prompt, a pose.
+
+- :class:`OdometryBoard` (``source = "odometry"``): a serial board sending pose lines, or wheel
+  tick lines that :class:`DiffDrive` turns into a pose with the rig's ``wheel_base`` and
+  ``ticks_per_metre`` (protocol in docs/protocols.md). Its poses are composed onto the
+  transport's ``start`` pose (where the robot stood in the map when the board was zeroed).
+- :class:`StationsPrompt` (``source = "stations"``, or ``dflog record --stations FILE``): the
+  operator drives to each planned station, then confirms it or types the measured pose; the
+  pose is published while the robot stands there, between ``dflog.station`` events
+  ``begin <k>`` / ``end <k>`` (k from 0, as the simulator writes them).
+- :class:`FixedPose` (``source = "fixed"``): one pose, ``[odometry.transport] pose``.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import sys
+import threading
+import time
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import serial
+
+from dflog.errors import DflogError
+from dflog.messages import INFO, PoseStamped, yaw_to_quaternion
+from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns
+from recorders.drivers.lineproto import (
+    LineChecksumError,
+    LineFormatError,
+    LineFramer,
+    decode_sentence,
+    encode_sentence,
+)
+from recorders.drivers.serialport import Backoff, PortReader, open_port
+from recorders.drivers.sink import Sink
+
+MAP_FRAME = "map"
+ODOMETRY_IDENTITY = "ODOMETRY"
+BOARD_BAUDRATE = 57600
+BOARD_MODES = {"pose": "P", "ticks": "T"}
+STATION_POSE_RATE_HZ = 10.0
+
+Pose = tuple[float, float, float]
+
+
+def pose_message(stamp_ns: int, pose: Pose) -> PoseStamped:
+    qx, qy, qz, qw = yaw_to_quaternion(pose[2])
+    return PoseStamped(stamp_ns, MAP_FRAME, pose[0], pose[1], 0.0, qx, qy, qz, qw)
+
+
+def compose(base: Pose, local: Pose) -> Pose:
+    """``base`` followed by ``local`` (a pose expressed in the frame of ``base``)."""
+    c, s = math.cos(base[2]), math.sin(base[2])
+    theta = base[2] + local[2]
+    return (base[0] + c * local[0] - s * local[1], base[1] + s * local[0] + c * local[1],
+            math.atan2(math.sin(theta), math.cos(theta)))
+
+
+def pose_from_degrees(value: Any, where: str) -> Pose:
+    """``[x, y, theta_deg]`` from a rig or stations file; DflogError naming ``where``."""
+    if (not isinstance(value, list) or len(value) != 3
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)):
+        raise DflogError(f"{where}: expected [x, y, theta_deg] (metres, degrees), got {value!r}")
+    return float(value[0]), float(value[1]), math.radians(float(value[2]))
+
+
+class DiffDrive:
+    """Dead reckoning of a differential-drive base from cumulative wheel ticks.
+
+    Each wheel's travel is ``ticks / ticks_per_metre``; between two samples the base moves
+    ``ds = (dl + dr) / 2`` along an arc turning ``dtheta = (dr - dl) / wheel_base``, integrated
+    exactly (a straight line when ``dtheta`` is 0). Tick counters are signed 32-bit and may wrap.
+    """
+
+    def __init__(self, wheel_base: float, ticks_per_metre: float, start: Pose = (0, 0, 0)):
+        self.wheel_base = wheel_base
+        self.ticks_per_metre = ticks_per_metre
+        self.pose = start
+        self._last: tuple[int, int] | None = None
+
+    @staticmethod
+    def _delta(new: int, old: int) -> int:
+        return (new - old + (1 << 31)) % (1 << 32) - (1 << 31)
+
+    def update(self, left: int, right: int) -> Pose:
+        if self._last is not None:
+            dl = self._delta(left, self._last[0]) / self.ticks_per_metre
+            dr = self._delta(right, self._last[1]) / self.ticks_per_metre
+            ds, dtheta = (dl + dr) / 2.0, (dr - dl) / self.wheel_base
+            if abs(dtheta) < 1e-12:
+                local = (ds, 0.0, 0.0)
+            else:
+                radius = ds / dtheta
+                local = (radius * math.sin(dtheta), radius * (1.0 - math.cos(dtheta)), dtheta)
+            self.pose = compose(self.pose, local)
+        self._last = (left, right)
+        return self.pose
+
+
+class OdometryBoard:
+    """The odometry board on a serial port (``$...*HH`` lines, docs/protocols.md)."""
+
+    def __init__(self, spec, sink: Sink, port: str) -> None:
+        transport = spec.transport
+        self.spec = spec
+        self.sink = sink
+        self.port = port
+        self.source = "odometry"
+        self.baudrate = int(transport.get("baudrate", BOARD_BAUDRATE))
+        self.mode = transport.get("mode", "pose")
+        if self.mode not in BOARD_MODES:
+            raise DflogError(f"odometry.transport.mode: expected \"pose\" or \"ticks\", got "
+                             f"{self.mode!r}")
+        self.rate_hz = float(transport.get("rate_hz", 50.0))
+        if not 0 < self.rate_hz <= 1000:
+            raise DflogError(f"odometry.transport.rate_hz: expected 0 < rate <= 1000, got "
+                             f"{self.rate_hz!r}")
+        self.start = pose_from_degrees(transport.get("start", [0.0, 0.0, 0.0]),
+                                       "odometry.transport.start")
+        self.reply_timeout = 1.0
+        self.identity: dict[str, str] = {}
+        self._reader: PortReader | None = None
+        self._framer = LineFramer()
+        self._clock: DeviceClock | None = None
+        self._board_ms = Unwrapper(32)
+        self._wheels: DiffDrive | None = None
+
+    def connect(self) -> dict[str, str]:
+        """Open, identify and start the board; DflogError naming the port otherwise."""
+        self._reader = PortReader(open_port(self.port, self.baudrate, "odometry board"))
+        try:
+            self._bring_up()
+        except (DflogError, serial.SerialException, OSError) as error:
+            self.close()
+            if isinstance(error, DflogError):
+                raise
+            raise DflogError(f"odometry board on {self.port}: {error}") from None
+        return self.identity
+
+    def close(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+    def _bring_up(self) -> None:
+        self._framer.reset(drop_first=False)
+        answer = self._ask(encode_sentence("I"), "I")
+        if len(answer) < 3 or answer[1] != ODOMETRY_IDENTITY:
+            raise DflogError(f"odometry board on {self.port}: identified as {answer!r}, "
+                             f"expected {ODOMETRY_IDENTITY}")
+        self.identity = {"odometry.port": self.port, "odometry.firmware": answer[2],
+                         "odometry.mode": self.mode}
+        period_ms = round(1000.0 / self.rate_hz)
+        answer = self._ask(encode_sentence("M", BOARD_MODES[self.mode], period_ms), "M")
+        if answer[1:] != ["OK"]:
+            raise DflogError(f"odometry board on {self.port}: refused mode {self.mode} every "
+                             f"{period_ms} ms: {','.join(answer)}")
+        self._clock = DeviceClock(latency_ns=round(40 * 10 / self.baudrate * 1e9))
+        self._board_ms = Unwrapper(32)
+        if self.mode == "ticks":
+            if self.spec.wheel_base is None or self.spec.ticks_per_metre is None:
+                raise DflogError("odometry: ticks mode needs wheel_base and ticks_per_metre")
+            self._wheels = DiffDrive(self.spec.wheel_base, self.spec.ticks_per_metre,
+                                     self.start)
+        self._framer.reset(drop_first=True)
+
+    def _ask(self, request: bytes, kind: str) -> list[str]:
+        assert self._reader is not None
+        self._reader.write(request)
+        heard = b""
+        deadline = time.monotonic() + self.reply_timeout
+        while time.monotonic() < deadline:
+            data = self._reader.read()
+            heard = (heard + data)[-64:]
+            self._framer.feed(data)
+            while (line := self._framer.next_line()) is not None:
+                try:
+                    fields = decode_sentence(line[line.rfind(b"$"):])
+                except LineFormatError:
+                    continue
+                if fields[0] == kind:
+                    return fields
+        raise DflogError(f"odometry board on {self.port}: no ${kind} answer within "
+                         f"{self.reply_timeout} s (heard {heard[-32:]!r}); expected the board "
+                         "of docs/protocols.md")
+
+    def run(self, stop: threading.Event) -> None:
+        """Read poses until ``stop``; reconnects with backoff after an unplug."""
+        backoff = Backoff()
+        while not stop.is_set():
+            if self._reader is None:
+                try:
+                    self.connect()
+                except DflogError as error:
+                    if backoff.attempts == 0:
+                        self.sink.event(self.source, "waiting", f"{error}; retrying", INFO)
+                    stop.wait(backoff.next_delay())
+                    continue
+                self.sink.event(self.source, "reconnect", f"reconnected to {self.port} after "
+                                f"{backoff.elapsed():.1f} s")
+                backoff.reset()
+            try:
+                self._stream(stop)
+            except (serial.SerialException, OSError, DflogError) as error:
+                self.sink.event(self.source, "disconnect", f"lost {self.port}: {error}")
+                self.close()
+                backoff.start()
+        self.close()
+
+    def _stream(self, stop: threading.Event) -> None:
+        assert self._reader is not None
+        stall_after = max(1.0, 20.0 / self.rate_hz)
+        last = time.monotonic()
+        while not stop.is_set():
+            data = self._reader.read()
+            arrival = host_time_ns()
+            self._framer.feed(data)
+            while (line := self._framer.next_line()) is not None:
+                if self._line(line, arrival):
+                    last = time.monotonic()
+            if time.monotonic() - last > stall_after:
+                self.sink.event(self.source, "stall", f"no pose for {stall_after:.1f} s: "
+                                "starting the board again")
+                self._bring_up()
+                last = time.monotonic()
+
+    def _line(self, line: bytes, arrival: int) -> bool:
+        start = line.rfind(b"$")
+        if start < 0:
+            self.sink.event(self.source, "resync", f"line without a sentence: {line[:24]!r}")
+            return False
+        if start:
+            self.sink.event(self.source, "resync", f"skipped {start} bytes before a sentence")
+        try:
+            fields = decode_sentence(line[start:])
+            if fields[0] not in ("P", "T"):
+                return False
+            numbers = [int(field) for field in fields[1:]]
+            if len(numbers) != (4 if fields[0] == "P" else 3):
+                raise LineFormatError(f"{fields!r} has the wrong number of fields")
+        except LineChecksumError as error:
+            self.sink.event(self.source, "checksum", f"pose dropped: {error}")
+            return False
+        except (LineFormatError, ValueError) as error:
+            self.sink.event(self.source, "resync", f"line dropped: {error}")
+            return False
+        if fields[0] == "P":
+            x_mm, y_mm, theta_mrad = numbers[1:]
+            pose = compose(self.start, (x_mm / 1000.0, y_mm / 1000.0, theta_mrad / 1000.0))
+        elif self._wheels is not None:
+            pose = self._wheels.update(numbers[1], numbers[2])
+        else:
+            return False
+        assert self._clock is not None
+        device_ns = self._board_ms.unwrap(numbers[0] % (1 << 32)) * 1_000_000
+        jump = self._clock.observe(device_ns, arrival)
+        if jump is not None:
+            self.sink.event(self.source, "clock", f"board clock jumped by {jump / 1e6:+.1f} ms")
+        self.sink.publish(self.spec.topic, pose_message(self._clock.to_host(device_ns), pose),
+                          arrival)
+        return True
+
+
+class FixedPose:
+    """The robot stands still at one pose: published at ``rate_hz`` for the whole session."""
+
+    def __init__(self, spec, sink: Sink) -> None:
+        if "pose" not in spec.transport:
+            raise DflogError('odometry.transport.pose: missing (source "fixed" needs '
+                             "[x, y, theta_deg])")
+        self.pose = pose_from_degrees(spec.transport["pose"], "odometry.transport.pose")
+        self.rate_hz = float(spec.transport.get("rate_hz", STATION_POSE_RATE_HZ))
+        self.topic = spec.topic
+        self.sink = sink
+        self.identity = {"odometry.fixed_pose": f"{self.pose[0]} {self.pose[1]} "
+                                                f"{math.degrees(self.pose[2])}"}
+
+    def connect(self) -> dict[str, str]:
+        return self.identity
+
+    def run(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            now = host_time_ns()
+            self.sink.publish(self.topic, pose_message(now, self.pose), now)
+            stop.wait(1.0 / self.rate_hz)
+
+
+def load_stations(path: str | Path) -> np.ndarray:
+    """Planned stations ``[[station]] x, y, theta_deg`` of a TOML file (a blueprint will do):
+    float64[k, 3] with theta in radians; DflogError naming the file and key."""
+    path = Path(path)
+    try:
+        document = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise DflogError(f"{path}: cannot read the stations file ({error.strerror})") from None
+    except tomllib.TOMLDecodeError as error:
+        raise DflogError(f"{path}: not TOML ({error})") from None
+    tables = document.get("station")
+    if not isinstance(tables, list) or not tables:
+        raise DflogError(f"{path}: no [[station]] tables (expected x, y, theta_deg each)")
+    stations = []
+    for index, table in enumerate(tables):
+        where = f"{path}: station[{index}]"
+        if not isinstance(table, dict):
+            raise DflogError(f"{where}: expected a table with x, y, theta_deg")
+        stations.append(pose_from_degrees([table.get(k) for k in ("x", "y", "theta_deg")],
+                                          f"{where} (x, y, theta_deg)"))
+    return np.array(stations, np.float64)
+
+
+class StdinLines:
+    """Lines typed by the operator, read by a daemon thread; None on timeout or at the end."""
+
+    def __init__(self, stream=None) -> None:
+        self._lines: queue.Queue[str | None] = queue.Queue()
+        self.closed = False
+        stream = stream or sys.stdin
+        threading.Thread(target=self._read, args=(stream,), daemon=True,
+                         name="stations prompt").start()
+
+    def _read(self, stream) -> None:
+        for line in stream:
+            self._lines.put(line.rstrip("\r\n"))
+        self._lines.put(None)
+
+    def __call__(self, timeout: float) -> str | None:
+        try:
+            line = self._lines.get(timeout=timeout)
+        except queue.Empty:
+            return None
+        if line is None:
+            self.closed = True
+        return line
+
+
+def parse_typed_pose(text: str) -> Pose | None:
+    """``"x y theta_deg"`` (spaces or commas) as a pose; None if it is not three numbers."""
+    parts = text.replace(",", " ").split()
+    try:
+        x, y, theta_deg = (float(part) for part in parts)
+    except ValueError:
+        return None
+    return x, y, math.radians(theta_deg)
+
+
+class StationsPrompt:
+    """Stop-and-go with the operator: confirm (Enter) or type each station's pose.
+
+    ``answer(timeout)`` returns the operator's next line or None; ``say`` shows a prompt.
+    ``finished`` is set after the last station.
+    """
+
+    def __init__(self, stations: np.ndarray, sink: Sink, topic: str, *,
+                 answer: Callable[[float], str | None], say: Callable[[str], None],
+                 rate_hz: float = STATION_POSE_RATE_HZ) -> None:
+        self.stations = np.asarray(stations, np.float64).reshape(-1, 3)
+        self.sink = sink
+        self.topic = topic
+        self.answer = answer
+        self.say = say
+        self.rate_hz = rate_hz
+        self.finished = threading.Event()
+        self.identity = {"odometry.stations": str(len(self.stations))}
+
+    def connect(self) -> dict[str, str]:
+        return self.identity
+
+    def _wait_line(self, stop: threading.Event, period: float,
+                   every: Callable[[], None] | None = None) -> str | None:
+        while not stop.is_set():
+            line = self.answer(period)
+            if line is not None:
+                return line
+            if getattr(self.answer, "closed", False):
+                return None
+            if every is not None:
+                every()
+        return None
+
+    def run(self, stop: threading.Event) -> None:
+        count = len(self.stations)
+        for index, (x, y, theta) in enumerate(self.stations):
+            planned = (float(x), float(y), float(theta))
+            pose = None
+            self.say(f"station {index + 1}/{count}: drive to x={x:.3f} m, y={y:.3f} m, "
+                     f"theta={math.degrees(theta):.1f} deg, then press Enter (or type "
+                     "'x y theta_deg' as measured)")
+            while pose is None:
+                line = self._wait_line(stop, 0.2)
+                if line is None:
+                    self._end_early(stop)
+                    return
+                pose = planned if not line.strip() else parse_typed_pose(line)
+                if pose is None:
+                    self.say(f"{line!r}: expected Enter or three numbers 'x y theta_deg'")
+            self.sink.log("dflog.station", f"begin {index}")
+            self.say(f"station {index + 1}: measuring at ({pose[0]:.3f}, {pose[1]:.3f}, "
+                     f"{math.degrees(pose[2]):.1f} deg); press Enter to leave it")
+
+            def publish(pose: Pose = pose) -> None:
+                now = host_time_ns()
+                self.sink.publish(self.topic, pose_message(now, pose), now)
+
+            publish()
+            line = self._wait_line(stop, 1.0 / self.rate_hz, publish)
+            publish()
+            self.sink.log("dflog.station", f"end {index}")
+            if line is None:
+                self._end_early(stop)
+                return
+        self.say("all stations done")
+        self.finished.set()
+
+    def _end_early(self, stop: threading.Event) -> None:
+        if not stop.is_set():
+            self.sink.log("dflog.station", "operator input ended before the last station")
+        self.finished.set()

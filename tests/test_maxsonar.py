@@ -1,0 +1,299 @@
+"""The MaxSonar ring drivers (direct and multiplexed) against emulators over pseudo-terminals."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from dflog.errors import DflogError
+from dflog.rig import parse_rig
+from recorders.drivers.lineproto import (
+    LineChecksumError,
+    LineFormatError,
+    LineFramer,
+    decode_sentence,
+    encode_sentence,
+)
+from recorders.drivers.maxsonar import (
+    DirectRing,
+    MuxRing,
+    open_ring,
+    parse_reading,
+    sonar_wiring,
+)
+from recorders.drivers.sink import CollectingSink
+from recorders.emulators.maxsonar import DirectSonarEmulator, MuxSonarEmulator
+from recorders.emulators.pty import PtyPort
+from recorders.emulators.scip2 import Scip2Emulator
+
+NAMES = ("s1", "s2", "s3")
+
+
+def ring_toml(kind: str, ports: list[str], channels: list[int] | None = None,
+              spacing: float = 0.02) -> str:
+    text = '[rig]\nname = "ring"\nbase_frame = "base_link"\n'
+    for index, name in enumerate(NAMES):
+        text += (f'[[sonar]]\nname = "{name}"\nframe = "sonar_{name}"\nx = 0.0\ny = 0.0\n'
+                 f'yaw_deg = {30 * index}\nbeta_deg = 15.0\nmin_range = 0.1524\n'
+                 f'max_range = 6.4516\n[sonar.transport]\nkind = "{kind}"\n'
+                 f'port = "{ports[index]}"\n')
+        if channels is not None:
+            text += f"channel = {channels[index]}\n"
+    order = ", ".join(f'"{name}"' for name in ("s2", "s1", "s3"))
+    text += f'[sonar_firing]\norder = [{order}]\nspacing_s = {spacing}\n'
+    return text + '[odometry]\nsource = "fixed"\n'
+
+
+def inches_of(name: str) -> int:
+    return 40 + 10 * NAMES.index(name)
+
+
+def wait_until(predicate, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not reached in time")
+        time.sleep(0.01)
+
+
+@contextlib.contextmanager
+def running(driver):
+    stop = threading.Event()
+    driver.connect()
+    thread = threading.Thread(target=driver.run, args=(stop,), daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+
+
+def readings(sink: CollectingSink) -> list[tuple[str, float, int]]:
+    return [(topic.rsplit("/", 1)[1], message.range, message.stamp_ns)
+            for topic, message, _ in sink.messages]
+
+
+# --- framing ---------------------------------------------------------------------------------
+
+def test_ez1_reading_frames():
+    assert parse_reading(b"R045") == (45, 0)
+    assert parse_reading(b"#%R254") == (254, 2)  # garbage before a frame costs nothing
+    assert parse_reading(b"R0R123") == (123, 2)  # a cut frame runs into the next one
+    for bad in (b"R04", b"R300", b"R005", b"045", b"RABC"):
+        with pytest.raises(LineFormatError):
+            parse_reading(bad)
+
+
+def test_sentences_round_trip_and_catch_a_flipped_bit():
+    line = encode_sentence("R", 3, 45, 1200)
+    assert line.startswith(b"$R,3,45,1200*") and line.endswith(b"\r\n")
+    assert decode_sentence(line.rstrip(b"\r\n")) == ["R", "3", "45", "1200"]
+    damaged = bytearray(line.rstrip(b"\r\n"))
+    damaged[5] ^= 0x04
+    with pytest.raises(LineChecksumError):
+        decode_sentence(bytes(damaged))
+
+
+def test_xor_checksum_by_hand():
+    # R , 1 , 6 , 0: 52 ^ 2C = 7E, ^ 31 = 4F, ^ 2C = 63, ^ 36 = 55, ^ 2C = 79, ^ 30 = 49
+    assert encode_sentence("R", 1, 6, 0) == b"$R,1,6,0*49\r\n"
+
+
+def test_line_framer_drops_the_first_partial_frame():
+    framer = LineFramer()
+    framer.feed(b"12,1000*4B\r\n$R,1,6,0*49\r\n$R,1")
+    assert framer.next_line() == b"$R,1,6,0*49"
+    assert framer.next_line() is None
+    assert framer.discarded == 12
+
+
+# --- wiring ----------------------------------------------------------------------------------
+
+def test_wiring_of_a_mux_ring():
+    rig = parse_rig(ring_toml("mux", ["/dev/m"] * 3, [4, 2, 7]))
+    wiring = sonar_wiring(rig, {"/dev/m": "/dev/pts/9"})
+    assert wiring.kind == "mux" and wiring.channels == {4: "s1", 2: "s2", 7: "s3"}
+    assert set(wiring.ports.values()) == {"/dev/pts/9"}
+    assert isinstance(open_ring(rig, CollectingSink()), MuxRing)
+
+
+@pytest.mark.parametrize(("kind", "ports", "channels", "message"), [
+    ("mux", ["/dev/m", "/dev/n", "/dev/m"], [1, 2, 3], r"sonar\[1\].transport.port"),
+    ("mux", ["/dev/m"] * 3, [1, 1, 3], r"sonar\[1\].transport.channel: 1 is already"),
+    ("maxsonar", ["/dev/a", "/dev/b", "/dev/a"], None, r"sonar\[2\].transport.port"),
+    ("laser", ["/dev/a", "/dev/b", "/dev/c"], None, r"kind"),
+])
+def test_wiring_mistakes_name_the_key(kind, ports, channels, message):
+    text = ring_toml(kind, ports, channels)
+    if kind == "laser":  # parse_rig refuses unknown kinds itself
+        with pytest.raises(DflogError, match=message):
+            parse_rig(text)
+        return
+    with pytest.raises(DflogError, match=message):
+        sonar_wiring(parse_rig(text))
+
+
+def test_mixed_wiring_is_refused():
+    rig = parse_rig(ring_toml("mux", ["/dev/m"] * 3, [1, 2, 3]))
+    direct = replace(rig.sonars[2], transport={"kind": "maxsonar", "port": "/dev/x"})
+    rig = replace(rig, sonars=(*rig.sonars[:2], direct))
+    with pytest.raises(DflogError, match=r"sonar\[2\].transport.kind.*one sequence"):
+        sonar_wiring(rig)
+
+
+# --- direct ring -----------------------------------------------------------------------------
+
+@contextlib.contextmanager
+def direct_ring(tmp_path, **options):
+    ports = {name: PtyPort(tmp_path / name) for name in NAMES}
+    emulators = {name: DirectSonarEmulator(port, name, lambda t, n=name: inches_of(n),
+                                           **options)
+                 for name, port in ports.items()}
+    for emulator in emulators.values():
+        emulator.start()
+    rig = parse_rig(ring_toml("maxsonar", [str(ports[n].path) for n in NAMES]))
+    sink = CollectingSink()
+    driver = open_ring(rig, sink)
+    assert isinstance(driver, DirectRing)
+    try:
+        yield emulators, driver, sink
+    finally:
+        driver.close()
+        for emulator in emulators.values():
+            emulator.stop()
+
+
+def test_direct_ring_fires_in_order_and_stamps_the_trigger(tmp_path):
+    with direct_ring(tmp_path) as (_emulators, driver, sink), running(driver):
+        wait_until(lambda: len(sink.messages) >= 12)
+    got = readings(sink)
+    assert {name: rng for name, rng, _ in got} == {n: inches_of(n) * 0.0254 for n in NAMES}
+    order = [name for name, _, _ in got]
+    start = ("s2", "s1", "s3").index(order[0])
+    cycle = ("s2", "s1", "s3")[start:] + ("s2", "s1", "s3")[:start]
+    assert order == [cycle[i % 3] for i in range(len(order))]
+    stamps = np.array([stamp for _, _, stamp in got])
+    assert (np.diff(stamps) > 0).all()
+    for _topic, message, log_time in sink.messages:  # stamp = trigger, before the reading came
+        assert message.stamp_ns < log_time
+        assert message.field_of_view == pytest.approx(2 * np.radians(15.0))
+
+
+def test_direct_ring_survives_damage_and_an_unplugged_sensor(tmp_path):
+    with direct_ring(tmp_path, seed=2) as (emulators, driver, sink), running(driver):
+        wait_until(lambda: len(sink.messages) >= 6)
+        emulators["s1"].inject("garbage")
+        emulators["s3"].inject("flip")
+        wait_until(lambda: emulators["s3"].stats["flip"] == 1)
+        emulators["s2"].unplug_for(0.3)
+        wait_until(lambda: "reconnect" in sink.kinds())
+        count = len([r for r in readings(sink) if r[0] == "s2"])
+        wait_until(lambda: len([r for r in readings(sink) if r[0] == "s2"]) > count + 2)
+    kinds = sink.kinds()
+    assert "resync" in kinds  # garbage skipped, and the flipped frame dropped
+    assert kinds.index("disconnect") < kinds.index("reconnect")
+    assert all(name in {"s1", "s2", "s3"} for name, *_ in sink.events)
+
+
+def test_direct_sensor_that_never_answers_is_named(tmp_path):
+    ports = {name: PtyPort(tmp_path / name) for name in NAMES}
+    emulators = [DirectSonarEmulator(ports[name], name, lambda t: 50) for name in NAMES[:2]]
+    for emulator in emulators:
+        emulator.start()
+    rig = parse_rig(ring_toml("maxsonar", [str(ports[n].path) for n in NAMES]))
+    try:
+        with pytest.raises(DflogError, match=rf"sonar s3 on {ports['s3'].path}: no R###"):
+            open_ring(rig, CollectingSink()).connect()
+    finally:
+        for emulator in emulators:
+            emulator.stop()
+        ports["s3"].close()
+
+
+# --- multiplexer -----------------------------------------------------------------------------
+
+CHANNELS = {"s1": 4, "s2": 2, "s3": 7}
+
+
+@contextlib.contextmanager
+def mux_ring(tmp_path, **options):
+    port = PtyPort(tmp_path / "mux")
+    measures = {CHANNELS[n]: (lambda t, n=n: inches_of(n)) for n in NAMES}
+    emulator = MuxSonarEmulator(port, measures, **options)
+    emulator.start()
+    rig = parse_rig(ring_toml("mux", [str(port.path)] * 3, [CHANNELS[n] for n in NAMES]))
+    sink = CollectingSink()
+    driver = open_ring(rig, sink)
+    try:
+        yield emulator, driver, sink
+    finally:
+        driver.close()
+        emulator.stop()
+
+
+def test_mux_configures_the_firing_and_maps_the_board_clock(tmp_path):
+    with mux_ring(tmp_path, clock_start_ms=(1 << 32) - 300) as (emulator, driver, sink), \
+            running(driver):
+        assert driver.identity["sonar.mux.inputs"] == "3"
+        wait_until(lambda: len(sink.messages) >= 30)
+    got = readings(sink)
+    assert {name: rng for name, rng, _ in got} == {n: inches_of(n) * 0.0254 for n in NAMES}
+    assert [CHANNELS[name] for name, _, _ in got[:3]] in ([2, 4, 7], [4, 7, 2], [7, 2, 4])
+    # the board clock wrapped (uint32 ms) and its mapping lands on the trigger times
+    fired = np.array([host for _, host in emulator.fired])
+    errors = [np.abs(fired - stamp).min() for _, _, stamp in got]
+    assert max(errors) < 5e6  # documented latency vs. a pty that has no baud delay: ~2 ms
+
+
+@pytest.mark.parametrize(("fault", "kind"), [("flip", "checksum"), ("garbage", "resync"),
+                                             ("cut", "resync")])
+def test_mux_damage_costs_only_the_damaged_line(tmp_path, fault, kind):
+    with mux_ring(tmp_path, seed=4) as (emulator, driver, sink), running(driver):
+        wait_until(lambda: len(sink.messages) >= 3)
+        emulator.inject(fault)
+        wait_until(lambda: emulator.stats[fault] == 1)
+        count = len(sink.messages)
+        wait_until(lambda: len(sink.messages) >= count + 3)
+        emulator.pause()
+        time.sleep(0.1)
+        wait_until(lambda: len(sink.messages) >= emulator.stats["reading"] - 1, timeout=3)
+        emitted = emulator.stats["reading"]
+    assert kind in sink.kinds()
+    # the first reading after configuration is dropped by design; nothing else is lost
+    assert len(sink.messages) == emitted - 1
+
+
+def test_mux_reconnects_after_an_unplug(tmp_path):
+    with mux_ring(tmp_path) as (emulator, driver, sink), running(driver):
+        wait_until(lambda: len(sink.messages) >= 3)
+        emulator.unplug_for(0.3)
+        wait_until(lambda: "reconnect" in sink.kinds())
+        count = len(sink.messages)
+        wait_until(lambda: len(sink.messages) >= count + 3)
+    kinds = sink.kinds()
+    assert kinds.index("disconnect") < kinds.index("reconnect")
+
+
+def test_mux_port_with_a_laser_behind_it_is_refused(tmp_path):
+    from dflog.rig import LaserSpec, Mount
+
+    spec = LaserSpec("hokuyo", "/scan", "laser", Mount(0, 0, 0), 0.02, 5.6, 44, 725, 384,
+                     1024, 0.028)
+    port = PtyPort(tmp_path / "mux")
+    laser = Scip2Emulator(port, spec, lambda t: np.full(682, 1000))
+    laser.start()
+    rig = parse_rig(ring_toml("mux", [str(port.path)] * 3, [1, 2, 3]))
+    driver = open_ring(rig, CollectingSink())
+    driver.reply_timeout = 0.3
+    try:
+        # a SCIP device echoes "$I*49" back: that is no SONARMUX identity
+        with pytest.raises(DflogError, match=r"sonar multiplexer on \S+mux: .*expected"):
+            driver.connect()
+    finally:
+        laser.stop()

@@ -1,0 +1,241 @@
+"""Pose sources: differential-drive kinematics, the odometry board over a pty, stations, fixed."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import queue
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from dflog.errors import DflogError
+from dflog.messages import quaternion_to_yaw
+from dflog.rig import OdometrySpec
+from recorders.drivers.odometry import (
+    DiffDrive,
+    FixedPose,
+    OdometryBoard,
+    StationsPrompt,
+    compose,
+    load_stations,
+    parse_typed_pose,
+)
+from recorders.drivers.sink import CollectingSink
+from recorders.emulators.odometry import OdometryBoardEmulator
+from recorders.emulators.pty import PtyPort
+
+WHEEL_BASE = 0.3
+TICKS = 1000.0
+
+
+def wait_until(predicate, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not reached in time")
+        time.sleep(0.01)
+
+
+def yaw(message) -> float:
+    return quaternion_to_yaw(message.qx, message.qy, message.qz, message.qw)
+
+
+# --- kinematics ------------------------------------------------------------------------------
+
+def test_straight_line_and_turn_on_the_spot():
+    wheels = DiffDrive(WHEEL_BASE, TICKS, start=(1.0, 2.0, math.pi / 2))
+    wheels.update(0, 0)
+    assert wheels.update(500, 500) == pytest.approx((1.0, 2.5, math.pi / 2))
+    # each wheel travels a quarter of the circle of radius b/2: a quarter turn left
+    quarter = round(TICKS * math.pi / 2 * WHEEL_BASE / 2)
+    x, y, theta = wheels.update(500 - quarter, 500 + quarter)
+    assert (x, y) == pytest.approx((1.0, 2.5))
+    assert abs(theta) == pytest.approx(math.pi, abs=3e-3)  # 236 ticks: 0.4 over the exact
+
+
+def test_arc_is_integrated_exactly():
+    # a half circle of radius 1 m to the left: outer wheel on r = 1.15, inner on r = 0.85
+    wheels = DiffDrive(WHEEL_BASE, TICKS)
+    wheels.update(0, 0)
+    x, y, theta = wheels.update(round(TICKS * math.pi * 0.85), round(TICKS * math.pi * 1.15))
+    assert (x, y) == pytest.approx((0.0, 2.0), abs=2e-3)
+    assert abs(theta) == pytest.approx(math.pi, abs=2e-3)
+
+
+def test_tick_counters_wrap_at_32_bits():
+    wheels = DiffDrive(WHEEL_BASE, TICKS)
+    wheels.update(2**31 - 100, 2**31 - 100)
+    x, _, _ = wheels.update(-(2**31) + 100, -(2**31) + 100)  # +200 ticks through the wrap
+    assert x == pytest.approx(0.2)
+
+
+def test_compose_by_hand():
+    assert compose((1.0, 0.0, math.pi / 2), (0.5, 0.0, 0.0)) == pytest.approx(
+        (1.0, 0.5, math.pi / 2))
+    assert compose((0.0, 0.0, 3.0), (0.0, 0.0, 0.5))[2] == pytest.approx(3.5 - 2 * math.pi)
+
+
+# --- the board over a pty --------------------------------------------------------------------
+
+def circle(t: float) -> tuple[float, float, float]:
+    """0.3 m/s on a circle of radius 1 m, starting at the origin heading +x."""
+    omega = 0.3
+    return math.sin(omega * t), 1.0 - math.cos(omega * t), omega * t
+
+
+def spec(**transport) -> OdometrySpec:
+    return OdometrySpec("odometry", "/pose", WHEEL_BASE, TICKS, transport)
+
+
+@contextlib.contextmanager
+def board(tmp_path, pose_at=circle, rate_scale: float = 1.0, **transport):
+    port = PtyPort(tmp_path / "odometry")
+    emulator = OdometryBoardEmulator(port, pose_at, wheel_base=WHEEL_BASE,
+                                     ticks_per_metre=TICKS, rate_scale=rate_scale, seed=1)
+    emulator.start()
+    sink = CollectingSink()
+    driver = OdometryBoard(spec(port=str(port.path), **transport), sink, str(port.path))
+    stop = threading.Event()
+    driver.connect()
+    thread = threading.Thread(target=driver.run, args=(stop,), daemon=True)
+    thread.start()
+    try:
+        yield emulator, driver, sink
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        emulator.stop()
+
+
+def test_pose_lines_are_composed_onto_the_start_pose(tmp_path):
+    with board(tmp_path, start=[2.0, 1.0, 90.0]) as (_emulator, driver, sink):
+        wait_until(lambda: len(sink.messages) >= 20)
+    poses = sink.on("/pose")
+    assert driver.identity["odometry.mode"] == "pose"
+    stamps = np.array([p.stamp_ns for p in poses])
+    assert (np.diff(stamps) > 0).all()
+    # taken back into the board's frame, every pose lies on the board's circle, heading along it
+    for pose in poses:
+        local = compose((-1.0, 2.0, -math.pi / 2), (pose.x, pose.y, yaw(pose)))
+        assert math.hypot(local[0], local[1] - 1.0) == pytest.approx(1.0, abs=2e-3)
+        expected_heading = math.atan2(local[0], 1.0 - local[1])  # = omega t on this circle
+        assert math.remainder(local[2] - expected_heading, 2 * math.pi) == pytest.approx(
+            0.0, abs=3e-3)
+    assert poses[0].frame_id == "map"
+
+
+def test_tick_lines_follow_the_circle(tmp_path):
+    with board(tmp_path, rate_scale=10.0, mode="ticks") as (_emulator, _driver, sink):
+        wait_until(lambda: len(sink.messages) >= 150)  # ~30 s of the world at 10x
+    poses = sink.on("/pose")
+    radius = np.hypot([p.x for p in poses], np.array([p.y for p in poses]) - 1.0)
+    start_x, start_y = poses[0].x, poses[0].y
+    # joined at some point of the circle and integrated from there: stays on a unit circle
+    # through the first pose (the driver starts from (0, 0, 0), the board's frame)
+    assert (start_x, start_y) == (0.0, 0.0)
+    assert np.abs(radius - 1.0).max() < 0.01
+    headings = np.unwrap([yaw(p) for p in poses])
+    positions = np.array([(p.x, p.y) for p in poses])
+    travelled = np.hypot(*np.diff(positions, axis=0).T).sum()
+    assert headings[-1] - headings[0] == pytest.approx(travelled, rel=0.02)  # omega r = v
+
+
+def test_board_damage_and_unplug_are_events(tmp_path):
+    with board(tmp_path) as (emulator, _driver, sink):
+        wait_until(lambda: len(sink.messages) >= 5)
+        emulator.inject("flip")
+        emulator.inject("garbage")
+        wait_until(lambda: emulator.stats["garbage"] == 1)
+        emulator.unplug_for(0.3)
+        wait_until(lambda: "reconnect" in sink.kinds())
+        count = len(sink.messages)
+        wait_until(lambda: len(sink.messages) >= count + 5)
+    kinds = sink.kinds()
+    assert "checksum" in kinds and "resync" in kinds
+    assert kinds.index("disconnect") < kinds.index("reconnect")
+
+
+def test_silent_port_is_refused_with_the_port_name(tmp_path):
+    port = PtyPort(tmp_path / "odometry")
+    driver = OdometryBoard(spec(), CollectingSink(), str(port.path))
+    driver.reply_timeout = 0.2
+    try:
+        with pytest.raises(DflogError, match=r"odometry board on \S+odometry: no \$I answer"):
+            driver.connect()
+    finally:
+        port.close()
+
+
+def test_bad_transport_values_name_the_key():
+    with pytest.raises(DflogError, match=r"odometry\.transport\.mode"):
+        OdometryBoard(spec(mode="wheels"), CollectingSink(), "/dev/null")
+    with pytest.raises(DflogError, match=r"odometry\.transport\.start"):
+        OdometryBoard(spec(start=[1, 2]), CollectingSink(), "/dev/null")
+    with pytest.raises(DflogError, match=r"odometry\.transport\.pose: missing"):
+        FixedPose(OdometrySpec("fixed", "/pose"), CollectingSink())
+
+
+# --- stations and a fixed pose ---------------------------------------------------------------
+
+def test_stations_file(tmp_path):
+    path = tmp_path / "stations.toml"
+    path.write_text("[[station]]\nx = 1.0\ny = 2.0\ntheta_deg = 90\n"
+                    "[[station]]\nx = 0\ny = 0.5\ntheta_deg = -45.0\n")
+    np.testing.assert_allclose(load_stations(path),
+                               [[1.0, 2.0, math.pi / 2], [0.0, 0.5, -math.pi / 4]])
+    path.write_text("[[station]]\nx = 1.0\ny = 2.0\n")
+    with pytest.raises(DflogError, match=r"station\[0\].*theta_deg"):
+        load_stations(path)
+    path.write_text("x = 1\n")
+    with pytest.raises(DflogError, match="no \\[\\[station\\]\\]"):
+        load_stations(path)
+
+
+def test_typed_pose():
+    assert parse_typed_pose("1.5, 2 90") == pytest.approx((1.5, 2.0, math.pi / 2))
+    assert parse_typed_pose("1.5 two 90") is None
+    assert parse_typed_pose("1 2") is None
+
+
+def test_stations_prompt_confirms_types_and_reprompts():
+    lines: queue.Queue[str] = queue.Queue()
+    for line in ("", "", "oops", "0.5 0.25 180", ""):
+        lines.put(line)
+
+    def answer(timeout: float) -> str | None:
+        try:
+            return lines.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    said: list[str] = []
+    sink = CollectingSink()
+    stations = np.array([[1.0, 2.0, 0.0], [3.0, 4.0, math.pi / 2]])
+    prompt = StationsPrompt(stations, sink, "/pose", answer=answer, say=said.append)
+    stop = threading.Event()
+    prompt.run(stop)
+    assert prompt.finished.is_set()
+    assert [text for _, text, _ in sink.logs] == ["begin 0", "end 0", "begin 1", "end 1"]
+    assert any("'oops'" in text for text in said)
+    poses = sink.on("/pose")
+    first = [p for p in poses if p.x == pytest.approx(1.0)]
+    second = [p for p in poses if p.x == pytest.approx(0.5)]
+    assert len(first) >= 2 and len(second) >= 2 and len(first) + len(second) == len(poses)
+    assert (second[0].y, yaw(second[0])) == (pytest.approx(0.25), pytest.approx(math.pi))
+
+
+def test_fixed_pose_is_published_until_stopped():
+    sink = CollectingSink()
+    fixed = FixedPose(OdometrySpec("fixed", "/pose", transport={"pose": [1.0, -1.0, 30.0]}),
+                      sink)
+    stop = threading.Event()
+    thread = threading.Thread(target=fixed.run, args=(stop,))
+    thread.start()
+    wait_until(lambda: len(sink.messages) >= 3)
+    stop.set()
+    thread.join()
+    pose = sink.on("/pose")[0]
+    assert (pose.x, pose.y, yaw(pose)) == (1.0, -1.0, pytest.approx(math.radians(30.0)))
