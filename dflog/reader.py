@@ -25,7 +25,7 @@ import zstandard
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import ChunkIndex
+from mcap.records import Channel, ChunkIndex
 from mcap.summary import Summary
 
 from dflog import cdr
@@ -116,7 +116,7 @@ class Recording:
         """Metadata records by name (``dflog.rig``, ``dflog.session``, ...)."""
         with self._open() as file:
             return {record.name: record.metadata
-                    for record in self._mcap_reader(file).iter_metadata()}
+                    for record in SeekingReader(file).iter_metadata()}
 
     @property
     def session(self) -> dict[str, str]:
@@ -128,7 +128,7 @@ class Recording:
         """Attachment contents by name (``rig.toml``, ``blueprint.toml``, ...)."""
         with self._open() as file:
             return {record.name: record.data
-                    for record in self._mcap_reader(file).iter_attachments()}
+                    for record in SeekingReader(file).iter_attachments()}
 
     @functools.cached_property
     def rig(self) -> Rig | None:
@@ -255,7 +255,7 @@ class Recording:
 
     def log_times(self, topic: str) -> np.ndarray:
         """Log times (int64 ns) of every message on ``topic``, in file order, from the indexes."""
-        channel_id = self._channel_id(topic, None)
+        channel_id = self._channel(topic).id
         with self._open() as file:
             parts = [_read_index_entries(file, chunk, channel_id, self.path)[0]
                      for chunk in self._chunks if _may_hold(chunk, channel_id)]
@@ -269,21 +269,20 @@ class Recording:
         except OSError as error:
             raise DflogError(f"cannot read recording {self.path}: {error.strerror}") from error
 
-    def _mcap_reader(self, file: BinaryIO) -> SeekingReader:
-        reader = SeekingReader(file)
-        reader._summary = self._summary  # already read and checked; spare a second read
-        return reader
-
     def _schema_name(self, channel_id: int) -> str:
         schema = self._summary.schemas.get(self._summary.channels[channel_id].schema_id)
         return "" if schema is None else schema.name
 
-    def _channel_id(self, topic: str, schema_name: str | None) -> int:
-        """The channel id of ``topic``, checking it carries ``schema_name`` (or a known type)."""
+    def _channel(self, topic: str) -> Channel:
         channel = self._topics.get(topic)
         if channel is None:
             raise DflogError(f"{self.path}: no channel {topic!r}; it has "
                              f"{', '.join(sorted(self._topics)) or 'no channels'}")
+        return channel
+
+    def _channel_id(self, topic: str, schema_name: str | None) -> int:
+        """The channel id of ``topic``, checking it carries ``schema_name`` (or a known type)."""
+        channel = self._channel(topic)
         found = self._schema_name(channel.id)
         if schema_name is not None and not _same_type(found, schema_name):
             raise DflogError(f"{self.path}: {topic} carries {found or 'no schema'}, "

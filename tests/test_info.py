@@ -28,7 +28,8 @@ def sample(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list]:
 @pytest.fixture(scope="module")
 def faulty(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A file no RecordingWriter would write: a gap, time going backwards, an empty channel,
-    scans that are all NaN and stamped 5 s before they were logged, a rig that does not parse."""
+    scans that are all NaN and stamped 5 s before they were logged, a rig that does not parse,
+    a channel of a foreign type."""
     path = tmp_path_factory.mktemp("rec") / "faulty.mcap"
     with open(path, "wb") as file:
         writer = McapWriter(file)
@@ -44,6 +45,10 @@ def faulty(tmp_path_factory: pytest.TempPathFactory) -> Path:
             blind = scan(T0 + k * 25 * MS - 5 * NS, beams=10)
             blind.ranges[:] = np.nan
             writer.add_message(laser, T0 + k * 25 * MS, cdr.encode(blind), T0)
+        chatter = writer.register_channel("/chatter", "cdr", writer.register_schema(
+            "std_msgs/msg/String", "ros2msg", b"string data"))  # a type dflog does not decode
+        for k in range(2):
+            writer.add_message(chatter, T0 + k * MS, b"\0\1\0\0\2\0\0\0a\0", T0)
         writer.add_metadata("dflog.rig", {"toml": "[rig]\nname = 3\n"})
         writer.finish()
     return path
@@ -79,6 +84,8 @@ def test_problems_and_gaps_are_found(faulty):
     assert s1["gaps"] == 1
     assert s1["longest_gaps"] == [{"after_ns": T0 + 400 * MS, "length_s": pytest.approx(0.6)}]
     assert channels["/scan"]["invalid_fraction"] == 1.0
+    assert (channels["/chatter"]["type"], channels["/chatter"]["messages"]) == (
+        "std_msgs/msg/String", 2)
     assert summary["rig"] is None
     problems = summary["problems"]
     assert problems[:4] == [

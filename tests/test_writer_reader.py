@@ -21,12 +21,15 @@ from helpers_format import (
     write_sample,
 )
 from mcap.reader import make_reader
+from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 
 import dflog.reader
+from dflog import cdr
 from dflog.errors import DflogError
 from dflog.messages import INFO, WARN
 from dflog.reader import open_recording
+from dflog.schemas import SCHEMAS
 from dflog.writer import RecordingWriter
 
 
@@ -274,3 +277,24 @@ def test_rerun_finds_no_problem_in_a_recording(sample):
     rows = [line.split() for line in result.stdout.splitlines()
             if line.startswith(("ok ", "warn", "error", "fail"))]
     assert len(rows) == 7 and all(row[0] == "ok" and row[-1] == "—" for row in rows)
+
+
+def test_channels_of_foreign_types_are_listed_but_not_decoded(tmp_path):
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as file:
+        writer = McapWriter(file)
+        writer.start("ros2", "test")
+        chatter = writer.register_channel("/chatter", "cdr", writer.register_schema(
+            "std_msgs/msg/String", "ros2msg", b"string data"))
+        ranges = writer.register_channel("/sonar/s1", "cdr", writer.register_schema(
+            "sensor_msgs/msg/Range", "ros2msg", SCHEMAS["sensor_msgs/msg/Range"].encode()))
+        writer.add_message(chatter, T0, b"\0\1\0\0\2\0\0\0a\0", T0)
+        writer.add_message(ranges, T0 + 1, cdr.encode(sonar(T0)), T0)
+        writer.finish()
+    rec = open_recording(path)
+    assert rec.channels["/chatter"].message_count == 1
+    assert rec.log_times("/chatter").tolist() == [T0]
+    assert [(topic, log_time) for topic, log_time, _ in rec.messages()] == [("/sonar/s1", T0 + 1)]
+    with pytest.raises(DflogError, match="/chatter carries std_msgs/msg/String, which dflog "
+                                         "cannot decode"):
+        list(rec.messages(["/chatter"]))
