@@ -20,6 +20,7 @@ import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import zstandard
 from mcap.exceptions import McapError
@@ -136,16 +137,17 @@ def recover(broken: str | Path, out: str | Path) -> RecoveryReport:
                              f"{head.hex(' ') or '(none: empty file)'}, expected the MCAP magic "
                              f"{MAGIC.hex(' ')}")
         source.seek(0)
-        copier = _copy_records(source, broken, out, report)
+        copier = _copy_records(source, out, report)
         if copier is None:
-            raise DflogError(f"{broken}: nothing to recover: the file ends before its MCAP header")
+            raise DflogError(f"{broken}: nothing to recover: no readable MCAP header "
+                             f"({report.stop_reason})")
         if not report.finished:
             _copy_cut_chunk(source, report.read_bytes, copier)
         copier.finish()
     return report
 
 
-def _copy_records(source, broken: Path, out: Path, report: RecoveryReport) -> _Copier | None:
+def _copy_records(source: BinaryIO, out: Path, report: RecoveryReport) -> _Copier | None:
     """Copy whole records until the end of the data section or the first unreadable record."""
     records = StreamReader(source, emit_chunks=True,
                            record_size_limit=report.source_bytes).records
@@ -185,7 +187,7 @@ def _copy_chunk(chunk: Chunk, start: int, copier: _Copier) -> None:
     copier.report.chunks += 1
 
 
-def _copy_attachment(source, attachment: Attachment, start: int, copier: _Copier) -> None:
+def _copy_attachment(source: BinaryIO, attachment: Attachment, start: int, copier: _Copier) -> None:
     end = source.tell()
     source.seek(start)
     raw = source.read(end - start)
@@ -198,7 +200,7 @@ def _copy_attachment(source, attachment: Attachment, start: int, copier: _Copier
     copier.report.attachments.append(attachment.name)
 
 
-def _describe_stop(source, start: int, error: Exception) -> str:
+def _describe_stop(source: BinaryIO, start: int, error: Exception) -> str:
     source.seek(start)
     head = source.read(9)
     if len(head) < 9:
@@ -211,7 +213,7 @@ def _describe_stop(source, start: int, error: Exception) -> str:
     return f"a {kind} record of {length} bytes is cut or unreadable ({error or 'cut'})"
 
 
-def _copy_cut_chunk(source, start: int, copier: _Copier) -> None:
+def _copy_cut_chunk(source: BinaryIO, start: int, copier: _Copier) -> None:
     """Copy the complete records at the start of a chunk cut by the end of the file."""
     source.seek(start)
     head = source.read(_CHUNK_FIXED.size)
