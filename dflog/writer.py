@@ -58,6 +58,8 @@ _QOS_TRANSIENT_LOCAL = _offered_qos(1)
 
 
 class HasToml(Protocol):
+    """Anything that serialises itself as TOML (a ``dflog.blueprint.Blueprint``)."""
+
     def to_toml(self) -> str: ...
 
 
@@ -103,7 +105,7 @@ class RecordingWriter:
                         TOML_MEDIA_TYPE)
         self._last_sync = 0.0
         if live:
-            self._last_sync = time.monotonic()
+            self._close_chunk()  # the header, metadata and attachments reach the disk first
             self._stop_syncing = threading.Event()
             self._syncer = threading.Thread(target=self._sync_periodically, daemon=True,
                                             name=f"sync {self.path.name}")
