@@ -241,14 +241,15 @@ def load_case(path: str, build_options: dict[str, object]) -> TuningCase:
 
 
 def preset_toml(preset: FilterPreset) -> str:
-    """``preset`` in the layout of analysis/presets/*.toml (infinite edges left out)."""
-    def tables(bands: tuple[Band, ...]) -> list[dict[str, float]]:
-        return [{key: value for key, value in (("lower", band.lower), ("upper", band.upper),
-                                               ("output", band.output))
-                 if not math.isinf(value)} for band in bands]
-
-    document = {"name": preset.name, "description": preset.description,
-                "sonar": tables(preset.sonar), "laser": tables(preset.laser)}
-    header = ("# Dedicated-filter preset made by `dflog tune`; open intervals, first matching "
-              "band wins,\n# unmatched values unchanged (see analysis/filters.py).\n")
-    return header + tomli_w.dumps(document)
+    """``preset`` in the layout of analysis/presets/*.toml: one [[sonar]] / [[laser]] table per
+    band, in order, infinite edges left out."""
+    lines = ["# Dedicated-filter preset made by `dflog tune`: open intervals, first matching band",
+             "# wins, unmatched values unchanged (see analysis/filters.py).",
+             tomli_w.dumps({"name": preset.name, "description": preset.description}).rstrip()]
+    for sensor in SENSORS:
+        for band in getattr(preset, sensor):
+            lines += ["", f"[[{sensor}]]  # {_band_text(band)}"]
+            lines += [f"{key} = {value!r}" for key, value in
+                      (("lower", band.lower), ("upper", band.upper), ("output", band.output))
+                      if not math.isinf(value)]
+    return "\n".join(lines) + "\n"

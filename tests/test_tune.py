@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,9 @@ from analysis.tune import (
     tune_filter,
     tune_with_validation,
 )
+from dflog.cli import main
 from dflog.errors import DflogError
+from recorders.sim.session import simulate
 
 PERFECT = 1.0 + math.log2(0.999)   # MATCH of a certain, right cell (the clamp)
 
@@ -94,6 +97,8 @@ def test_folds_deal_recordings_round_robin_and_refuse_impossible_counts() -> Non
 
 def test_written_preset_loads_back_identically(tmp_path: Path) -> None:
     paper = load_preset("paper")
+    (tmp_path / "paper.toml").write_text(preset_toml(paper))
+    assert load_preset(str(tmp_path / "paper.toml")) == paper
     report = tune_with_validation([sonar_case("a", 2, 2)], paper, "sonar", Scorer(),
                                   name="lab")
     path = tmp_path / "lab.toml"
@@ -102,3 +107,24 @@ def test_written_preset_loads_back_identically(tmp_path: Path) -> None:
     assert loaded == report.preset
     assert loaded.sonar[0] == Band(report.preset.sonar[0].lower, math.inf,
                                    report.preset.sonar[0].output)
+
+
+def test_tune_command_on_simulated_recordings(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    recordings = []
+    for seed, environment in enumerate(("env1", "env4"), start=1):
+        recordings.append(str(tmp_path / f"{environment}.mcap"))
+        simulate(environment, recordings[-1], seed=seed, duration=2.0)
+    out = tmp_path / "lab-laser.toml"
+    status = main(["tune", *recordings, "--sensor", "laser", "--out", str(out),
+                   "--edge-step", "0.1", "--output-step", "0.25"])
+    assert status == 0
+    tuned = load_preset(str(out))
+    paper = load_preset("paper")
+    assert tuned.name == "lab-laser" and tuned.sonar == paper.sonar
+    report = capsys.readouterr().out
+    assert f"{recordings[0]}: tuned " in report and f"{recordings[1]}: tuned " in report
+    training, base = (float(v) for v in
+                      re.search(r"training score (\S+) \(base preset 'paper': (\S+)\)",
+                                report).groups())
+    assert training >= base
