@@ -349,8 +349,8 @@ def decode_scans(messages: Sequence[bytes | memoryview],
     if not ((rows[:, :2] == np.frombuffer(ENCAPSULATION[:2], np.uint8)).all()
             and (rows[:, 12:layout.ranges_offset] == signature).all()):
         return None
-    sec = rows[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
-    nanosec = rows[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
+    stamps = rows[:, 4:12].copy()
+    sec, nanosec = stamps.view("<i4")[:, 0], stamps.view("<u4")[:, 1]
     end = layout.ranges_offset + 4 * layout.beams
     ranges = rows[:, layout.ranges_offset:end].copy().view("<f4")
-    return sec * _NS_PER_S + nanosec, ranges
+    return sec * np.int64(_NS_PER_S) + nanosec, ranges

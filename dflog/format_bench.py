@@ -76,7 +76,7 @@ def _write(path: Path, scans: list[LaserScan]) -> None:
 
 
 def run(quick: bool) -> dict[str, float]:
-    count, repeats = (1_500, 2) if quick else (8_000, 3)
+    count, repeats = (1_500, 3) if quick else (8_000, 3)
     scans = room_scans(count)
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "scans.mcap"
