@@ -260,6 +260,14 @@ def test_reader_errors_name_the_file_and_the_fix(tmp_path, sample):
     cut.write_bytes(path.read_bytes()[:5000])
     with pytest.raises(DflogError, match=r"truncated recording.*run `dflog recover"):
         open_recording(cut)
+    data = bytearray(path.read_bytes())
+    summary_start = int.from_bytes(data[-8 - 20:-8 - 12], "little")  # from the footer
+    data[summary_start + 20] ^= 0x01
+    spoiled = tmp_path / "spoiled.mcap"
+    spoiled.write_bytes(bytes(data))
+    with pytest.raises(DflogError, match=r"the summary \(index\) fails its CRC check; run "
+                                         r"`dflog recover"):
+        open_recording(spoiled)
     rec = open_recording(path)
     with pytest.raises(DflogError, match=r"no channel '/laser'; it has /events, /grid/sonar"):
         rec.scans("/laser")
