@@ -44,6 +44,9 @@ from analysis.outputs import (
 )
 from analysis.sensor_model import ConeModel, LaserModel
 from analysis.sync import (
+    AFTER_TRACK,
+    BEFORE_TRACK,
+    IN_GAP,
     INVALID,
     MAPPED_CODES,
     NO_ECHO,
@@ -73,7 +76,8 @@ SCAN_BATCH = 2048
 # Peak memory of a build per grid cell: two LGMs (log-odds float64 + update count int32), the six
 # snapshot grids (float64 + bool) and the temporaries of filtering and fusion.
 BYTES_PER_CELL = 128
-SCAN_COUNT_KEYS = ("mapped", *REASONS[4:])
+SCAN_COUNT_KEYS = ("mapped", *(REASONS[code] for code in (BEFORE_TRACK, AFTER_TRACK, IN_GAP,
+                                                          UNKNOWN_FRAME)))
 
 ProgressCallback = Callable[[int, int], None]
 
@@ -171,8 +175,6 @@ class _Sensor:
     min_range: float
     max_range: float
     model: ConeModel | LaserModel | None
-
-
 
 
 def check_config(config: BuildConfig) -> FilterPreset:
@@ -311,8 +313,8 @@ class MapBuild:
             "df_laser": (df_laser, laser[1]),
             "fused": fuse(df_sonar, sonar[1], df_laser, laser[1], config.fusion),
         }
-        return {name: ProbabilityGrid(prob, known, frame)
-                for name, (prob, known) in layers.items() if name not in self.report.skipped}
+        return {name: ProbabilityGrid(*layers[name], frame)
+                for name in GRID_NAMES if name not in self.report.skipped}
 
     # -- the run -------------------------------------------------------------------------------
 
@@ -475,8 +477,8 @@ class _LaserFeed:
         # Deskew: beam i of B is measured (i / (B - 1) - 1/2) of a sweep after mid-sweep, when
         # the robot has turned that share of the sweep's turn.
         ramp = np.linspace(-0.5, 0.5, beams) if self.deskew else np.zeros(beams)
-        self.angles = wrap_angle(scans.angles()[None, :]
-                                 + turn[self.placed][:, None] * ramp[None, :])
+        angles = scans.angles()[None, :] + turn[self.placed][:, None] * ramp[None, :]
+        self.angles = wrap_angle(angles) if np.abs(angles).max() > np.pi else angles
         return order
 
     def updater(self, j: int) -> Callable[[], None]:
