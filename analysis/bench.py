@@ -114,10 +114,10 @@ def laser_figures(scans: int, rng: np.random.Generator) -> dict[str, float]:
 
     grid = LogOddsGrid(_frame())
     grid.update_scan(*poses[0], angles, ranges[0], model)  # compile / load outside the timing
-    started = time.perf_counter()
+    started = time.process_time()
     for (px, py, yaw), scan in zip(poses, ranges, strict=True):
         grid.update_scan(px, py, yaw, angles, scan, model)
-    lgm_rate = scans / (time.perf_counter() - started)
+    lgm_rate = scans / (time.process_time() - started)
 
     clouds = []
     for (px, py, yaw), scan in zip(poses, ranges, strict=True):
@@ -125,10 +125,10 @@ def laser_figures(scans: int, rng: np.random.Generator) -> dict[str, float]:
         clouds.append(np.stack([px + scan * np.cos(world), py + scan * np.sin(world),
                                 np.zeros(BEAMS)], axis=1))
     tree = octomap.OcTree(0.05)
-    started = time.perf_counter()
+    started = time.process_time()
     for (px, py, _), cloud in zip(poses, clouds, strict=True):
         tree.insertPointCloud(cloud, np.array([px, py, 0.0]), maxrange=LASER_MAX_RANGE)
-    octomap_rate = scans / (time.perf_counter() - started)
+    octomap_rate = scans / (time.process_time() - started)
     return {"laser_lgm_scans_per_s": lgm_rate, "laser_octomap_scans_per_s": octomap_rate,
             "laser_lgm_scans_per_s_ratio_vs_octomap": lgm_rate / octomap_rate}
 
@@ -141,13 +141,13 @@ def sonar_figures(readings: int, literal_readings: int,
     ranges = rng.uniform(0.3, 3.0, readings)
     grid = LogOddsGrid(frame)
     grid.update_cone(*poses[0], ranges[0], SONAR)
-    started = time.perf_counter()
+    started = time.process_time()
     for (px, py, yaw), s in zip(poses, ranges, strict=True):
         grid.update_cone(px, py, yaw, s, SONAR)
-    lgm_rate = readings / (time.perf_counter() - started)
+    lgm_rate = readings / (time.process_time() - started)
 
     prob = [[0.5] * frame.width for _ in range(frame.height)]
-    started = time.perf_counter()
+    started = time.process_time()
     for (px, py, yaw), s in zip(poses[:literal_readings], ranges[:literal_readings], strict=True):
         # The literal visits the same window as the kernel: the bounding box of the cone.
         reach = SONAR.max_range if s >= SONAR.max_range else min(s + SONAR.tolerance,
@@ -155,7 +155,7 @@ def sonar_figures(readings: int, literal_readings: int,
         window = kernels.cone_window(frame.origin_x, frame.origin_y, frame.resolution,
                                      frame.width, frame.height, px, py, yaw, reach, SONAR.beta)
         literal_cone_update(prob, frame, px, py, yaw, s, SONAR, window)
-    literal_rate = literal_readings / (time.perf_counter() - started)
+    literal_rate = literal_readings / (time.process_time() - started)
     return {"sonar_lgm_readings_per_s": lgm_rate, "sonar_literal_readings_per_s": literal_rate,
             "sonar_lgm_ratio_vs_literal": lgm_rate / literal_rate}
 

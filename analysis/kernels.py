@@ -1,15 +1,20 @@
 """Compiled inner loops of the local grid maps: Murphy's cone model (eq. 2-5) folded into the
-log-odds Bayes update (eq. 8), one reading or one scan per call.
+log-odds Bayes update (eq. 8), one sonar reading or one laser scan per call.
 
-Hand-written rather than borrowed: no mapping library implements Murphy's model (OctoMap and
-the ROS costmaps use a fixed hit/miss ray model), and a numpy version spends its time building
+Hand-written rather than borrowed: no mapping library implements Murphy's model (OctoMap and the
+ROS costmaps use a fixed hit/miss ray model), and a numpy version spends its time building
 window-sized temporaries. Each kernel visits only the bounding box of what the reading can reach
-and tests every cell centre there exactly:
+and tests every cell centre there:
 
-- a cell centre at (dx, dy) from the sensor has range r = sqrt(dx^2 + dy^2) and bearing
-  alpha = atan2(v, u), where (u, v) is (dx, dy) rotated into the sensor frame (alpha = 0 for a
-  centre exactly at the sensor);
-- it is touched when |alpha| <= beta and r <= min(s + tolerance, R) (closed cone).
+- a centre at (dx, dy) from the sensor is rotated into the sensor frame, (u, v); its range is
+  r = sqrt(dx^2 + dy^2) and its bearing alpha = atan2(v, u) (0 for a centre at the sensor);
+- a sonar reading s touches it when |alpha| <= beta and r <= min(s + tolerance, R) (a closed
+  cone; R when s is a no echo); a laser cell is tested the same way against its nearest beam.
+
+The row loops are written branch-free so that LLVM vectorises them: the arctangent and the
+logarithm are evaluated here (``_atan2_abs``, ``_add_logodds``) rather than by libm calls, which
+do not vectorise. Both are accurate to a few units in the last place (tested against ``math``),
+so the cell set is the one the formulas above define, up to centres within ~1e-15 of an edge.
 """
 
 from __future__ import annotations
@@ -19,19 +24,79 @@ import math
 import numpy as np
 from numba import njit
 
+_MANTISSA_BITS = 0x000FFFFFFFFFFFFF
+_EXPONENT_ONE = 0x3FF0000000000000  # the bits of 1.0
+_LN2 = 0.6931471805599453
+_SQRT2 = 1.4142135623730951
+# Cephes atan on [0, 0.66]: atan(x) = x + x z P(z) / Q(z), z = x^2.
+_ATAN_P = (-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792314704667340e1,
+           -1.228866684490136173410e2, -6.485021904942025371773e1)
+_ATAN_Q = (2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
+           4.853903996359136964868e2, 1.945506571482613964425e2)
+_MOREBITS = 6.123233995736765886130e-17
 
-@njit(cache=True, inline="always")
-def murphy_logit(r: float, abs_alpha: float, s: float, no_echo: bool, beta: float,
-                 big_r: float, tol: float, max_occ: float, eps: float) -> float:
-    """log(P / (1 - P)) of P(s|Occupied) of a touched cell (eq. 2-5), P clamped to [eps, 1-eps]."""
-    belief = ((big_r - r) / big_r + (beta - abs_alpha) / beta) / 2.0
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _atan2_abs(y: float, x: float) -> float:
+    """atan2(y, x) for y >= 0, in [0, pi], without branches (Cephes' reduction and rational)."""
+    ax = abs(x)
+    big = max(y, ax)
+    small = min(y, ax)
+    # small / big > 0.66: atan(small / big) = pi/4 + atan((small - big) / (small + big)).
+    upper = small > 0.66 * big
+    numerator = small - big if upper else small
+    denominator = small + big if upper else big
+    t = numerator / denominator if denominator > 0.0 else 0.0
+    z = t * t
+    p = ((((_ATAN_P[0] * z + _ATAN_P[1]) * z + _ATAN_P[2]) * z + _ATAN_P[3]) * z + _ATAN_P[4])
+    q = (((((z + _ATAN_Q[0]) * z + _ATAN_Q[1]) * z + _ATAN_Q[2]) * z + _ATAN_Q[3]) * z
+         + _ATAN_Q[4])
+    angle = t + t * z * p / q
+    angle = (math.pi / 4 + (angle + 0.5 * _MOREBITS)) if upper else angle
+    angle = (math.pi / 2 - angle) if y > ax else angle
+    return (math.pi - angle) if x < 0.0 else angle
+
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _odds(r: float, abs_alpha: float, s: float, big_r: float, half_over_r: float, beta: float,
+          half_over_beta: float, tol: float, max_occ: float, eps: float) -> float:
+    """P / (1 - P) of P(s|Occupied) of a touched cell (eq. 2-5), P clamped to [eps, 1 - eps];
+    ``half_over_r`` = 1 / 2R, ``half_over_beta`` = 1 / 2 beta, s = inf for a no echo."""
+    belief = (big_r - r) * half_over_r + (beta - abs_alpha) * half_over_beta
     # Region I (eq. 2) at the reading, Region II (eq. 4-5) before it.
-    p = belief * max_occ if not no_echo and abs(r - s) <= tol else 1.0 - belief
+    p = belief * max_occ if abs(r - s) <= tol else 1.0 - belief
     p = min(max(p, eps), 1.0 - eps)
-    return math.log(p / (1.0 - p))
+    return p / (1.0 - p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def log_in_place(values: np.ndarray, mantissa: np.ndarray) -> None:
+    """values[i] = log(values[i]) for positive finite values; ``mantissa`` is scratch of the
+    same size.
+
+    Splits off the binary exponent through the bits and sums the atanh series of the mantissa m
+    in [sqrt(2)/2, sqrt(2)]: log m = 2 atanh(s), s = (m - 1)/(m + 1), |s| < 0.172, 11 terms."""
+    n = values.size
+    value_bits = values.view(np.int64)
+    mantissa_bits = mantissa.view(np.int64)
+    for i in range(n):
+        mantissa_bits[i] = (value_bits[i] & _MANTISSA_BITS) | _EXPONENT_ONE
+    for i in range(n):
+        exponent = float((value_bits[i] >> 52) - 1023)
+        m = mantissa[i]
+        halve = m > _SQRT2
+        m = m * 0.5 if halve else m
+        exponent = exponent + 1.0 if halve else exponent
+        s = (m - 1.0) / (m + 1.0)
+        z = s * s
+        series = (((((((((((2.0 / 21) * z + 2.0 / 19) * z + 2.0 / 17) * z + 2.0 / 15) * z
+                        + 2.0 / 13) * z + 2.0 / 11) * z + 2.0 / 9) * z + 2.0 / 7) * z
+                     + 2.0 / 5) * z + 2.0 / 3) * z + 2.0)
+        values[i] = exponent * _LN2 + s * series
+
+
+@njit(cache=True, error_model="numpy")
 def _cell_span(lo: float, hi: float, origin: float, res: float, n: int) -> tuple[int, int]:
     """Indices [first, last] of the cells whose centres may lie in [lo, hi] (one cell of margin
     against rounding), clipped to the grid; first > last when none."""
@@ -40,7 +105,7 @@ def _cell_span(lo: float, hi: float, origin: float, res: float, n: int) -> tuple
     return first, last
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def cone_window(origin_x: float, origin_y: float, res: float, width: int, height: int,
                 x: float, y: float, yaw: float, reach: float,
                 beta: float) -> tuple[int, int, int, int]:
@@ -64,7 +129,68 @@ def cone_window(origin_x: float, origin_y: float, res: float, width: int, height
     return c0, c1, r0, r1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _half_plane_bound(coef: float, rhs: float, lo: float, hi: float) -> tuple[float, float]:
+    """Narrow [lo, hi] by coef * dx >= rhs (skipped when coef is ~0: the span stays a superset)."""
+    if coef > 1e-9:
+        lo = max(lo, rhs / coef)
+    elif coef < -1e-9:
+        hi = min(hi, rhs / coef)
+    return lo, hi
+
+
+@njit(cache=True, error_model="numpy")
+def _apply_logodds(logodds: np.ndarray, updates: np.ndarray, first_row: int,
+                   spans: np.ndarray, values: np.ndarray, touched: np.ndarray,
+                   clamp_lo: float, clamp_hi: float) -> int:
+    """Add the packed per-row log-likelihoods ``values`` (eq. 8) over ``spans`` (col_first,
+    col_last per row), clamp, count the touches; returns the number of cells touched."""
+    at = 0
+    total = 0
+    for j in range(spans.shape[0]):
+        logodds_row = logodds[first_row + j]
+        updates_row = updates[first_row + j]
+        base = at - spans[j, 0]
+        for col in range(spans[j, 0], spans[j, 1] + 1):
+            value = logodds_row[col] + values[base + col]
+            logodds_row[col] = min(max(value, clamp_lo), clamp_hi)
+            hit = int(touched[base + col])
+            updates_row[col] += hit
+            total += hit
+        at += spans[j, 1] - spans[j, 0] + 1
+    return total
+
+
+@njit(cache=True, error_model="numpy")
+def _pack(spans: np.ndarray, first_row: int, origin_x: float, origin_y: float, res: float,
+          x: float, y: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """(dx, dy) from the sensor of every cell centre of the per-row ``spans`` (col_first,
+    col_last), packed one row after another, and their number: the heavy loops then run over one
+    long array instead of many short rows."""
+    count = 0
+    for j in range(spans.shape[0]):
+        count += spans[j, 1] - spans[j, 0] + 1
+    dxs, dys = np.empty(count), np.empty(count)
+    at = 0
+    for j in range(spans.shape[0]):
+        dy = origin_y + (first_row + j + 0.5) * res - y
+        for col in range(spans[j, 0], spans[j, 1] + 1):
+            dxs[at] = origin_x + (col + 0.5) * res - x
+            dys[at] = dy
+            at += 1
+    return dxs, dys, count
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _polar(dx: float, dy: float, cos_yaw: float, sin_yaw: float) -> tuple[float, float]:
+    """Range and signed bearing, in the sensor frame, of a cell centre at (dx, dy) from it."""
+    u = dx * cos_yaw + dy * sin_yaw
+    v = dy * cos_yaw - dx * sin_yaw
+    theta = _atan2_abs(abs(v), u)
+    return math.sqrt(dx * dx + dy * dy), (-theta if v < 0.0 else theta)
+
+
+@njit(cache=True, error_model="numpy")
 def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                 res: float, x: float, y: float, yaw: float, s: float, beta: float,
                 big_r: float, tol: float, max_occ: float, eps: float, clamp_lo: float,
@@ -76,44 +202,75 @@ def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     reach = big_r if no_echo else min(s + tol, big_r)
     c0, c1, r0, r1 = cone_window(origin_x, origin_y, res, logodds.shape[1], logodds.shape[0],
                                  x, y, yaw, reach, beta)
+    if c0 > c1 or r0 > r1:
+        return 0
+    echo = math.inf if no_echo else s  # no Region I for a no echo
+    half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
     cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
-    # A cheap pre-test, |v| <= u tan(beta) with slack, rejects most cells outside the cone before
-    # the exact atan2 test.
-    tan_beta = math.tan(beta) * (1.0 + 1e-9)
-    touched = 0
-    for row in range(r0, r1 + 1):
-        dy = origin_y + (row + 0.5) * res - y
-        for col in range(c0, c1 + 1):
-            dx = origin_x + (col + 0.5) * res - x
-            r = math.sqrt(dx * dx + dy * dy)
-            if r > reach:
-                continue
-            u = dx * cos_yaw + dy * sin_yaw
-            v = dy * cos_yaw - dx * sin_yaw
-            if abs(v) > u * tan_beta + 1e-12:
-                continue
-            abs_alpha = abs(math.atan2(v, u))
-            if abs_alpha > beta:
-                continue
-            value = logodds[row, col] + murphy_logit(r, abs_alpha, s, no_echo, beta, big_r, tol,
-                                                     max_occ, eps)
-            logodds[row, col] = min(max(value, clamp_lo), clamp_hi)
-            updates[row, col] += 1
-            touched += 1
-    return touched
+    # Per row, the columns that may hold the cone: the disc of reach and the two half-planes of
+    # the cone's sides (a superset; every cell is then tested exactly).
+    left_x, left_y = math.cos(yaw + beta), math.sin(yaw + beta)
+    right_x, right_y = math.cos(yaw - beta), math.sin(yaw - beta)
+    spans = np.empty((r1 - r0 + 1, 2), np.int64)
+    for j in range(r1 - r0 + 1):
+        dy = origin_y + (r0 + j + 0.5) * res - y
+        half = math.sqrt(max(reach * reach - dy * dy, 0.0))
+        lo, hi = _half_plane_bound(left_y, left_x * dy, -half, half)
+        lo, hi = _half_plane_bound(-right_y, -right_x * dy, lo, hi)
+        first, last = _cell_span(x + lo, x + hi, origin_x, res, logodds.shape[1])
+        spans[j, 0], spans[j, 1] = max(first, c0), max(min(last, c1), max(first, c0) - 1)
+    dxs, dys, at = _pack(spans, r0, origin_x, origin_y, res, x, y)
+    odds, touched, mantissa = np.empty(at), np.empty(at), np.empty(at)
+    for i in range(at):
+        r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
+        abs_alpha = abs(theta)
+        inside = (abs_alpha <= beta) & (r <= reach)
+        odds_i = _odds(r, abs_alpha, echo, big_r, half_over_r, beta, half_over_beta, tol,
+                       max_occ, eps)
+        touched[i] = 1.0 if inside else 0.0
+        odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
+    log_in_place(odds, mantissa)
+    return _apply_logodds(logodds, updates, r0, spans, odds, touched, clamp_lo, clamp_hi)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
+def _nearest_beam(theta: float, guess: int, angles: np.ndarray) -> int:
+    """argmin_k |theta - angles[k]| (ties to the lower index) from a guess: the angular distance
+    is unimodal over ascending beams, so walk down to its minimum."""
+    k, n = guess, angles.shape[0]
+    while k + 1 < n and abs(theta - angles[k + 1]) < abs(theta - angles[k]):
+        k += 1
+    while k > 0 and abs(theta - angles[k - 1]) <= abs(theta - angles[k]):
+        k -= 1
+    return k
+
+
+@njit(cache=True, error_model="numpy")
 def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                 res: float, x: float, y: float, yaw: float, angles: np.ndarray,
                 ranges: np.ndarray, beta: float, big_r: float, tol: float, max_occ: float,
                 eps: float, clamp_lo: float, clamp_hi: float) -> int:
-    """Add one laser scan (beam angles ascending, sensor frame) to the log-odds grid (eq. 8):
-    each cell gets the update of its nearest beam (ties to the lower index); NaN beams update
-    nothing and +inf or >= R clears up to R. Returns the number of cells touched."""
+    """Add one laser scan (beam angles in the sensor frame, within [-pi, pi]) to the log-odds
+    grid (eq. 8): each cell gets the update of its nearest beam; NaN beams update nothing and
+    +inf or >= R clears up to R. Returns the number of cells touched, or -1 (and changes
+    nothing) when the angles are not strictly ascending.
+
+    The nearest beam is argmin_k |alpha - angle_k|, ties to the lower index; when the angles are
+    evenly spaced (to 1e-12 rad) it is found by rounding (alpha - angle_0) / spacing."""
     n = angles.shape[0]
     if n == 0:
         return 0
+    first_angle = angles[0]
+    step = (angles[n - 1] - first_angle) / (n - 1) if n > 1 else 1.0
+    per_step = 1.0 / step
+    uniform = True
+    for k in range(n):
+        if k > 0 and not angles[k] > angles[k - 1]:
+            return -1
+        uniform &= abs(angles[k] - (first_angle + k * step)) <= 1e-12
+    # Per beam: how far it reaches (-1: invalid) and the range of its echo (inf: no echo).
+    reach = np.empty(n)
+    echo = np.empty(n)
     # Bounding box of the beam endpoints and the sensor, widened by how far a cell centre can
     # stray sideways from its beam (r * beta at most).
     x_lo = x_hi = x
@@ -121,12 +278,13 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     max_reach = 0.0
     for k in range(n):
         s = ranges[k]
-        if not s >= 0.0:
+        echo[k] = math.inf if s >= big_r else s
+        reach[k] = -1.0 if not s >= 0.0 else (big_r if s >= big_r else min(s + tol, big_r))
+        if reach[k] < 0.0:
             continue
-        reach = big_r if s >= big_r else min(s + tol, big_r)
-        max_reach = max(max_reach, reach)
-        px = x + reach * math.cos(yaw + angles[k])
-        py = y + reach * math.sin(yaw + angles[k])
+        max_reach = max(max_reach, reach[k])
+        px = x + reach[k] * math.cos(yaw + angles[k])
+        py = y + reach[k] * math.sin(yaw + angles[k])
         x_lo, x_hi = min(x_lo, px), max(x_hi, px)
         y_lo, y_hi = min(y_lo, py), max(y_hi, py)
     if max_reach == 0.0:
@@ -134,41 +292,36 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     slack = max_reach * beta
     c0, c1 = _cell_span(x_lo - slack, x_hi + slack, origin_x, res, logodds.shape[1])
     r0, r1 = _cell_span(y_lo - slack, y_hi + slack, origin_y, res, logodds.shape[0])
+    if c0 > c1 or r0 > r1:
+        return 0
+    # Per row, the columns inside the disc of the longest reach.
+    spans = np.empty((r1 - r0 + 1, 2), np.int64)
+    for j in range(r1 - r0 + 1):
+        dy = origin_y + (r0 + j + 0.5) * res - y
+        half = math.sqrt(max(max_reach * max_reach - dy * dy, 0.0))
+        first, last = _cell_span(x - half, x + half, origin_x, res, logodds.shape[1])
+        spans[j, 0], spans[j, 1] = max(first, c0), max(min(last, c1), max(first, c0) - 1)
+    dxs, dys, at = _pack(spans, r0, origin_x, origin_y, res, x, y)
+    odds, touched, mantissa = np.empty(at), np.empty(at), np.empty(at)
     cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
-    first, last = angles[0], angles[n - 1]
-    step = (last - first) / (n - 1) if n > 1 else 1.0
-    touched = 0
-    for row in range(r0, r1 + 1):
-        dy = origin_y + (row + 0.5) * res - y
-        for col in range(c0, c1 + 1):
-            dx = origin_x + (col + 0.5) * res - x
-            r = math.sqrt(dx * dx + dy * dy)
-            if r > max_reach:
-                continue
-            u = dx * cos_yaw + dy * sin_yaw
-            v = dy * cos_yaw - dx * sin_yaw
-            theta = math.atan2(v, u)
-            if theta < first - beta or theta > last + beta:
-                continue
-            # Nearest beam: a guess from the mean spacing, then a local search (the angular
-            # distance is unimodal over ascending beams).
-            k = min(max(round((theta - first) / step), 0), n - 1)
-            while k + 1 < n and abs(theta - angles[k + 1]) < abs(theta - angles[k]):
-                k += 1
-            while k > 0 and abs(theta - angles[k - 1]) <= abs(theta - angles[k]):
-                k -= 1
-            s = ranges[k]
-            if not s >= 0.0:
-                continue
-            no_echo = s >= big_r
-            if r > (big_r if no_echo else min(s + tol, big_r)):
-                continue
-            abs_alpha = abs(theta - angles[k])
-            if abs_alpha > beta:
-                continue
-            value = logodds[row, col] + murphy_logit(r, abs_alpha, s, no_echo, beta, big_r, tol,
-                                                     max_occ, eps)
-            logodds[row, col] = min(max(value, clamp_lo), clamp_hi)
-            updates[row, col] += 1
-            touched += 1
-    return touched
+    half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
+    # The polar coordinates overwrite (dx, dy); the loop vectorises, while the beam look-ups
+    # (gathers) get a loop of their own.
+    beam = np.empty(at, np.int64)
+    for i in range(at):
+        r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
+        dxs[i], dys[i] = r, theta
+        beam[i] = int(min(max((theta - first_angle) * per_step, 0.0), n - 1.0) + 0.5)
+    if not uniform:
+        for i in range(at):
+            beam[i] = _nearest_beam(dys[i], beam[i], angles)
+    for i in range(at):
+        r, theta, k = dxs[i], dys[i], beam[i]
+        abs_alpha = abs(theta - angles[k])
+        inside = (abs_alpha <= beta) & (r <= reach[k])
+        odds_i = _odds(r, abs_alpha, echo[k], big_r, half_over_r, beta, half_over_beta, tol,
+                       max_occ, eps)
+        touched[i] = 1.0 if inside else 0.0
+        odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
+    log_in_place(odds, mantissa)
+    return _apply_logodds(logodds, updates, r0, spans, odds, touched, clamp_lo, clamp_hi)

@@ -58,10 +58,10 @@ class LogOddsGrid:
                     model: ConeModel) -> None:
         """Add one sonar reading from sensor pose (x, y, yaw), map frame (eq. 2-5, 8)."""
         f = self.frame
-        kernels.cone_update(self.logodds, self.updates, f.origin_x, f.origin_y, f.resolution,
-                            float(x), float(y), float(yaw), float(range_m), model.beta,
-                            model.max_range, model.tolerance, model.max_occupied, model.epsilon,
-                            *self._clamp_logodds)
+        args = (f.origin_x, f.origin_y, f.resolution, float(x), float(y), float(yaw),
+                float(range_m), model.beta, model.max_range, model.tolerance,
+                model.max_occupied, model.epsilon, *self._clamp_logodds)
+        kernels.cone_update(self.logodds, self.updates, *args)
 
     def update_scan(self, x: float, y: float, yaw: float, angles: np.ndarray,
                     ranges: np.ndarray, model: LaserModel) -> None:
@@ -78,17 +78,17 @@ class LogOddsGrid:
                              "expected two 1-D arrays of the same length")
         if model.group > 1:
             angles, ranges = angles[::model.group], ranges[::model.group]
-        if angles.size > 1 and not np.all(np.diff(angles) > 0.0):
-            order = np.argsort(angles, kind="stable")
-            angles, ranges = angles[order], ranges[order]
-            if not np.all(np.diff(angles) > 0.0):
-                raise DflogError("laser scan: repeated beam angles, expected distinct angles")
+        angles, ranges = np.ascontiguousarray(angles), np.ascontiguousarray(ranges)
         f = self.frame
-        kernels.scan_update(self.logodds, self.updates, f.origin_x, f.origin_y, f.resolution,
-                            float(x), float(y), float(yaw), np.ascontiguousarray(angles),
-                            np.ascontiguousarray(ranges), model.beam_half_angle, model.max_range,
-                            model.tolerance, model.max_occupied, model.epsilon,
-                            *self._clamp_logodds)
+        args = (f.origin_x, f.origin_y, f.resolution, float(x), float(y), float(yaw), angles,
+                ranges, model.beam_half_angle, model.max_range, model.tolerance,
+                model.max_occupied, model.epsilon, *self._clamp_logodds)
+        if kernels.scan_update(self.logodds, self.updates, *args) < 0:  # not ascending
+            order = np.argsort(angles, kind="stable")
+            if not np.all(np.diff(angles[order]) > 0.0):
+                raise DflogError("laser scan: repeated beam angles, expected distinct angles")
+            args = (*args[:6], angles[order], ranges[order], *args[8:])
+            kernels.scan_update(self.logodds, self.updates, *args)
 
     def probability(self) -> np.ndarray:
         """P(occupied) per cell, float64 [H, W]; 0.5 where never updated."""
