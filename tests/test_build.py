@@ -350,3 +350,17 @@ def test_the_python_api_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyP
     exec(compile(example, "docs/python-api.md", "exec"), {})
     assert "MATCH" in capsys.readouterr().out
     assert json.loads((tmp_path / "maps" / "summary.json").read_text())["config"]["fusion"] == "max"
+
+
+def test_dflog_build_reports_bad_input_in_one_line(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture) -> None:
+    assert main(["build", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "o")]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.startswith("dflog build: error:") and "missing.mcap" in error
+    assert "\n" not in error
+    rec = station_recording(tmp_path / "r.mcap")
+    assert main(["build", str(rec), "--out", str(tmp_path / "o"), "--filter-preset", "nope"]) == 2
+    assert "filter preset 'nope'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["build", str(rec), "--out", str(tmp_path / "o"), "--snapshot", "weekly"])
+    assert "expected station, end, reading or a period" in capsys.readouterr().err
