@@ -44,7 +44,7 @@ seconds. Example (every key shown; ``topic`` and the ``transport`` tables are op
     port = "/dev/ttyACM0"
 
     [odometry]
-    source = "simulated"         # "odometry" | "stations" | "fixed" | "simulated"
+    source = "simulated"         # "odometry" | "stations" | "fixed" | "simulated" | "imported"
     topic = "/pose"              # default /pose
     wheel_base = 0.3             # required for source = "odometry", else optional
     ticks_per_metre = 6366.2     # idem
@@ -68,9 +68,10 @@ import tomli_w
 
 from dflog.channels import POSE, SCAN, sonar_topic
 from dflog.errors import DflogError
+from dflog.messages import TFMessage, TransformStamped, yaw_to_quaternion
 
 SONAR_TRANSPORT_KINDS = ("maxsonar", "mux")
-ODOMETRY_SOURCES = ("odometry", "stations", "fixed", "simulated")
+ODOMETRY_SOURCES = ("odometry", "stations", "fixed", "simulated", "imported")
 
 
 @dataclass(frozen=True)
@@ -182,6 +183,18 @@ class Rig:
 
     def _sensors(self) -> list[SonarSpec | LaserSpec]:
         return [*self.sonars, *([self.laser] if self.laser else [])]
+
+    def static_transforms(self, stamp_ns: int,
+                          extra: tuple[tuple[str, Mount], ...] = ()) -> TFMessage:
+        """The mounts as ``/tf_static``: base frame -> each sensor frame, plus ``extra``
+        (frame, mount) pairs of sensors the rig cannot describe (a second laser)."""
+        mounts = [(s.frame_id, s.mount) for s in self._sensors()]
+        transforms = []
+        for frame_id, mount in (*mounts, *extra):
+            qx, qy, qz, qw = yaw_to_quaternion(mount.yaw)
+            transforms.append(TransformStamped(stamp_ns, self.base_frame, frame_id, mount.x,
+                                               mount.y, 0.0, qx, qy, qz, qw))
+        return TFMessage(transforms)
 
     def to_toml(self) -> str:
         """The rig as TOML text that :func:`parse_rig` reads back to an equal ``Rig``."""

@@ -16,8 +16,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dflog.errors import DflogError
-from dflog.messages import TFMessage, TransformStamped, yaw_to_quaternion
-from dflog.rig import Mount, Rig
 
 MAX_LISTED_PROBLEMS = 20  # the summary lists this many malformed inputs, then only counts
 
@@ -57,19 +55,6 @@ class ImportSummary:
 
 def _counts(counter: Counter[str]) -> str:
     return ", ".join(f"{count} {kind}" for kind, count in sorted(counter.items())) or "nothing"
-
-
-def static_transforms(rig: Rig, stamp_ns: int,
-                      extra: tuple[tuple[str, Mount], ...] = ()) -> TFMessage:
-    """The rig's mounts as /tf_static (base frame -> each sensor frame), plus ``extra`` mounts
-    (frame, mount) of sensors the rig cannot describe (a second laser)."""
-    mounts = [(s.frame_id, s.mount) for s in (*rig.sonars, *([rig.laser] if rig.laser else []))]
-    transforms = []
-    for frame_id, mount in (*mounts, *extra):
-        qx, qy, qz, qw = yaw_to_quaternion(mount.yaw)
-        transforms.append(TransformStamped(stamp_ns, rig.base_frame, frame_id, mount.x, mount.y,
-                                           0.0, qx, qy, qz, qw))
-    return TFMessage(transforms)
 
 
 @contextmanager

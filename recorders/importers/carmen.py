@@ -56,7 +56,7 @@ from dflog.messages import (
 )
 from dflog.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.writer import RecordingWriter
-from recorders.importers import ImportSummary, output_file, static_transforms
+from recorders.importers import ImportSummary, output_file
 
 DEFAULT_MAX_RANGE_M = 50.0  # SICK logs: 50 m or more (81.83 in Intel's) means no return
 DEFAULT_FOV_DEG = 180.0
@@ -513,7 +513,7 @@ def import_carmen(log_path: Path, out_path: Path, rig: Rig | None = None,
         start_ns = records[0].stamp_ns if records else 0
         rear = tuple((laser.frame_id, Mount(*laser.mount)) for laser in lasers
                      if laser.topic == REAR_SCAN_TOPIC)
-        writer.write(channels.TF_STATIC, static_transforms(rig, start_ns, rear), start_ns)
+        writer.write(channels.TF_STATIC, rig.static_transforms(start_ns, rear), start_ns)
         summary.written[channels.TF_STATIC] += 1
         for note in summary.notes:
             writer.event(start_ns, INFO, "dflog.import", note)
@@ -580,7 +580,7 @@ def built_rig(log: CarmenLog, lasers: list[_Laser], log_path: Path) -> Rig:
         cycle = _median_interval([line.stamp_s for line in log.sonars])
         firing = SonarFiring(tuple(s.name for s in sonars), cycle / len(sonars))
     rig = Rig(f"carmen-{_log_name(log_path)}", BASE_FRAME, sonars, laser_spec,
-              OdometrySpec("simulated", channels.POSE), firing)
+              OdometrySpec("imported", channels.POSE), firing)
     # Parsing the text back validates what the log implied (a cone over 180 deg, ...).
     return parse_rig(rig.to_toml(), source=f"the rig built from {log_path}")
 

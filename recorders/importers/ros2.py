@@ -51,7 +51,7 @@ from dflog.messages import (
 )
 from dflog.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.writer import RecordingWriter
-from recorders.importers import ImportSummary, output_file, static_transforms
+from recorders.importers import ImportSummary, output_file
 
 SCAN, SONAR, POSE, TF, EVENTS = "laser scans", "sonar readings", "poses", "transforms", "events"
 # Normalised type name (no "/msg/") -> kind of reading.
@@ -290,7 +290,7 @@ def build_rig(name: str, base_frame: str, tree: TransformTree, first: dict[str, 
         firing = SonarFiring(tuple(s.name for _, s in sonars),
                              max(spacing, MIN_FIRING_SPACING_S))
     rig = Rig(name, base_frame, tuple(s for _, s in sonars), laser,
-              OdometrySpec("simulated", channels.POSE), firing)
+              OdometrySpec("imported", channels.POSE), firing)
     return parse_rig(rig.to_toml(), source="the rig built from the bag")
 
 
@@ -385,7 +385,7 @@ def import_ros2(bag_path: Path, out_path: Path, mapping: dict[str, str] | None =
             for topic, ros, log_time, publish_time in _decoded_with_times(
                     reader, sensor_topics, bag_path):
                 if not started:
-                    writer.write(channels.TF_STATIC, static_transforms(rig, log_time, extra),
+                    writer.write(channels.TF_STATIC, rig.static_transforms(log_time, extra),
                                  log_time)
                     summary.written[channels.TF_STATIC] += 1
                     for note in summary.notes:

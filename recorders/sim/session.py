@@ -27,11 +27,9 @@ from dflog.messages import (
     Message,
     PoseStamped,
     Range,
-    TFMessage,
-    TransformStamped,
     yaw_to_quaternion,
 )
-from dflog.rig import LaserSpec, Rig, SonarSpec, load_rig
+from dflog.rig import LaserSpec, Rig, load_rig
 from dflog.writer import RecordingWriter
 from recorders.sim.devices import (
     METRES_PER_INCH,
@@ -208,13 +206,7 @@ def _pose_message(stamp_ns: int, pose: np.ndarray) -> PoseStamped:
 
 
 def _tf_static(rig: Rig, t0_ns: int) -> Source:
-    sensors: list[SonarSpec | LaserSpec] = [*rig.sonars, *([rig.laser] if rig.laser else [])]
-    transforms = []
-    for sensor in sensors:
-        qx, qy, qz, qw = yaw_to_quaternion(sensor.mount.yaw)
-        transforms.append(TransformStamped(t0_ns, rig.base_frame, sensor.frame_id,
-                                           sensor.mount.x, sensor.mount.y, 0.0, qx, qy, qz, qw))
-    return 1, iter([(t0_ns, channels.TF_STATIC, TFMessage(transforms))])
+    return 1, iter([(t0_ns, channels.TF_STATIC, rig.static_transforms(t0_ns))])
 
 
 def _pose_slots(timeline: _Timeline) -> np.ndarray:
