@@ -110,7 +110,8 @@ def metrics_markdown(metrics: pl.DataFrame) -> str:
         grids = rows["grid"].unique(maintain_order=True).to_list()
         values = {(row["metric"], row["grid"]): row["value"] for row in rows.iter_rows(named=True)}
         environment = rows["environment"][0]
-        lines = [f"## {recording} ({environment})", "",
+        at_step = f", step {rows['step'][0]}" if "step" in rows.columns else ""
+        lines = [f"## {recording} ({environment}{at_step})", "",
                  "| metric | " + " | ".join(grids) + " |", "|---|" + "---:|" * len(grids)]
         for metric in rows["metric"].unique(maintain_order=True):
             cells = [_fmt(values.get((metric, grid))) for grid in grids]
