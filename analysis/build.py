@@ -368,16 +368,20 @@ class MapBuild:
         if self.laser_topic:
             laser = _LaserFeed(self)
             for scans in self.recording.iter_scans(batch=SCAN_BATCH, topic=self.laser_topic):
-                for j in laser.load(scans):
+                order = laser.load(scans)
+                # the sonar readings due before each scan, found for the whole batch at once
+                sonar_stops = (np.searchsorted(sonar.stamp_ns, scans.stamp_ns[order], "right")
+                               if sonar is not None else ())
+                for position, j in enumerate(order):
                     if sonar is not None:
-                        yield from sonar.until(int(scans.stamp_ns[j]))
+                        yield from sonar.until(sonar_stops[position])
                     if laser.placed[j]:
                         yield int(scans.stamp_ns[j]), laser.updater(j)
                 scans_done += scans.stamp_ns.size
                 self._progress(scans_done + (sonar.next_row if sonar else 0),
                                scan_total + sonar_total)
         if sonar is not None:
-            yield from sonar.until(None)
+            yield from sonar.until(sonar.stamp_ns.size)
         self._progress(scan_total + sonar_total, scan_total + sonar_total)
 
     def _progress(self, done: int, total: int) -> None:
@@ -414,10 +418,8 @@ class _SonarFeed:
         build.report.counts["sonar"] = dict(zip(REASONS, map(int, tally), strict=True))
         self.mapped = np.isin(codes, MAPPED_CODES)
 
-    def until(self, stamp_ns: int | None) -> Iterator[tuple[int, Callable[[], None]]]:
-        """The mapped readings up to ``stamp_ns`` inclusive (all that remain for None)."""
-        stop = self.stamp_ns.size if stamp_ns is None else int(
-            np.searchsorted(self.stamp_ns, stamp_ns, side="right"))
+    def until(self, stop: int) -> Iterator[tuple[int, Callable[[], None]]]:
+        """The mapped readings of the rows before ``stop`` not handed out yet."""
         while self.next_row < stop:
             row = self.next_row
             self.next_row += 1
