@@ -45,7 +45,9 @@ class Raster(Placed, Protocol):
 
 
 class Rasterisable(Protocol):
-    """Anything that rasterises at a cell size (Blueprint)."""
+    """Anything with a reference grid that rasterises at a cell size (Blueprint)."""
+
+    frame: Frame
 
     def rasterise(self, resolution: float | None = None) -> Raster: ...
 
@@ -152,6 +154,12 @@ def _covered(source_origin: float, source_res: float, start: int, count: int,
 
 def blueprint_on(blueprint: Rasterisable, frame: Frame) -> np.ndarray:
     """The blueprint raster (-1/0/100) on ``frame``: rasterised at the grid's cell size (so thin
-    walls survive), then resampled by nearest neighbour for any shift of origin."""
+    walls survive), then resampled by nearest neighbour for any shift of origin.
+
+    The blueprint's reference grid and ``frame`` must overlap and have comparable cell sizes
+    (``check_compatible``).
+    """
+    reference = blueprint.frame
+    check_compatible(reference, (reference.height, reference.width), frame)
     raster = blueprint.rasterise(frame.resolution)
     return resample_nearest(raster.data, raster, frame)

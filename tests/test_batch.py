@@ -18,7 +18,7 @@ from analysis.batch import (
     run_batch,
 )
 from analysis.metrics import METRIC_NAMES
-from dflog.blueprint import GridFrame
+from dflog.blueprint import Blueprint, GridFrame, MapGrid, blueprint_from_grid
 from dflog.cli import main
 from dflog.errors import DflogError
 from recorders.sim.session import simulate
@@ -93,15 +93,12 @@ def test_collect_recordings_from_files_directories_and_globs(tmp_path: Path) -> 
         f"{tmp_path / 'gone.mcap'}: no such file or directory"]
 
 
-class _Blueprint:
-    """A 0.1 m blueprint: free, one wall down column 0, nothing known in column 3."""
-
-    def rasterise(self, resolution: float) -> SimpleNamespace:
-        assert resolution == 0.1
-        data = np.zeros((2, 4), np.int8)
-        data[:, 0] = 100
-        data[:, 3] = -1
-        return SimpleNamespace(data=data, origin_x=0.0, origin_y=0.0, resolution=0.1)
+def _small_blueprint() -> Blueprint:
+    """A 0.1 m blueprint from the origin: free, a wall down column 0, column 3 unknown."""
+    data = np.zeros((2, 4), np.int8)
+    data[:, 0] = 100
+    data[:, 3] = -1
+    return blueprint_from_grid(MapGrid(data, 0.1, 0.0, 0.0), "small")
 
 
 def test_evaluate_grids_aligns_the_blueprint_and_scores_each_grid() -> None:
@@ -111,7 +108,7 @@ def test_evaluate_grids_aligns_the_blueprint_and_scores_each_grid() -> None:
              "fused": SimpleNamespace(prob=np.full((2, 3), 0.5), known=np.zeros((2, 3), bool),
                                       frame=frame)}
     job = MetricsJob("r.mcap", grids=("sonar", "fused"))
-    rows = evaluate_grids("r.mcap", "env1", grids, _Blueprint(), job, step=4)
+    rows = evaluate_grids("r.mcap", "env1", grids, _small_blueprint(), job, step=4)
     values = {(row["grid"], row["metric"]): row["value"] for row in rows}
     assert all(row["step"] == 4 and row["environment"] == "env1" for row in rows)
     assert values["sonar", "brier"] == 0.0
@@ -119,7 +116,7 @@ def test_evaluate_grids_aligns_the_blueprint_and_scores_each_grid() -> None:
     assert values["fused", "unknown_fraction"] == 1.0
     assert values["sonar", "unknown_fraction"] == 0.0
     with pytest.raises(DflogError, match="no grid 'laser'"):
-        evaluate_grids("r.mcap", "env1", grids, _Blueprint(), MetricsJob("r.mcap"))
+        evaluate_grids("r.mcap", "env1", grids, _small_blueprint(), MetricsJob("r.mcap"))
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from analysis.align import map_block, resample_nearest
+from analysis.align import blueprint_on, map_block, resample_nearest
 from analysis.metrics import (
     METRIC_NAMES,
     blueprint_metrics,
@@ -20,7 +20,7 @@ from analysis.metrics import (
     roc_auc,
     unknown_fraction,
 )
-from dflog.blueprint import GridFrame
+from dflog.blueprint import GridFrame, MapGrid, blueprint_from_grid
 from dflog.errors import DflogError
 
 OCC, FREE, UNK = 100, 0, -1  # blueprint raster values
@@ -190,3 +190,13 @@ def test_map_block_outside_the_grid_names_the_block() -> None:
     small = GridFrame(0.0, 0.0, 0.1, 6, 6)
     with pytest.raises(DflogError, match=r"sample block P4 .* lies outside the grid"):
         map_block("P4", 2, 3, 4, 5, blueprint, small)
+
+
+def test_blueprint_on_a_shifted_finer_grid_and_refusing_a_unit_mistake() -> None:
+    data = np.array([[100, 0, 0], [100, 0, -1]], np.int8)   # 0.1 m cells from (0, 0)
+    blueprint = blueprint_from_grid(MapGrid(data, 0.1, 0.0, 0.0), "tiny")
+    on_grid = blueprint_on(blueprint, GridFrame(0.05, 0.0, 0.05, 4, 2))
+    # Grid cell centres x = 0.075, 0.125, 0.175, 0.225 fall in blueprint cols 0, 1, 1, 2.
+    assert on_grid.tolist() == [[100, 0, 0, 0], [100, 0, 0, 0]]
+    with pytest.raises(DflogError, match="differ by a factor 10"):
+        blueprint_on(blueprint, GridFrame(0.0, 0.0, 1.0, 1, 1))
