@@ -262,11 +262,10 @@ def test_mux_damage_costs_only_the_damaged_line(tmp_path, fault, kind):
         wait_until(lambda: len(sink.messages) >= count + 3)
         emulator.pause()
         time.sleep(0.1)
-        wait_until(lambda: len(sink.messages) >= emulator.stats["reading"] - 1, timeout=3)
+        wait_until(lambda: len(sink.messages) >= emulator.stats["reading"], timeout=3)
         emitted = emulator.stats["reading"]
     assert kind in sink.kinds()
-    # the first reading after configuration is dropped by design; nothing else is lost
-    assert len(sink.messages) == emitted - 1
+    assert len(sink.messages) == emitted  # nothing lost but the damaged line
 
 
 def test_mux_reconnects_after_an_unplug(tmp_path):

@@ -11,7 +11,9 @@ Multiplexed (``kind = "mux"``): a microcontroller strobes the RX pins itself in 
 spacing the driver configures and sends ``$R,<channel>,<inches>,<board ms>*HH`` lines; the board
 time is mapped onto the host clock.
 
-Either way the first, possibly partial, frame after opening a port is dropped.
+Either way the first, possibly partial, frame after opening a port is dropped: the direct
+driver drains each port before its first trigger, the multiplexer driver skips any line that
+is not a whole sentence while it waits for the board's answers.
 """
 
 from __future__ import annotations
@@ -377,7 +379,6 @@ class MuxRing:
         line_s = 24 * 10 / self.wiring.baudrate
         self._clock = DeviceClock(latency_ns=round((RANGING_S + SERIAL_S + line_s) * 1e9))
         self._board_ms = Unwrapper(32)
-        self._framer.reset(drop_first=True)
 
     def _ask(self, request: bytes, kind: str) -> list[str]:
         """Send a request and return the fields of the board's answer of the same kind."""

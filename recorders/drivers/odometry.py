@@ -167,7 +167,6 @@ class OdometryBoard:
                 raise DflogError("odometry: ticks mode needs wheel_base and ticks_per_metre")
             self._wheels = DiffDrive(self.spec.wheel_base, self.spec.ticks_per_metre,
                                      self.start)
-        self._framer.reset(drop_first=True)
 
     def _ask(self, request: bytes, kind: str) -> list[str]:
         assert self._reader is not None
@@ -283,6 +282,9 @@ class FixedPose:
     def connect(self) -> dict[str, str]:
         return self.identity
 
+    def close(self) -> None:
+        """Nothing to close: no device."""
+
     def run(self, stop: threading.Event) -> None:
         while not stop.is_set():
             now = host_time_ns()
@@ -369,6 +371,9 @@ class StationsPrompt:
 
     def connect(self) -> dict[str, str]:
         return self.identity
+
+    def close(self) -> None:
+        """Nothing to close: the operator is the device."""
 
     def _wait_line(self, stop: threading.Event, period: float,
                    every: Callable[[], None] | None = None) -> str | None:

@@ -396,8 +396,10 @@ class Scip2Laser:
 
     # -- connection and bring-up
 
-    def connect(self) -> LaserIdentity:
-        """Open the port and bring the device up; DflogError naming the port when it fails."""
+    def connect(self) -> dict[str, str]:
+        """Open the port and bring the device up; DflogError naming the port when it fails.
+
+        Returns the VV/PP/II replies as session metadata (``laser.pp.ARES`` ...)."""
         self._reader = PortReader(open_port(self.port, self.baudrate, f"laser {self.source}"))
         try:
             self._bring_up()
@@ -406,7 +408,7 @@ class Scip2Laser:
             if isinstance(error, DflogError):
                 raise
             raise DflogError(f"laser {self.source} on {self.port}: {error}") from None
-        return self.identity
+        return {"laser.port": self.port, **self.identity.metadata("laser")}
 
     def close(self) -> None:
         if self._reader is not None:

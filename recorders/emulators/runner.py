@@ -1,0 +1,231 @@
+"""Run the emulators a rig asks for, driven by the simulator's world and a trajectory.
+
+A rig marks an emulated device by a transport port ``emulator:<name>``; its ``[emulation]``
+table says what the devices see::
+
+    [emulation]
+    environment = "env1"      # a shipped environment or a blueprint path
+    trajectory = "path"       # "path" (continuous, back and forth) or "stations"
+    seed = 1
+    rate_scale = 1.0          # 10 = every device ten times faster
+    [emulation.laser]         # options of the SCIP 2.0 device
+    start_mode = "scip1.1"    # "scip2" | "scip1.1" | "time_adjust" | "streaming"
+    clock_start_ms = 0        # e.g. 16770000 to see the 24-bit timer wrap
+    clock_drift_ppm = 0.0
+    [emulation.faults]        # FaultPlan keys, applied to every device
+    flip_every = 0
+
+Each emulated device sits behind ``<directory>/<name>``, a link to its pseudo-terminal that
+survives unplugs. ``python -m recorders.emulators.runner RIG`` runs them in a process of their
+own (what ``dflog record`` does, so the recorder's CPU time is its own; the recorder's side is
+:mod:`recorders.emulators.process`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dflog.blueprint import Blueprint, load_blueprint
+from dflog.environments import resolve_environment
+from dflog.errors import DflogError
+from dflog.rig import Rig, load_rig
+from recorders.drivers.maxsonar import sonar_wiring
+from recorders.emulators.device import EmulatedDevice, FaultPlan
+from recorders.emulators.maxsonar import DirectSonarEmulator, MuxSonarEmulator
+from recorders.emulators.odometry import OdometryBoardEmulator
+from recorders.emulators.process import EMULATOR_PORT, emulated_name
+from recorders.emulators.pty import PtyPort
+from recorders.emulators.scip2 import Scip2Emulator
+from recorders.sim.devices import Odometry, SimulatedLaser, SimulatedSonar
+from recorders.sim.motion import Motion, follow_path, stop_and_go
+from recorders.sim.world import World
+
+EMULATION_KEYS = {"environment", "trajectory", "seed", "rate_scale", "duration_s", "laser",
+                  "faults"}
+LASER_KEYS = {"start_mode", "clock_start_ms", "clock_drift_ppm"}
+TRAJECTORY_HOURS = 1.0  # a continuous drive goes back and forth along the path this long
+
+
+def _options(rig: Rig) -> dict[str, Any]:
+    options = dict(rig.emulation)
+    unknown = set(options) - EMULATION_KEYS
+    if unknown:
+        raise DflogError(f"rig {rig.name!r}: emulation.{sorted(unknown)[0]}: unknown key "
+                         f"(known: {', '.join(sorted(EMULATION_KEYS))})")
+    laser = options.get("laser", {})
+    if set(laser) - LASER_KEYS:
+        raise DflogError(f"rig {rig.name!r}: emulation.laser.{sorted(set(laser) - LASER_KEYS)[0]}"
+                         f": unknown key (known: {', '.join(sorted(LASER_KEYS))})")
+    if options.get("trajectory", "path") not in ("path", "stations"):
+        raise DflogError(f"rig {rig.name!r}: emulation.trajectory: expected \"path\" or "
+                         f"\"stations\", got {options['trajectory']!r}")
+    return options
+
+
+def emulation_blueprint(rig: Rig) -> Blueprint:
+    """The blueprint of the environment the rig's emulators see."""
+    return load_blueprint(resolve_environment(_options(rig).get("environment", "env1")))
+
+
+def emulation_metadata(rig: Rig, blueprint: Blueprint) -> dict[str, str]:
+    """Session metadata describing the emulated world (str -> str)."""
+    options = _options(rig)
+    return {"environment": blueprint.name,
+            "emulation.trajectory": str(options.get("trajectory", "path")),
+            "emulation.seed": str(options.get("seed", 1)),
+            "emulation.rate_scale": str(options.get("rate_scale", 1.0))}
+
+
+class EmulatorSet:
+    """The emulated devices of one rig, all in this process (a thread each)."""
+
+    def __init__(self, rig: Rig, directory: Path | None = None,
+                 rate_scale: float | None = None) -> None:
+        options = _options(rig)
+        self.rig = rig
+        self.blueprint = emulation_blueprint(rig)
+        self._own_directory = directory is None
+        self.directory = Path(directory or tempfile.mkdtemp(prefix="dflog-emulators-"))
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.rate_scale = float(rate_scale or options.get("rate_scale", 1.0))
+        seed = int(options.get("seed", 1))
+        streams = np.random.SeedSequence(seed).spawn(3 + len(rig.sonars))
+        motion_rng, odometry_rng, laser_rng, *sonar_rngs = (np.random.default_rng(s)
+                                                            for s in streams)
+        self.motion = self._motion(options, motion_rng)
+        world = World.from_blueprint(self.blueprint)
+        faults = FaultPlan.from_table(options.get("faults", {}), "emulation.faults")
+        common = {"rate_scale": self.rate_scale, "faults": faults}
+        self.devices: dict[str, EmulatedDevice] = {}
+        self.ports: dict[str, str] = {}
+        self._warm_up: list = []
+
+        laser = rig.laser
+        if laser is not None and (name := emulated_name(laser.transport.get("port"))):
+            device = SimulatedLaser(laser, world, laser_rng)
+            self._warm_up.append(lambda t: SimulatedLaser(laser, world, np.random.default_rng(0))
+                                 .measure(*self.motion.pose_at(t)))
+            self._add(name, lambda port: Scip2Emulator(
+                port, laser, lambda t: device.measure(*self.motion.pose_at(t)),
+                seed=seed, **common, **options.get("laser", {})))
+
+        sonars = [s for s in rig.sonars if emulated_name(s.transport.get("port"))]
+        if sonars:
+            self._add_sonars(rig, sonars, world, sonar_rngs, seed, common)
+
+        odometry = rig.odometry
+        if odometry.source == "odometry" and (
+                name := emulated_name(odometry.transport.get("port"))):
+            drift = Odometry(self.motion.pose_at(0.0), odometry_rng)
+            self._add(name, lambda port: OdometryBoardEmulator(
+                port, lambda t: drift.update(tuple(self.motion.pose_at(t))),
+                wheel_base=odometry.wheel_base or 0.3,
+                ticks_per_metre=odometry.ticks_per_metre or 6366.2, seed=seed, **common))
+        if not self.devices:
+            raise DflogError(f"rig {rig.name!r}: no transport port is \"{EMULATOR_PORT}<name>\""
+                             ": nothing to emulate")
+
+    def _motion(self, options: dict[str, Any], rng: np.random.Generator) -> Motion:
+        blueprint = self.blueprint
+        start = blueprint.start_pose()
+        if options.get("trajectory", "path") == "stations":
+            return stop_and_go(start, blueprint.stations, rng)
+        waypoints = blueprint.paths[0].waypoints if blueprint.paths else blueprint.stations
+        duration = float(options.get("duration_s", TRAJECTORY_HOURS * 3600.0))
+        return follow_path(start, waypoints, duration=duration)
+
+    def _add_sonars(self, rig: Rig, sonars: list, world: World, rngs: list,
+                    seed: int, common: dict[str, Any]) -> None:
+        wiring = sonar_wiring(rig)
+        index = {spec.name: i for i, spec in enumerate(rig.sonars)}
+
+        def measure(spec):
+            device = SimulatedSonar(spec, world, rngs[index[spec.name]])
+            return lambda t: device.measure(*self.motion.pose_at(t))
+
+        self._warm_up.append(lambda t: SimulatedSonar(sonars[0], world, np.random.default_rng(0))
+                             .measure(*self.motion.pose_at(t)))
+
+        if wiring.kind == "mux":
+            name = emulated_name(sonars[0].transport["port"])
+            by_name = {spec.name: spec for spec in sonars}
+            measures = {channel: measure(by_name[sonar])
+                        for channel, sonar in wiring.channels.items() if sonar in by_name}
+            self._add(name, lambda port: MuxSonarEmulator(port, measures, seed=seed, **common))
+            return
+        for spec in sonars:
+            self._add(emulated_name(spec.transport["port"]),
+                      lambda port, spec=spec: DirectSonarEmulator(port, spec.name,
+                                                                  measure(spec), seed=seed,
+                                                                  **common))
+
+    def _add(self, name: str | None, make) -> None:
+        assert name is not None
+        if name in self.devices:
+            return  # several sensors behind one emulated port (the multiplexer)
+        port = PtyPort(self.directory / name)
+        self.devices[name] = make(port)
+        self.ports[f"{EMULATOR_PORT}{name}"] = str(port.path)
+
+    def start(self) -> dict[str, str]:
+        """Start every device; returns transport port -> path to open."""
+        for measure in self._warm_up:
+            measure(0.0)  # compiles the ray caster now, not while a device should be streaming
+        for device in self.devices.values():
+            device.start()
+        return dict(self.ports)
+
+    def pause(self) -> dict[str, dict[str, int]]:
+        """Stop streaming everywhere; returns the final counts per device."""
+        for device in self.devices.values():
+            device.pause()
+        return self.stats()
+
+    def stats(self) -> dict[str, dict[str, int]]:
+        return {name: dict(device.stats) for name, device in self.devices.items()}
+
+    def stop(self) -> None:
+        for device in self.devices.values():
+            device.stop()
+        if self._own_directory:
+            shutil.rmtree(self.directory, ignore_errors=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The emulators in a process of their own, controlled through stdin/stdout (JSON lines)."""
+    parser = argparse.ArgumentParser(prog="python -m recorders.emulators.runner")
+    parser.add_argument("rig", type=Path)
+    parser.add_argument("--dir", type=Path, default=None)
+    parser.add_argument("--rate-scale", type=float, default=None)
+    args = parser.parse_args(argv)
+    try:
+        emulators = EmulatorSet(load_rig(args.rig), args.dir, args.rate_scale)
+    except DflogError as error:
+        print(json.dumps({"error": str(error)}), flush=True)
+        return 2
+    ports = emulators.start()
+    print(json.dumps({"ports": ports, "blueprint": emulators.blueprint.to_toml(),
+                      "metadata": emulation_metadata(emulators.rig, emulators.blueprint)}),
+          flush=True)
+    try:
+        for line in sys.stdin:
+            command = line.strip()
+            if command == "pause":
+                print(json.dumps({"stats": emulators.pause()}), flush=True)
+            elif command == "stop":
+                break
+    finally:
+        emulators.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

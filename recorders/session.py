@@ -1,0 +1,516 @@
+"""The session recorder: every device of a rig at once, on one host clock, into one recording.
+
+Each device has a thread running its driver; drivers publish into a queue that one writer thread
+drains into a live :class:`~dflog.writer.RecordingWriter` (chunks fsync'ed every second). Log
+times are host arrival times (never decreasing per channel), header stamps the devices' own
+times mapped onto the host clock. Faults become events on ``/events``: ``dflog.driver.<sensor>``
+(``checksum: ...``, ``resync: ...``, ``disconnect: ...``, ``reconnect: ...``), and
+``dflog.recorder`` for the session itself (start, stop and why, the emulators' counts).
+
+The session ends after ``duration``, after the last station, on Ctrl-C or SIGTERM, or when the
+disk is full; in every case the file is closed properly. Disk space: the recorder keeps
+``RESERVE_BYTES`` allocated ahead of the end of the file (``fallocate`` without changing its
+size), so when the disk fills the rest of the session and the file's index still fit; it stops
+as soon as it cannot renew that reserve, and releases what is left when the file is closed.
+
+A rig whose transports name ``emulator:<device>`` ports is recorded from device emulators that
+the session starts in a process of their own (:mod:`recorders.emulators.runner`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import errno
+import os
+import queue
+import signal
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from dflog import __version__
+from dflog.channels import EVENTS, TF_STATIC
+from dflog.errors import DflogError
+from dflog.messages import ERROR, INFO, TFMessage, TransformStamped, yaw_to_quaternion
+from dflog.rig import Rig, load_rig
+from dflog.writer import RecordingWriter
+from recorders.drivers.clock import host_time_ns
+from recorders.drivers.maxsonar import open_ring
+from recorders.drivers.odometry import (
+    FixedPose,
+    OdometryBoard,
+    StationsPrompt,
+    StdinLines,
+    load_stations,
+)
+from recorders.drivers.scip2 import Scip2Laser
+from recorders.drivers.sink import ERROR_KINDS, RECONNECT_KINDS, RESYNC_KINDS
+from recorders.emulators.process import EmulatorProcess, uses_emulators
+
+EMULATED_RIG = Path(__file__).resolve().parent / "rigs" / "emulated.toml"
+RESERVE_BYTES = 32 << 20
+STATUS_PERIOD_S = 0.25
+DRAIN_S = 0.5  # after the emulators pause, time for the drivers to read what is in flight
+RECORDER = "dflog.recorder"
+
+
+# --- the sink the drivers write into --------------------------------------------------------
+
+class SessionSink:
+    """Queues messages and events for the writer thread and counts them for the status."""
+
+    def __init__(self) -> None:
+        self.items: queue.SimpleQueue[tuple] = queue.SimpleQueue()
+        self.messages: Counter[str] = Counter()
+        self.kinds: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def publish(self, topic: str, message, log_time_ns: int) -> None:
+        self.items.put((topic, message, log_time_ns))
+        with self._lock:
+            self.messages[topic] += 1
+
+    def event(self, source: str, kind: str, text: str, level: int = 30) -> None:
+        with self._lock:
+            self.kinds[kind] += 1
+        self.log(f"dflog.driver.{source}", f"{kind}: {text}", level)
+
+    def log(self, name: str, text: str, level: int = INFO) -> None:
+        self.items.put((EVENTS, (level, name, text), host_time_ns()))
+
+    def counts(self) -> tuple[dict[str, int], dict[str, int]]:
+        with self._lock:
+            return dict(self.messages), dict(self.kinds)
+
+
+class WriterThread(threading.Thread):
+    """Drains the sink into the recording; remembers a write failure instead of raising it."""
+
+    _END = object()
+
+    def __init__(self, writer: RecordingWriter, sink: SessionSink,
+                 on_failure: Callable[[str], None]) -> None:
+        super().__init__(name="recording writer", daemon=True)
+        self.writer = writer
+        self.sink = sink
+        self.on_failure = on_failure
+        self.failure: str | None = None
+        self._last: dict[str, int] = {}
+
+    def run(self) -> None:
+        while (item := self.sink.items.get()) is not self._END:
+            if self.failure is not None:
+                continue  # keep draining so that producers never block
+            topic, payload, log_time = item
+            # events come from many threads: keep their log times from going backwards
+            log_time = max(log_time, self._last.get(topic, 0))
+            self._last[topic] = log_time
+            try:
+                if topic == EVENTS:
+                    level, name, text = payload
+                    self.writer.event(log_time, level, name, text)
+                else:
+                    self.writer.write(topic, payload, log_time)
+            except (OSError, DflogError) as error:
+                self.failure = _describe_write_failure(error)
+                self.on_failure(self.failure)
+
+    def finish(self) -> None:
+        self.sink.items.put(self._END)
+        self.join()
+
+
+def _describe_write_failure(error: Exception) -> str:
+    cause = error if isinstance(error, OSError) else error.__cause__
+    if isinstance(cause, OSError) and cause.errno == errno.ENOSPC:
+        return "disk full: no space left to write the recording"
+    return f"writing the recording failed: {error}"
+
+
+# --- disk space ------------------------------------------------------------------------------
+
+_FALLOC_KEEP_SIZE = 1
+_libc_name = ctypes.util.find_library("c")
+_libc = ctypes.CDLL(_libc_name, use_errno=True) if _libc_name else None
+
+
+def reserve_space(fd: int, offset: int, length: int) -> None:
+    """Allocate ``length`` bytes at ``offset`` without changing the file size (Linux fallocate
+    with FALLOC_FL_KEEP_SIZE); OSError (ENOSPC when the disk is full, EOPNOTSUPP elsewhere)."""
+    function = getattr(_libc, "fallocate", None)
+    if function is None:
+        raise OSError(errno.EOPNOTSUPP, "fallocate is not available")
+    function.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64]
+    if function(fd, _FALLOC_KEEP_SIZE, offset, length) != 0:
+        code = ctypes.get_errno()
+        raise OSError(code, os.strerror(code))
+
+
+class DiskGuard:
+    """Keeps ``reserve`` bytes allocated beyond the end of the recording (see module doc)."""
+
+    def __init__(self, path: Path, reserve: int = RESERVE_BYTES) -> None:
+        self.path = path
+        self.reserve = reserve
+        self._fd = os.open(path, os.O_WRONLY)
+        self._reserved_to = 0
+        self._fallocate = True
+
+    def check(self) -> str | None:
+        """Renew the reserve; a reason to stop when the disk cannot hold it any more."""
+        size = os.fstat(self._fd).st_size
+        if self._fallocate:
+            if self._reserved_to - size >= self.reserve // 2:
+                return None
+            try:
+                reserve_space(self._fd, size, self.reserve)
+                self._reserved_to = size + self.reserve
+                return None
+            except OSError as error:
+                if error.errno == errno.ENOSPC:
+                    return (f"disk full: fewer than {self.reserve >> 20} MiB left beside "
+                            f"{self.path.name}")
+                self._fallocate = False  # e.g. a filesystem without fallocate
+        stats = os.statvfs(self.path)
+        if stats.f_bavail * stats.f_frsize < self.reserve:
+            return f"disk nearly full: fewer than {self.reserve >> 20} MiB left"
+        return None
+
+    def close(self) -> None:
+        """Give back the allocation beyond the end of the finished file."""
+        with contextlib.suppress(OSError):
+            os.ftruncate(self._fd, os.fstat(self._fd).st_size)
+        os.close(self._fd)
+
+
+# --- the devices -----------------------------------------------------------------------------
+
+@dataclass
+class Device:
+    """One driver and the thread that runs it."""
+
+    name: str
+    driver: Any
+    thread: threading.Thread | None = None
+
+
+def _port(transport: dict[str, Any], key_path: str, aliases: dict[str, str]) -> str:
+    if "port" not in transport:
+        raise DflogError(f"{key_path}.port: missing (the serial port of the device)")
+    return aliases.get(transport["port"], transport["port"])
+
+
+def build_devices(rig: Rig, sink: SessionSink, aliases: dict[str, str],
+                  stations: Path | None, say: Callable[[str], None]) -> list[Device]:
+    """The drivers of the rig's devices (not yet connected)."""
+    devices = []
+    if rig.laser is not None:
+        transport = rig.laser.transport
+        devices.append(Device("laser", Scip2Laser(
+            rig.laser, sink, _port(transport, "laser.transport", aliases),
+            baudrate=int(transport.get("baudrate", 115200)))))
+    if rig.sonars:
+        devices.append(Device("sonar", open_ring(rig, sink, aliases)))
+    odometry = rig.odometry
+    if stations is not None:
+        devices.append(Device("pose", StationsPrompt(load_stations(stations), sink,
+                                                     odometry.topic, answer=StdinLines(),
+                                                     say=say)))
+    elif odometry.source == "odometry":
+        devices.append(Device("pose", OdometryBoard(
+            odometry, sink, _port(odometry.transport, "odometry.transport", aliases))))
+    elif odometry.source == "fixed":
+        devices.append(Device("pose", FixedPose(odometry, sink)))
+    elif odometry.source == "stations":
+        raise DflogError('odometry.source is "stations": give the planned stations with '
+                         "--stations FILE")
+    else:
+        raise DflogError(f'odometry.source = "{odometry.source}" is the simulator\'s; a '
+                         'recording needs "odometry", "stations" (with --stations) or "fixed"')
+    return devices
+
+
+def _tf_static(rig: Rig, stamp_ns: int) -> TFMessage:
+    sensors = [*rig.sonars, *([rig.laser] if rig.laser else [])]
+    return TFMessage([TransformStamped(stamp_ns, rig.base_frame, sensor.frame_id,
+                                       sensor.mount.x, sensor.mount.y, 0.0,
+                                       *yaw_to_quaternion(sensor.mount.yaw))
+                      for sensor in sensors])
+
+
+def _run_driver(device: Device, stop: threading.Event, sink: SessionSink) -> None:
+    try:
+        device.driver.run(stop)
+    except Exception as error:  # a driver bug must not take the session down with it
+        sink.log(RECORDER, f"{device.name} driver stopped: {type(error).__name__}: {error}",
+                 ERROR)
+
+
+# --- the status line -------------------------------------------------------------------------
+
+class Status:
+    """Per-channel rates over the last two seconds, fault counts, file size, elapsed time."""
+
+    def __init__(self, sink: SessionSink, path: Path) -> None:
+        self.sink = sink
+        self.path = path
+        self.started = time.monotonic()
+        self._history: deque[tuple[float, dict[str, int]]] = deque()
+
+    def table(self) -> Table:
+        now = time.monotonic()
+        messages, kinds = self.sink.counts()
+        self._history.append((now, messages))
+        while len(self._history) > 2 and now - self._history[1][0] >= 2.0:
+            self._history.popleft()
+        then, before = self._history[0]
+        span = max(now - then, 1e-9)
+        table = Table(box=None, title=self.summary_line(kinds), title_justify="left")
+        table.add_column("channel")
+        table.add_column("messages", justify="right")
+        table.add_column("rate", justify="right")
+        for topic in sorted(messages):
+            rate = (messages[topic] - before.get(topic, 0)) / span if now > then else 0.0
+            table.add_row(topic, f"{messages[topic]:,}", f"{rate:6.1f} Hz")
+        return table
+
+    def summary_line(self, kinds: dict[str, int]) -> str:
+        errors = sum(count for kind, count in kinds.items() if kind in ERROR_KINDS)
+        resyncs = sum(count for kind, count in kinds.items() if kind in RESYNC_KINDS)
+        reconnects = sum(count for kind, count in kinds.items() if kind in RECONNECT_KINDS)
+        size = self.path.stat().st_size if self.path.exists() else 0
+        return (f"recording {self.path.name}  {time.monotonic() - self.started:7.1f} s  "
+                f"{size / 1e6:7.2f} MB  errors {errors}  resyncs {resyncs}  "
+                f"reconnects {reconnects}")
+
+
+# --- the session -----------------------------------------------------------------------------
+
+@dataclass
+class SessionSummary:
+    """What a recorded session holds and why it stopped."""
+
+    path: Path
+    duration_s: float
+    stop_reason: str
+    messages: dict[str, int]
+    events: dict[str, int]
+    size_bytes: int
+    emulator_stats: dict[str, dict[str, int]] = field(default_factory=dict)
+    cpu_s: float = 0.0  # process CPU time while recording
+
+    def lines(self) -> list[str]:
+        lines = [f"recorded {self.path} ({self.size_bytes / 1e6:.2f} MB, "
+                 f"{self.duration_s:.1f} s): {self.stop_reason}"]
+        lines += [f"  {topic:<18} {count:>8,} messages" for topic, count
+                  in sorted(self.messages.items())]
+        if self.events:
+            lines.append("  events: " + ", ".join(f"{kind} {count}" for kind, count
+                                                  in sorted(self.events.items())))
+        return lines
+
+
+class _Emulators:
+    """The emulators of a rig: in a child process, or (tests) in this one."""
+
+    def __init__(self, rig: Rig, rig_path: Path, in_process: bool) -> None:
+        self._set = self._process = None
+        if in_process:
+            from recorders.emulators.runner import EmulatorSet, emulation_metadata
+
+            self._set = EmulatorSet(rig)
+            self.ports = self._set.start()
+            self.blueprint = self._set.blueprint
+            self.metadata = emulation_metadata(rig, self.blueprint)
+        else:
+            self._process = EmulatorProcess(rig_path)
+            self.ports = self._process.ports
+            self.blueprint = self._process.blueprint
+            self.metadata = self._process.metadata
+
+    def pause(self) -> dict[str, dict[str, int]]:
+        if self._set is not None:
+            return self._set.pause()
+        assert self._process is not None
+        return self._process.pause()
+
+    def stop(self) -> None:
+        if self._set is not None:
+            self._set.stop()
+        if self._process is not None:
+            self._process.stop()
+
+
+def record(rig_path: str | Path, out: str | Path, *, duration: float | None = None,
+           stations: str | Path | None = None, console: Console | None = None,
+           show_status: bool = True, emulators_in_process: bool = False,
+           reserve_bytes: int = RESERVE_BYTES) -> SessionSummary:
+    """Record a session from the rig's devices into ``out`` (see the module docstring)."""
+    rig_path, out = Path(rig_path), Path(out)
+    if duration is not None and duration <= 0:
+        raise DflogError(f"--duration {duration}: expected a positive number of seconds")
+    rig = load_rig(rig_path)
+    rig_text = rig_path.read_text(encoding="utf-8")
+    console = console or Console(stderr=True)
+    emulators = _Emulators(rig, rig_path, emulators_in_process) if uses_emulators(rig) \
+        else None
+    try:
+        return _record(rig, rig_text, rig_path, out, duration,
+                       Path(stations) if stations else None, console, show_status, emulators,
+                       reserve_bytes)
+    finally:
+        if emulators is not None:
+            emulators.stop()
+
+
+def _record(rig: Rig, rig_text: str, rig_path: Path, out: Path, duration: float | None,
+            stations: Path | None, console: Console, show_status: bool,
+            emulators: _Emulators | None, reserve_bytes: int) -> SessionSummary:
+    sink = SessionSink()
+    aliases = emulators.ports if emulators else {}
+    devices = build_devices(rig, sink, aliases, stations, lambda text: console.print(text))
+    identity: dict[str, str] = {}
+    try:
+        for device in devices:
+            identity.update(device.driver.connect())
+    except DflogError:
+        for device in devices:
+            device.driver.close()
+        raise
+
+    start_ns = host_time_ns()
+    session = {"source": "recorder", "mode": "emulated" if emulators else "hardware",
+               "software_version": f"dflog {__version__}", "rig": rig.name,
+               "rig_file": rig_path.name, "start_time_ns": str(start_ns),
+               "start_time": str(np.datetime64(start_ns, "ns").astype("datetime64[ms]")) + "Z",
+               "pose_source": "stations" if stations else rig.odometry.source, **identity}
+    blueprint = None
+    if emulators is not None:
+        blueprint = emulators.blueprint
+        session.update(emulators.metadata)
+        session.update({f"port.{alias}": path for alias, path in aliases.items()})
+
+    stop = threading.Event()
+    reason: list[str] = []
+
+    def stop_because(why: str) -> None:
+        if not reason:
+            reason.append(why)
+        stop.set()
+
+    writer = RecordingWriter(out, session=session, rig_text=rig_text, blueprint=blueprint,
+                             live=True)
+    guard = DiskGuard(out, reserve_bytes)
+    writer_thread = WriterThread(writer, sink, stop_because)
+    writer_thread.start()
+    sink.publish(TF_STATIC, _tf_static(rig, start_ns), start_ns)
+    sink.log(RECORDER, f"session started: {', '.join(d.name for d in devices)}")
+    for device in devices:
+        device.thread = threading.Thread(target=_run_driver, args=(device, stop, sink),
+                                         name=f"driver {device.name}", daemon=True)
+        device.thread.start()
+    cpu_before = time.process_time()
+    status = Status(sink, out)
+    finished = next((d.driver.finished for d in devices
+                     if isinstance(d.driver, StationsPrompt)), None)
+    with _signals(stop_because):
+        try:
+            _wait(stop, duration, status, console, show_status, guard, finished, stop_because)
+        except KeyboardInterrupt:
+            stop_because("stopped by Ctrl-C")
+        emulator_stats = _stop_devices(devices, stop, sink, emulators)
+    cpu_s = time.process_time() - cpu_before
+    elapsed = time.monotonic() - status.started
+    stop_reason = reason[0]
+    sink.log(RECORDER, f"session stopped after {elapsed:.1f} s: {stop_reason}",
+             ERROR if writer_thread.failure or stop_reason.startswith("disk") else INFO)
+    writer_thread.finish()
+    try:
+        writer.close()
+    except (OSError, DflogError) as error:
+        raise DflogError(f"{out}: {stop_reason}; the file could not be finished ({error}): "
+                         f"free some space and run `dflog recover {out} FIXED.mcap`") from None
+    finally:
+        guard.close()
+    messages, kinds = sink.counts()
+    return SessionSummary(out, elapsed, stop_reason, messages, kinds, out.stat().st_size,
+                          emulator_stats, cpu_s)
+
+
+def _stop_devices(devices: list[Device], stop: threading.Event, sink: SessionSink,
+                  emulators: _Emulators | None) -> dict[str, dict[str, int]]:
+    """Pause the emulators (their counts are then final), let the drivers read what is in
+    flight, then stop every driver thread."""
+    emulator_stats: dict[str, dict[str, int]] = {}
+    if emulators is not None:
+        emulator_stats = emulators.pause()
+        _drain(sink)
+        sink.log(RECORDER, "emulators emitted: " + "; ".join(
+            f"{name} " + " ".join(f"{key}={value}" for key, value in sorted(stats.items()))
+            for name, stats in sorted(emulator_stats.items())))
+    stop.set()
+    for device in devices:
+        if device.thread is not None:
+            device.thread.join(timeout=5.0)
+    return emulator_stats
+
+
+def _wait(stop: threading.Event, duration: float | None, status: Status, console: Console,
+          show_status: bool, guard: DiskGuard, finished: threading.Event | None,
+          stop_because: Callable[[str], None]) -> None:
+    """Refresh the status until something stops the session."""
+    deadline = None if duration is None else time.monotonic() + duration
+    live = Live(status.table(), console=console, refresh_per_second=4, transient=False) \
+        if show_status and console.is_terminal else contextlib.nullcontext()
+    with live:
+        while not stop.wait(STATUS_PERIOD_S):
+            if deadline is not None and time.monotonic() >= deadline:
+                stop_because(f"duration of {duration:g} s reached")
+            elif finished is not None and finished.is_set():
+                stop_because("all stations done")
+            elif (full := guard.check()) is not None:
+                stop_because(full)
+            if isinstance(live, Live):
+                live.update(status.table())
+
+
+def _drain(sink: SessionSink) -> None:
+    """Wait until the drivers have published what was in flight (bounded)."""
+    deadline = time.monotonic() + DRAIN_S
+    last = sink.counts()[0]
+    while time.monotonic() < deadline:
+        time.sleep(0.1)
+        now = sink.counts()[0]
+        if now == last:
+            return
+        last = now
+
+
+@contextlib.contextmanager
+def _signals(stop_because: Callable[[str], None]):
+    """SIGTERM stops the session cleanly (only the main thread may install handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, lambda *_: stop_because("stopped by SIGTERM"))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def record_emulated(out: Path, duration: float) -> Path:
+    """Record ``duration`` seconds of the emulated rig (``recorders/rigs/emulated.toml``)."""
+    summary = record(EMULATED_RIG, out, duration=duration, show_status=False)
+    return summary.path
