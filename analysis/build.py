@@ -19,6 +19,7 @@ import json
 import math
 import os
 from collections.abc import Callable, Iterator
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from itertools import count
@@ -37,7 +38,6 @@ from analysis.outputs import (
     GRIDS_MCAP,
     SUMMARY_JSON,
     ProbabilityGrid,
-    open_grid_recording,
     write_grid_files,
     write_snapshot,
     write_summary,
@@ -65,6 +65,7 @@ from dflog.channels import EVENTS, POSE, SCAN, TF_STATIC
 from dflog.errors import DflogError
 from dflog.messages import quaternion_to_yaw
 from dflog.reader import LaserScans, Recording, open_recording
+from dflog.writer import RecordingWriter
 
 GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
 SNAPSHOT_MODES = ("station", "end", "reading")
@@ -650,21 +651,17 @@ def build_maps(recording: Recording | str | os.PathLike[str], config: BuildConfi
     build = iter_build(recording, config, progress)
     rec, blueprint = build.recording, build.recording.blueprint
     out = None if out_dir is None else _output_dir(out_dir, rec)
-    final, written, files = None, 0, []
-    if out is None:
-        for final in build:  # noqa: B007 (the last snapshot is the result)
-            pass
-    else:
-        grids_path = out / GRIDS_MCAP
-        session = {"source": build.report.source, "derived_by": "dflog build",
-                   "config": json.dumps(build.config.to_dict(), sort_keys=True)}
-        rig_text = rec.rig.to_toml() if rec.rig else None
-        with open_grid_recording(grids_path, session, rig_text, blueprint) as writer:
-            for final in build:
-                write_snapshot(writer, final.stamp_ns, final.grids)
+    files = [] if out is None else [out / GRIDS_MCAP]
+    written = 0
+    with (nullcontext() if out is None else RecordingWriter(
+            files[0], session={"source": build.report.source, "derived_by": "dflog build",
+                               "config": json.dumps(build.config.to_dict(), sort_keys=True)},
+            rig_text=rec.rig.to_toml() if rec.rig else None, blueprint=blueprint)) as writer:
+        for snapshot in build:  # the build always ends with a snapshot of its final state
+            if writer is not None:
+                write_snapshot(writer, snapshot.stamp_ns, snapshot.grids)
                 written += 1
-        files.append(grids_path)
-    grids = final.grids if final is not None else build.grids()
+    grids = snapshot.grids
     match = match_grids(grids, blueprint) if blueprint is not None else {}
     result = BuildResult(grids, build.report, written, files, match)
     if out is not None:

@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from dflog.blueprint import Blueprint, GridFrame, MapGrid, save_map_server
+from dflog.blueprint import GridFrame, MapGrid, save_map_server
 from dflog.channels import grid_topic
+from dflog.errors import DflogError
 from dflog.messages import OccupancyGrid
 from dflog.writer import RecordingWriter
 
@@ -60,15 +61,13 @@ def write_grid_files(out_dir: Path, name: str, grid: ProbabilityGrid) -> list[Pa
     yaml_path = out_dir / f"{name}.yaml"
     save_map_server(grid.to_map_grid(), yaml_path)
     prob_path, known_path = out_dir / f"{name}.prob.npy", out_dir / f"{name}.known.npy"
-    np.save(prob_path, grid.prob.astype(np.float32))
-    np.save(known_path, grid.known.astype(bool))
+    for path, array in ((prob_path, grid.prob.astype(np.float32)),
+                        (known_path, grid.known.astype(bool))):
+        try:
+            np.save(path, array)
+        except OSError as error:
+            raise DflogError(f"{path}: cannot write the grid ({error.strerror})") from error
     return [yaml_path, yaml_path.with_suffix(".pgm"), prob_path, known_path]
-
-
-def open_grid_recording(path: Path, session: dict[str, str], rig_text: str | None,
-                        blueprint: Blueprint | None) -> RecordingWriter:
-    """The derived MCAP (offline mode: same grids, same bytes); the source is never touched."""
-    return RecordingWriter(path, session=session, rig_text=rig_text, blueprint=blueprint)
 
 
 def write_snapshot(writer: RecordingWriter, stamp_ns: int,
@@ -81,8 +80,11 @@ def write_snapshot(writer: RecordingWriter, stamp_ns: int,
 
 def write_summary(path: Path, summary: dict[str, Any]) -> Path:
     """The summary as sorted, indented JSON (NaN written as null)."""
-    path.write_text(json.dumps(_json_safe(summary), indent=2, sort_keys=True) + "\n",
-                    encoding="utf-8")
+    try:
+        path.write_text(json.dumps(_json_safe(summary), indent=2, sort_keys=True) + "\n",
+                        encoding="utf-8")
+    except OSError as error:
+        raise DflogError(f"{path}: cannot write the summary ({error.strerror})") from error
     return path
 
 

@@ -364,3 +364,11 @@ def test_dflog_build_reports_bad_input_in_one_line(tmp_path: Path,
     with pytest.raises(SystemExit):
         main(["build", str(rec), "--out", str(tmp_path / "o"), "--snapshot", "weekly"])
     assert "expected station, end, reading or a period" in capsys.readouterr().err
+
+
+def test_the_source_recording_is_never_overwritten(tmp_path: Path) -> None:
+    rec = station_recording(tmp_path / "grids.mcap")
+    before = rec.read_bytes()
+    with pytest.raises(DflogError, match="source is never overwritten"):
+        build_maps(rec, BuildConfig(extent=EXTENT), out_dir=tmp_path)
+    assert rec.read_bytes() == before
