@@ -140,45 +140,45 @@ def _half_plane_bound(coef: float, rhs: float, lo: float, hi: float) -> tuple[fl
 
 
 @njit(cache=True, error_model="numpy")
-def _apply_logodds(logodds: np.ndarray, updates: np.ndarray, first_row: int,
-                   spans: np.ndarray, values: np.ndarray, touched: np.ndarray,
-                   clamp_lo: float, clamp_hi: float) -> int:
-    """Add the packed per-row log-likelihoods ``values`` (eq. 8) over ``spans`` (col_first,
-    col_last per row), clamp, count the touches; returns the number of cells touched."""
+def _apply_logodds(logodds: np.ndarray, updates: np.ndarray, segments: np.ndarray, count: int,
+                   values: np.ndarray, touched: np.ndarray, clamp_lo: float,
+                   clamp_hi: float) -> int:
+    """Add the packed log-likelihoods ``values`` (eq. 8) over the first ``count`` ``segments``
+    (row, col_first, col_last), clamp, count the touches; returns the number of cells touched."""
     at = 0
     total = 0
-    for j in range(spans.shape[0]):
-        logodds_row = logodds[first_row + j]
-        updates_row = updates[first_row + j]
-        base = at - spans[j, 0]
-        for col in range(spans[j, 0], spans[j, 1] + 1):
+    for j in range(count):
+        logodds_row = logodds[segments[j, 0]]
+        updates_row = updates[segments[j, 0]]
+        base = at - segments[j, 1]
+        for col in range(segments[j, 1], segments[j, 2] + 1):
             value = logodds_row[col] + values[base + col]
             logodds_row[col] = min(max(value, clamp_lo), clamp_hi)
             hit = int(touched[base + col])
             updates_row[col] += hit
             total += hit
-        at += spans[j, 1] - spans[j, 0] + 1
+        at += segments[j, 2] - segments[j, 1] + 1
     return total
 
 
 @njit(cache=True, error_model="numpy")
-def _pack(spans: np.ndarray, first_row: int, origin_x: float, origin_y: float, res: float,
+def _pack(segments: np.ndarray, count: int, origin_x: float, origin_y: float, res: float,
           x: float, y: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """(dx, dy) from the sensor of every cell centre of the per-row ``spans`` (col_first,
-    col_last), packed one row after another, and their number: the heavy loops then run over one
-    long array instead of many short rows."""
-    count = 0
-    for j in range(spans.shape[0]):
-        count += spans[j, 1] - spans[j, 0] + 1
-    dxs, dys = np.empty(count), np.empty(count)
+    """(dx, dy) from the sensor of every cell centre of the first ``count`` ``segments`` (row,
+    col_first, col_last), packed one after another, and their number: the heavy loops then run
+    over one long array instead of many short rows."""
+    cells = 0
+    for j in range(count):
+        cells += segments[j, 2] - segments[j, 1] + 1
+    dxs, dys = np.empty(cells), np.empty(cells)
     at = 0
-    for j in range(spans.shape[0]):
-        dy = origin_y + (first_row + j + 0.5) * res - y
-        for col in range(spans[j, 0], spans[j, 1] + 1):
+    for j in range(count):
+        dy = origin_y + (segments[j, 0] + 0.5) * res - y
+        for col in range(segments[j, 1], segments[j, 2] + 1):
             dxs[at] = origin_x + (col + 0.5) * res - x
             dys[at] = dy
             at += 1
-    return dxs, dys, count
+    return dxs, dys, cells
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -211,15 +211,16 @@ def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     # the cone's sides (a superset; every cell is then tested exactly).
     left_x, left_y = math.cos(yaw + beta), math.sin(yaw + beta)
     right_x, right_y = math.cos(yaw - beta), math.sin(yaw - beta)
-    spans = np.empty((r1 - r0 + 1, 2), np.int64)
+    segments = np.empty((r1 - r0 + 1, 3), np.int64)
     for j in range(r1 - r0 + 1):
         dy = origin_y + (r0 + j + 0.5) * res - y
         half = math.sqrt(max(reach * reach - dy * dy, 0.0))
         lo, hi = _half_plane_bound(left_y, left_x * dy, -half, half)
         lo, hi = _half_plane_bound(-right_y, -right_x * dy, lo, hi)
         first, last = _cell_span(x + lo, x + hi, origin_x, res, logodds.shape[1])
-        spans[j, 0], spans[j, 1] = max(first, c0), max(min(last, c1), max(first, c0) - 1)
-    dxs, dys, at = _pack(spans, r0, origin_x, origin_y, res, x, y)
+        first, last = max(first, c0), min(last, c1)
+        segments[j, 0], segments[j, 1], segments[j, 2] = r0 + j, first, max(last, first - 1)
+    dxs, dys, at = _pack(segments, r1 - r0 + 1, origin_x, origin_y, res, x, y)
     odds, touched, mantissa = np.empty(at), np.empty(at), np.empty(at)
     for i in range(at):
         r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
@@ -230,7 +231,8 @@ def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         touched[i] = 1.0 if inside else 0.0
         odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
     log_in_place(odds, mantissa)
-    return _apply_logodds(logodds, updates, r0, spans, odds, touched, clamp_lo, clamp_hi)
+    return _apply_logodds(logodds, updates, segments, r1 - r0 + 1, odds, touched, clamp_lo,
+                          clamp_hi)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -243,6 +245,50 @@ def _nearest_beam(theta: float, guess: int, angles: np.ndarray) -> int:
     while k > 0 and abs(theta - angles[k - 1]) <= abs(theta - angles[k]):
         k -= 1
     return k
+
+
+@njit(cache=True, error_model="numpy")
+def _scan_segments(c0: int, c1: int, r0: int, r1: int, origin_x: float, origin_y: float,
+                   res: float, x: float, y: float, right: float, left: float,
+                   max_reach: float) -> tuple[np.ndarray, int]:
+    """The (row, col_first, col_last) segments of the window that may hold cells the scan
+    touches, and their number: per row, the columns inside the disc of the longest reach and
+    inside the field of view, the wedge from ``right`` to ``left`` (map-frame directions). A wedge
+    under half a turn is kept like the sonar's cone; over half a turn, the blind wedge behind
+    the sensor is cut out (one cell inside its edges, so that only surely blind cells go)."""
+    width = left - right
+    right_x, right_y, left_x, left_y = math.cos(right), math.sin(right), math.cos(left), \
+        math.sin(left)
+    segments = np.empty((2 * (r1 - r0 + 1), 3), np.int64)
+    count = 0
+    for j in range(r1 - r0 + 1):
+        row = r0 + j
+        dy = origin_y + (row + 0.5) * res - y
+        half = math.sqrt(max(max_reach * max_reach - dy * dy, 0.0))
+        lo, hi = -half, half
+        if width < math.pi:
+            lo, hi = _half_plane_bound(left_y, left_x * dy, lo, hi)
+            lo, hi = _half_plane_bound(-right_y, -right_x * dy, lo, hi)
+        first, last = _cell_span(x + lo, x + hi, origin_x, res, c1 + 1)
+        first = max(first, c0)
+        blind_first, blind_last = last + 1, last  # none
+        if math.pi <= width < 2.0 * math.pi and abs(left_y) > 1e-9 and abs(right_y) > 1e-9:
+            # Blind: cross(left, p) >= 0 and cross(p, right) >= 0.
+            blind_lo, blind_hi = _half_plane_bound(-left_y, -left_x * dy, lo - res, hi + res)
+            blind_lo, blind_hi = _half_plane_bound(right_y, right_x * dy, blind_lo, blind_hi)
+            blind_first = math.ceil((x + blind_lo + res - origin_x) / res - 0.5)
+            blind_last = math.floor((x + blind_hi - res - origin_x) / res - 0.5)
+            if blind_first > blind_last:
+                blind_first, blind_last = last + 1, last  # the row misses the blind wedge
+        for seg_first, seg_last in ((first, min(last, blind_first - 1)),
+                                    (max(first, blind_last + 1), last)):
+            if seg_first <= seg_last:
+                segments[count, 0], segments[count, 1], segments[count, 2] = (row, seg_first,
+                                                                              seg_last)
+                count += 1
+            if blind_first > blind_last:
+                break  # nothing cut out: one segment
+    return segments, count
 
 
 @njit(cache=True, error_model="numpy")
@@ -294,14 +340,10 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     r0, r1 = _cell_span(y_lo - slack, y_hi + slack, origin_y, res, logodds.shape[0])
     if c0 > c1 or r0 > r1:
         return 0
-    # Per row, the columns inside the disc of the longest reach.
-    spans = np.empty((r1 - r0 + 1, 2), np.int64)
-    for j in range(r1 - r0 + 1):
-        dy = origin_y + (r0 + j + 0.5) * res - y
-        half = math.sqrt(max(max_reach * max_reach - dy * dy, 0.0))
-        first, last = _cell_span(x - half, x + half, origin_x, res, logodds.shape[1])
-        spans[j, 0], spans[j, 1] = max(first, c0), max(min(last, c1), max(first, c0) - 1)
-    dxs, dys, at = _pack(spans, r0, origin_x, origin_y, res, x, y)
+    segments, count = _scan_segments(c0, c1, r0, r1, origin_x, origin_y, res, x, y,
+                                     yaw + first_angle - beta, yaw + angles[n - 1] + beta,
+                                     max_reach)
+    dxs, dys, at = _pack(segments, count, origin_x, origin_y, res, x, y)
     odds, touched, mantissa = np.empty(at), np.empty(at), np.empty(at)
     cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
     half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
@@ -324,4 +366,4 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         touched[i] = 1.0 if inside else 0.0
         odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
     log_in_place(odds, mantissa)
-    return _apply_logodds(logodds, updates, r0, spans, odds, touched, clamp_lo, clamp_hi)
+    return _apply_logodds(logodds, updates, segments, count, odds, touched, clamp_lo, clamp_hi)

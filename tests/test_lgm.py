@@ -44,6 +44,23 @@ def test_single_reading_hand_computed_cells() -> None:
     assert grid.updates[1].tolist() == [2] * 6 + [0] * 2
 
 
+def test_region_one_edges_are_closed_in_both_kernels() -> None:
+    # Cells on the axis at r = 0, 0.5, ..., 3.5 (exact in binary); s = 2.25, tolerance 0.25:
+    # r = 2.0 and r = 2.5 lie exactly on Region I's edges and belong to it.
+    frame = GridFrame(0.0, 0.0, 0.5, 8, 3)
+    cone = ConeModel(beta=math.radians(10), max_range=5.0, tolerance=0.25)
+    beam = LaserModel(math.radians(1), 5.0, 0.25)
+    sonar, laser = LogOddsGrid(frame), LogOddsGrid(frame)
+    sonar.update_cone(0.25, 0.75, 0.0, 2.25, cone)
+    laser.update_scan(0.25, 0.75, 0.0, np.array([0.0]), np.array([2.25]), beam)
+    for grid in (sonar, laser):
+        prob = grid.probability()[1]
+        assert prob[4] == pytest.approx((0.6 + 1) / 2 * 0.98, abs=1e-12)  # r = 2: Region I
+        assert prob[5] == pytest.approx((0.5 + 1) / 2 * 0.98, abs=1e-12)  # r = 2.5: Region I
+        assert prob[3] == pytest.approx(1 - (0.7 + 1) / 2, abs=1e-12)  # r = 1.5: Region II
+        assert grid.known()[1].tolist() == [True] * 6 + [False] * 2
+
+
 def test_sonar_lgm_equals_literal_eq8_on_random_readings() -> None:
     rng = np.random.default_rng(7)
     grid = LogOddsGrid(FRAME)
@@ -92,11 +109,17 @@ def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: 
             prob[row][col] = eq8(prob[row][col], p)
 
 
-@pytest.mark.parametrize("group", [1, 3])
-def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int) -> None:
-    rng = np.random.default_rng(11 + group)
+@pytest.mark.parametrize(("group", "beams", "jitter"), [
+    (1, 61, 0.0),   # 240 deg, 4 deg apart: the blind wedge behind the sensor is cut out
+    (3, 61, 0.0),   # grouped: every third beam, 12 deg apart
+    (1, 26, 0.0),   # 100 deg: the field of view is a convex wedge
+    (1, 61, 0.3),   # unevenly spaced beams: the nearest beam by search
+])
+def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int, beams: int, jitter: float) -> None:
+    rng = np.random.default_rng(11 + group + beams)
     step = math.radians(4.0)
-    angles = (np.arange(61) - 30) * step  # 240 deg, 4 deg apart
+    angles = (np.arange(beams) - (beams - 1) / 2) * step
+    angles += rng.uniform(-jitter, jitter, beams) * step
     model = LaserModel.for_scan(step, 2.5, 0.1, group=group)
     grid = LogOddsGrid(FRAME)
     literal = [[0.5] * FRAME.width for _ in range(FRAME.height)]
