@@ -140,45 +140,43 @@ def _half_plane_bound(coef: float, rhs: float, lo: float, hi: float) -> tuple[fl
 
 
 @njit(cache=True, error_model="numpy")
-def _apply_logodds(logodds: np.ndarray, updates: np.ndarray, segments: np.ndarray, count: int,
+def _apply_logodds(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray,
                    values: np.ndarray, touched: np.ndarray, clamp_lo: float,
                    clamp_hi: float) -> int:
-    """Add the packed log-likelihoods ``values`` (eq. 8) over the first ``count`` ``segments``
-    (row, col_first, col_last), clamp, count the touches; returns the number of cells touched."""
-    at = 0
+    """Add the log-likelihoods ``values`` (eq. 8) to the cells of flat indices ``cells``, clamp,
+    count the touches; returns the number of cells touched."""
+    flat_logodds, flat_updates = logodds.reshape(-1), updates.reshape(-1)
     total = 0
-    for j in range(count):
-        logodds_row = logodds[segments[j, 0]]
-        updates_row = updates[segments[j, 0]]
-        base = at - segments[j, 1]
-        for col in range(segments[j, 1], segments[j, 2] + 1):
-            value = logodds_row[col] + values[base + col]
-            logodds_row[col] = min(max(value, clamp_lo), clamp_hi)
-            hit = int(touched[base + col])
-            updates_row[col] += hit
-            total += hit
-        at += segments[j, 2] - segments[j, 1] + 1
+    for i in range(cells.size):
+        cell = cells[i]
+        flat_logodds[cell] = min(max(flat_logodds[cell] + values[i], clamp_lo), clamp_hi)
+        hit = int(touched[i])
+        flat_updates[cell] += hit
+        total += hit
     return total
 
 
 @njit(cache=True, error_model="numpy")
-def _pack(segments: np.ndarray, count: int, origin_x: float, origin_y: float, res: float,
-          x: float, y: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """(dx, dy) from the sensor of every cell centre of the first ``count`` ``segments`` (row,
-    col_first, col_last), packed one after another, and their number: the heavy loops then run
-    over one long array instead of many short rows."""
-    cells = 0
+def _pack(segments: np.ndarray, count: int, width: int, origin_x: float, origin_y: float,
+          res: float, x: float, y: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The flat index and (dx, dy) from the sensor of every cell centre of the first ``count``
+    ``segments`` (row, col_first, col_last) of a grid ``width`` cells wide, packed one after
+    another: the heavy loops then run over one long array instead of many short rows."""
+    total = 0
     for j in range(count):
-        cells += segments[j, 2] - segments[j, 1] + 1
-    dxs, dys = np.empty(cells), np.empty(cells)
+        total += segments[j, 2] - segments[j, 1] + 1
+    cells = np.empty(total, np.int64)
+    dxs, dys = np.empty(total), np.empty(total)
     at = 0
     for j in range(count):
-        dy = origin_y + (segments[j, 0] + 0.5) * res - y
-        for col in range(segments[j, 1], segments[j, 2] + 1):
-            dxs[at] = origin_x + (col + 0.5) * res - x
-            dys[at] = dy
-            at += 1
-    return dxs, dys, cells
+        row, first, last = segments[j, 0], segments[j, 1], segments[j, 2]
+        dy = origin_y + (row + 0.5) * res - y
+        for i in range(last - first + 1):
+            cells[at + i] = row * width + first + i
+            dxs[at + i] = origin_x + (first + i + 0.5) * res - x
+            dys[at + i] = dy
+        at += last - first + 1
+    return cells, dxs, dys
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -220,7 +218,9 @@ def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         first, last = _cell_span(x + lo, x + hi, origin_x, res, logodds.shape[1])
         first, last = max(first, c0), min(last, c1)
         segments[j, 0], segments[j, 1], segments[j, 2] = r0 + j, first, max(last, first - 1)
-    dxs, dys, at = _pack(segments, r1 - r0 + 1, origin_x, origin_y, res, x, y)
+    cells, dxs, dys = _pack(segments, r1 - r0 + 1, logodds.shape[1], origin_x, origin_y, res, x,
+                            y)
+    at = cells.size
     odds, touched, mantissa = np.empty(at), np.empty(at), np.empty(at)
     for i in range(at):
         r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
@@ -231,8 +231,7 @@ def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         touched[i] = 1.0 if inside else 0.0
         odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
     log_in_place(odds, mantissa)
-    return _apply_logodds(logodds, updates, segments, r1 - r0 + 1, odds, touched, clamp_lo,
-                          clamp_hi)
+    return _apply_logodds(logodds, updates, cells, odds, touched, clamp_lo, clamp_hi)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -343,7 +342,8 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     segments, count = _scan_segments(c0, c1, r0, r1, origin_x, origin_y, res, x, y,
                                      yaw + first_angle - beta, yaw + angles[n - 1] + beta,
                                      max_reach)
-    dxs, dys, at = _pack(segments, count, origin_x, origin_y, res, x, y)
+    cells, dxs, dys = _pack(segments, count, logodds.shape[1], origin_x, origin_y, res, x, y)
+    at = cells.size
     odds, touched, mantissa = np.empty(at), np.empty(at), np.empty(at)
     cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
     half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
@@ -366,4 +366,4 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         touched[i] = 1.0 if inside else 0.0
         odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
     log_in_place(odds, mantissa)
-    return _apply_logodds(logodds, updates, segments, count, odds, touched, clamp_lo, clamp_hi)
+    return _apply_logodds(logodds, updates, cells, odds, touched, clamp_lo, clamp_hi)
