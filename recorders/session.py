@@ -61,7 +61,6 @@ from recorders.emulators.process import EmulatorProcess, uses_emulators
 EMULATED_RIG = Path(__file__).resolve().parent / "rigs" / "emulated.toml"
 RESERVE_BYTES = 32 << 20
 STATUS_PERIOD_S = 0.25
-DRAIN_S = 0.5  # after the emulators pause, time for the drivers to read what is in flight
 RECORDER = "dflog.recorder"
 
 
@@ -352,6 +351,19 @@ class _Emulators:
             self._process.stop()
 
 
+class Stopper:
+    """Why and when the session stops: the first reason given wins."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.reason = ""
+
+    def __call__(self, why: str) -> None:
+        if not self.reason:
+            self.reason = why
+        self.event.set()
+
+
 def record(rig_path: str | Path, out: str | Path, *, duration: float | None = None,
            stations: str | Path | None = None, console: Console | None = None,
            show_status: bool = True, emulators_in_process: bool = False,
@@ -363,20 +375,23 @@ def record(rig_path: str | Path, out: str | Path, *, duration: float | None = No
     rig = load_rig(rig_path)
     rig_text = rig_path.read_text(encoding="utf-8")
     console = console or Console(stderr=True)
-    emulators = _Emulators(rig, rig_path, emulators_in_process) if uses_emulators(rig) \
-        else None
-    try:
-        return _record(rig, rig_text, rig_path, out, duration,
-                       Path(stations) if stations else None, console, show_status, emulators,
-                       reserve_bytes)
-    finally:
-        if emulators is not None:
-            emulators.stop()
+    stopper = Stopper()
+    with _signals(stopper):
+        emulators = _Emulators(rig, rig_path, emulators_in_process) if uses_emulators(rig) \
+            else None
+        try:
+            return _record(rig, rig_text, rig_path, out, duration,
+                           Path(stations) if stations else None, console, show_status,
+                           emulators, reserve_bytes, stopper)
+        finally:
+            if emulators is not None:
+                emulators.stop()
 
 
 def _record(rig: Rig, rig_text: str, rig_path: Path, out: Path, duration: float | None,
             stations: Path | None, console: Console, show_status: bool,
-            emulators: _Emulators | None, reserve_bytes: int) -> SessionSummary:
+            emulators: _Emulators | None, reserve_bytes: int,
+            stopper: Stopper) -> SessionSummary:
     sink = SessionSink()
     aliases = emulators.ports if emulators else {}
     devices = build_devices(rig, sink, aliases, stations, lambda text: console.print(text))
@@ -401,61 +416,49 @@ def _record(rig: Rig, rig_text: str, rig_path: Path, out: Path, duration: float 
         session.update(emulators.metadata)
         session.update({f"port.{alias}": path for alias, path in aliases.items()})
 
-    stop = threading.Event()
-    reason: list[str] = []
-
-    def stop_because(why: str) -> None:
-        if not reason:
-            reason.append(why)
-        stop.set()
-
     writer = RecordingWriter(out, session=session, rig_text=rig_text, blueprint=blueprint,
                              live=True)
     guard = DiskGuard(out, reserve_bytes)
-    writer_thread = WriterThread(writer, sink, stop_because)
+    writer_thread = WriterThread(writer, sink, stopper)
     writer_thread.start()
     sink.publish(TF_STATIC, _tf_static(rig, start_ns), start_ns)
     sink.log(RECORDER, f"session started: {', '.join(d.name for d in devices)}")
     for device in devices:
-        device.thread = threading.Thread(target=_run_driver, args=(device, stop, sink),
+        device.thread = threading.Thread(target=_run_driver,
+                                         args=(device, stopper.event, sink),
                                          name=f"driver {device.name}", daemon=True)
         device.thread.start()
     cpu_before = time.process_time()
     status = Status(sink, out)
     finished = next((d.driver.finished for d in devices
                      if isinstance(d.driver, StationsPrompt)), None)
-    with _signals(stop_because):
-        try:
-            _wait(stop, duration, status, console, show_status, guard, finished, stop_because)
-        except KeyboardInterrupt:
-            stop_because("stopped by Ctrl-C")
-        emulator_stats = _stop_devices(devices, stop, sink, emulators)
+    _wait(stopper, duration, status, console, show_status, guard, finished)
+    emulator_stats = _stop_devices(devices, stopper.event, sink, emulators)
     cpu_s = time.process_time() - cpu_before
     elapsed = time.monotonic() - status.started
-    stop_reason = reason[0]
-    sink.log(RECORDER, f"session stopped after {elapsed:.1f} s: {stop_reason}",
-             ERROR if writer_thread.failure or stop_reason.startswith("disk") else INFO)
+    failed = writer_thread.failure is not None or stopper.reason.startswith("disk")
+    sink.log(RECORDER, f"session stopped after {elapsed:.1f} s: {stopper.reason}",
+             ERROR if failed else INFO)
     writer_thread.finish()
     try:
         writer.close()
     except (OSError, DflogError) as error:
-        raise DflogError(f"{out}: {stop_reason}; the file could not be finished ({error}): "
+        raise DflogError(f"{out}: {stopper.reason}; the file could not be finished ({error}): "
                          f"free some space and run `dflog recover {out} FIXED.mcap`") from None
     finally:
         guard.close()
     messages, kinds = sink.counts()
-    return SessionSummary(out, elapsed, stop_reason, messages, kinds, out.stat().st_size,
+    return SessionSummary(out, elapsed, stopper.reason, messages, kinds, out.stat().st_size,
                           emulator_stats, cpu_s)
 
 
 def _stop_devices(devices: list[Device], stop: threading.Event, sink: SessionSink,
                   emulators: _Emulators | None) -> dict[str, dict[str, int]]:
-    """Pause the emulators (their counts are then final), let the drivers read what is in
-    flight, then stop every driver thread."""
+    """Pause the emulators (their counts are then final), then stop every driver thread; a
+    driver reads what is still in flight before it returns."""
     emulator_stats: dict[str, dict[str, int]] = {}
     if emulators is not None:
         emulator_stats = emulators.pause()
-        _drain(sink)
         sink.log(RECORDER, "emulators emitted: " + "; ".join(
             f"{name} " + " ".join(f"{key}={value}" for key, value in sorted(stats.items()))
             for name, stats in sorted(emulator_stats.items())))
@@ -466,48 +469,39 @@ def _stop_devices(devices: list[Device], stop: threading.Event, sink: SessionSin
     return emulator_stats
 
 
-def _wait(stop: threading.Event, duration: float | None, status: Status, console: Console,
-          show_status: bool, guard: DiskGuard, finished: threading.Event | None,
-          stop_because: Callable[[str], None]) -> None:
+def _wait(stopper: Stopper, duration: float | None, status: Status, console: Console,
+          show_status: bool, guard: DiskGuard, finished: threading.Event | None) -> None:
     """Refresh the status until something stops the session."""
     deadline = None if duration is None else time.monotonic() + duration
     live = Live(status.table(), console=console, refresh_per_second=4, transient=False) \
         if show_status and console.is_terminal else contextlib.nullcontext()
     with live:
-        while not stop.wait(STATUS_PERIOD_S):
+        while not stopper.event.wait(STATUS_PERIOD_S):
             if deadline is not None and time.monotonic() >= deadline:
-                stop_because(f"duration of {duration:g} s reached")
+                stopper(f"duration of {duration:g} s reached")
             elif finished is not None and finished.is_set():
-                stop_because("all stations done")
+                stopper("all stations done")
             elif (full := guard.check()) is not None:
-                stop_because(full)
+                stopper(full)
             if isinstance(live, Live):
                 live.update(status.table())
 
 
-def _drain(sink: SessionSink) -> None:
-    """Wait until the drivers have published what was in flight (bounded)."""
-    deadline = time.monotonic() + DRAIN_S
-    last = sink.counts()[0]
-    while time.monotonic() < deadline:
-        time.sleep(0.1)
-        now = sink.counts()[0]
-        if now == last:
-            return
-        last = now
-
-
 @contextlib.contextmanager
-def _signals(stop_because: Callable[[str], None]):
-    """SIGTERM stops the session cleanly (only the main thread may install handlers)."""
+def _signals(stopper: Stopper):
+    """Ctrl-C and SIGTERM stop the session cleanly instead of killing it (handlers can only be
+    installed from the main thread; elsewhere the signals keep their defaults)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop_because("stopped by SIGTERM"))
+    handlers = {signal.SIGINT: "stopped by Ctrl-C", signal.SIGTERM: "stopped by SIGTERM"}
+    previous = {number: signal.signal(number, lambda *_, why=why: stopper(why))
+                for number, why in handlers.items()}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 def record_emulated(out: Path, duration: float) -> Path:

@@ -230,6 +230,9 @@ class DirectRing:
             self._reconnect(now)
             self._read_ready(max(next_fire - time.monotonic(), 0.0))
             self._expire(time.monotonic())
+        deadline = time.monotonic() + 2 * (RANGING_S + SERIAL_S)
+        while self._pending and time.monotonic() < deadline:  # readings still in flight
+            self._read_ready(0.01)
         self.close()
 
     def _fire(self, name: str, now: float) -> None:
@@ -431,8 +434,7 @@ class MuxRing:
         assert self._reader is not None
         stall_after = max(1.0, 5 * self.spacing * len(self.sequence))
         last = time.monotonic()
-        while not stop.is_set():
-            data = self._reader.read()
+        while (data := self._reader.read_until(stop)) is not None:
             arrival = host_time_ns()
             self._framer.feed(data)
             while (line := self._framer.next_line()) is not None:

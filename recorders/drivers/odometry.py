@@ -215,8 +215,7 @@ class OdometryBoard:
         assert self._reader is not None
         stall_after = max(1.0, 20.0 / self.rate_hz)
         last = time.monotonic()
-        while not stop.is_set():
-            data = self._reader.read()
+        while (data := self._reader.read_until(stop)) is not None:
             arrival = host_time_ns()
             self._framer.feed(data)
             while (line := self._framer.next_line()) is not None:

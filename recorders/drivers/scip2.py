@@ -434,22 +434,25 @@ class Scip2Laser:
 
     def _enter_scip2(self) -> None:
         """QT and drain; SCIP2.0 on a SCIP 1.1 or unknown answer; TM2 when stuck in time-adjust."""
-        for _ in range(3):
+        switched = adjusted = False
+        while True:
             reply = self._drain_for(b"QT")
-            if reply is None or not reply.is_scip2:
+            if reply is not None and reply.status == b"00":
+                return
+            if reply is not None and reply.status == b"0E" and not adjusted:
+                self.command(b"TM2")
+                adjusted = True
+                self.sink.event(self.source, "bring-up", "left time-adjust mode (TM2)", INFO)
+            elif (reply is None or not reply.is_scip2) and not switched:
                 self._drain_for(b"SCIP2.0")
+                switched = True
                 self.sink.event(self.source, "bring-up", "sent SCIP2.0: the device did not "
                                 "answer QT in SCIP 2.0", INFO)
-            elif reply.status == b"0E":
-                self.command(b"TM2")
-                self.sink.event(self.source, "bring-up", "left time-adjust mode (TM2)", INFO)
-            elif reply.status == b"00":
-                return
             else:
-                break
-        raise DflogError(f"laser {self.source} on {self.port}: no SCIP 2.0 device answered QT "
-                         f"(is this port a Hokuyo URG? last answer: "
-                         f"{reply.echo + b' ' + reply.status if reply else b'nothing'!r})")
+                answer = reply.echo + b" " + reply.status if reply else b"nothing"
+                raise DflogError(f"laser {self.source} on {self.port}: no SCIP 2.0 device "
+                                 f"answered QT (is this port a Hokuyo URG? last answer: "
+                                 f"{answer!r})")
 
     def _drain_for(self, request: bytes) -> Reply | None:
         """Send ``request`` and read (and drop) whatever streams until its reply, or None."""
@@ -616,11 +619,9 @@ class Scip2Laser:
         assert self.geometry is not None and self._reader is not None
         stall_after = max(1.0, 10.0 * self.geometry.scan_time)
         last_scan = time.monotonic()
-        while not stop.is_set():
-            data = self._reader.read()
+        while (data := self._reader.read_until(stop)) is not None:
             arrival_ns = host_time_ns()
-            if data:
-                self._framer.feed(data)
+            self._framer.feed(data)
             while (block := self._framer.next_block()) is not None:
                 before = self.scans
                 self._handle_block(block, arrival_ns)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import threading
 import time
 
 import serial
@@ -18,6 +19,7 @@ import serial
 from dflog.errors import DflogError
 
 READ_TIMEOUT_S = 0.05
+STOP_DRAIN_S = 0.3  # after a stop, how long a driver goes on reading what is in flight
 
 
 def open_port(path: str, baudrate: int, what: str) -> serial.Serial:
@@ -43,10 +45,23 @@ class PortReader:
 
     def __init__(self, port: serial.Serial) -> None:
         self.port = port
+        self._stopped_at: float | None = None
 
     def read(self) -> bytes:
         """The bytes waiting, or what arrives within the port timeout (b"" if nothing)."""
         return self.port.read(self.port.in_waiting or 1)
+
+    def read_until(self, stop: threading.Event) -> bytes | None:
+        """Like :meth:`read`; once ``stop`` is set, goes on returning what is still in flight
+        until nothing comes (or for at most ``STOP_DRAIN_S``), then returns None."""
+        data = self.read()
+        if not stop.is_set():
+            return data
+        if self._stopped_at is None:
+            self._stopped_at = time.monotonic()
+        if not data or time.monotonic() - self._stopped_at > STOP_DRAIN_S:
+            return None
+        return data
 
     def write(self, data: bytes) -> None:
         self.port.write(data)
