@@ -3,18 +3,22 @@ log-odds Bayes update (eq. 8), one sonar reading or one laser scan per call.
 
 Hand-written rather than borrowed: no mapping library implements Murphy's model (OctoMap and the
 ROS costmaps use a fixed hit/miss ray model), and a numpy version spends its time building
-window-sized temporaries. Each kernel visits only the bounding box of what the reading can reach
-and tests every cell centre there:
+window-sized temporaries. How a cell centre is tested:
 
 - a centre at (dx, dy) from the sensor is rotated into the sensor frame, (u, v); its range is
   r = sqrt(dx^2 + dy^2) and its bearing alpha = atan2(v, u) (0 for a centre at the sensor);
 - a sonar reading s touches it when |alpha| <= beta and r <= min(s + tolerance, R) (a closed
-  cone; R when s is a no echo); a laser cell is tested the same way against its nearest beam.
+  cone; up to R for a no echo); a laser cell is tested the same way against its nearest beam,
+  with the beam's half-angle.
 
-The row loops are written branch-free so that LLVM vectorises them: the arctangent and the
-logarithm are evaluated here (``_atan2_abs``, ``_add_logodds``) rather than by libm calls, which
-do not vectorise. Both are accurate to a few units in the last place (tested against ``math``),
-so the cell set is the one the formulas above define, up to centres within ~1e-15 of an edge.
+Each kernel first bounds what the reading can reach (the cone's bounding box; the box of the
+scan's beam endpoints), then per row of that window the columns that may hold touched cells (a
+superset, one cell of margin), packs those cells into flat arrays and runs the exact test and
+the update over them in long branch-free loops that LLVM vectorises. For that, the arctangent
+(``_atan2_abs``) and the logarithm (``log_in_place``) are evaluated here rather than by libm
+calls, which do not vectorise, and ``error_model="numpy"`` drops Python's zero-division checks.
+Both functions are accurate to a few units in the last place (tested against numpy), so the cell
+set is the one the rules above define, up to centres within ~1e-15 rad or m of an edge.
 """
 
 from __future__ import annotations

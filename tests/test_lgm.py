@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from numba import njit
 
+from analysis import kernels
 from analysis.bench import literal_cone_update
 from analysis.lgm import LogOddsGrid
 from analysis.sensor_model import ConeModel, LaserModel
@@ -213,3 +215,33 @@ def test_bad_grid_and_scan_inputs_are_refused() -> None:
         grid.update_scan(0, 0, 0, np.zeros(3), np.zeros(4), model)
     with pytest.raises(DflogError, match="repeated"):
         grid.update_scan(0, 0, 0, np.zeros(3), np.ones(3), model)
+
+
+@njit(cache=True)
+def _kernel_atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    out = np.empty(y.size)
+    for i in range(y.size):
+        out[i] = kernels._atan2_abs(y[i], x[i])
+    return out
+
+
+def test_kernel_arctangent_matches_numpy() -> None:
+    rng = np.random.default_rng(3)
+    y = np.abs(rng.standard_normal(20000)) * 10.0 ** rng.uniform(-6, 3, 20000)
+    x = rng.standard_normal(20000) * 10.0 ** rng.uniform(-6, 3, 20000)
+    # Edges of the reduction: ratios at 0.66 and 1, zeros, the axes.
+    y = np.concatenate([y, [0.66, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.66]])
+    x = np.concatenate([x, [1.0, 1.0, 1.0, -1.0, 0.0, 0.0, -1.0, -1.0]])
+    error = np.abs(_kernel_atan2(y, x) - np.arctan2(y, x))
+    assert error.max() <= 1e-15
+
+
+def test_kernel_logarithm_matches_numpy() -> None:
+    rng = np.random.default_rng(4)
+    values = np.concatenate([10.0 ** rng.uniform(-8, 8, 20000),
+                             [1.0, 2.0, 0.5, math.sqrt(2.0), 1e-3 / 0.999, 0.999 / 1e-3]])
+    logs = values.copy()
+    kernels.log_in_place(logs, np.empty(values.size))
+    expected = np.log(values)
+    assert np.all(np.abs(logs - expected) <= 1e-15 * np.maximum(1.0, np.abs(expected)))
+    assert logs[-6] == 0.0  # odds 1 (an untouched cell) adds exactly nothing
