@@ -23,6 +23,10 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from analysis.build import DEFAULT_FUSION, SNAPSHOT_MODES, BuildConfig, BuildResult, build_maps
 from analysis.filters import DEFAULT_PRESET
 from analysis.fusion import FUSION_RULES
+from analysis.sync import MAPPED_CODES, REASONS
+
+# the counts of readings that went into the maps (laser scans count as "mapped")
+MAPPED = (*(REASONS[code] for code in MAPPED_CODES), "mapped")
 
 
 def _snapshot(text: str) -> str | float:
@@ -82,9 +86,11 @@ def _print_result(result: BuildResult, out: str, elapsed_s: float) -> None:
     for channel, counts in report.counts.items():
         total = sum(counts.values())
         if total:
+            mapped = sum(n for reason, n in counts.items() if reason in MAPPED)
             refused = ", ".join(f"{reason} {n}" for reason, n in counts.items()
-                                if n and reason not in ("echo", "no_echo", "mapped"))
-            print(f"  {channel}: {total} ({refused or 'none refused'})")
+                                if n and reason not in MAPPED)
+            print(f"  {channel.replace('_', ' ')}: {mapped} of {total} mapped"
+                  + (f" (refused: {refused})" if refused else ""))
     for what, why in report.skipped.items():
         print(f"  not built: {what} ({why})")
     for note in report.notes:
