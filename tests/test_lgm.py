@@ -217,7 +217,7 @@ def test_bad_grid_and_scan_inputs_are_refused() -> None:
         grid.update_scan(0, 0, 0, np.zeros(3), np.ones(3), model)
 
 
-@njit(cache=True)
+@njit  # not cached: a cache would not see changes to the kernel it inlines
 def _kernel_atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
     out = np.empty(y.size)
     for i in range(y.size):
