@@ -372,3 +372,31 @@ def test_the_source_recording_is_never_overwritten(tmp_path: Path) -> None:
     with pytest.raises(DflogError, match="source is never overwritten"):
         build_maps(rec, BuildConfig(extent=EXTENT), out_dir=tmp_path)
     assert rec.read_bytes() == before
+
+
+def test_without_a_rig_mounts_come_from_tf_static_and_cones_from_the_readings(
+        tmp_path: Path) -> None:
+    from dflog.messages import TFMessage, TransformStamped
+
+    path = write_recording(tmp_path / "r.mcap",
+                           [pose(T0, 0, 0, 0), pose(T0 + S, 1.0, 0, math.pi / 2)],
+                           [sonar(T0 + S // 2, 1.0)], rig=None)
+    with_tf = tmp_path / "tf.mcap"
+    rec = open_recording(path)
+    with RecordingWriter(with_tf, session={"environment": "test"}) as writer:
+        writer.write("/tf_static", TFMessage([TransformStamped(T0, "base_link", "sonar_s1", 0.1)]),
+                     T0)
+        for topic, log_time, message in rec.messages():
+            writer.write(topic, message, log_time)
+    result = build_maps(with_tf, BuildConfig(extent=EXTENT, snapshot="end"))
+    # the cone as the message carries it: field_of_view and max_range are float32
+    beta = float(np.float32(2 * BETA)) / 2
+    oracle = LogOddsGrid(GridFrame(-1.0, -1.0, 0.05, 80, 80))
+    oracle.update_cone(0.570711, 0.070711, math.pi / 4, 1.0,
+                       ConeModel(beta, float(np.float32(SONAR_MAX)), 0.1))
+    np.testing.assert_array_equal(result.grids["sonar"].known, oracle.known())
+    np.testing.assert_allclose(result.grids["sonar"].prob, oracle.probability(), atol=1e-5)
+    # without /tf_static nothing mounts the sonar: counted, noted, not mapped
+    report = build_maps(path, BuildConfig(extent=EXTENT, snapshot="end")).report
+    assert report.counts["sonar"]["unknown_frame"] == 1
+    assert any("sonar_s1" in note for note in report.notes)
