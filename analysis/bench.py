@@ -5,23 +5,22 @@
 - Sonar: LGM readings per second against ``literal_cone_update``, eq. 2-5 and 8 written out cell by
   cell in plain Python (the reference ``tests/test_lgm.py`` proves the LGM equal to).
 
-Compiled kernels are warmed up outside the timed loops.
+Rates are per CPU second of this process (``time.process_time``): on a shared machine that is
+steadier than wall time, and it charges OctoMap for every OpenMP thread it uses, so both sides
+are compared per core. Compiled kernels are warmed up outside the timed loops.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from analysis import kernels
 from analysis.lgm import LogOddsGrid
 from analysis.sensor_model import ConeModel, LaserModel
-
-if TYPE_CHECKING:
-    from dflog.blueprint import GridFrame
+from dflog.blueprint import GridFrame
 
 # The Hokuyo UBG-04LX-F01: 683 steps of 360/1024 deg over 240 deg, 20-5600 mm.
 BEAMS = 683
@@ -29,6 +28,7 @@ BEAM_STEP = 2.0 * math.pi / 1024
 LASER_MAX_RANGE = 5.6
 ROOM = (0.0, 0.0, 5.0, 4.0)  # x_min, y_min, x_max, y_max (m)
 BOX = (3.0, 2.4, 3.8, 3.0)
+FRAME = GridFrame(-0.5, -0.5, 0.05, 120, 100)  # the room and a margin, 5 cm cells
 SONAR = ConeModel(beta=math.radians(15), max_range=6.45, tolerance=0.05)
 
 
@@ -97,12 +97,6 @@ def _poses(count: int, rng: np.random.Generator) -> np.ndarray:
     return np.stack([x, y, rng.uniform(-math.pi, math.pi, count)], axis=1)
 
 
-def _frame() -> GridFrame:
-    from dflog.blueprint import GridFrame
-
-    return GridFrame(-0.5, -0.5, 0.05, 120, 100)
-
-
 def laser_figures(scans: int, rng: np.random.Generator) -> dict[str, float]:
     """Laser LGM and OctoMap scans per second on the same scans."""
     import octomap
@@ -112,7 +106,7 @@ def laser_figures(scans: int, rng: np.random.Generator) -> dict[str, float]:
     angles = (np.arange(BEAMS) - (BEAMS - 1) / 2) * BEAM_STEP
     model = LaserModel.for_scan(BEAM_STEP, LASER_MAX_RANGE, 0.05)
 
-    grid = LogOddsGrid(_frame())
+    grid = LogOddsGrid(FRAME)
     grid.update_scan(*poses[0], angles, ranges[0], model)  # compile / load outside the timing
     started = time.process_time()
     for (px, py, yaw), scan in zip(poses, ranges, strict=True):
@@ -136,7 +130,7 @@ def laser_figures(scans: int, rng: np.random.Generator) -> dict[str, float]:
 def sonar_figures(readings: int, literal_readings: int,
                   rng: np.random.Generator) -> dict[str, float]:
     """Sonar LGM and literal-reference readings per second on the same kind of readings."""
-    frame = _frame()
+    frame = FRAME
     poses = _poses(readings, rng)
     ranges = rng.uniform(0.3, 3.0, readings)
     grid = LogOddsGrid(frame)
@@ -149,7 +143,8 @@ def sonar_figures(readings: int, literal_readings: int,
     prob = [[0.5] * frame.width for _ in range(frame.height)]
     started = time.process_time()
     for (px, py, yaw), s in zip(poses[:literal_readings], ranges[:literal_readings], strict=True):
-        # The literal visits the same window as the kernel: the bounding box of the cone.
+        # The literal visits the kernel's outer window, the bounding box of the cone (the kernel
+        # then narrows it row by row).
         reach = SONAR.max_range if s >= SONAR.max_range else min(s + SONAR.tolerance,
                                                                  SONAR.max_range)
         window = kernels.cone_window(frame.origin_x, frame.origin_y, frame.resolution,

@@ -89,11 +89,6 @@ class LaserModel:
         return cls(abs(angle_increment) * group / 2.0, max_range, tolerance, max_occupied, group,
                    epsilon)
 
-    def as_cone(self) -> ConeModel:
-        """One beam as a cone model (same likelihoods, eq. 2-5)."""
-        return ConeModel(self.beam_half_angle, self.max_range, self.tolerance,
-                         self.max_occupied, self.epsilon)
-
 
 def cone_likelihood(model: ConeModel, r: np.ndarray, alpha: np.ndarray,
                     s: float) -> tuple[np.ndarray, np.ndarray]:

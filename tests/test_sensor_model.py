@@ -99,7 +99,8 @@ def test_broadcasts_a_grid_of_ranges_and_angles() -> None:
 def test_laser_model_for_scan_tiles_the_beams() -> None:
     model = LaserModel.for_scan(math.radians(0.36), 5.6, 0.05, group=3)
     assert model.beam_half_angle == pytest.approx(math.radians(0.54))
-    assert model.as_cone() == ConeModel(math.radians(0.54), 5.6, 0.05, 0.98, 1e-3)
+    assert (model.max_range, model.tolerance, model.group, model.max_occupied) == (5.6, 0.05, 3,
+                                                                                 0.98)
 
 
 @pytest.mark.parametrize("kwargs", [
