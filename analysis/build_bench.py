@@ -94,6 +94,8 @@ def _synthetic_long_recording(folder: Path, duration_s: float) -> Path:
 
 def _measure(path: str, config: dict, out_dir: str, kernels_only: bool) -> dict[str, float]:
     """In the child process: time one build (or its kernel calls alone) and report memory."""
+    if hasattr(os, "sched_setaffinity"):  # one core
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     config_object = BuildConfig(**config)
     _warm_up_kernels()
     if kernels_only:
@@ -135,11 +137,8 @@ def _in_child(path: Path, config: dict, out_dir: Path, kernels_only: bool = Fals
     args = json.dumps([str(path), config, str(out_dir), kernels_only])
     env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
            "OPENBLAS_NUM_THREADS": "1", "POLARS_MAX_THREADS": "1"}
-    cpu = min(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-    command = [sys.executable, "-c", code, args]
-    if cpu is not None and Path("/usr/bin/taskset").exists():
-        command = ["/usr/bin/taskset", "-c", str(cpu), *command]
-    done = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
+    done = subprocess.run([sys.executable, "-c", code, args], capture_output=True, text=True,
+                          env=env, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"benchmark build failed: {done.stderr.strip()[-2000:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
