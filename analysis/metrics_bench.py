@@ -37,7 +37,7 @@ def _timed_batch(jobs: list[MetricsJob], workers: int) -> float:
 def run(quick: bool) -> dict[str, float]:
     """Times of the batch on one and two workers, and their ratio."""
     recordings = sample_recordings()
-    repeats = 1 if quick else 20
+    repeats = 1 if quick else 40
     jobs = [MetricsJob(path) for _ in range(repeats) for path in recordings]
     one = _timed_batch(jobs, 1)
     two = _timed_batch(jobs, 2)
