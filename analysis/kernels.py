@@ -301,8 +301,8 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
                 eps: float, clamp_lo: float, clamp_hi: float) -> int:
     """Add one laser scan (beam angles in the sensor frame, within [-pi, pi]) to the log-odds
     grid (eq. 8): each cell gets the update of its nearest beam; NaN beams update nothing and
-    +inf or >= R clears up to R. Returns the number of cells touched, or -1 (and changes
-    nothing) when the angles are not strictly ascending.
+    +inf or >= R clears up to R. Returns the number of cells touched, or (changing nothing) -1
+    when the angles are not strictly ascending, -2 when they leave [-pi, pi].
 
     The nearest beam is argmin_k |alpha - angle_k|, ties to the lower index; when the angles are
     evenly spaced (to 1e-12 rad) it is found by rounding (alpha - angle_0) / spacing."""
@@ -317,6 +317,8 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         if k > 0 and not angles[k] > angles[k - 1]:
             return -1
         uniform &= abs(angles[k] - (first_angle + k * step)) <= 1e-12
+    if not (first_angle >= -math.pi and angles[n - 1] <= math.pi):
+        return -2
     # Per beam: how far it reaches (-1: invalid) and the range of its echo (inf: no echo).
     reach = np.empty(n)
     echo = np.empty(n)

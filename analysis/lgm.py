@@ -32,6 +32,11 @@ def logit(p: float) -> float:
     return math.log(p / (1.0 - p))
 
 
+def _check_pose(x: float, y: float, yaw: float) -> None:
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
+        raise DflogError(f"sensor pose (x, y, yaw) = ({x}, {y}, {yaw}): expected finite numbers")
+
+
 class LogOddsGrid:
     """One sensor's LGM on ``frame``: log-odds of occupancy per cell and how often each cell was
     touched.
@@ -57,6 +62,7 @@ class LogOddsGrid:
     def update_cone(self, x: float, y: float, yaw: float, range_m: float,
                     model: ConeModel) -> None:
         """Add one sonar reading from sensor pose (x, y, yaw), map frame (eq. 2-5, 8)."""
+        _check_pose(x, y, yaw)
         f = self.frame
         args = (f.origin_x, f.origin_y, f.resolution, float(x), float(y), float(yaw),
                 float(range_m), model.beta, model.max_range, model.tolerance,
@@ -67,10 +73,13 @@ class LogOddsGrid:
                     ranges: np.ndarray, model: LaserModel) -> None:
         """Add one laser scan taken from sensor pose (x, y, yaw) in the map frame.
 
-        ``angles`` (rad, sensor frame, within [-pi, pi]) and ``ranges`` (m) per beam; NaN (or
-        -inf) beams update nothing, +inf (no return) clears up to the model's max_range. After
-        grouping (``model.group``), every cell gets the update of its nearest kept beam.
+        ``angles`` (rad, sensor frame, within [-pi, pi], in any order) and ``ranges`` (m) per
+        beam; NaN (or -inf) beams update nothing, +inf (no return) clears up to the model's
+        max_range. After grouping (``model.group``), every cell gets the update of its nearest
+        kept beam. Beams either side of the +-pi seam are not neighbours: a full-turn scanner
+        leaves a sliver there.
         """
+        _check_pose(x, y, yaw)
         angles = np.asarray(angles, np.float64)
         ranges = np.asarray(ranges, np.float64)
         if angles.ndim != 1 or angles.shape != ranges.shape:
@@ -83,12 +92,17 @@ class LogOddsGrid:
         args = (f.origin_x, f.origin_y, f.resolution, float(x), float(y), float(yaw), angles,
                 ranges, model.beam_half_angle, model.max_range, model.tolerance,
                 model.max_occupied, model.epsilon, *self._clamp_logodds)
-        if kernels.scan_update(self.logodds, self.updates, *args) < 0:  # not ascending
+        status = kernels.scan_update(self.logodds, self.updates, *args)
+        if status == -1:  # not ascending
             order = np.argsort(angles, kind="stable")
             if not np.all(np.diff(angles[order]) > 0.0):
-                raise DflogError("laser scan: repeated beam angles, expected distinct angles")
+                raise DflogError("laser scan: repeated or NaN beam angles, expected distinct "
+                                 "angles")
             args = (*args[:6], angles[order], ranges[order], *args[8:])
-            kernels.scan_update(self.logodds, self.updates, *args)
+            status = kernels.scan_update(self.logodds, self.updates, *args)
+        if status == -2:
+            raise DflogError(f"laser scan: beam angles from {angles.min():.6g} to "
+                             f"{angles.max():.6g} rad, expected within [-pi, pi]")
 
     def probability(self) -> np.ndarray:
         """P(occupied) per cell, float64 [H, W]; 0.5 where never updated."""
