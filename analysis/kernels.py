@@ -61,7 +61,6 @@ def _atan2_abs(y: float, x: float) -> float:
     return (math.pi - angle) if x < 0.0 else angle
 
 
-
 @njit(cache=True, error_model="numpy", inline="always")
 def _odds(r: float, abs_alpha: float, s: float, big_r: float, half_over_r: float, beta: float,
           half_over_beta: float, tol: float, max_occ: float, eps: float) -> float:
