@@ -1,0 +1,132 @@
+"""Serving an .rrd to a browser: the Rerun web viewer and its gRPC proxy, on chosen ports.
+
+The ``rerun`` executable of rerun-sdk serves both (the SDK's own servers cannot choose the bind
+address). Everything binds to 127.0.0.1 unless told otherwise; a busy port is refused before
+anything starts, naming the port.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+from urllib.parse import quote
+
+from dflog.errors import DflogError
+
+DEFAULT_BIND = "127.0.0.1"
+DEFAULT_WEB_PORT = 9090
+DEFAULT_GRPC_PORT = 9876
+START_TIMEOUT_S = 30.0
+_ANY_ADDRESS = {"0.0.0.0", "::", ""}
+
+
+def rerun_executable() -> str:
+    """The ``rerun`` command beside this Python (the venv's), else the one on PATH."""
+    beside = Path(sys.executable).parent / "rerun"
+    if beside.exists():
+        return str(beside)
+    found = shutil.which("rerun")
+    if found is None:
+        raise DflogError("no 'rerun' executable: expected rerun-sdk's command beside "
+                         f"{sys.executable} or on PATH")
+    return found
+
+
+def check_port_free(bind: str, port: int, what: str) -> None:
+    """DflogError naming the port when something already listens there (or it cannot be had)."""
+    if not 0 < port < 65536:
+        raise DflogError(f"{what} port {port}: expected 1..65535")
+    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        try:
+            probe.bind((bind, port))
+        except OSError as error:
+            raise DflogError(f"{what} port {port} on {bind or 'all addresses'} is busy or not "
+                             f"available ({error.strerror}): expected a free port") from error
+
+
+def viewer_url(bind: str, web_port: int, grpc_port: int) -> str:
+    """The page to open: the web viewer, told where its gRPC proxy is."""
+    host = "127.0.0.1" if bind in _ANY_ADDRESS else bind
+    host = f"[{host}]" if ":" in host else host
+    proxy = f"rerun+http://{host}:{grpc_port}/proxy"
+    return f"http://{host}:{web_port}/?url={quote(proxy, safe='')}"
+
+
+@dataclass
+class WebViewer:
+    """A running web viewer serving one .rrd; ``stop()`` ends it."""
+
+    process: subprocess.Popen[bytes]
+    url: str
+    log: IO[bytes]
+
+    def stop(self) -> None:
+        """End the viewer and what it started (the ``rerun`` script runs the real binary as
+        its child: both are in the session the viewer was started in)."""
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            try:
+                os.killpg(self.process.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.process.wait(timeout=10)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        self.log.close()
+
+    def wait(self) -> int:
+        return self.process.wait()
+
+
+def _listening(host: str, port: int) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
+def start_web_viewer(rrd: str | os.PathLike[str], bind: str = DEFAULT_BIND,
+                     web_port: int = DEFAULT_WEB_PORT,
+                     grpc_port: int = DEFAULT_GRPC_PORT) -> WebViewer:
+    """Serve ``rrd``: returns once both ports answer (DflogError if the server does not start
+    within START_TIMEOUT_S)."""
+    if web_port == grpc_port:
+        raise DflogError(f"web viewer port and gRPC port are both {web_port}: expected two "
+                         "different ports")
+    check_port_free(bind, web_port, "web viewer")
+    check_port_free(bind, grpc_port, "gRPC")
+    command = [rerun_executable(), "--web-viewer", "--bind", bind, "--port", str(grpc_port),
+               "--web-viewer-port", str(web_port), str(rrd)]
+    # The viewer opens $BROWSER on start: "true" keeps it from launching one on a server.
+    env = {**os.environ, "BROWSER": "true"}
+    # The viewer's messages, shown if it fails to start; closed by WebViewer.stop().
+    log = tempfile.TemporaryFile()  # noqa: SIM115
+    process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
+                               env=env, start_new_session=True)
+    host = "127.0.0.1" if bind in _ANY_ADDRESS else bind
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            log.seek(0)
+            last = log.read().decode(errors="replace").strip().splitlines()[-1:]
+            log.close()
+            raise DflogError(f"the Rerun web viewer exited with status {process.returncode}: "
+                             f"{last[0] if last else 'no message'}")
+        if _listening(host, web_port) and _listening(host, grpc_port):
+            return WebViewer(process, viewer_url(bind, web_port, grpc_port), log)
+        time.sleep(0.2)
+    WebViewer(process, "", log).stop()
+    raise DflogError(f"the Rerun web viewer did not answer on ports {web_port} and {grpc_port} "
+                     f"within {START_TIMEOUT_S:.0f} s")
