@@ -95,7 +95,9 @@ class BuildConfig:
     - ``conventional``: parameters of the reconstructed thresholding baseline (eq. 1).
     - ``sonar_tolerance``, ``laser_tolerance``: Region I half-width (m) of eq. 2-5.
     - ``laser_group``: beam decimation of the paper's footnote 1; ``laser_beam_half_angle``
-      (rad): the beam cone, None = half the spacing of the kept beams.
+      (rad): the beam cone, None = half the spacing of the kept beams; ``laser_on_axis``:
+      score the laser's cells as elements of the optic axis (True, see analysis.sensor_model)
+      or with their own angle from the beam (False, the literal cone).
     - ``max_occupied``: eq. 2's ceiling (0.98, the paper).
     - ``clamp``: (p_min, p_max) log-odds clamp of the LGMs, None = unclamped (the paper).
     - ``snapshot``: "station" (at the end of each stop-and-go station, and at the end), "end",
@@ -115,6 +117,7 @@ class BuildConfig:
     laser_tolerance: float = 0.05
     laser_group: int = 1
     laser_beam_half_angle: float | None = None
+    laser_on_axis: bool = True
     max_occupied: float = 0.98
     clamp: tuple[float, float] | None = None
     snapshot: str | float = "station"
@@ -553,10 +556,11 @@ def _laser_sensor(rec: Recording, first_scan: LaserScans | None,
     if config.laser_beam_half_angle is None:
         model = LaserModel.for_scan(first_scan.angle_increment, float(max_range),
                                     config.laser_tolerance, config.laser_group,
-                                    config.max_occupied)
+                                    config.max_occupied, on_axis=config.laser_on_axis)
     else:
         model = LaserModel(config.laser_beam_half_angle, float(max_range),
-                           config.laser_tolerance, config.max_occupied, config.laser_group)
+                           config.laser_tolerance, config.max_occupied, config.laser_group,
+                           on_axis=config.laser_on_axis)
     return _Sensor(*mounts[first_scan.frame_id], float(min_range), float(max_range), model)
 
 

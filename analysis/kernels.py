@@ -297,11 +297,13 @@ def _scan_segments(c0: int, c1: int, r0: int, r1: int, origin_x: float, origin_y
 def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                 res: float, x: float, y: float, yaw: float, angles: np.ndarray,
                 ranges: np.ndarray, beta: float, big_r: float, tol: float, max_occ: float,
-                eps: float, clamp_lo: float, clamp_hi: float) -> int:
+                eps: float, clamp_lo: float, clamp_hi: float, on_axis: bool) -> int:
     """Add one laser scan (beam angles in the sensor frame, within [-pi, pi]) to the log-odds
     grid (eq. 8): each cell gets the update of its nearest beam; NaN beams update nothing and
-    +inf or >= R clears up to R. Returns the number of cells touched, or (changing nothing) -1
-    when the angles are not strictly ascending, -2 when they leave [-pi, pi].
+    +inf or >= R clears up to R. ``on_axis``: score each cell with the angular term of a cell on
+    its beam's optic axis (alpha = 0) rather than its own alpha. Returns the number of cells
+    touched, or (changing nothing) -1 when the angles are not strictly ascending, -2 when they
+    leave [-pi, pi].
 
     The nearest beam is argmin_k |alpha - angle_k|, ties to the lower index; when the angles are
     evenly spaced (to 1e-12 rad) it is found by rounding (alpha - angle_0) / spacing."""
@@ -366,8 +368,8 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         r, theta, k = dxs[i], dys[i], beam[i]
         abs_alpha = abs(theta - angles[k])
         inside = (abs_alpha <= beta) & (r <= reach[k])
-        odds_i = _odds(r, abs_alpha, echo[k], big_r, half_over_r, beta, half_over_beta, tol,
-                       max_occ, eps)
+        odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
+                       half_over_beta, tol, max_occ, eps)
         touched[i] = 1.0 if inside else 0.0
         odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
     log_in_place(odds, mantissa)

@@ -91,7 +91,7 @@ class LogOddsGrid:
         f = self.frame
         args = (f.origin_x, f.origin_y, f.resolution, float(x), float(y), float(yaw), angles,
                 ranges, model.beam_half_angle, model.max_range, model.tolerance,
-                model.max_occupied, model.epsilon, *self._clamp_logodds)
+                model.max_occupied, model.epsilon, *self._clamp_logodds, model.on_axis)
         status = kernels.scan_update(self.logodds, self.updates, *args)
         if status == -1:  # not ascending
             order = np.argsort(angles, kind="stable")

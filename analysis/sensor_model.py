@@ -15,8 +15,15 @@ Likelihoods are clamped to [epsilon, 1 - epsilon]: the model reaches exactly 0 (
 or |alpha| = beta) and exactly 1 (Region II at r = 0 on the axis), and a likelihood of 0 or 1 is an
 infinite log-odds under eq. 8, which would freeze the cell forever whatever later readings say.
 
-The laser uses "a similar relation ... where the elements of the optic axis are considered": the
-same model per beam with a narrow cone (``LaserModel``).
+The laser uses "a similar relation ... where the elements of the optic axis are considered"
+(``LaserModel``): per beam, the cells of a narrow cone around its optic axis, each scored as an
+element *of the axis*, i.e. with the angular term (beta - |alpha|)/beta of a cell on the axis, 1
+(``on_axis=True``, the default). The narrow cone only decides which cells belong to the beam.
+``on_axis=False`` scores them with their own |alpha| as the sonar cone does. That literal reading
+ruins a laser map: a Region II cell has P(s|E) < 0.5, evidence of *occupancy*, whenever
+|alpha| > beta (1 - r/R), and as each cell sits at the same place within its nearest beam's cone
+scan after scan, free space is driven to a salt-and-pepper of 0 and 1 (measured on environment
+#1: laser LGM MATCH -3.71 bits/cell literal, +0.47 on the axis).
 """
 
 from __future__ import annotations
@@ -74,6 +81,7 @@ class LaserModel:
     max_occupied: float = 0.98
     group: int = 1
     epsilon: float = 1e-3
+    on_axis: bool = True  # angular term of a cell on the optic axis (see the module docstring)
 
     def __post_init__(self) -> None:
         _check("laser beam model", self.beam_half_angle, self.max_range, self.tolerance,
@@ -84,10 +92,10 @@ class LaserModel:
     @classmethod
     def for_scan(cls, angle_increment: float, max_range: float, tolerance: float,
                  group: int = 1, max_occupied: float = 0.98,
-                 epsilon: float = 1e-3) -> LaserModel:
+                 epsilon: float = 1e-3, on_axis: bool = True) -> LaserModel:
         """The model whose beams tile the scan: half-angle = half the spacing of the kept beams."""
         return cls(abs(angle_increment) * group / 2.0, max_range, tolerance, max_occupied, group,
-                   epsilon)
+                   epsilon, on_axis)
 
 
 def cone_likelihood(model: ConeModel, r: np.ndarray, alpha: np.ndarray,

@@ -105,24 +105,28 @@ def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: 
             no_echo = s >= big_r
             if r > (big_r if no_echo else min(s + tol, big_r)):
                 continue
-            belief = ((big_r - r) / big_r + (beta - alpha) / beta) / 2
+            angular = 1.0 if model.on_axis else (beta - alpha) / beta
+            belief = ((big_r - r) / big_r + angular) / 2
             p = belief * model.max_occupied if not no_echo and abs(r - s) <= tol else 1 - belief
             p = min(max(p, model.epsilon), 1 - model.epsilon)
             prob[row][col] = eq8(prob[row][col], p)
 
 
-@pytest.mark.parametrize(("group", "beams", "jitter"), [
-    (1, 61, 0.0),   # 240 deg, 4 deg apart: the blind wedge behind the sensor is cut out
-    (3, 61, 0.0),   # grouped: every third beam, 12 deg apart
-    (1, 26, 0.0),   # 100 deg: the field of view is a convex wedge
-    (1, 61, 0.3),   # unevenly spaced beams: the nearest beam by search
+@pytest.mark.parametrize(("group", "beams", "jitter", "on_axis"), [
+    (1, 61, 0.0, True),   # 240 deg, 4 deg apart: the blind wedge behind the sensor is cut out
+    (3, 61, 0.0, True),   # grouped: every third beam, 12 deg apart
+    (1, 26, 0.0, True),   # 100 deg: the field of view is a convex wedge
+    (1, 61, 0.3, True),   # unevenly spaced beams: the nearest beam by search
+    (1, 61, 0.0, False),  # the literal cone: each cell scored with its own alpha
+    (1, 61, 0.3, False),
 ])
-def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int, beams: int, jitter: float) -> None:
+def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int, beams: int, jitter: float,
+                                                    on_axis: bool) -> None:
     rng = np.random.default_rng(11 + group + beams)
     step = math.radians(4.0)
     angles = (np.arange(beams) - (beams - 1) / 2) * step
     angles += rng.uniform(-jitter, jitter, beams) * step
-    model = LaserModel.for_scan(step, 2.5, 0.1, group=group)
+    model = LaserModel.for_scan(step, 2.5, 0.1, group=group, on_axis=on_axis)
     grid = LogOddsGrid(FRAME)
     literal = [[0.5] * FRAME.width for _ in range(FRAME.height)]
     for _ in range(6):
