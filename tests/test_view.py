@@ -40,7 +40,7 @@ from analysis.table1 import table1_rows
 from analysis.view import ViewPlan, write_view
 from analysis.view.layout import Clock
 from analysis.view.log_grids import UNKNOWN_CLASS, fused_boxes, image_placement
-from analysis.view.serve import start_web_viewer
+from analysis.view.serve import check_port_free, start_web_viewer
 from dflog.blueprint import GridFrame, parse_blueprint
 from dflog.cli import main
 from dflog.errors import DflogError
@@ -386,8 +386,8 @@ def test_the_web_viewer_serves_on_loopback_and_stops(fixture_view: tuple[Path, P
     finally:
         viewer.stop()
     assert viewer.process.poll() is not None
-    with socket.socket() as again:  # both ports are free again
-        again.bind(("127.0.0.1", web))
+    check_port_free("127.0.0.1", web, "web viewer")  # the viewer's own child is gone too
+    check_port_free("127.0.0.1", grpc, "gRPC")
     with pytest.raises(DflogError, match="two different ports"):
         start_web_viewer(fixture_view[1], web_port=web, grpc_port=web)
 

@@ -209,7 +209,9 @@ def default_layout(contents: Contents) -> rrb.Blueprint:
         plots.append(rrb.TimeSeriesView(name="Table 1 block means: conventional vs DF",
                                         origin=TABLE1, axis_x=_whole_recording()))
     if contents.has_log:
-        plots.append(rrb.TextLogView(name="Events and notes", origin="/log"))
+        plots.append(rrb.TextLogView(name="Events and notes", origin="/log",
+                                     columns=rrb.TextLogColumns(
+                                         text_log_columns=["loglevel", "body"])))
 
     rows: list[rrb.Container] = [rrb.Horizontal(*top)] if top else []
     if bottom:

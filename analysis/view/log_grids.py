@@ -38,16 +38,19 @@ from dflog.errors import DflogError
 
 UNKNOWN_CLASS = 101
 UNKNOWN_COLOUR = (58, 92, 150)
-MATERIAL_COLOURS = {"wall": (255, 140, 0), "glass": (0, 200, 230), "absorbent": (230, 80, 200),
-                    "obstacle": (240, 220, 40)}
-OVERLAY_RADIUS = rr.components.Radius.ui_points(1.5)
+# The overlay is drawn see-through, so the map's own wall cells stay visible under it.
+MATERIAL_COLOURS = {"wall": (255, 140, 0, 210), "glass": (0, 200, 230, 210),
+                    "absorbent": (230, 80, 200, 210), "obstacle": (240, 220, 40, 210)}
+OVERLAY_RADIUS = rr.components.Radius.ui_points(1.25)
 # Figure 5(d): an occupied cell's box is this tall (m) at probability 1.
 FULL_HEIGHT_M = 0.5
 MAX_3D_UPDATES = 60  # the boxes are the bulkiest per-snapshot data: at most this many updates
 GRID_DRAW_ORDER = -10.0
 SERIES_COLOURS = {"sonar": (70, 150, 255), "laser": (240, 70, 70), "conventional": (160, 160, 160),
                   "df_sonar": (120, 200, 255), "df_laser": (255, 150, 120), "fused": (90, 220, 90)}
-TABLE1_COLOURS = {"conventional": (170, 170, 170), "df": (90, 220, 90)}
+# One hue per sample block; its conventional mean is drawn at half the brightness of its DF mean.
+BLOCK_PALETTE = ((90, 220, 90), (255, 170, 50), (80, 170, 255), (240, 90, 200), (240, 230, 80),
+                 (80, 230, 220))
 
 
 def class_context() -> rr.AnnotationContext:
@@ -129,7 +132,7 @@ def every_nth_for_3d(snapshots: int) -> int:
 # -- the blueprint ------------------------------------------------------------------------------
 
 
-def wall_strips(blueprint: Blueprint) -> tuple[list[np.ndarray], list[tuple[int, int, int]]]:
+def wall_strips(blueprint: Blueprint) -> tuple[list[np.ndarray], list[tuple[int, ...]]]:
     """Each feature as a polyline (a polygon closed back to its start) and its material colour."""
     strips, colours = [], []
     for feature in blueprint.features:
@@ -224,9 +227,12 @@ class MetricSeries:
             stream.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
         if self.table1_problem is not None:
             return
+        blocks = [sample.name for sample in self.blueprint.samples]
         for (block, which), values in self.table1.items():
             path = table1_series(block, which)
-            label = "conventional" if which == "conventional" else "DF"
-            stream.log(path, rr.SeriesLines(names=f"{block} {label}",
-                                            colors=TABLE1_COLOURS[which]), static=True)
+            hue = BLOCK_PALETTE[blocks.index(block) % len(BLOCK_PALETTE)]
+            label, colour = (("conventional", tuple(c // 2 for c in hue))
+                             if which == "conventional" else ("DF", hue))
+            stream.log(path, rr.SeriesLines(names=f"{block} {label}", colors=colour),
+                       static=True)
             stream.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=values))

@@ -47,6 +47,8 @@ def check_port_free(bind: str, port: int, what: str) -> None:
         raise DflogError(f"{what} port {port}: expected 1..65535")
     family = socket.AF_INET6 if ":" in bind else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as probe:
+        # As servers do: a port whose last connection is still in TIME_WAIT is free.
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             probe.bind((bind, port))
         except OSError as error:
