@@ -2,7 +2,9 @@
 
 - ``record_10x_dropped_messages``: the emulators run ten times faster than the real devices
   (357 scans/s, 204 sonar readings/s, 500 poses/s) for 30 s (8 s with ``quick``); what the
-  emulators sent intact minus what the recording holds. Baseline: 0.
+  emulators sent intact minus what the recording holds, plus the frames an emulator could not
+  send because the recorder let its 64 KB output buffer (the host's USB serial buffers: 23
+  scans, 65 ms at 10x) fill up. Baseline: 0.
 - ``record_cpu_fraction_real_rate``: process CPU time of the recorder (``time.process_time``,
   every thread of the recording process; the emulators run in a process of their own) over wall
   time, at the real rates, for 20 s (8 s with ``quick``). Baseline: 0.15, the budget.
@@ -26,16 +28,19 @@ def _rig_at(rate_scale: float, directory: Path) -> Path:
     return path
 
 
-def dropped(summary: SessionSummary) -> tuple[int, int]:
-    """(messages the emulators sent intact, of which the recording lacks)."""
-    emitted = {"/scan": summary.emulator_stats.get("laser", {}).get("scan", 0),
-               "/pose": summary.emulator_stats.get("odometry", {}).get("pose", 0),
-               "/sonar": summary.emulator_stats.get("sonar-mux", {}).get("reading", 0)}
+def dropped(summary: SessionSummary) -> tuple[int, int, int]:
+    """(frames the emulators sent, of which the recording lacks, frames the emulators could not
+    send because the recorder left its input buffer full). Dropped = lacking + overruns."""
+    stats = summary.emulator_stats
+    emitted = {"/scan": stats.get("laser", {}).get("scan", 0),
+               "/pose": stats.get("odometry", {}).get("pose", 0),
+               "/sonar": stats.get("sonar-mux", {}).get("reading", 0)}
     recorded = {"/scan": summary.messages.get("/scan", 0),
                 "/pose": summary.messages.get("/pose", 0),
                 "/sonar": sum(count for topic, count in summary.messages.items()
                               if topic.startswith("/sonar/"))}
-    return sum(emitted.values()), sum(emitted[k] - recorded[k] for k in emitted)
+    overruns = sum(device.get("overrun", 0) for device in stats.values())
+    return sum(emitted.values()), sum(emitted[k] - recorded[k] for k in emitted), overruns
 
 
 def session(rate_scale: float, seconds: float, directory: Path) -> SessionSummary:
@@ -48,11 +53,12 @@ def run(quick: bool) -> dict[str, float]:
     with tempfile.TemporaryDirectory(prefix="dflog-bench-record-") as folder:
         directory = Path(folder)
         fast = session(10.0, fast_s, directory)
-        emitted, lost = dropped(fast)
+        emitted, lacking, overruns = dropped(fast)
         real = session(1.0, real_s, directory)
     return {
-        "record_10x_dropped_messages": float(lost),
+        "record_10x_dropped_messages": float(lacking + overruns),
         "record_10x_emitted_messages": float(emitted),
+        "record_10x_overruns": float(overruns),
         "record_10x_seconds": fast.duration_s,
         "record_10x_scans_per_s": fast.messages.get("/scan", 0) / fast.duration_s,
         "record_cpu_fraction_real_rate": real.cpu_s / real.duration_s,

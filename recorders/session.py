@@ -42,7 +42,15 @@ from rich.table import Table
 from dflog import __version__
 from dflog.channels import EVENTS, TF_STATIC
 from dflog.errors import DflogError
-from dflog.messages import ERROR, INFO, TFMessage, TransformStamped, yaw_to_quaternion
+from dflog.messages import (
+    ERROR,
+    INFO,
+    WARN,
+    Message,
+    TFMessage,
+    TransformStamped,
+    yaw_to_quaternion,
+)
 from dflog.rig import Rig, load_rig
 from dflog.writer import RecordingWriter
 from recorders.drivers.clock import host_time_ns
@@ -55,7 +63,7 @@ from recorders.drivers.odometry import (
     load_stations,
 )
 from recorders.drivers.scip2 import Scip2Laser
-from recorders.drivers.sink import ERROR_KINDS, RECONNECT_KINDS, RESYNC_KINDS
+from recorders.drivers.sink import ERROR_KINDS, RECONNECT_KINDS, RESYNC_KINDS, Driver
 from recorders.emulators.process import EmulatorProcess, uses_emulators
 
 EMULATED_RIG = Path(__file__).resolve().parent / "rigs" / "emulated.toml"
@@ -75,12 +83,12 @@ class SessionSink:
         self.kinds: Counter[str] = Counter()
         self._lock = threading.Lock()
 
-    def publish(self, topic: str, message, log_time_ns: int) -> None:
+    def publish(self, topic: str, message: Message, log_time_ns: int) -> None:
         self.items.put((topic, message, log_time_ns))
         with self._lock:
             self.messages[topic] += 1
 
-    def event(self, source: str, kind: str, text: str, level: int = 30) -> None:
+    def event(self, source: str, kind: str, text: str, level: int = WARN) -> None:
         with self._lock:
             self.kinds[kind] += 1
         self.log(f"dflog.driver.{source}", f"{kind}: {text}", level)
@@ -94,7 +102,9 @@ class SessionSink:
 
 
 class WriterThread(threading.Thread):
-    """Drains the sink into the recording; remembers a write failure instead of raising it."""
+    """Drains the sink into the recording; remembers a write failure instead of raising it.
+
+    ``written`` counts what reached the recording, per topic."""
 
     _END = object()
 
@@ -105,12 +115,13 @@ class WriterThread(threading.Thread):
         self.sink = sink
         self.on_failure = on_failure
         self.failure: str | None = None
+        self.written: Counter[str] = Counter()
         self._last: dict[str, int] = {}
 
     def run(self) -> None:
         while (item := self.sink.items.get()) is not self._END:
             if self.failure is not None:
-                continue  # keep draining so that producers never block
+                continue  # nothing more is written, but the queue is emptied to its end
             topic, payload, log_time = item
             # events come from many threads: keep their log times from going backwards
             log_time = max(log_time, self._last.get(topic, 0))
@@ -121,6 +132,7 @@ class WriterThread(threading.Thread):
                     self.writer.event(log_time, level, name, text)
                 else:
                     self.writer.write(topic, payload, log_time)
+                self.written[topic] += 1
             except (OSError, DflogError) as error:
                 self.failure = _describe_write_failure(error)
                 self.on_failure(self.failure)
@@ -200,7 +212,7 @@ class Device:
     """One driver and the thread that runs it."""
 
     name: str
-    driver: Any
+    driver: Driver
     thread: threading.Thread | None = None
 
 
@@ -303,8 +315,8 @@ class SessionSummary:
     path: Path
     duration_s: float
     stop_reason: str
-    messages: dict[str, int]
-    events: dict[str, int]
+    messages: dict[str, int]  # written per topic (/events aside)
+    events: dict[str, int]  # driver events per kind (checksum, resync, reconnect...)
     size_bytes: int
     emulator_stats: dict[str, dict[str, int]] = field(default_factory=dict)
     cpu_s: float = 0.0  # process CPU time while recording
@@ -447,9 +459,10 @@ def _record(rig: Rig, rig_text: str, rig_path: Path, out: Path, duration: float 
                          f"free some space and run `dflog recover {out} FIXED.mcap`") from None
     finally:
         guard.close()
-    messages, kinds = sink.counts()
-    return SessionSummary(out, elapsed, stopper.reason, messages, kinds, out.stat().st_size,
-                          emulator_stats, cpu_s)
+    written = {topic: count for topic, count in writer_thread.written.items()
+               if topic != EVENTS}
+    return SessionSummary(out, elapsed, stopper.reason, written, sink.counts()[1],
+                          out.stat().st_size, emulator_stats, cpu_s)
 
 
 def _stop_devices(devices: list[Device], stop: threading.Event, sink: SessionSink,

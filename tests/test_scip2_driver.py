@@ -13,6 +13,7 @@ import serial
 
 from dflog.errors import DflogError
 from dflog.rig import LaserSpec, Mount
+from recorders.drivers.clock import DeviceClock, Unwrapper, median_offset_ns
 from recorders.drivers.scip2 import Scip2Laser
 from recorders.drivers.sink import CollectingSink
 from recorders.emulators.device import FaultPlan
@@ -208,7 +209,7 @@ def test_a_device_that_answers_something_else_is_refused(tmp_path):
     def chatter() -> None:  # a MaxSonar: R### lines whatever it is told
         while not stop.is_set():
             port.read(0.02)
-            port.write(b"R045\r")
+            port.send(b"R045\r")
 
     thread = threading.Thread(target=chatter, daemon=True)
     thread.start()
@@ -246,3 +247,72 @@ def test_single_gd_scan(tmp_path):
         driver.close()
         emulator.stop()
     assert scan is not None and scan.ranges[0] == pytest.approx(1.0)
+
+
+# --- the clock mapping on synthetic arrivals ---------------------------------------------------
+
+def test_median_offset_and_unwrapping_by_hand():
+    # midpoints 5, 15, 6 against device time 100: offsets -95, -85, -94, median -94
+    assert median_offset_ns([(0, 100, 10), (0, 100, 30), (0, 100, 12)]) == -94
+    unwrap = Unwrapper(24).unwrap
+    assert [unwrap(v) for v in (16_777_000, 16_777_215, 10, 500)] == \
+        [16_777_000, 16_777_215, 16_777_226, 16_777_716]
+
+
+def synthetic_scans(drift_ppm: float, seconds: float = 120.0, jump_at: int | None = None,
+                    jump_ns: int = 0):
+    """(true host ns, device ns, arrival ns) of scans every 28 ms; arrivals 20 ms late plus
+    exponential jitter (mean 2 ms)."""
+    rng = np.random.default_rng(7)
+    host = np.arange(0, int(seconds * 1e9), 28_000_000, dtype=np.int64) + 10**18
+    device = ((host - host[0]) * (1 + drift_ppm * 1e-6)).astype(np.int64) + 5_000_000_000
+    if jump_at is not None:
+        device[jump_at:] += jump_ns
+    arrival = host + 20_000_000 + rng.exponential(2e6, len(host)).astype(np.int64)
+    return host, device, arrival
+
+
+def test_drift_is_tracked_on_arrival_times():
+    host, device, arrival = synthetic_scans(drift_ppm=200.0)
+    offset = int(host[0] - device[0]) + 300_000  # TM1 gave the offset to 0.3 ms
+    clock = DeviceClock(offset)
+    errors = []
+    for h, d, a in zip(host, device, arrival, strict=True):
+        assert clock.observe(int(d), int(a)) is None
+        errors.append(clock.to_host(int(d)) - h)
+    # untracked, 200 ppm over 120 s would be 24 ms off by the end
+    assert np.abs(errors).max() < 1.5e6
+
+
+@pytest.mark.parametrize("jump_ns", [3_000_000_000, -3_000_000_000])
+def test_clock_jumps_are_reported_and_re_anchored(jump_ns):
+    host, device, arrival = synthetic_scans(drift_ppm=50.0, seconds=30.0, jump_at=500,
+                                            jump_ns=jump_ns)
+    clock = DeviceClock(int(host[0] - device[0]))
+    jumps, errors = [], []
+    for h, d, a in zip(host, device, arrival, strict=True):
+        if (jump := clock.observe(int(d), int(a))) is not None:
+            jumps.append(jump)
+        errors.append(clock.to_host(int(d)) - h)
+    assert jumps == [pytest.approx(jump_ns, abs=10e6)]
+    settled = np.abs(errors[520 if jump_ns > 0 else 540:])  # a step back is confirmed in 0.5 s
+    assert settled.max() < 2e6  # then the mapping is as good as before
+
+
+def test_a_stalled_host_is_no_clock_jump():
+    host, device, arrival = synthetic_scans(drift_ppm=0.0, seconds=10.0)
+    arrival[100:130] = arrival[130] + np.arange(30) * 10_000  # 0.8 s backlog, read in a burst
+    clock = DeviceClock(int(host[0] - device[0]))
+    assert all(clock.observe(int(d), int(a)) is None for d, a in zip(device, arrival,
+                                                                     strict=True))
+    assert abs(clock.to_host(int(device[-1])) - host[-1]) < 1e6
+
+
+def test_known_latency_anchors_a_clock_without_exchange():
+    host, device, arrival = synthetic_scans(drift_ppm=-100.0, seconds=60.0)
+    clock = DeviceClock(latency_ns=20_000_000)
+    errors = []
+    for h, d, a in zip(host, device, arrival, strict=True):
+        clock.observe(int(d), int(a))
+        errors.append(clock.to_host(int(d)) - h)
+    assert np.abs(errors[100:]).max() < 1.5e6

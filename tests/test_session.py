@@ -79,7 +79,7 @@ def test_dflog_record_of_the_emulated_rig_has_every_channel(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "duration of 2.5 s reached" in done.stdout
     recording = open_recording(out)
-    assert EVERY_CHANNEL <= set(recording.channels)
+    assert set(recording.channels) >= EVERY_CHANNEL
     session = recording.session
     assert session["laser.pp.AFRT"] == "384" and session["laser.vv.PROT"] == "SCIP 2.0"
     assert session["sonar.mux.inputs"] == "7" and session["environment"] == "env1"
@@ -107,7 +107,7 @@ def test_faults_and_unplugs_are_events_and_gaps_not_crashes(tmp_path):
     kinds = {event.split(":")[0] for event in events}
     assert {"checksum", "resync", "disconnect", "reconnect"} <= kinds
     recording = open_recording(out)
-    assert EVERY_CHANNEL <= set(recording.channels)
+    assert set(recording.channels) >= EVERY_CHANNEL
     stamps = recording.scans().stamp_ns
     assert (stamps[1:] - stamps[:-1]).max() > 0.25e9  # the unplug left a gap in /scan
 
@@ -193,7 +193,8 @@ def test_stations_prompt_drives_the_pose_and_ends_the_session(tmp_path, monkeypa
              if n == "dflog.station"]
     assert marks == ["begin 0", "end 0", "begin 1", "end 1"]
     poses = recording.poses()
-    assert set(zip(poses["x"].round(3), poses["y"].round(3))) == {(1.0, 1.5), (2.05, 1.45)}
+    places = set(zip(poses["x"].round(3), poses["y"].round(3), strict=True))
+    assert places == {(1.0, 1.5), (2.05, 1.45)}
     assert recording.session["pose_source"] == "stations"
 
 
@@ -236,3 +237,11 @@ def test_a_rig_naming_a_sensor_twice_is_one_clear_line(tmp_path, capsys):
     rig.write_text(text)
     assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == 2
     assert "sonar[1].name" in capsys.readouterr().err
+
+
+def test_dflog_emulate_prints_the_device_paths(tmp_path, capsys):
+    assert dflog(["emulate", str(EMULATED_RIG), "--dir", str(tmp_path), "--duration", "0.3"]) == 0
+    out = capsys.readouterr().out
+    for name in ("laser", "sonar-mux", "odometry"):
+        assert f"emulator:{name}" in out and str(tmp_path / name) in out
+    assert not (tmp_path / "laser").exists()  # the links go when the emulators stop

@@ -65,14 +65,16 @@ class DeviceClock:
     the first bucket closes, so that the mapping continues a measured offset (``offset_ns``,
     e.g. from TM1) without a step.
 
-    A sample far below the floor (the device clock stepped forward), or ``confirm`` samples in a
-    row far above it (it stepped back), is a jump: the envelope restarts from the new samples and
-    the latency is kept, so host times continue.
+    A sample far below the floor (the device clock stepped forward), or samples far above it for
+    ``confirm_ns`` of arrival time in a row (it stepped back), is a jump: the envelope restarts
+    from the new samples and the latency is kept, so host times continue. The confirmation is in
+    arrival time, not in samples, because a host that stalled delivers a burst of late samples
+    at once, which is no clock step.
     """
 
     def __init__(self, offset_ns: int | None = None, *, latency_ns: int | None = None,
                  bucket_ns: int = 2_000_000_000, buckets: int = 30,
-                 jump_ns: int = 500_000_000, confirm: int = 5) -> None:
+                 jump_ns: int = 500_000_000, confirm_ns: int = 500_000_000) -> None:
         if (offset_ns is None) == (latency_ns is None):
             raise ValueError("give either a measured offset or a known latency")
         self._offset = offset_ns
@@ -82,8 +84,8 @@ class DeviceClock:
         self._bucket_start: int | None = None
         self._bucket_min: tuple[int, int] | None = None  # (device, r) of the open bucket
         self._jump_ns = jump_ns
-        self._confirm = confirm
-        self._above: list[tuple[int, int]] = []
+        self._confirm_ns = confirm_ns
+        self._above: list[tuple[int, int, int]] = []  # (device, r, arrival) far above
         self._line: tuple[float, float, int] | None = None  # slope, intercept, reference device
 
     # the envelope
@@ -129,9 +131,9 @@ class DeviceClock:
             if residual < -self._jump_ns:
                 return self._restart([(device_ns, r)], envelope)
             if residual > self._jump_ns:
-                self._above.append((device_ns, r))
-                if len(self._above) >= self._confirm:
-                    return self._restart(self._above, envelope)
+                self._above.append((device_ns, r, arrival_ns))
+                if arrival_ns - self._above[0][2] >= self._confirm_ns:
+                    return self._restart([(d, late) for d, late, _ in self._above], envelope)
                 return None
         self._above.clear()
         self._add(device_ns, r)

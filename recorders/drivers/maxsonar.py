@@ -30,6 +30,7 @@ import serial
 
 from dflog.errors import DflogError
 from dflog.messages import INFO, ULTRASOUND, Range
+from dflog.rig import Rig, SonarSpec
 from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns
 from recorders.drivers.lineproto import (
     LineChecksumError,
@@ -52,9 +53,9 @@ MUX_IDENTITY = "SONARMUX"
 _READING = re.compile(rb"R(\d{3})")
 
 
-def range_message(spec, inches: int, stamp_ns: int) -> Range:
+def range_message(spec: SonarSpec, inches: int, stamp_ns: int) -> Range:
     """A ``sensor_msgs/Range`` of one reading (metres; field of view is the full cone 2 beta)."""
-    return Range(stamp_ns, spec.frame_id, ULTRASOUND, 2.0 * spec.beta, spec.min_range,
+    return Range(stamp_ns, spec.frame_id, ULTRASOUND, spec.field_of_view, spec.min_range,
                  spec.max_range, inches * METRES_PER_INCH)
 
 
@@ -86,7 +87,7 @@ class SonarWiring:
     channels: dict[int, str]
 
 
-def sonar_wiring(rig, aliases: dict[str, str] | None = None) -> SonarWiring:
+def sonar_wiring(rig: Rig, aliases: dict[str, str] | None = None) -> SonarWiring:
     """The ring's wiring from the rig's ``[sonar.transport]`` tables; DflogError naming the key.
 
     ``aliases`` maps port names (e.g. ``emulator:sonar``) to device paths.
@@ -140,7 +141,7 @@ def sonar_wiring(rig, aliases: dict[str, str] | None = None) -> SonarWiring:
     return SonarWiring(kind, ports, baudrates.pop() if baudrates else DIRECT_BAUDRATE, channels)
 
 
-def open_ring(rig, sink: Sink, aliases: dict[str, str] | None = None) -> DirectRing | MuxRing:
+def open_ring(rig: Rig, sink: Sink, aliases: dict[str, str] | None = None) -> DirectRing | MuxRing:
     """The driver the rig's wiring calls for (not yet connected)."""
     wiring = sonar_wiring(rig, aliases)
     if wiring.kind == "mux":
@@ -153,7 +154,7 @@ def open_ring(rig, sink: Sink, aliases: dict[str, str] | None = None) -> DirectR
 class DirectRing:
     """Every EZ1 on its own port, triggered by the host in the rig's firing order."""
 
-    def __init__(self, rig, sink: Sink, wiring: SonarWiring, *, reply_timeout: float = 0.3,
+    def __init__(self, rig: Rig, sink: Sink, wiring: SonarWiring, *, reply_timeout: float = 0.3,
                  ) -> None:
         self.specs = {spec.name: spec for spec in rig.sonars}
         self.order = rig.firing.order
@@ -330,7 +331,7 @@ class DirectRing:
 class MuxRing:
     """The ring behind the sonar multiplexer board (protocol in docs/protocols.md)."""
 
-    def __init__(self, rig, sink: Sink, wiring: SonarWiring, *, reply_timeout: float = 1.0,
+    def __init__(self, rig: Rig, sink: Sink, wiring: SonarWiring, *, reply_timeout: float = 1.0,
                  ) -> None:
         self.specs = {spec.name: spec for spec in rig.sonars}
         by_name = {name: channel for channel, name in wiring.channels.items()}

@@ -28,6 +28,7 @@ import serial
 
 from dflog.errors import DflogError
 from dflog.messages import INFO, PoseStamped, yaw_to_quaternion
+from dflog.rig import OdometrySpec
 from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns
 from recorders.drivers.lineproto import (
     LineChecksumError,
@@ -105,7 +106,7 @@ class DiffDrive:
 class OdometryBoard:
     """The odometry board on a serial port (``$...*HH`` lines, docs/protocols.md)."""
 
-    def __init__(self, spec, sink: Sink, port: str) -> None:
+    def __init__(self, spec: OdometrySpec, sink: Sink, port: str) -> None:
         transport = spec.transport
         self.spec = spec
         self.sink = sink
@@ -267,7 +268,7 @@ class OdometryBoard:
 class FixedPose:
     """The robot stands still at one pose: published at ``rate_hz`` for the whole session."""
 
-    def __init__(self, spec, sink: Sink) -> None:
+    def __init__(self, spec: OdometrySpec, sink: Sink) -> None:
         if "pose" not in spec.transport:
             raise DflogError('odometry.transport.pose: missing (source "fixed" needs '
                              "[x, y, theta_deg])")

@@ -25,6 +25,7 @@ import serial
 
 from dflog.errors import DflogError
 from dflog.messages import INFO, WARN, LaserScan
+from dflog.rig import LaserSpec
 from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns, median_offset_ns
 from recorders.drivers.serialport import Backoff, PortReader, open_port
 from recorders.drivers.sink import Sink
@@ -376,7 +377,7 @@ class Scip2Laser:
     reconnecting with backoff after an unplug.
     """
 
-    def __init__(self, spec, sink: Sink, port: str, *, baudrate: int = 115200,
+    def __init__(self, spec: LaserSpec, sink: Sink, port: str, *, baudrate: int = 115200,
                  sync_samples: int = 10, reply_timeout: float = 1.0) -> None:
         self.spec = spec
         self.sink = sink

@@ -1,4 +1,5 @@
-"""Where drivers put what they read and what went wrong: the :class:`Sink` protocol.
+"""Where drivers put what they read and what went wrong (:class:`Sink`), and what the session
+expects of a driver (:class:`Driver`).
 
 A driver publishes messages with the host time they arrived (the recording's ``log_time``) and
 reports events by kind. The session recorder turns an event into an ``rcl_interfaces/msg/Log``
@@ -30,6 +31,20 @@ class Sink(Protocol):
 
     def log(self, name: str, text: str, level: int = INFO) -> None:
         """A Log named ``name`` on /events, now."""
+
+
+class Driver(Protocol):
+    """What the session recorder runs: every device driver and pose source."""
+
+    def connect(self) -> dict[str, str]:
+        """Bring the device up (DflogError naming the port when it is wrong); returns what
+        identifies it, as session metadata."""
+
+    def run(self, stop: threading.Event) -> None:
+        """Read until ``stop`` is set, riding out faults and unplugs."""
+
+    def close(self) -> None:
+        """Release the port."""
 
 
 @dataclass

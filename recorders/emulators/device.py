@@ -100,13 +100,15 @@ class EmulatedDevice:
         self._thread: threading.Thread | None = None
         self._started = time.monotonic()
         self._unplug_until: float | None = None
-        self._next_unplug = self._schedule(self.faults.unplug_every_s)
-        self._next_jump = self._schedule(self.faults.clock_jump_every_s)
+        self._next_unplug: float | None = None
+        self._next_jump: float | None = None
 
     # -- life cycle
 
     def start(self) -> None:
         self._started = time.monotonic()
+        self._next_unplug = self._schedule(self.faults.unplug_every_s)
+        self._next_jump = self._schedule(self.faults.clock_jump_every_s)
         self.power_up()
         self._thread = threading.Thread(target=self._run, daemon=True,
                                         name=f"emulator {self.name}")
@@ -169,7 +171,7 @@ class EmulatedDevice:
 
     def reply(self, data: bytes) -> None:
         """An answer to a command: never damaged."""
-        self.port.write(data)
+        self.port.send(data)
 
     def stream(self, frame: bytes, channel: str) -> None:
         """A streamed frame on ``channel``, through the fault plan."""
@@ -188,8 +190,7 @@ class EmulatedDevice:
             intact = False
         if kind is not None:
             self.stats[kind] += 1
-        sent = self.port.write(frame)
-        if sent < len(frame):
+        if not self.port.send(frame):
             self.stats["overrun"] += 1
         elif intact:
             self.stats[channel] += 1
@@ -227,12 +228,15 @@ class EmulatedDevice:
             if self._timed_faults(now):
                 time.sleep(0.01)
                 continue
-            data = self.port.read(min(max(due - now, 0.0), 0.05))
+            # while bytes wait for the driver, come back soon to hand them over
+            wait = 0.002 if self.port.pending else 0.05
+            data = self.port.read(min(max(due - now, 0.0), wait))
             now = time.monotonic()
             if data:
                 self.receive(data, now)
             if now >= due or data:
                 due = self.tick(now)
+            self.port.flush()
 
     def _timed_faults(self, now: float) -> bool:
         """Unplugs, replugs and clock jumps, planned or requested; True while unplugged."""

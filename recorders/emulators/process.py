@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from dflog.errors import DflogError
+from dflog.rig import Rig
 
 EMULATOR_PORT = "emulator:"
 
@@ -28,7 +29,7 @@ def emulated_name(port: Any) -> str | None:
     return None
 
 
-def uses_emulators(rig) -> bool:
+def uses_emulators(rig: Rig) -> bool:
     """Whether any of the rig's transports names an emulated port."""
     transports = [*(s.transport for s in rig.sonars), rig.odometry.transport,
                   *([rig.laser.transport] if rig.laser else [])]

@@ -22,10 +22,12 @@ _READ_SIZE = 1 << 16
 class PtyPort:
     """One emulated serial device: ``path`` is what the driver opens."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, buffer_limit: int = 64 * 1024) -> None:
         self.path = Path(path)
+        self.buffer_limit = buffer_limit
         self._master: int | None = None
         self._slave: int | None = None
+        self._pending = bytearray()
         self.plug()
 
     @property
@@ -54,6 +56,7 @@ class PtyPort:
             if fd is not None:
                 os.close(fd)
         self._master = self._slave = None
+        self._pending.clear()  # the bytes in flight go with the device
 
     def read(self, timeout: float) -> bytes:
         """What the driver wrote, waiting up to ``timeout`` s (b"" if nothing or unplugged)."""
@@ -72,23 +75,32 @@ class PtyPort:
                 return b""
             raise
 
-    def write(self, data: bytes, timeout: float = 0.05) -> int:
-        """Send ``data``; returns how much went out before the driver's buffer stayed full
-        for ``timeout`` s (a real device overruns then, it does not wait)."""
+    @property
+    def pending(self) -> int:
+        """Bytes accepted by :meth:`send` that the driver's side has not taken yet."""
+        return len(self._pending)
+
+    def send(self, data: bytes) -> bool:
+        """Queue ``data`` behind what is pending and write what the pty takes. False (nothing
+        queued) when that would hold more than ``buffer_limit``: the device overruns then,
+        it does not wait (the limit stands for the host's USB serial buffers)."""
         if self._master is None:
-            return 0
-        sent = 0
-        deadline = time.monotonic() + timeout
-        view = memoryview(data)
-        while sent < len(data):
+            return False
+        self.flush()
+        if len(self._pending) + len(data) > self.buffer_limit:
+            return False
+        self._pending += data
+        self.flush()
+        return True
+
+    def flush(self) -> None:
+        """Write as much of the pending bytes as the pty accepts now."""
+        while self._pending and self._master is not None:
             try:
-                sent += os.write(self._master, view[sent:])
+                sent = os.write(self._master, self._pending)
             except BlockingIOError:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    break
-                select.select([], [self._master], [], remaining)
-        return sent
+                return
+            del self._pending[:sent]
 
     def close(self) -> None:
         self.unplug()

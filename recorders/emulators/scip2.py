@@ -16,6 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from dflog.errors import DflogError
+from dflog.rig import LaserSpec
 from recorders.drivers.clock import host_time_ns
 from recorders.drivers.scip2 import (
     TIMESTAMP_BITS,
@@ -43,7 +44,7 @@ class Scip2Emulator(EmulatedDevice):
 
     name = "laser"
 
-    def __init__(self, port: PtyPort, spec, measure: Callable[[float], np.ndarray], *,
+    def __init__(self, port: PtyPort, spec: LaserSpec, measure: Callable[[float], np.ndarray], *,
                  start_mode: str = "scip2", clock_start_ms: int = 0,
                  clock_drift_ppm: float = 0.0, serial_number: str = "EMU00001",
                  **options) -> None:
