@@ -99,13 +99,13 @@ def test_dflog_record_of_the_emulated_rig_has_every_channel(tmp_path):
 
 def test_faults_and_unplugs_are_events_and_gaps_not_crashes(tmp_path):
     rig = emulated_rig(tmp_path, flip_every=23, garbage_every=31, cut_every=37,
-                       unplug_every_s=1.2, unplug_for_s=0.3)
+                       unplug_every_s=1.2, unplug_for_s=0.3, clock_jump_every_s=0.8)
     out = tmp_path / "faulty.mcap"
     summary = record(rig, out, duration=3.0, show_status=False, emulators_in_process=True)
     assert summary.stop_reason == "duration of 3 s reached"
     events = driver_events(out)
     kinds = {event.split(":")[0] for event in events}
-    assert {"checksum", "resync", "disconnect", "reconnect"} <= kinds
+    assert kinds >= {"checksum", "resync", "disconnect", "reconnect", "clock"}
     recording = open_recording(out)
     assert set(recording.channels) >= EVERY_CHANNEL
     stamps = recording.scans().stamp_ns
@@ -240,8 +240,15 @@ def test_a_rig_naming_a_sensor_twice_is_one_clear_line(tmp_path, capsys):
 
 
 def test_dflog_emulate_prints_the_device_paths(tmp_path, capsys):
-    assert dflog(["emulate", str(EMULATED_RIG), "--dir", str(tmp_path), "--duration", "0.3"]) == 0
+    assert dflog(["emulate", str(EMULATED_RIG), "--dir", str(tmp_path), "--duration", "0.3",
+                  "--fault", "flip_every=5"]) == 0
     out = capsys.readouterr().out
     for name in ("laser", "sonar-mux", "odometry"):
         assert f"emulator:{name}" in out and str(tmp_path / name) in out
     assert not (tmp_path / "laser").exists()  # the links go when the emulators stop
+
+
+def test_dflog_emulate_refuses_an_unknown_fault(tmp_path, capsys):
+    assert dflog(["emulate", str(EMULATED_RIG), "--dir", str(tmp_path),
+                  "--fault", "melt_every=5"]) == 2
+    assert "emulation.faults.melt_every: unknown fault" in capsys.readouterr().err

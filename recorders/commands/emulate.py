@@ -7,6 +7,16 @@ modes come from the rig's [emulation] table (see recorders/rigs/emulated.toml).
 examples:
   dflog emulate recorders/rigs/emulated.toml
   dflog emulate recorders/rigs/emulated.toml --dir /tmp/devices --rate-scale 10 --duration 60
+  dflog emulate recorders/rigs/emulated.toml --fault flip_every=50 --fault unplug_every_s=20
+
+faults (each a number, 0 = never; they apply to every emulated device):
+  flip_every=N          one flipped bit in every N-th streamed frame
+  garbage_every=N       random bytes before every N-th frame
+  cut_every=N           every N-th frame cut mid-line
+  unplug_every_s=S      the port disappears every S seconds...
+  unplug_for_s=S        ...for S seconds (default 1)
+  clock_jump_every_s=S  the device clock steps every S seconds...
+  clock_jump_ms=MS      ...by MS milliseconds (default 2000)
 """
 
 from __future__ import annotations
@@ -17,6 +27,7 @@ import signal
 import threading
 from pathlib import Path
 
+from dflog.errors import DflogError
 from dflog.rig import load_rig
 from recorders.emulators.runner import EmulatorSet
 
@@ -28,10 +39,26 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate-scale", type=float, metavar="X",
                         help="run every device X times faster than real")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    parser.add_argument("--fault", action="append", default=[], metavar="KEY=VALUE",
+                        help="inject a fault (repeatable; see below), over the rig's "
+                             "[emulation.faults]")
+
+
+def _faults(items: list[str]) -> dict[str, float]:
+    faults = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        try:
+            faults[key.strip()] = float(value)
+        except ValueError:
+            raise DflogError(f"--fault {item!r}: expected KEY=NUMBER, e.g. flip_every=50") \
+                from None
+    return faults
 
 
 def run(args: argparse.Namespace) -> int:
-    emulators = EmulatorSet(load_rig(args.rig), args.dir, args.rate_scale)
+    emulators = EmulatorSet(load_rig(args.rig), args.dir, args.rate_scale,
+                            _faults(args.fault))
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:

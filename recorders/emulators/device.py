@@ -49,6 +49,10 @@ class FaultPlan:
                 raise DflogError(f"{where}.{key}: unknown fault (known: {', '.join(known)})")
             if isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
                 raise DflogError(f"{where}.{key}: expected a number >= 0, got {value!r}")
+            if known[key] == "int":
+                if not float(value).is_integer():
+                    raise DflogError(f"{where}.{key}: expected a whole number, got {value!r}")
+                value = int(value)
             values[key] = value
         return cls(**values)
 

@@ -88,7 +88,9 @@ class EmulatorSet:
     """The emulated devices of one rig, all in this process (a thread each)."""
 
     def __init__(self, rig: Rig, directory: Path | None = None,
-                 rate_scale: float | None = None) -> None:
+                 rate_scale: float | None = None,
+                 faults: dict[str, float] | None = None) -> None:
+        """``rate_scale`` and ``faults`` (FaultPlan keys) override the rig's [emulation]."""
         options = _options(rig)
         self.rig = rig
         self.blueprint = emulation_blueprint(rig)
@@ -102,8 +104,9 @@ class EmulatorSet:
                                                             for s in streams)
         self.motion = self._motion(options, motion_rng)
         world = World.from_blueprint(self.blueprint)
-        faults = FaultPlan.from_table(options.get("faults", {}), "emulation.faults")
-        common = {"rate_scale": self.rate_scale, "faults": faults}
+        plan = FaultPlan.from_table({**options.get("faults", {}), **(faults or {})},
+                                    "emulation.faults")
+        common = {"rate_scale": self.rate_scale, "faults": plan}
         self.devices: dict[str, EmulatedDevice] = {}
         self.ports: dict[str, str] = {}
         self._warm_up: list = []
