@@ -324,7 +324,8 @@ class Recording:
         for chunk, blob, records in self._loaded(wanted):
             selected = {}
             for channel_id in channel_ids:
-                log_times, offsets = _chunk_index_entries(chunk, channel_id, blob, records)
+                log_times, offsets = _chunk_index_entries(chunk, channel_id, blob, records,
+                                                          self.path)
                 if chunk.message_start_time < low or chunk.message_end_time >= high:
                     keep = (log_times >= low) & (log_times < high)
                     log_times, offsets = log_times[keep], offsets[keep]
@@ -509,19 +510,19 @@ def _decompress_chunk(blob: bytes, chunk: ChunkIndex, path: Path,
                      f"{compression!r}; expected zstd, lz4 or none")
 
 
-def _chunk_index_entries(chunk: ChunkIndex, channel_id: int, blob: bytes,
-                         records: memoryview) -> tuple[np.ndarray, np.ndarray]:
+def _chunk_index_entries(chunk: ChunkIndex, channel_id: int, blob: bytes, records: memoryview,
+                         path: Path) -> tuple[np.ndarray, np.ndarray]:
     """(log times, offsets in ``records``) of a channel's messages in a loaded chunk.
 
     ``blob`` holds the chunk record and its message indexes; a chunk without message indexes
     is walked record by record.
     """
     if not chunk.message_index_offsets:
-        return _walk_messages(records, channel_id)
+        return _walk_messages(records, channel_id, path)
     offset = chunk.message_index_offsets.get(channel_id)
     if offset is None:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return _parse_message_index(blob, offset - chunk.chunk_start_offset)
+    return _parse_message_index(blob, offset - chunk.chunk_start_offset, path)
 
 
 def _read_index_entries(file: BinaryIO, chunk: ChunkIndex, channel_id: int,
@@ -531,24 +532,34 @@ def _read_index_entries(file: BinaryIO, chunk: ChunkIndex, channel_id: int,
     if offset is None:
         blob = _read_exactly(file, chunk.chunk_start_offset, chunk.chunk_length, path)
         records = memoryview(_decompress_chunk(blob, chunk, path))
-        return _chunk_index_entries(chunk, channel_id, blob, records)
+        return _chunk_index_entries(chunk, channel_id, blob, records, path)
     (byte_count,) = _UINT32.unpack(_read_exactly(file, offset + 11, 4, path))
-    return _parse_message_index(_read_exactly(file, offset, 15 + byte_count, path), 0)
+    return _parse_message_index(_read_exactly(file, offset, 15 + byte_count, path), 0, path)
 
 
-def _parse_message_index(data: bytes, at: int) -> tuple[np.ndarray, np.ndarray]:
+def _parse_message_index(data: bytes, at: int, path: Path) -> tuple[np.ndarray, np.ndarray]:
     """(log times, offsets) of the MessageIndex record at byte ``at`` of ``data``."""
-    (byte_count,) = _UINT32.unpack_from(data, at + 11)
+    byte_count = -1
+    if at >= 0 and at + 15 <= len(data) and data[at] == Opcode.MESSAGE_INDEX:
+        (byte_count,) = _UINT32.unpack_from(data, at + 11)
+    if byte_count < 0 or byte_count % 16 or at + 15 + byte_count > len(data):
+        raise DflogError(f"{path}: a chunk's message index is not a valid MessageIndex record; "
+                         f"run `dflog recover {path} FIXED.mcap` to rebuild the indexes")
     entries = np.frombuffer(data, "<u8", count=byte_count // 8, offset=at + 15)
     entries = entries.reshape(-1, 2).astype(np.int64)
     return entries[:, 0], entries[:, 1]
 
 
-def _walk_messages(records: memoryview, channel_id: int) -> tuple[np.ndarray, np.ndarray]:
+def _walk_messages(records: memoryview, channel_id: int,
+                   path: Path) -> tuple[np.ndarray, np.ndarray]:
     log_times, offsets = [], []
     at, end = 0, len(records)
     while at < end:
-        opcode, length = _RECORD_HEADER.unpack_from(records, at)
+        opcode, length = _RECORD_HEADER.unpack_from(records, at) if at + 9 <= end else (0, -1)
+        short_message = opcode == Opcode.MESSAGE and length < _MESSAGE_PREFIX - 9
+        if length < 0 or at + 9 + length > end or short_message:
+            raise DflogError(f"{path}: a chunk's record at byte {at} runs past the chunk's end; "
+                             f"run `dflog recover {path} FIXED.mcap` to keep its readable part")
         if opcode == Opcode.MESSAGE and struct.unpack_from("<H", records, at + 9)[0] == channel_id:
             log_times.append(_UINT64.unpack_from(records, at + 15)[0])
             offsets.append(at)
@@ -560,7 +571,7 @@ def _payloads(records: memoryview, offsets: np.ndarray, channel_id: int,
               path: Path) -> list[memoryview]:
     """The CDR payload of each message record at ``offsets`` (views, not copies)."""
     raw = np.frombuffer(records, np.uint8)
-    if len(offsets) and (offsets[-1] + _MESSAGE_PREFIX > len(raw)
+    if len(offsets) and (offsets.min() < 0 or offsets.max() + _MESSAGE_PREFIX > len(raw)
                          or (raw[offsets] != Opcode.MESSAGE).any()):
         raise DflogError(f"{path}: a message index of channel {channel_id} points at bytes "
                          "that are not message records")

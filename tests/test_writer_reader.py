@@ -21,6 +21,7 @@ from helpers_format import (
     write_sample,
 )
 from mcap.reader import make_reader
+from mcap.writer import CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 
@@ -274,6 +275,57 @@ def test_reader_errors_name_the_file_and_the_fix(tmp_path, sample):
     with pytest.raises(DflogError, match="/pose carries geometry_msgs/msg/PoseStamped, expected "
                                          "sensor_msgs/msg/LaserScan"):
         rec.scans("/pose")
+
+
+def _spoil_scan_index(path: Path, out: Path, chunk_number: int, at: int, value: bytes) -> None:
+    """Copy ``path`` to ``out`` with ``value`` written ``at`` bytes into the /scan message index
+    of chunk ``chunk_number`` (0: opcode, 11: byte count, 15: first entry's log time, 23: its
+    offset)."""
+    with open(path, "rb") as file:
+        summary = make_reader(file).get_summary()
+    (scan_id,) = [c.id for c in summary.channels.values() if c.topic == "/scan"]
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    index_at = chunks[chunk_number].message_index_offsets[scan_id] + at
+    data = bytearray(path.read_bytes())
+    data[index_at:index_at + len(value)] = value
+    out.write_bytes(bytes(data))
+
+
+def test_a_spoiled_message_index_is_refused_in_one_line(tmp_path, sample):
+    path, _ = sample
+    spoiled = tmp_path / "spoiled.mcap"
+    _spoil_scan_index(path, spoiled, 1, 23, (2**40).to_bytes(8, "little"))  # first of several
+    with pytest.raises(DflogError, match="a message index of channel .* points at bytes that "
+                                         "are not message records"):
+        open_recording(spoiled).scans()
+    _spoil_scan_index(path, spoiled, 1, 11, (2**31).to_bytes(4, "little"))
+    with pytest.raises(DflogError, match=r"not a valid MessageIndex record; run `dflog recover"):
+        open_recording(spoiled).scans()
+    _spoil_scan_index(path, spoiled, 1, 0, b"\x05")
+    with pytest.raises(DflogError, match="not a valid MessageIndex record"):
+        open_recording(spoiled).scans()
+
+
+def test_a_chunk_without_indexes_whose_records_overrun_it_is_refused(tmp_path):
+    path = tmp_path / "unindexed.mcap"
+    payload = cdr.encode(sonar(T0))
+    with open(path, "wb") as file:
+        writer = McapWriter(file, compression=CompressionType.NONE, index_types=IndexType.CHUNK)
+        writer.start("ros2", "test")
+        channel = writer.register_channel("/sonar/s1", "cdr", writer.register_schema(
+            "sensor_msgs/msg/Range", "ros2msg", SCHEMAS["sensor_msgs/msg/Range"].encode()))
+        for k in range(3):
+            writer.add_message(channel, T0 + k, payload, T0 + k)
+        writer.finish()
+    assert open_recording(path).sonar()["stamp_ns"].to_list() == [T0] * 3
+    data = bytearray(path.read_bytes())
+    last_message = data.rindex(payload) - 31  # opcode, length, channel, sequence, two times
+    assert data[last_message] == 0x05
+    data[last_message + 1:last_message + 9] = (len(payload) + 23).to_bytes(8, "little")
+    path.write_bytes(bytes(data))
+    with pytest.raises(DflogError, match=r"unindexed\.mcap: a chunk's record at byte \d+ runs "
+                                         r"past the chunk's end"):
+        open_recording(path).sonar()
 
 
 def test_rerun_finds_no_problem_in_a_recording(sample):
