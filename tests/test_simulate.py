@@ -4,14 +4,21 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
 from dflog import cli
+from dflog.environments import resolve_environment
 from dflog.errors import DflogError
+from dflog.messages import quaternion_to_yaw
 from dflog.reader import open_recording
 from recorders.sim.motion import RoutePlanner, follow_path, stop_and_go
 from recorders.sim.session import simulate, start_time_ns
@@ -370,7 +377,6 @@ def test_a_raster_blueprint_cannot_be_simulated(tmp_path: Path) -> None:
 @pytest.mark.parametrize("environment", ["env1", "env2", "env3", "env4"])
 def test_shipped_recordings_match_their_blueprint_and_rig(environment: str) -> None:
     from dflog.blueprint import load_blueprint
-    from dflog.environments import resolve_environment
     from dflog.rig import load_rig
     from recorders.sim.session import DEFAULT_RIG
 
@@ -381,3 +387,99 @@ def test_shipped_recordings_match_their_blueprint_and_rig(environment: str) -> N
     assert rec.rig == load_rig(DEFAULT_RIG), stale
     assert rec.session["mode"] == "stations" and rec.session["seed"] == "1"
 
+
+
+def _shipped(environment: str) -> Path:
+    return resolve_environment(environment).parent / f"{environment}.mcap"
+
+
+def _rerun(*args: str) -> subprocess.CompletedProcess[str]:
+    rerun = Path(sys.executable).parent / "rerun"
+    return subprocess.run([str(rerun), *args], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "CI": "1"})
+
+
+@pytest.mark.parametrize("environment", ["env1", "env2", "env3", "env4"])
+def test_rerun_mcap_check_finds_no_problem_in_a_shipped_recording(environment: str) -> None:
+    path = _shipped(environment)
+    result = _rerun("mcap", "check", "--full", str(path))
+    assert result.returncode == 0, result.stderr
+    rows = [line.split() for line in result.stdout.splitlines()
+            if line.startswith(("ok ", "warn", "error", "fail"))]
+    assert len(rows) == len(open_recording(path).channels) == 12
+    assert all(row[0] == "ok" and row[-1] == "—" for row in rows), result.stdout
+
+
+def test_rerun_mcap_convert_shows_sonar_as_time_series_and_the_pose(tmp_path: Path) -> None:
+    path = _shipped("env1")
+    rrd = tmp_path / "env1.rrd"
+    assert _rerun("mcap", "convert", str(path), "-o", str(rrd)).returncode == 0
+    printed = _rerun("rrd", "print", str(rrd))
+    assert printed.returncode == 0, printed.stderr
+    rows: dict[tuple[str, str], int] = {}
+    for match in re.finditer(r"with (\d+) rows .* - (/\S+) - data columns: \[(.*)\]",
+                             printed.stdout):
+        key = (match[2], match[3])
+        rows[key] = rows.get(key, 0) + int(match[1])
+    counts = {topic: info.message_count for topic, info in open_recording(path).channels.items()}
+    for k in range(1, 8):  # one scalar per reading of each sonar
+        assert rows[(f"/sonar/s{k}", "Scalars:scalars")] == counts[f"/sonar/s{k}"]
+    poses = "CoordinateFrame:frame InstancePoses3D:quaternions InstancePoses3D:translations"
+    assert rows[("/pose", poses)] == counts["/pose"] == 1650
+    assert rows[("/pose/truth", poses)] == counts["/pose/truth"]
+
+
+@pytest.mark.parametrize("environment", ["env1", "env2", "env3", "env4"])
+def test_mcap_ros2_decodes_a_shipped_recording_to_what_the_reader_returns(
+        environment: str) -> None:
+    path = _shipped(environment)
+    by_topic: dict[str, list[tuple[int, object]]] = {}
+    with open(path, "rb") as file:
+        reader = make_reader(file, decoder_factories=[DecoderFactory()])
+        for _, channel, message, ros in reader.iter_decoded_messages(log_time_order=False):
+            by_topic.setdefault(channel.topic, []).append((message.log_time, ros))
+    rec = open_recording(path)
+    assert sorted(by_topic) == sorted(rec.channels)
+    assert sum(map(len, by_topic.values())) == sum(1 for _ in rec.messages())
+
+    def stamp(ros: object) -> int:
+        return ros.header.stamp.sec * 10**9 + ros.header.stamp.nanosec
+
+    scans, ros_scans = rec.scans(), by_topic["/scan"]
+    assert scans.log_time_ns.tolist() == [log_time for log_time, _ in ros_scans]
+    assert scans.stamp_ns.tolist() == [stamp(ros) for _, ros in ros_scans]
+    expected = np.array([ros.ranges for _, ros in ros_scans], np.float32)
+    assert scans.ranges.tobytes() == expected.tobytes()  # bit for bit, NaN and +inf included
+    first = ros_scans[0][1]
+    assert (scans.frame_id, scans.angle_min, scans.angle_increment, scans.range_max) == (
+        first.header.frame_id, first.angle_min, first.angle_increment, first.range_max)
+
+    sonar = rec.sonar()
+    for k in range(1, 8):
+        topic = f"/sonar/s{k}"
+        ours = sonar.filter(topic=topic).sort("log_time_ns")
+        theirs = by_topic[topic]
+        assert ours["log_time_ns"].to_list() == [log_time for log_time, _ in theirs]
+        assert ours["stamp_ns"].to_list() == [stamp(ros) for _, ros in theirs]
+        assert ours["frame_id"].to_list() == [ros.header.frame_id for _, ros in theirs]
+        for column, field in (("range_m", "range"), ("min_range", "min_range"),
+                              ("max_range", "max_range"), ("field_of_view", "field_of_view")):
+            assert ours[column].to_numpy().tobytes() == np.array(
+                [getattr(ros, field) for _, ros in theirs], np.float32).tobytes()
+
+    for topic in ("/pose", "/pose/truth"):
+        poses, theirs = rec.poses(topic), by_topic[topic]
+        assert poses["stamp_ns"].to_list() == [stamp(ros) for _, ros in theirs]
+        assert poses["x"].to_list() == [ros.pose.position.x for _, ros in theirs]
+        assert poses["y"].to_list() == [ros.pose.position.y for _, ros in theirs]
+        o = [ros.pose.orientation for _, ros in theirs]
+        assert poses["theta"].to_list() == [quaternion_to_yaw(q.x, q.y, q.z, q.w) for q in o]
+
+    events = rec.events()
+    assert events["msg"].to_list() == [ros.msg for _, ros in by_topic["/events"]]
+    assert events["name"].to_list() == [ros.name for _, ros in by_topic["/events"]]
+    ((_, tf),) = by_topic["/tf_static"]
+    assert [(t.frame_id, t.child_frame_id, t.x, t.y, t.qz, t.qw) for t in rec.transforms()] == [
+        (t.header.frame_id, t.child_frame_id, t.transform.translation.x,
+         t.transform.translation.y, t.transform.rotation.z, t.transform.rotation.w)
+        for t in tf.transforms]
