@@ -28,6 +28,7 @@ from view_fixtures import (
     read_rrd,
     robot_pose,
     scan_stamps,
+    sonar_message,
     sonar_stamps,
     write_fixture,
 )
@@ -37,13 +38,14 @@ from analysis.align import blueprint_on
 from analysis.match import match_grids
 from analysis.outputs import ProbabilityGrid
 from analysis.table1 import table1_rows
-from analysis.view import ViewPlan, write_view
+from analysis.view import ViewPlan, spawn_view, write_view
 from analysis.view.layout import Clock
 from analysis.view.log_grids import UNKNOWN_CLASS, fused_boxes, image_placement
 from analysis.view.serve import check_port_free, start_web_viewer
 from dflog.blueprint import GridFrame, parse_blueprint
 from dflog.cli import main
 from dflog.errors import DflogError
+from dflog.writer import RecordingWriter
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "recordings" / "env1" / "env1.mcap"
@@ -364,6 +366,26 @@ def test_dflog_view_reports_bad_input_in_one_line(tmp_path: Path,
     error = capsys.readouterr().err.strip()
     assert f"web viewer port {port} on 127.0.0.1 is busy" in error
     assert len(error.splitlines()) == 1
+
+
+def test_spawning_without_a_display_is_refused_before_any_work(
+        fixture_view: tuple[Path, Path], monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(DflogError, match=r"no display for the native viewer .* \(--serve\)"):
+        spawn_view(fixture_view[0])
+
+
+def test_a_recording_without_poses_is_refused_in_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    recording = tmp_path / "blind.mcap"
+    with RecordingWriter(recording, session={"environment": "test"}) as writer:
+        writer.write("/sonar/s1", sonar_message(T0, "sonar_s1", 1.0), T0)
+    assert main(["view", str(recording)]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error == ("dflog view: error: blind.mcap: no poses on /pose: expected the robot pose "
+                     "(odometry, stations or a corrected track) to map with")
+    assert not (tmp_path / "blind.rrd").exists()
 
 
 # -- serving ------------------------------------------------------------------------------------

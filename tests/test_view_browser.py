@@ -117,7 +117,7 @@ def test_every_panel_of_the_web_viewer_shows_content(tmp_path: Path) -> None:
             page.goto(viewer.url)
             deadline = time.monotonic() + RENDER_DEADLINE_S
             while True:
-                page.wait_for_timeout(5000)
+                page.wait_for_timeout(3000)
                 png = page.screenshot()
                 shot = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
                 problems = {p.name: content_problem(panel_pixels(shot, p), p.kind)

@@ -12,6 +12,7 @@ where is in ``analysis.view.layout``.
 from __future__ import annotations
 
 import os
+import sys
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -23,6 +24,7 @@ import rerun as rr
 from analysis.build import GRID_NAMES, STATION_EVENT, BuildConfig, MapBuild, iter_build
 from analysis.view import log_grids, log_raw
 from analysis.view.layout import Clock, Contents, default_layout
+from analysis.view.serve import listening, rerun_executable
 from dflog.blueprint import GridFrame
 from dflog.channels import EVENTS
 from dflog.errors import DflogError
@@ -30,6 +32,7 @@ from dflog.reader import Recording, open_recording
 
 APP_ID = "dflog"
 DEFAULT_PERIOD_S = 2.0
+SPAWN_PORT = 9876  # the native viewer's (and the SDK's) default
 
 ProgressCallback = Callable[[int, int], None]
 
@@ -157,8 +160,7 @@ class ViewPlan:
     def _log_snapshots(self, stream: rr.RecordingStream,
                        metrics: log_grids.MetricSeries | None) -> None:
         clock, report = self.clock, self.report
-        expected = len(clock.station_stamps_ns) + 1 if clock.by_station else None
-        stride = log_grids.every_nth_for_3d(expected or self._expected_periodic())
+        stride = log_grids.every_nth_for_3d(self._expected_snapshots())
         last = None
         for snapshot in self.build:
             log_grids.log_snapshot_grids(stream, clock, snapshot.stamp_ns, snapshot.grids)
@@ -171,12 +173,17 @@ class ViewPlan:
         if last is not None and "fused" in last.grids and last.index % stride != 0:
             log_grids.log_fused_3d(stream, clock, last.stamp_ns, last.grids["fused"])
 
-    def _expected_periodic(self) -> int:
-        period = self.build.config.snapshot
-        if isinstance(period, str):
+    def _expected_snapshots(self) -> int:
+        """About how many snapshots the build will take (it decides the 3D view's stride)."""
+        snapshot, clock = self.build.config.snapshot, self.clock
+        if snapshot == "station":
+            return len(clock.station_stamps_ns) + 1
+        if snapshot == "reading":
+            return clock.reading_stamps_ns.size + 1
+        if isinstance(snapshot, str):
             return 1
         track = self.build.track
-        return int((track.end_ns - track.start_ns) / (period * 1e9)) + 1
+        return int((track.end_ns - track.start_ns) / (snapshot * 1e9)) + 1
 
 
 def _rrd_path(out: str | os.PathLike[str], source: Path | None) -> Path:
@@ -208,18 +215,27 @@ def write_view(recording: Recording | str | os.PathLike[str], out: str | os.Path
 
 def spawn_view(recording: Recording | str | os.PathLike[str], config: BuildConfig | None = None,
                progress: ProgressCallback | None = None) -> ViewReport:
-    """Stream the view into a native viewer (started if none is running)."""
+    """Stream the view into a native viewer on SPAWN_PORT (started if none is running there).
+
+    DflogError when no viewer can run: a native viewer needs a display, and the SDK would
+    otherwise wait for one forever.
+    """
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        raise DflogError("no display for the native viewer (DISPLAY and WAYLAND_DISPLAY are "
+                         "unset): expected a desktop session; write an .rrd (--out) or serve "
+                         "the web viewer (--serve) instead")
     plan = ViewPlan(recording, config, progress)
     stream = rr.RecordingStream(APP_ID, recording_id=plan.recording_id())
-    try:
-        stream.spawn(default_blueprint=plan.layout())
-    except (OSError, RuntimeError) as error:
-        raise DflogError(f"cannot start the Rerun viewer ({error}): expected the 'rerun' "
-                         "executable of rerun-sdk on PATH and a display") from error
+    rr.spawn(port=SPAWN_PORT, default_blueprint=plan.layout(), recording=stream,
+             executable_path=rerun_executable())
+    if not listening("127.0.0.1", SPAWN_PORT):
+        raise DflogError(f"the native Rerun viewer did not start on port {SPAWN_PORT} (see its "
+                         "messages above): write an .rrd (--out) or serve the web viewer "
+                         "(--serve) instead")
     try:
         return plan.log(stream)
     finally:
-        stream.flush()
         stream.disconnect()
 
 

@@ -26,6 +26,7 @@ DEFAULT_BIND = "127.0.0.1"
 DEFAULT_WEB_PORT = 9090
 DEFAULT_GRPC_PORT = 9876
 START_TIMEOUT_S = 30.0
+STOP_TIMEOUT_S = 10.0
 _ANY_ADDRESS = {"0.0.0.0", "::", ""}
 
 
@@ -74,24 +75,37 @@ class WebViewer:
 
     def stop(self) -> None:
         """End the viewer and what it started (the ``rerun`` script runs the real binary as
-        its child: both are in the session the viewer was started in)."""
+        its child: both are in the session the viewer was started in), and wait until they are
+        gone, so that their ports are free when this returns."""
+        group = self.process.pid
         for sig in (signal.SIGTERM, signal.SIGKILL):
             try:
-                os.killpg(self.process.pid, sig)
+                os.killpg(group, sig)
             except ProcessLookupError:
                 break
-            try:
-                self.process.wait(timeout=10)
+            deadline = time.monotonic() + STOP_TIMEOUT_S
+            while time.monotonic() < deadline and _group_alive(group, self.process):
+                time.sleep(0.05)
+            if not _group_alive(group, self.process):
                 break
-            except subprocess.TimeoutExpired:
-                continue
         self.log.close()
 
     def wait(self) -> int:
         return self.process.wait()
 
 
-def _listening(host: str, port: int) -> bool:
+def _group_alive(group: int, leader: subprocess.Popen[bytes]) -> bool:
+    """Whether any process of the group still runs (the leader is reaped on the way)."""
+    leader.poll()
+    try:
+        os.killpg(group, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def listening(host: str, port: int) -> bool:
+    """Whether something accepts TCP connections at host:port."""
     try:
         with socket.create_connection((host, port), timeout=0.5):
             return True
@@ -126,7 +140,7 @@ def start_web_viewer(rrd: str | os.PathLike[str], bind: str = DEFAULT_BIND,
             log.close()
             raise DflogError(f"the Rerun web viewer exited with status {process.returncode}: "
                              f"{last[0] if last else 'no message'}")
-        if _listening(host, web_port) and _listening(host, grpc_port):
+        if listening(host, web_port) and listening(host, grpc_port):
             return WebViewer(process, viewer_url(bind, web_port, grpc_port), log)
         time.sleep(0.2)
     WebViewer(process, "", log).stop()
