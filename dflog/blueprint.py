@@ -571,9 +571,15 @@ def load_map_server(yaml_path: str | Path) -> MapGrid:
     negate = keys.get("negate", 0)
     if negate not in (0, 1):
         raise DflogError(f"{yaml_path}: negate: expected 0 or 1, got {negate!r}")
-    occupied_thresh = float(keys.get("occupied_thresh", OCCUPIED_THRESH))
-    free_thresh = float(keys.get("free_thresh", FREE_THRESH))
-    value, opaque = _read_map_image(yaml_path.parent / image_name)
+    occupied_thresh = _threshold(keys, "occupied_thresh", OCCUPIED_THRESH, yaml_path)
+    free_thresh = _threshold(keys, "free_thresh", FREE_THRESH, yaml_path)
+    if free_thresh >= occupied_thresh:
+        raise DflogError(f"{yaml_path}: free_thresh: {free_thresh} must be below "
+                         f"occupied_thresh {occupied_thresh}")
+    image_path = yaml_path.parent / image_name
+    if not image_path.is_file():
+        raise DflogError(f"{yaml_path}: image: no such file {image_path}")
+    value, opaque = _read_map_image(image_path)
     if mode == "raw":
         data = np.where((value <= 100) & opaque, value, UNKNOWN)
     else:
@@ -588,6 +594,13 @@ def load_map_server(yaml_path: str | Path) -> MapGrid:
         data[~opaque] = UNKNOWN
     return MapGrid(data[::-1].astype(np.int8), float(resolution), float(origin[0]),
                    float(origin[1]))
+
+
+def _threshold(keys: dict[str, Any], key: str, default: float, yaml_path: Path) -> float:
+    value = keys.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
+        raise DflogError(f"{yaml_path}: {key}: expected a number in [0, 1], got {value!r}")
+    return float(value)
 
 
 def _read_map_image(path: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -235,12 +235,27 @@ def test_map_server_png_colour_alpha_negate_and_scale(tmp_path: Path) -> None:
     ("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0.5]\n", r"a rotated map"),
     ("image: m.pgm\nresolution: 0.1\norigin: [0, a, 0]\n", r"bad\.yaml:3: origin: expected"),
     ("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nmode: fancy\n", r"mode: expected"),
-    ("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n", r"m\.pgm: cannot read map image"),
+    ("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n", r"bad\.yaml: image: no such file "
+                                                             r".*m\.pgm$"),
+    ("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nfree_thresh: low\n",
+     r"bad\.yaml: free_thresh: expected a number in \[0, 1\], got 'low'"),
+    ("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\noccupied_thresh: 1.5\n",
+     r"bad\.yaml: occupied_thresh: expected a number in \[0, 1\], got 1\.5"),
+    ("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nfree_thresh: 0.7\n",
+     r"bad\.yaml: free_thresh: 0\.7 must be below occupied_thresh 0\.65"),
 ])
 def test_bad_map_server_files(tmp_path: Path, text: str, message: str) -> None:
     (tmp_path / "bad.yaml").write_text(text)
     with pytest.raises(DflogError, match=message):
         load_map_server(tmp_path / "bad.yaml")
+
+
+def test_an_unreadable_map_image_is_named(tmp_path: Path) -> None:
+    (tmp_path / "cut.pgm").write_bytes(b"P5\n2 2\n255\nab")  # two of four pixels
+    (tmp_path / "cut.yaml").write_text("image: cut.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
+    with pytest.raises(DflogError, match=r"cut\.pgm: cannot read map image \(image file is "
+                                         r"truncated"):
+        load_map_server(tmp_path / "cut.yaml")
 
 
 def edit(change: dict[str, Any]) -> dict[str, Any]:
