@@ -33,7 +33,7 @@ from view_fixtures import (
     write_fixture,
 )
 
-from analysis import build_maps
+from analysis import BuildConfig, build_maps
 from analysis.align import blueprint_on
 from analysis.match import match_grids
 from analysis.outputs import ProbabilityGrid
@@ -313,6 +313,21 @@ def test_a_missing_part_leaves_its_views_out_with_a_note(
     found = read_rrd(out)
     assert not set(found) & gone_entities
     assert note in report.notes and note in notes_of(found)
+
+
+def test_sample_blocks_outside_the_grid_leave_table1_out_with_a_note(
+        fixture_view: tuple[Path, Path], tmp_path: Path) -> None:
+    config = BuildConfig(extent=(0.0, 0.0, 2.5, 2.5), snapshot="station")
+    report = write_view(fixture_view[0], tmp_path / "small.rrd", config)
+    (note,) = report.notes
+    assert note.startswith("Table 1 not drawn: sample block N (row 89, col 30, 2 x 30 blueprint "
+                           "cells) lies outside the grid")
+    names = view_names(ViewPlan(fixture_view[0], config).layout())
+    assert "Table 1 block means: conventional vs DF" not in names
+    assert "MATCH (bits per cell) as the map grows" in names
+    found = read_rrd(tmp_path / "small.rrd")
+    assert not any(path.startswith("/metrics/table1") for path in found)
+    assert notes_of(found) == [note]
 
 
 def test_without_events_or_notes_there_is_no_log_view(tmp_path: Path) -> None:

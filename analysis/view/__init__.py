@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from analysis.align import blueprint_on
 from analysis.build import GRID_NAMES, STATION_EVENT, BuildConfig, MapBuild, iter_build
 from analysis.view import log_grids, log_raw
 from analysis.view.layout import Clock, Contents, default_layout
@@ -93,12 +94,17 @@ class ViewPlan:
         self.clock = Clock(np.concatenate([sonar_stamps, log_raw.scan_stamps(build)]), begins)
         self.sonars = log_raw.sonar_names(build)
         self.events = rec.events() if EVENTS in rec.channels else None
+        self.truth = self.metrics = None
+        if rec.blueprint is not None:
+            self.truth = blueprint_on(rec.blueprint, build.frame)
+            self.metrics = log_grids.MetricSeries(rec.blueprint, self.truth, build.frame,
+                                                  report.source)
         self.notes = self._notes(rec)
         self.report = ViewReport(source=report.source, frame=build.frame,
                                  grids=list(self.grids), notes=self.notes)
 
     def _notes(self, rec: Recording) -> list[str]:
-        report, grids = self.build.report, self.grids
+        report = self.build.report
         notes = []
         for why in sorted(set(report.skipped.values())):
             left_out = [g for g, w in report.skipped.items() if w == why]
@@ -107,17 +113,17 @@ class ViewPlan:
         if rec.blueprint is None:
             notes.append("no blueprint in the recording: the maps are shown without the "
                          "blueprint overlay, and MATCH and Table 1 are not drawn")
-        if "fused" not in grids:
-            notes.append("no fused map: the 3D view is left out")
+        elif self.metrics.table1_problem:
+            notes.append(self.metrics.table1_problem)
         return notes
 
     def contents(self) -> Contents:
         rec = self.build.recording
-        blueprint = rec.blueprint
         return Contents(grids=self.grids, frame=self.build.frame,
                         sonars=tuple(self.sonars.values()),
-                        has_blueprint=blueprint is not None,
-                        has_table1=blueprint is not None and bool(blueprint.samples),
+                        has_blueprint=rec.blueprint is not None,
+                        has_table1=self.metrics is not None
+                        and self.metrics.table1_problem is None,
                         has_log=bool(self.notes) or (self.events is not None
                                                      and self.events.height > 0))
 
@@ -138,10 +144,8 @@ class ViewPlan:
         stream.set_log_time_enabled(False)
         stream.set_log_tick_enabled(False)
         log_grids.log_grid_frames(stream, build.frame, self.grids)
-        metrics = None
         if rec.blueprint is not None:
-            truth = log_grids.log_blueprint(stream, rec.blueprint, build.frame, self.grids)
-            metrics = log_grids.MetricSeries(rec.blueprint, truth, report.source)
+            log_grids.log_blueprint(stream, rec.blueprint, build.frame, self.truth, self.grids)
         log_raw.log_robot(stream, clock, build.track, log_raw.body_radius(rec.rig))
         report.poses = int(build.track.stamp_ns.size)
         report.sonar_readings = log_raw.log_sonar(stream, clock, build)
@@ -149,11 +153,9 @@ class ViewPlan:
             report.scans = log_raw.log_laser(stream, clock, build)
         if self.events is not None:
             report.events = log_raw.log_events(stream, clock, self.events)
-        self._log_snapshots(stream, metrics)
-        if metrics is not None:
-            metrics.send(stream, clock)
-            if metrics.table1_problem and metrics.table1_problem not in report.notes:
-                report.notes.append(metrics.table1_problem)
+        self._log_snapshots(stream, self.metrics)
+        if self.metrics is not None:
+            self.metrics.send(stream, clock)
         log_raw.log_notes(stream, clock, build.track.start_ns, report.notes)
         return report
 

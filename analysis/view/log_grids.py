@@ -15,7 +15,6 @@ from collections.abc import Sequence
 import numpy as np
 import rerun as rr
 
-from analysis.align import blueprint_on
 from analysis.match import match_bits
 from analysis.outputs import ProbabilityGrid
 from analysis.table1 import CONVENTIONAL_GRID, DF_GRID, table1_rows
@@ -157,10 +156,9 @@ def _overlay(blueprint: Blueprint, frame: GridFrame, raster: np.ndarray
 
 
 def log_blueprint(stream: rr.RecordingStream, blueprint: Blueprint, frame: GridFrame,
-                  grids: Sequence[str]) -> np.ndarray:
-    """Static: the blueprint raster on the build's frame, its walls, the overlay entity of each
-    grid's view and the walls on the 3D view's floor. Returns the raster (-1/0/100)."""
-    raster = blueprint_on(blueprint, frame)
+                  raster: np.ndarray, grids: Sequence[str]) -> None:
+    """Static: the blueprint ``raster`` (-1/0/100, ``blueprint_on`` the build's frame), its
+    walls, the overlay entity of each grid's view and the walls on the 3D view's floor."""
     stream.log(BLUEPRINT_CELLS, image_placement(frame), static=True)
     stream.log(BLUEPRINT_CELLS, rr.SegmentationImage(raster_classes(raster), opacity=1.0,
                                                      draw_order=GRID_DRAW_ORDER), static=True)
@@ -173,7 +171,6 @@ def log_blueprint(stream: rr.RecordingStream, blueprint: Blueprint, frame: GridF
         floor = [np.column_stack([s, np.zeros(len(s), np.float32)]) for s in strips]
         stream.log(FUSED_3D_BLUEPRINT, rr.LineStrips3D(floor, colors=colours,
                                                        radii=OVERLAY_RADIUS), static=True)
-    return raster
 
 
 # -- metrics as the map grows -------------------------------------------------------------------
@@ -182,34 +179,39 @@ def log_blueprint(stream: rr.RecordingStream, blueprint: Blueprint, frame: GridF
 class MetricSeries:
     """MATCH of every grid and the Table 1 block means at each snapshot, sent as time series.
 
-    ``truth`` is the blueprint raster on the grids' frame. Table 1 needs the blueprint's sample
-    blocks inside the grid; ``table1_problem`` says why it is not drawn otherwise.
+    ``truth`` is the blueprint raster on the grids' ``frame``. Table 1 needs the blueprint's
+    sample blocks inside the grid; ``table1_problem`` says why it is not drawn otherwise.
     """
 
-    def __init__(self, blueprint: Blueprint, truth: np.ndarray, source: str) -> None:
-        self.blueprint, self.truth, self.source = blueprint, truth, source
+    def __init__(self, blueprint: Blueprint, truth: np.ndarray, frame: GridFrame,
+                 source: str) -> None:
+        self.blueprint, self.truth, self.frame, self.source = blueprint, truth, frame, source
         self.stamps: list[int] = []
         self.match: dict[str, list[float]] = {}
         self.table1: dict[tuple[str, str], list[float]] = {}
-        self.table1_problem = None if blueprint.samples else (
-            f"blueprint {blueprint.name!r} has no sample blocks: no Table 1 series")
+        self.table1_problem = self._table1_problem()
+
+    def _table1_problem(self) -> str | None:
+        if not self.blueprint.samples:
+            return f"blueprint {self.blueprint.name!r} has no sample blocks: no Table 1 series"
+        empty = np.zeros((self.frame.height, self.frame.width))
+        try:
+            self._table1_rows(empty, empty)
+        except DflogError as error:
+            return f"Table 1 not drawn: {error}"
+        return None
+
+    def _table1_rows(self, conventional: np.ndarray, fused: np.ndarray) -> list[dict]:
+        return table1_rows(self.source, self.blueprint.name, conventional, fused, self.frame,
+                           self.blueprint.samples, self.blueprint.frame)
 
     def add(self, stamp_ns: int, grids: dict[str, ProbabilityGrid]) -> None:
         self.stamps.append(stamp_ns)
         for name, grid in grids.items():
             self.match.setdefault(name, []).append(match_bits(grid.prob, self.truth))
-        if self.table1_problem is None:
-            self._add_table1(grids)
-
-    def _add_table1(self, grids: dict[str, ProbabilityGrid]) -> None:
-        conventional, fused = grids[CONVENTIONAL_GRID], grids[DF_GRID]
-        try:
-            rows = table1_rows(self.source, self.blueprint.name, conventional.prob, fused.prob,
-                               fused.frame, self.blueprint.samples, self.blueprint.frame)
-        except DflogError as error:
-            self.table1_problem = f"Table 1 not drawn: {error}"
-            self.table1.clear()
+        if self.table1_problem is not None:
             return
+        rows = self._table1_rows(grids[CONVENTIONAL_GRID].prob, grids[DF_GRID].prob)
         for row in rows:
             for which, key in (("conventional", "conventional_mean"), ("df", "df_mean")):
                 self.table1.setdefault((str(row["sample"]), which), []).append(

@@ -42,13 +42,13 @@ from dflog.rig import Rig
 
 LASER_COLOUR = (255, 60, 60)
 ROBOT_COLOUR = (80, 255, 120)
-TRAJECTORY_COLOUR = (80, 255, 120, 160)
+TRAJECTORY_COLOUR = (80, 255, 120, 110)
 SONAR_PALETTE = ((66, 165, 245), (255, 202, 40), (171, 71, 188), (38, 198, 218),
                  (255, 112, 67), (156, 204, 101), (236, 64, 122), (141, 110, 99),
                  (120, 144, 156), (255, 238, 88), (92, 107, 192), (0, 150, 136))
 POINT_RADIUS = rr.components.Radius.ui_points(1.5)
 LINE_RADIUS = rr.components.Radius.ui_points(1.0)
-CONE_RADIUS = rr.components.Radius.ui_points(0.75)
+THIN_LINE_RADIUS = rr.components.Radius.ui_points(0.75)
 CONE_ALPHA = 140  # the cones cross every map: see-through, so the cells under them stay legible
 ARC_POINTS = 9            # points on a cone's range arc
 TRAJECTORY_SPACING_M = 0.05
@@ -92,7 +92,7 @@ def log_robot(stream: rr.RecordingStream, clock: Clock, track: PoseTrack,
                                                        quaternion=quaternions))
     update_stamps, strips = trajectory_updates(track)
     stream.log(TRAJECTORY, rr.LineStrips2D.from_fields(colors=[TRAJECTORY_COLOUR],
-                                                       radii=[LINE_RADIUS],
+                                                       radii=[THIN_LINE_RADIUS],
                                                        draw_order=READINGS_DRAW_ORDER),
                static=True)
     stream.send_columns(TRAJECTORY, indexes=clock.columns(update_stamps),
@@ -230,7 +230,7 @@ def log_sonar(stream: rr.RecordingStream, clock: Clock, build: MapBuild) -> int:
         strips = cone_strips(x, y, yaw, rows["field_of_view"].to_numpy() / 2.0, radius)
         path = sonar_cone(name)
         stream.log(path, rr.LineStrips2D.from_fields(colors=[(*colour, CONE_ALPHA)],
-                                                     radii=[CONE_RADIUS],
+                                                     radii=[THIN_LINE_RADIUS],
                                                      draw_order=READINGS_DRAW_ORDER),
                    static=True)
         stream.send_columns(path, indexes=indexes,
