@@ -42,7 +42,7 @@ from mcap.writer import Writer as McapWriter
 
 from dflog.errors import DflogError
 from dflog.reader import MAGIC
-from dflog.writer import CHUNK_BYTES
+from dflog.writer import CHUNK_BYTES, output_file
 
 _CHUNK_FIXED = struct.Struct("<BQQQQII")  # opcode, length, start, end, size, crc, name length
 _RECORD_HEADER = struct.Struct("<BQ")
@@ -137,13 +137,14 @@ def recover(broken: str | Path, out: str | Path) -> RecoveryReport:
                              f"{head.hex(' ') or '(none: empty file)'}, expected the MCAP magic "
                              f"{MAGIC.hex(' ')}")
         source.seek(0)
-        copier = _copy_records(source, out, report)
-        if copier is None:
-            raise DflogError(f"{broken}: nothing to recover: no readable MCAP header "
-                             f"({report.stop_reason})")
-        if not report.finished:
-            _copy_cut_chunk(source, report.read_bytes, copier)
-        copier.finish()
+        with output_file(out, force=True) as partial:
+            copier = _copy_records(source, partial, report)
+            if copier is None:
+                raise DflogError(f"{broken}: nothing to recover: no readable MCAP header "
+                                 f"({report.stop_reason})")
+            if not report.finished:
+                _copy_cut_chunk(source, report.read_bytes, copier)
+            copier.finish()
     return report
 
 

@@ -14,7 +14,8 @@ from __future__ import annotations
 import os
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -222,3 +223,24 @@ def _string_map(values: Mapping[str, str], what: str) -> dict[str, str]:
     if bad:
         raise DflogError(f"{what} metadata must map strings to strings; keys {bad} do not")
     return dict(values)
+
+
+@contextmanager
+def output_file(path: Path, force: bool) -> Iterator[Path]:
+    """A temporary path beside ``path`` that becomes ``path`` only when the block succeeds, so
+    a failed or interrupted run never leaves a half-written file under the requested name.
+
+    An existing ``path`` is replaced only with ``force``.
+    """
+    if path.is_dir():
+        raise DflogError(f"{path}: the output is a folder, expected a file name")
+    if path.exists() and not force:
+        raise DflogError(f"{path}: the output exists; pass --force to replace it")
+    if not path.parent.is_dir():
+        raise DflogError(f"{path}: the output's folder {path.parent} does not exist")
+    partial = path.with_name(path.name + ".partial")
+    try:
+        yield partial
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)

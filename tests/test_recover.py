@@ -211,7 +211,9 @@ def test_cli_prints_what_was_kept_and_lost(sample, tmp_path, capsys):
     assert main(["recover", str(broken), str(broken)]) == 2
     assert "the output must be a new file" in capsys.readouterr().err
     assert main(["recover", str(broken), str(tmp_path / "no" / "out.mcap")]) == 2
-    assert "cannot create" in capsys.readouterr().err
+    assert "out.mcap: the output's folder" in capsys.readouterr().err
+    assert main(["recover", str(broken), str(tmp_path)]) == 2
+    assert "the output is a folder, expected a file name" in capsys.readouterr().err
 
 
 WRITER_SCRIPT = """

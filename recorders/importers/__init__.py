@@ -8,14 +8,8 @@ written, what was skipped and why, and the decisions the importer took on the re
 
 from __future__ import annotations
 
-import os
 from collections import Counter
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
-from pathlib import Path
-
-from dflog.errors import DflogError
 
 MAX_LISTED_PROBLEMS = 20  # the summary lists this many malformed inputs, then only counts
 
@@ -55,19 +49,3 @@ class ImportSummary:
 
 def _counts(counter: Counter[str]) -> str:
     return ", ".join(f"{count} {kind}" for kind, count in sorted(counter.items())) or "nothing"
-
-
-@contextmanager
-def output_file(path: Path, force: bool) -> Iterator[Path]:
-    """A temporary path beside ``path`` that becomes ``path`` only when the import succeeds,
-    so a failed import never leaves a half-written recording under the requested name."""
-    if path.exists() and not force:
-        raise DflogError(f"{path}: the output exists; pass --force to replace it")
-    if not path.parent.is_dir():
-        raise DflogError(f"{path}: the output's folder {path.parent} does not exist")
-    partial = path.with_name(path.name + ".partial")
-    try:
-        yield partial
-        os.replace(partial, path)
-    finally:
-        partial.unlink(missing_ok=True)

@@ -55,8 +55,8 @@ from dflog.messages import (
     yaw_to_quaternion,
 )
 from dflog.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
-from dflog.writer import RecordingWriter
-from recorders.importers import ImportSummary, output_file
+from dflog.writer import RecordingWriter, output_file
+from recorders.importers import ImportSummary
 
 DEFAULT_MAX_RANGE_M = 50.0  # SICK logs: 50 m or more (81.83 in Intel's) means no return
 DEFAULT_FOV_DEG = 180.0

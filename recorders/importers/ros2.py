@@ -50,8 +50,8 @@ from dflog.messages import (
     quaternion_to_yaw,
 )
 from dflog.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
-from dflog.writer import RecordingWriter
-from recorders.importers import ImportSummary, output_file
+from dflog.writer import RecordingWriter, output_file
+from recorders.importers import ImportSummary
 
 SCAN, SONAR, POSE, TF, EVENTS = "laser scans", "sonar readings", "poses", "transforms", "events"
 # Normalised type name (no "/msg/") -> kind of reading.
