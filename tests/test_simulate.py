@@ -374,6 +374,41 @@ def test_a_raster_blueprint_cannot_be_simulated(tmp_path: Path) -> None:
         simulate(path, tmp_path / "x.mcap", seed=1)
 
 
+@pytest.mark.parametrize(("edit", "mode", "expected"), [
+    # the start cell's centre (0.025, 0.025) lies in the corner of the 0.1 m thick walls
+    (("start_cell = [50, 30]", "start_cell = [10, 10]"), {"stations": True},
+     r"blueprint\.start_cell: the robot stands at \(0\.03, 0\.03\), 0\.00 m from"),
+    # the second station in the box
+    (("x = 1.0\ny = 1.5", "x = 3.4\ny = 0.6"), {"stations": True},
+     r"station\[1\]: the robot stands at \(3\.40, 0\.60\), 0\.00 m from the nearest feature; "
+     r"its sensors reach 0\.20 m"),
+    # the path's second waypoint, 0.15 m above the box's top: the sonars would be inside it
+    (("[3.0, 1.0]]", "[3.4, 0.95]]"), {"duration": 1.0},
+     r"path\[0\]\.waypoints\[1\]: the robot passes at \(3\.40, 0\.95\), 0\.15 m"),
+])
+def test_the_robot_never_stands_in_or_drives_through_a_feature(
+        tmp_path: Path, edit: tuple[str, str], mode: dict, expected: str) -> None:
+    old, new = edit
+    assert old in ROOM
+    path = tmp_path / "tight.toml"
+    path.write_text(ROOM.replace(old, new, 1), encoding="utf-8")
+    out = tmp_path / "x.mcap"
+    with pytest.raises(DflogError, match=r"^" + re.escape(str(path)) + ": " + expected):
+        simulate(path, out, seed=1, **mode)
+    assert not out.exists()
+
+
+def test_an_interrupted_simulation_leaves_no_file(room: Path, tmp_path: Path) -> None:
+    out = tmp_path / "cut.mcap"
+
+    def interrupt(done: int, total: int) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(room, out, seed=1, duration=10.0, progress=interrupt)
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("environment", ["env1", "env2", "env3", "env4"])
 def test_shipped_recordings_match_their_blueprint_and_rig(environment: str) -> None:
     from dflog.blueprint import load_blueprint

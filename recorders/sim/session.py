@@ -9,6 +9,7 @@ transfer, the sonar's serial line).
 from __future__ import annotations
 
 import heapq
+import itertools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +31,7 @@ from dflog.messages import (
     yaw_to_quaternion,
 )
 from dflog.rig import LaserSpec, Rig, load_rig
-from dflog.writer import RecordingWriter
+from dflog.writer import RecordingWriter, output_file
 from recorders.sim.devices import (
     METRES_PER_INCH,
     Odometry,
@@ -56,6 +57,7 @@ _SONAR_SERIAL_NS = 5_200_000
 _POSE_LATENCY_NS = 1_000_000
 _JITTER_NS = 500_000
 _PROGRESS_EVERY = 500  # messages between progress callbacks
+_ROOM_CHECK_STEP_M = 0.01  # spacing of the points checked along a drive
 
 
 @dataclass(frozen=True)
@@ -78,9 +80,37 @@ def start_time_ns(seed: int) -> int:
     return _EPOCH_NS + (seed % 3650) * _DAY_NS
 
 
-def load_environment(environment: str | Path) -> Blueprint:
-    """The blueprint of a shipped environment name (``env1``) or of a blueprint file path."""
-    return load_blueprint(resolve_environment(environment))
+def robot_radius(rig: Rig) -> float:
+    """Distance (m) from the base frame's origin to the farthest sensor: the room the robot
+    needs around the point it stands on."""
+    mounts = [sensor.mount for sensor in (*rig.sonars, *([rig.laser] if rig.laser else []))]
+    return max((float(np.hypot(m.x, m.y)) for m in mounts), default=0.0)
+
+
+def check_room(blueprint: Blueprint, source: Path, radius: float, stations: bool) -> None:
+    """Refuse a start, station or path leg where the robot of ``radius`` would stand in or
+    drive through a feature (DflogError naming the blueprint file and key)."""
+    places = [("blueprint.start_cell", np.array([blueprint.start_pose()[:2]]))]
+    if stations:
+        places += [(f"station[{i}]", station[None, :2])
+                   for i, station in enumerate(blueprint.stations)]
+    else:  # the drive goes straight from the start through each waypoint
+        name = "path[0].waypoints" if blueprint.paths else "station"
+        waypoints = blueprint.paths[0].waypoints if blueprint.paths else blueprint.stations
+        legs = np.vstack([places[0][1], waypoints[:, :2]])
+        for i, (a, b) in enumerate(itertools.pairwise(legs)):
+            samples = max(2, int(np.ceil(np.hypot(*(b - a)) / _ROOM_CHECK_STEP_M)) + 1)
+            places.append((f"{name}[{i}]", a + np.linspace(0.0, 1.0, samples)[:, None] * (b - a)))
+    for key, points in places:
+        clearance = blueprint.clearance(points)
+        worst = int(np.argmin(clearance))
+        if clearance[worst] < radius:
+            x, y = points[worst]
+            what = "stands" if len(points) == 1 else "passes"
+            raise DflogError(f"{source}: {key}: the robot {what} at ({x:.2f}, {y:.2f}), "
+                             f"{clearance[worst]:.2f} m from the nearest feature; its sensors "
+                             f"reach {radius:.2f} m from its centre (expected free floor that "
+                             "far round it)")
 
 
 def simulate(environment: str | Path, out: str | Path, *, seed: int,
@@ -100,7 +130,8 @@ def simulate(environment: str | Path, out: str | Path, *, seed: int,
     if stations and duration is not None:
         raise DflogError("a stop-and-go run (stations) takes as long as its stations; "
                          "give either stations or a duration, not both")
-    blueprint = load_environment(environment)
+    blueprint_path = resolve_environment(environment)
+    blueprint = load_blueprint(blueprint_path)
     if not blueprint.features:
         raise DflogError(f"blueprint {blueprint.name!r} has no vector features (a raster map): "
                          "the simulator needs walls to cast rays against")
@@ -112,14 +143,15 @@ def simulate(environment: str | Path, out: str | Path, *, seed: int,
         np.random.default_rng(stream) for stream in streams)
 
     start = blueprint.start_pose()
+    if not stations and not blueprint.paths and len(blueprint.stations) == 0:
+        raise DflogError(f"blueprint {blueprint.name!r} has neither a [[path]] nor "
+                         "[[station]]s to drive through")
+    check_room(blueprint, blueprint_path, robot_radius(rig_spec), stations)
     if stations:
         motion = stop_and_go(start, blueprint.stations, motion_rng, world=world,
                              dwell=STATION_DWELL_S)
     else:
         waypoints = blueprint.paths[0].waypoints if blueprint.paths else blueprint.stations
-        if len(waypoints) == 0:
-            raise DflogError(f"blueprint {blueprint.name!r} has neither a [[path]] nor "
-                             "[[station]]s to drive through")
         motion = follow_path(start, waypoints, duration=duration)
 
     t0 = start_time_ns(seed)
@@ -146,8 +178,9 @@ def simulate(environment: str | Path, out: str | Path, *, seed: int,
     out = Path(out)
     counts: dict[str, int] = {}
     written = 0
-    with RecordingWriter(out, session=session, rig_text=rig_path.read_text(encoding="utf-8"),
-                         blueprint=blueprint, live=False) as writer:
+    with output_file(out, force=True) as partial, RecordingWriter(
+            partial, session=session, rig_text=rig_path.read_text(encoding="utf-8"),
+            blueprint=blueprint, live=False) as writer:
         merged = heapq.merge(*(items for _, items in sources), _station_events(timeline),
                              key=lambda item: item[0])
         for log_ns, topic, message in merged:
