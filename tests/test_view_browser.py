@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pytest
+from components import require
 from PIL import Image
 
 from analysis.view import write_view
@@ -97,8 +97,8 @@ def free_port() -> int:
 
 
 def test_every_panel_of_the_web_viewer_shows_content(tmp_path: Path) -> None:
-    if not CHROMIUM.exists():
-        pytest.skip("needs Debian's chromium at /usr/bin/chromium (apt-get install chromium)")
+    require(CHROMIUM.exists(), "needs Debian's chromium at /usr/bin/chromium "
+            "(apt-get install chromium)")
     from playwright.sync_api import sync_playwright
 
     rrd = tmp_path / "env1.rrd"
