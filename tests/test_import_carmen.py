@@ -255,6 +255,16 @@ def test_a_given_rig_names_the_sensors(tmp_path: Path) -> None:
     assert rec.rig == rig
 
 
+def test_a_param_that_is_no_number_is_reported_and_skipped(tmp_path: Path) -> None:
+    log = "PARAM robot_front_laser_max far nohost 0\nPARAM robot_name r2 nohost 0\n" + RAW_LOG
+    summary, rec = imported(tmp_path, log)
+    assert summary.problems == [f"{tmp_path / 'test.log'}:1: PARAM: robot_front_laser_max: "
+                                "could not convert string to float: 'far'"]
+    assert summary.skipped["malformed PARAM lines"] == 1 and summary.read["PARAM"] == 2
+    assert rec.rig.laser.max_range == 50.0  # the default stands
+    assert rec.scans().ranges[0].tolist()[:3] == [1.0, 2.0, np.inf]
+
+
 def test_gzip_is_recognised_by_content_and_output_is_not_overwritten(tmp_path: Path) -> None:
     packed = tmp_path / "raw.dat"
     packed.write_bytes(gzip.compress(RAW_LOG.encode()))

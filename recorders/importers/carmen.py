@@ -221,6 +221,12 @@ LASER_TYPES = {"FLASER": ("front", _parse_old_laser), "RLASER": ("rear", _parse_
                "ROBOTLASER1": ("front", _parse_robot_laser),
                "ROBOTLASER2": ("rear", _parse_robot_laser)}
 IGNORED_TYPES = {"NEFF": "gmapping particle counts (NEFF)", "#": "comments"}
+# The PARAM values the importer reads (laser geometry and mounts); each must be a number.
+NUMERIC_PARAMS = frozenset(
+    name for laser in ("front", "rear") for name in (
+        f"laser_{laser}_laser_fov", f"laser_{laser}_laser_resolution", f"robot_{laser}_laser_max",
+        f"robot_{laser}laser_offset", f"robot_{laser}laser_side_offset",
+        f"robot_{laser}laser_angular_offset"))
 
 
 def parse_carmen(lines: Iterable[str], source: str) -> CarmenLog:
@@ -262,6 +268,8 @@ def parse_carmen(lines: Iterable[str], source: str) -> CarmenLog:
             elif kind == "PARAM":
                 if len(tokens) < 3:
                     raise _Malformed("expected PARAM name value")
+                if tokens[1] in NUMERIC_PARAMS:
+                    _floats(tokens, 2, 1, tokens[1])
                 log.params[tokens[1]] = tokens[2]
             elif kind in IGNORED_TYPES:
                 summary.skip(IGNORED_TYPES[kind])
