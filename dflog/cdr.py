@@ -29,6 +29,7 @@ from dflog.messages import (
     TFMessage,
     TransformStamped,
 )
+from dflog.schemas import short_type
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, no options
 _HEADER_SIZE = len(ENCAPSULATION)
@@ -273,8 +274,7 @@ _DECODERS: dict[str, Callable[[_Decoder], Message]] = {
     OccupancyGrid.TYPE: _decode_grid,
     Log.TYPE: _decode_log,
 }
-# rosbag2 writes "pkg/msg/Type"; ROS 1-era tools and some bridges write "pkg/Type".
-_DECODERS.update({name.replace("/msg/", "/"): fn for name, fn in list(_DECODERS.items())})
+_DECODERS.update({short_type(name): fn for name, fn in list(_DECODERS.items())})
 
 
 def can_decode(schema_name: str) -> bool:

@@ -41,6 +41,7 @@ from dflog.messages import (
     TransformStamped,
     quaternion_to_yaw,
 )
+from dflog.schemas import same_type
 from dflog.writer import BLUEPRINT_ATTACHMENT, RIG_METADATA, SESSION_METADATA
 
 if TYPE_CHECKING:
@@ -185,7 +186,7 @@ class Recording:
     def sonar(self, start_ns: int | None = None, end_ns: int | None = None) -> pl.DataFrame:
         """Every sensor_msgs/Range reading (all Range channels), sorted by ``stamp_ns``."""
         ids = {c.id: c.topic for c in self._summary.channels.values()
-               if _same_type(self._schema_name(c.id), Range.TYPE)}
+               if same_type(self._schema_name(c.id), Range.TYPE)}
         rows: list[tuple] = []
         for _, selected in self._chunk_messages(list(ids), start_ns, end_ns):
             for channel_id, (log_times, messages) in selected.items():
@@ -284,7 +285,7 @@ class Recording:
         """The channel id of ``topic``, checking it carries ``schema_name`` (or a known type)."""
         channel = self._channel(topic)
         found = self._schema_name(channel.id)
-        if schema_name is not None and not _same_type(found, schema_name):
+        if schema_name is not None and not same_type(found, schema_name):
             raise DflogError(f"{self.path}: {topic} carries {found or 'no schema'}, "
                              f"expected {schema_name}")
         if not cdr.can_decode(found):
@@ -460,11 +461,6 @@ def _read_summary(path: Path) -> Summary:
                           and result.statistics.message_count):
         raise DflogError(f"{path}: the recording has no chunk index; {recover}")
     return result
-
-
-def _same_type(schema_name: str, type_name: str) -> bool:
-    """``pkg/msg/Type`` and ``pkg/Type`` name the same type."""
-    return schema_name.replace("/msg/", "/") == type_name.replace("/msg/", "/")
 
 
 def _read_exactly(file: BinaryIO, offset: int, length: int, path: Path) -> bytes:

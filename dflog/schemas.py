@@ -137,3 +137,14 @@ _TOP_LEVEL = ("sensor_msgs/Range", "sensor_msgs/LaserScan", "geometry_msgs/PoseS
               "tf2_msgs/TFMessage", "nav_msgs/OccupancyGrid", "rcl_interfaces/Log")
 
 SCHEMAS: dict[str, str] = {_long_name(name): _full_text(name) for name in _TOP_LEVEL}
+
+
+def short_type(name: str) -> str:
+    """A type name without its ``msg`` level: rosbag2 writes ``pkg/msg/Type``, ROS 1-era tools
+    and some bridges ``pkg/Type``; both name the same type."""
+    return name.replace("/msg/", "/")
+
+
+def same_type(a: str, b: str) -> bool:
+    """Whether two type names (``pkg/msg/Type`` or ``pkg/Type``) name the same type."""
+    return short_type(a) == short_type(b)

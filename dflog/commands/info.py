@@ -21,6 +21,7 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.messages import LaserScan
 from dflog.reader import Recording, open_recording
+from dflog.schemas import same_type
 
 GAP_FACTOR = 2.0  # a gap is longer than this many nominal periods
 INVALID_SCAN_FRACTION = 0.5  # more invalid laser steps than this is a problem
@@ -88,7 +89,7 @@ def _channel_summary(rec: Recording, topic: str, problems: list[str]) -> dict[st
         longest = sorted(gaps, key=lambda i: -periods[i])[:5]
         summary["longest_gaps"] = [{"after_ns": int(times[i]), "length_s": periods[i] / _NS}
                                    for i in longest]
-    if info.schema_name.replace("/msg/", "/") == LaserScan.TYPE.replace("/msg/", "/"):
+    if same_type(info.schema_name, LaserScan.TYPE):
         _scan_checks(rec, topic, summary, problems)
     return summary
 
@@ -138,7 +139,7 @@ def _blueprint_name(rec: Recording, problems: list[str]) -> str | None:
     return None if blueprint is None else blueprint.name
 
 
-def _short_type(schema_name: str) -> str:
+def _bare_type_name(schema_name: str) -> str:
     return schema_name.rsplit("/", 1)[-1] or "(no schema)"
 
 
@@ -177,7 +178,7 @@ def render(summary: dict[str, Any]) -> str:
     lines += ["", f"{'channel':<{topic_width}} {'type':<13} {'messages':>8} {'rate Hz':>8} "
                   f"{'first s':>8} {'last s':>8}"]
     for c in summary["channels"]:
-        lines.append(f"{c['topic']:<{topic_width}} {_short_type(c['type'])[:13]:<13} "
+        lines.append(f"{c['topic']:<{topic_width}} {_bare_type_name(c['type'])[:13]:<13} "
                      f"{c['messages']:>8} {c['rate_hz']:>8.2f} "
                      f"{_seconds_after(start, c['first_ns']):>8} "
                      f"{_seconds_after(start, c['last_ns']):>8}")

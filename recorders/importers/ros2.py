@@ -50,6 +50,7 @@ from dflog.messages import (
     quaternion_to_yaw,
 )
 from dflog.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
+from dflog.schemas import short_type
 from dflog.writer import RecordingWriter, output_file
 from recorders.importers import ImportSummary
 
@@ -66,11 +67,6 @@ KIND_OF_TYPE = {
 DEFAULT_BASE_FRAME = "base_link"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 MIN_FIRING_SPACING_S = 0.001  # sonars read at the same instant still need a positive spacing
-
-
-def type_name(schema_name: str) -> str:
-    """``pkg/msg/Type`` and ``pkg/Type`` as ``pkg/Type``."""
-    return schema_name.replace("/msg/", "/")
 
 
 def channel_kind(channel: str) -> str | None:
@@ -102,7 +98,7 @@ class BagTopic:
     def kind(self) -> str | None:
         if self.encoding != "cdr":
             return None
-        return KIND_OF_TYPE.get(type_name(self.schema_name))
+        return KIND_OF_TYPE.get(short_type(self.schema_name))
 
 
 def parse_mapping(items: Iterable[str]) -> dict[str, str]:
