@@ -20,6 +20,7 @@ from recorders.drivers.odometry import (
     OdometryBoard,
     StationsPrompt,
     compose,
+    inverse,
     load_stations,
     parse_typed_pose,
 )
@@ -70,6 +71,12 @@ def test_tick_counters_wrap_at_32_bits():
     wheels.update(2**31 - 100, 2**31 - 100)
     x, _, _ = wheels.update(-(2**31) + 100, -(2**31) + 100)  # +200 ticks through the wrap
     assert x == pytest.approx(0.2)
+
+
+def test_inverse_undoes_a_pose():
+    pose = (1.0, -2.0, 0.7)
+    assert compose(pose, inverse(pose)) == pytest.approx((0.0, 0.0, 0.0))
+    assert inverse((1.0, 0.0, math.pi / 2)) == pytest.approx((0.0, 1.0, -math.pi / 2))
 
 
 def test_compose_by_hand():
@@ -156,6 +163,10 @@ def test_board_damage_and_unplug_are_events(tmp_path):
     kinds = sink.kinds()
     assert "checksum" in kinds and "resync" in kinds
     assert kinds.index("disconnect") < kinds.index("reconnect")
+    # the board came back zeroed; the poses go on from where they were, not from its new zero
+    assert any("board restarted" in text for _, _, text, _ in sink.events), sink.events
+    positions = np.array([(p.x, p.y) for p in sink.on("/pose")])
+    assert np.hypot(*np.diff(positions, axis=0).T).max() < 0.5  # 0.3 m/s, < 1 s away
 
 
 def test_silent_port_is_refused_with_the_port_name(tmp_path):

@@ -295,13 +295,18 @@ def test_clock_jumps_are_reported_and_re_anchored(jump_ns):
             jumps.append(jump)
         errors.append(clock.to_host(int(d)) - h)
     assert jumps == [pytest.approx(jump_ns, abs=10e6)]
-    settled = np.abs(errors[520 if jump_ns > 0 else 540:])  # a step back is confirmed in 0.5 s
+    settled = np.abs(errors[520 if jump_ns > 0 else 560:])  # a step back is confirmed in 1 s
     assert settled.max() < 2e6  # then the mapping is as good as before
 
 
-def test_a_stalled_host_is_no_clock_jump():
+@pytest.mark.parametrize("catch_up_ns", [10_000, 14_000_000])
+def test_a_stalled_host_is_no_clock_jump(catch_up_ns):
     host, device, arrival = synthetic_scans(drift_ppm=0.0, seconds=10.0)
-    arrival[100:130] = arrival[130] + np.arange(30) * 10_000  # 0.8 s backlog, read in a burst
+    # 2 s without reading, then the backlog is worked off in a burst or at twice the scan rate
+    stalled = slice(100, 100 + round(2.0 / 0.028))
+    count = stalled.stop - stalled.start
+    arrival[stalled] = arrival[stalled.stop] + np.arange(count) * catch_up_ns
+    arrival[stalled.stop:] = np.maximum(arrival[stalled.stop:], arrival[stalled][-1])
     clock = DeviceClock(int(host[0] - device[0]))
     assert all(clock.observe(int(d), int(a)) is None for d, a in zip(device, arrival,
                                                                      strict=True))

@@ -65,16 +65,16 @@ class DeviceClock:
     the first bucket closes, so that the mapping continues a measured offset (``offset_ns``,
     e.g. from TM1) without a step.
 
-    A sample far below the floor (the device clock stepped forward), or samples far above it for
-    ``confirm_ns`` of arrival time in a row (it stepped back), is a jump: the envelope restarts
-    from the new samples and the latency is kept, so host times continue. The confirmation is in
-    arrival time, not in samples, because a host that stalled delivers a burst of late samples
-    at once, which is no clock step.
+    A sample far below the floor (the device clock stepped forward), or samples far above it,
+    all equally late, for ``confirm_ns`` of arrival time in a row (it stepped back), is a jump:
+    the envelope restarts from the new samples and the latency is kept, so host times continue.
+    A host that stalled is no clock step: it delivers its backlog in a burst, ever less late,
+    so the late samples neither span the confirmation time nor agree on their lateness.
     """
 
     def __init__(self, offset_ns: int | None = None, *, latency_ns: int | None = None,
                  bucket_ns: int = 2_000_000_000, buckets: int = 30,
-                 jump_ns: int = 500_000_000, confirm_ns: int = 500_000_000) -> None:
+                 jump_ns: int = 500_000_000, confirm_ns: int = 1_000_000_000) -> None:
         if (offset_ns is None) == (latency_ns is None):
             raise ValueError("give either a measured offset or a known latency")
         self._offset = offset_ns
@@ -131,9 +131,12 @@ class DeviceClock:
             if residual < -self._jump_ns:
                 return self._restart([(device_ns, r)], envelope)
             if residual > self._jump_ns:
-                self._above.append((device_ns, r, arrival_ns))
-                if arrival_ns - self._above[0][2] >= self._confirm_ns:
-                    return self._restart([(d, late) for d, late, _ in self._above], envelope)
+                above = self._above
+                above.append((device_ns, r, arrival_ns))
+                while max(s[1] for s in above) - min(s[1] for s in above) > self._jump_ns // 4:
+                    above.pop(0)  # lateness still changing: a backlog, not a step
+                if arrival_ns - above[0][2] >= self._confirm_ns:
+                    return self._restart([(d, late) for d, late, _ in above], envelope)
                 return None
         self._above.clear()
         self._add(device_ns, r)

@@ -18,7 +18,6 @@ is not a whole sentence while it waits for the board's answers.
 
 from __future__ import annotations
 
-import contextlib
 import re
 import select
 import threading
@@ -31,14 +30,9 @@ import serial
 from dflog.errors import DflogError
 from dflog.messages import INFO, ULTRASOUND, Range
 from dflog.rig import Rig, SonarSpec
-from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns
-from recorders.drivers.lineproto import (
-    LineChecksumError,
-    LineFormatError,
-    LineFramer,
-    decode_sentence,
-    encode_sentence,
-)
+from recorders.drivers.board import LineBoard
+from recorders.drivers.clock import host_time_ns
+from recorders.drivers.lineproto import LineFormatError, LineFramer, encode_sentence
 from recorders.drivers.serialport import Backoff, PortReader, open_port
 from recorders.drivers.sink import Sink
 
@@ -328,142 +322,41 @@ class DirectRing:
 
 # --- multiplexer board -----------------------------------------------------------------------
 
-class MuxRing:
+class MuxRing(LineBoard):
     """The ring behind the sonar multiplexer board (protocol in docs/protocols.md)."""
 
-    def __init__(self, rig: Rig, sink: Sink, wiring: SonarWiring, *, reply_timeout: float = 1.0,
-                 ) -> None:
+    what = "sonar multiplexer"
+    identity_name = MUX_IDENTITY
+    source = "sonar"
+    prefix = "sonar.mux"
+
+    def __init__(self, rig: Rig, sink: Sink, wiring: SonarWiring, *,
+                 reply_timeout: float = 1.0) -> None:
+        super().__init__(sink, next(iter(wiring.ports.values())), wiring.baudrate,
+                         reply_timeout=reply_timeout)
         self.specs = {spec.name: spec for spec in rig.sonars}
         by_name = {name: channel for channel, name in wiring.channels.items()}
         self.sequence = [by_name[name] for name in rig.firing.order]
         self.spacing = rig.firing.spacing
-        self.sink = sink
         self.wiring = wiring
-        self.port = next(iter(wiring.ports.values()))
-        self.reply_timeout = reply_timeout
-        self.source = "sonar"
-        self._reader: PortReader | None = None
-        self._framer = LineFramer()
-        self._clock: DeviceClock | None = None
-        self._board_ms = Unwrapper(32)
-        self.identity: dict[str, str] = {}
 
-    def connect(self) -> dict[str, str]:
-        """Open the board, identify it and configure the firing; DflogError otherwise."""
-        self._reader = PortReader(open_port(self.port, self.wiring.baudrate,
-                                            "sonar multiplexer"))
-        try:
-            self._bring_up()
-        except (DflogError, serial.SerialException, OSError) as error:
-            self.close()
-            if isinstance(error, DflogError):
-                raise
-            raise DflogError(f"sonar multiplexer on {self.port}: {error}") from None
-        return self.identity
-
-    def close(self) -> None:
-        if self._reader is not None:
-            self._reader.close()
-            self._reader = None
-
-    def _bring_up(self) -> None:
-        assert self._reader is not None
-        self._framer.reset(drop_first=False)
-        answer = self._ask(encode_sentence("I"), "I")
-        if len(answer) < 4 or answer[1] != MUX_IDENTITY:
-            raise DflogError(f"sonar multiplexer on {self.port}: identified as {answer!r}, "
-                             f"expected {MUX_IDENTITY}")
-        self.identity = {"sonar.mux.port": self.port, "sonar.mux.firmware": answer[2],
-                         "sonar.mux.inputs": answer[3]}
+    def configure(self) -> None:
+        if len(self.identified) > 3:
+            self.identity["sonar.mux.inputs"] = self.identified[3]
         spacing_ms = round(self.spacing * 1000)
-        answer = self._ask(encode_sentence("C", spacing_ms, *self.sequence), "C")
+        answer = self.ask(encode_sentence("C", spacing_ms, *self.sequence), "C")
         if answer[1:] != ["OK"]:
             raise DflogError(f"sonar multiplexer on {self.port}: refused the firing sequence "
                              f"{self.sequence} at {spacing_ms} ms: {','.join(answer)}")
-        line_s = 24 * 10 / self.wiring.baudrate
-        self._clock = DeviceClock(latency_ns=round((RANGING_S + SERIAL_S + line_s) * 1e9))
-        self._board_ms = Unwrapper(32)
 
-    def _ask(self, request: bytes, kind: str) -> list[str]:
-        """Send a request and return the fields of the board's answer of the same kind."""
-        assert self._reader is not None
-        self._reader.write(request)
-        heard = b""
-        deadline = time.monotonic() + self.reply_timeout
-        while time.monotonic() < deadline:
-            data = self._reader.read()
-            heard = (heard + data)[-64:]
-            self._framer.feed(data)
-            while (line := self._framer.next_line()) is not None:
-                try:
-                    fields = decode_sentence(line[line.rfind(b"$"):])
-                except LineFormatError:
-                    continue
-                if fields[0] == kind:
-                    return fields
-        raise DflogError(f"sonar multiplexer on {self.port}: no ${kind} answer within "
-                         f"{self.reply_timeout} s (heard {heard[-32:]!r}); expected the board "
-                         "of docs/protocols.md")
+    def latency_ns(self) -> int:
+        line_s = 24 * 10 / self.baudrate  # one $R sentence
+        return round((RANGING_S + SERIAL_S + line_s) * 1e9)
 
-    def run(self, stop: threading.Event) -> None:
-        """Read readings until ``stop``; reconnects with backoff after an unplug."""
-        backoff = Backoff()
-        while not stop.is_set():
-            if self._reader is None:
-                try:
-                    self.connect()
-                except DflogError as error:
-                    if backoff.attempts == 0:
-                        self.sink.event(self.source, "waiting", f"{error}; retrying", INFO)
-                    stop.wait(backoff.next_delay())
-                    continue
-                self.sink.event(self.source, "reconnect", f"reconnected to {self.port} after "
-                                f"{backoff.elapsed():.1f} s")
-                backoff.reset()
-            try:
-                self._stream(stop)
-            except (serial.SerialException, OSError, DflogError) as error:
-                self.sink.event(self.source, "disconnect", f"lost {self.port}: {error}")
-                self.close()
-                backoff.start()
-        if self._reader is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
-                self._reader.write(encode_sentence("X"))  # stop the board streaming
-        self.close()
+    def stall_after(self) -> float:
+        return max(1.0, 5 * self.spacing * len(self.sequence))
 
-    def _stream(self, stop: threading.Event) -> None:
-        assert self._reader is not None
-        stall_after = max(1.0, 5 * self.spacing * len(self.sequence))
-        last = time.monotonic()
-        while (data := self._reader.read_until(stop)) is not None:
-            arrival = host_time_ns()
-            self._framer.feed(data)
-            while (line := self._framer.next_line()) is not None:
-                if self._line(line, arrival):
-                    last = time.monotonic()
-            if self._framer.discarded:
-                self._framer.discarded = 0
-            if time.monotonic() - last > stall_after:
-                self.sink.event(self.source, "stall", f"no reading for {stall_after:.1f} s: "
-                                "configuring the board again")
-                self._bring_up()
-                last = time.monotonic()
-
-    def _line(self, line: bytes, arrival: int) -> bool:
-        start = line.rfind(b"$")
-        if start < 0:
-            self.sink.event(self.source, "resync", f"line without a sentence: {line[:24]!r}")
-            return False
-        if start:
-            self.sink.event(self.source, "resync", f"skipped {start} bytes before a sentence")
-        try:
-            fields = decode_sentence(line[start:])
-        except LineChecksumError as error:
-            self.sink.event(self.source, "checksum", f"reading dropped: {error}")
-            return False
-        except LineFormatError as error:
-            self.sink.event(self.source, "resync", f"line dropped: {error}")
-            return False
+    def handle(self, fields: list[str], arrival_ns: int) -> bool:
         if fields[0] != "R":
             return False
         try:
@@ -476,12 +369,7 @@ class MuxRing:
             self.sink.event(self.source, "device", f"reading {fields!r}: unknown input or a "
                             "range outside 6..254 inches")
             return False
-        assert self._clock is not None
-        device_ns = self._board_ms.unwrap(board_ms) * 1_000_000
-        jump = self._clock.observe(device_ns, arrival)
-        if jump is not None:
-            self.sink.event(self.source, "clock", f"board clock jumped by {jump / 1e6:+.1f} ms")
         spec = self.specs[name]
-        stamp = self._clock.to_host(device_ns)
-        self.sink.publish(spec.topic, range_message(spec, inches, stamp), arrival)
+        stamp = self.board_time(board_ms, arrival_ns)
+        self.sink.publish(spec.topic, range_message(spec, inches, stamp), arrival_ns)
         return True

@@ -4,6 +4,9 @@
   tick lines that :class:`DiffDrive` turns into a pose with the rig's ``wheel_base`` and
   ``ticks_per_metre`` (protocol in docs/protocols.md). Its poses are composed onto the
   transport's ``start`` pose (where the robot stood in the map when the board was zeroed).
+  When the board comes back from an unplug with its clock behind where it would have run to (it
+  powered up and zeroed itself), the poses continue from the last one: the motion while it was
+  away is the gap.
 - :class:`StationsPrompt` (``source = "stations"``, or ``dflog record --stations FILE``): the
   operator drives to each planned station, then confirms it or types the measured pose; the
   pose is published while the robot stands there, between ``dflog.station`` events
@@ -17,27 +20,19 @@ import math
 import queue
 import sys
 import threading
-import time
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import serial
 
 from dflog.errors import DflogError
 from dflog.messages import INFO, PoseStamped, yaw_to_quaternion
 from dflog.rig import OdometrySpec
-from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns
-from recorders.drivers.lineproto import (
-    LineChecksumError,
-    LineFormatError,
-    LineFramer,
-    decode_sentence,
-    encode_sentence,
-)
-from recorders.drivers.serialport import Backoff, PortReader, open_port
+from recorders.drivers.board import LineBoard
+from recorders.drivers.clock import host_time_ns
+from recorders.drivers.lineproto import encode_sentence
 from recorders.drivers.sink import Sink
 
 MAP_FRAME = "map"
@@ -60,6 +55,12 @@ def compose(base: Pose, local: Pose) -> Pose:
     theta = base[2] + local[2]
     return (base[0] + c * local[0] - s * local[1], base[1] + s * local[0] + c * local[1],
             math.atan2(math.sin(theta), math.cos(theta)))
+
+
+def inverse(pose: Pose) -> Pose:
+    """The pose that undoes ``pose``: ``compose(pose, inverse(pose)) == (0, 0, 0)``."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return (-c * pose[0] - s * pose[1], s * pose[0] - c * pose[1], -pose[2])
 
 
 def pose_from_degrees(value: Any, where: str) -> Pose:
@@ -103,16 +104,18 @@ class DiffDrive:
         return self.pose
 
 
-class OdometryBoard:
+class OdometryBoard(LineBoard):
     """The odometry board on a serial port (``$...*HH`` lines, docs/protocols.md)."""
+
+    what = "odometry board"
+    identity_name = ODOMETRY_IDENTITY
+    source = "odometry"
+    prefix = "odometry"
 
     def __init__(self, spec: OdometrySpec, sink: Sink, port: str) -> None:
         transport = spec.transport
+        super().__init__(sink, port, int(transport.get("baudrate", BOARD_BAUDRATE)))
         self.spec = spec
-        self.sink = sink
-        self.port = port
-        self.source = "odometry"
-        self.baudrate = int(transport.get("baudrate", BOARD_BAUDRATE))
         self.mode = transport.get("mode", "pose")
         if self.mode not in BOARD_MODES:
             raise DflogError(f"odometry.transport.mode: expected \"pose\" or \"ticks\", got "
@@ -123,145 +126,67 @@ class OdometryBoard:
                              f"{self.rate_hz!r}")
         self.start = pose_from_degrees(transport.get("start", [0.0, 0.0, 0.0]),
                                        "odometry.transport.start")
-        self.reply_timeout = 1.0
-        self.identity: dict[str, str] = {}
-        self._reader: PortReader | None = None
-        self._framer = LineFramer()
-        self._clock: DeviceClock | None = None
-        self._board_ms = Unwrapper(32)
+        if self.mode == "ticks" and (spec.wheel_base is None or spec.ticks_per_metre is None):
+            raise DflogError("odometry: ticks mode needs wheel_base and ticks_per_metre")
         self._wheels: DiffDrive | None = None
+        # (board ms, map pose, host arrival ns) of the last pose
+        self._last: tuple[int, Pose, int] | None = None
+        self._rebase = False
 
-    def connect(self) -> dict[str, str]:
-        """Open, identify and start the board; DflogError naming the port otherwise."""
-        self._reader = PortReader(open_port(self.port, self.baudrate, "odometry board"))
-        try:
-            self._bring_up()
-        except (DflogError, serial.SerialException, OSError) as error:
-            self.close()
-            if isinstance(error, DflogError):
-                raise
-            raise DflogError(f"odometry board on {self.port}: {error}") from None
-        return self.identity
-
-    def close(self) -> None:
-        if self._reader is not None:
-            self._reader.close()
-            self._reader = None
-
-    def _bring_up(self) -> None:
-        self._framer.reset(drop_first=False)
-        answer = self._ask(encode_sentence("I"), "I")
-        if len(answer) < 3 or answer[1] != ODOMETRY_IDENTITY:
-            raise DflogError(f"odometry board on {self.port}: identified as {answer!r}, "
-                             f"expected {ODOMETRY_IDENTITY}")
-        self.identity = {"odometry.port": self.port, "odometry.firmware": answer[2],
-                         "odometry.mode": self.mode}
+    def configure(self) -> None:
         period_ms = round(1000.0 / self.rate_hz)
-        answer = self._ask(encode_sentence("M", BOARD_MODES[self.mode], period_ms), "M")
+        answer = self.ask(encode_sentence("M", BOARD_MODES[self.mode], period_ms), "M")
         if answer[1:] != ["OK"]:
             raise DflogError(f"odometry board on {self.port}: refused mode {self.mode} every "
                              f"{period_ms} ms: {','.join(answer)}")
-        self._clock = DeviceClock(latency_ns=round(40 * 10 / self.baudrate * 1e9))
-        self._board_ms = Unwrapper(32)
-        if self.mode == "ticks":
-            if self.spec.wheel_base is None or self.spec.ticks_per_metre is None:
-                raise DflogError("odometry: ticks mode needs wheel_base and ticks_per_metre")
+        self.identity["odometry.mode"] = self.mode
+        self._rebase = self._last is not None  # connected again: check for a board restart
+        if self.mode == "ticks":  # counting resumes from the last pose, whatever the counters
+            assert self.spec.wheel_base is not None and self.spec.ticks_per_metre is not None
             self._wheels = DiffDrive(self.spec.wheel_base, self.spec.ticks_per_metre,
-                                     self.start)
+                                     self._last[1] if self._last else self.start)
 
-    def _ask(self, request: bytes, kind: str) -> list[str]:
-        assert self._reader is not None
-        self._reader.write(request)
-        heard = b""
-        deadline = time.monotonic() + self.reply_timeout
-        while time.monotonic() < deadline:
-            data = self._reader.read()
-            heard = (heard + data)[-64:]
-            self._framer.feed(data)
-            while (line := self._framer.next_line()) is not None:
-                try:
-                    fields = decode_sentence(line[line.rfind(b"$"):])
-                except LineFormatError:
-                    continue
-                if fields[0] == kind:
-                    return fields
-        raise DflogError(f"odometry board on {self.port}: no ${kind} answer within "
-                         f"{self.reply_timeout} s (heard {heard[-32:]!r}); expected the board "
-                         "of docs/protocols.md")
+    def latency_ns(self) -> int:
+        return round(40 * 10 / self.baudrate * 1e9)  # one sentence on the line
 
-    def run(self, stop: threading.Event) -> None:
-        """Read poses until ``stop``; reconnects with backoff after an unplug."""
-        backoff = Backoff()
-        while not stop.is_set():
-            if self._reader is None:
-                try:
-                    self.connect()
-                except DflogError as error:
-                    if backoff.attempts == 0:
-                        self.sink.event(self.source, "waiting", f"{error}; retrying", INFO)
-                    stop.wait(backoff.next_delay())
-                    continue
-                self.sink.event(self.source, "reconnect", f"reconnected to {self.port} after "
-                                f"{backoff.elapsed():.1f} s")
-                backoff.reset()
-            try:
-                self._stream(stop)
-            except (serial.SerialException, OSError, DflogError) as error:
-                self.sink.event(self.source, "disconnect", f"lost {self.port}: {error}")
-                self.close()
-                backoff.start()
-        self.close()
-
-    def _stream(self, stop: threading.Event) -> None:
-        assert self._reader is not None
-        stall_after = max(1.0, 20.0 / self.rate_hz)
-        last = time.monotonic()
-        while (data := self._reader.read_until(stop)) is not None:
-            arrival = host_time_ns()
-            self._framer.feed(data)
-            while (line := self._framer.next_line()) is not None:
-                if self._line(line, arrival):
-                    last = time.monotonic()
-            if time.monotonic() - last > stall_after:
-                self.sink.event(self.source, "stall", f"no pose for {stall_after:.1f} s: "
-                                "starting the board again")
-                self._bring_up()
-                last = time.monotonic()
-
-    def _line(self, line: bytes, arrival: int) -> bool:
-        start = line.rfind(b"$")
-        if start < 0:
-            self.sink.event(self.source, "resync", f"line without a sentence: {line[:24]!r}")
+    def _restarted(self, board_ms: int, arrival_ns: int) -> bool:
+        """Whether the board's clock is well behind where it would be had it run on since the
+        last pose before the reconnection (it powered up again)."""
+        if self._last is None:
             return False
-        if start:
-            self.sink.event(self.source, "resync", f"skipped {start} bytes before a sentence")
+        last_ms, _, last_arrival = self._last
+        return board_ms < last_ms + (arrival_ns - last_arrival) / 1e6 - 250.0
+
+    def stall_after(self) -> float:
+        return max(1.0, 20.0 / self.rate_hz)
+
+    def handle(self, fields: list[str], arrival_ns: int) -> bool:
+        if fields[0] not in ("P", "T"):
+            return False
         try:
-            fields = decode_sentence(line[start:])
-            if fields[0] not in ("P", "T"):
-                return False
             numbers = [int(field) for field in fields[1:]]
-            if len(numbers) != (4 if fields[0] == "P" else 3):
-                raise LineFormatError(f"{fields!r} has the wrong number of fields")
-        except LineChecksumError as error:
-            self.sink.event(self.source, "checksum", f"pose dropped: {error}")
-            return False
-        except (LineFormatError, ValueError) as error:
-            self.sink.event(self.source, "resync", f"line dropped: {error}")
+        except ValueError:
+            numbers = []
+        if len(numbers) != (4 if fields[0] == "P" else 3):
+            self.sink.event(self.source, "device", f"malformed sentence {fields!r}")
             return False
         if fields[0] == "P":
             x_mm, y_mm, theta_mrad = numbers[1:]
-            pose = compose(self.start, (x_mm / 1000.0, y_mm / 1000.0, theta_mrad / 1000.0))
+            board = (x_mm / 1000.0, y_mm / 1000.0, theta_mrad / 1000.0)
+            if self._rebase and self._restarted(numbers[0], arrival_ns):
+                assert self._last is not None
+                self.start = compose(self._last[1], inverse(board))  # the board zeroed itself
+                self.sink.event(self.source, "device", "board restarted: poses continue from "
+                                "the last one before it went away", INFO)
+            self._rebase = False
+            pose = compose(self.start, board)
         elif self._wheels is not None:
             pose = self._wheels.update(numbers[1], numbers[2])
         else:
             return False
-        assert self._clock is not None
-        device_ns = self._board_ms.unwrap(numbers[0] % (1 << 32)) * 1_000_000
-        jump = self._clock.observe(device_ns, arrival)
-        if jump is not None:
-            self.sink.event(self.source, "clock", f"board clock jumped by {jump / 1e6:+.1f} ms")
-        self.sink.publish(self.spec.topic, pose_message(self._clock.to_host(device_ns), pose),
-                          arrival)
+        self._last = (numbers[0], pose, arrival_ns)
+        stamp = self.board_time(numbers[0], arrival_ns)
+        self.sink.publish(self.spec.topic, pose_message(stamp, pose), arrival_ns)
         return True
 
 

@@ -27,7 +27,7 @@ from dflog.errors import DflogError
 from dflog.messages import INFO, WARN, LaserScan
 from dflog.rig import LaserSpec
 from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns, median_offset_ns
-from recorders.drivers.serialport import Backoff, PortReader, open_port
+from recorders.drivers.serialport import Backoff, PortReader, Watchdog, open_port
 from recorders.drivers.sink import Sink
 
 TERMINATOR = b"\n\n"
@@ -618,27 +618,24 @@ class Scip2Laser:
     def _stream(self, stop: threading.Event) -> None:
         """Read scans until ``stop``; raises on a lost port, restarts MD after a stall."""
         assert self.geometry is not None and self._reader is not None
-        stall_after = max(1.0, 10.0 * self.geometry.scan_time)
-        last_scan = time.monotonic()
+        watchdog = Watchdog(max(1.0, 10.0 * self.geometry.scan_time))
         while (data := self._reader.read_until(stop)) is not None:
             arrival_ns = host_time_ns()
             self._framer.feed(data)
+            before = self.scans
             while (block := self._framer.next_block()) is not None:
-                before = self.scans
                 self._handle_block(block, arrival_ns)
-                if self.scans != before:
-                    last_scan = time.monotonic()
+            watchdog.heard(data, self.scans != before)
             if self._framer.discarded:
                 self.sink.event(self.source, "resync",
                                 f"discarded {self._framer.discarded} bytes without a reply end")
                 self._framer.discarded = 0
-            if time.monotonic() - last_scan > stall_after:
-                self.sink.event(self.source, "stall", f"no scan for {stall_after:.1f} s: "
-                                "restarting the stream")
+            if (stalled := watchdog.stalled()) is not None:
+                self.sink.event(self.source, "stall", f"{stalled}: restarting the stream")
                 self._framer.clear()
                 self._enter_scip2()
                 self._start_stream()
-                last_scan = time.monotonic()
+                watchdog.reset()
 
     def run(self, stop: threading.Event) -> None:
         """Stream until ``stop`` is set; unplugs become a gap and events, never a crash."""

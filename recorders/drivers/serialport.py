@@ -102,3 +102,32 @@ class Backoff:
     def reset(self) -> None:
         self._delay = self.first
         self.attempts = 0
+
+
+class Watchdog:
+    """Tells a device that went quiet (no bytes for ``quiet_s``) or babbles (bytes, but nothing
+    usable for five times as long) from a host that was merely slow to read: after a stall of
+    the host, the first read finds the device's bytes waiting."""
+
+    def __init__(self, quiet_s: float) -> None:
+        self.quiet_s = quiet_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._bytes = self._useful = time.monotonic()
+
+    def heard(self, data: bytes, useful: bool) -> None:
+        now = time.monotonic()
+        if data:
+            self._bytes = now
+        if useful:
+            self._useful = now
+
+    def stalled(self) -> str | None:
+        """Why the device looks stuck, or None."""
+        now = time.monotonic()
+        if now - self._bytes > self.quiet_s:
+            return f"nothing for {self.quiet_s:.1f} s"
+        if now - self._useful > 5 * self.quiet_s:
+            return f"nothing usable for {5 * self.quiet_s:.1f} s"
+        return None

@@ -1,8 +1,10 @@
 """An emulated odometry board (docs/protocols.md): pose lines or wheel tick lines.
 
-``pose_at(world_time_s)`` is the robot's pose in the board's frame. In ticks mode the board
-turns the motion between two samples into wheel travel (the heading change makes the wheels
-differ by ``wheel_base * dtheta``) and reports cumulative signed 32-bit counts.
+``pose_at(world_time_s)`` is the robot's pose in the world. The board's frame is the world's
+at its first power-up and, like a real board, where the robot stands at every later one (after
+an unplug). In ticks mode the board turns the motion between two samples into wheel travel
+(the heading change makes the wheels differ by ``wheel_base * dtheta``) and reports cumulative
+signed 32-bit counts, from 0 at power-up.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from recorders.drivers.lineproto import (
     decode_sentence,
     encode_sentence,
 )
-from recorders.drivers.odometry import BOARD_MODES, ODOMETRY_IDENTITY
+from recorders.drivers.odometry import BOARD_MODES, ODOMETRY_IDENTITY, compose, inverse
 from recorders.emulators.device import DeviceTimer, EmulatedDevice
 from recorders.emulators.pty import PtyPort
 
@@ -39,8 +41,13 @@ class OdometryBoardEmulator(EmulatedDevice):
         self.ticks_per_metre = ticks_per_metre
         self.timer = DeviceTimer(clock_start_ms, clock_drift_ppm)
         self._framer = LineFramer(drop_first=False)
+        self._origin: tuple[float, float, float] | None = None  # the world pose of its zero
 
     def power_up(self) -> None:
+        if self._origin is None:
+            self._origin = (0.0, 0.0, 0.0)
+        else:
+            self._origin = tuple(self.pose_at(self.world_time()))
         self.timer.reset(self.timer.start_ms)
         self._framer.reset(drop_first=False)
         self._mode: str | None = None
@@ -90,7 +97,9 @@ class OdometryBoardEmulator(EmulatedDevice):
         if now >= self._next:
             sample = self._next
             board_ms = self.timer.ms(sample) % (1 << 32)
-            x, y, theta = self.pose_at(self.world_time(sample))
+            assert self._origin is not None
+            x, y, theta = compose(inverse(self._origin), tuple(self.pose_at(
+                self.world_time(sample))))
             if self._mode == "P":
                 theta = math.atan2(math.sin(theta), math.cos(theta))
                 frame = encode_sentence("P", board_ms, round(x * 1000), round(y * 1000),

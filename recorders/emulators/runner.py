@@ -8,6 +8,7 @@ table says what the devices see::
     trajectory = "path"       # "path" (continuous, back and forth) or "stations"
     seed = 1
     rate_scale = 1.0          # 10 = every device ten times faster
+    duration_s = 3600.0       # how long the trajectory lasts (then the robot stands still)
     [emulation.laser]         # options of the SCIP 2.0 device
     start_mode = "scip1.1"    # "scip2" | "scip1.1" | "time_adjust" | "streaming"
     clock_start_ms = 0        # e.g. 16770000 to see the 24-bit timer wrap
@@ -109,13 +110,11 @@ class EmulatorSet:
         common = {"rate_scale": self.rate_scale, "faults": plan}
         self.devices: dict[str, EmulatedDevice] = {}
         self.ports: dict[str, str] = {}
-        self._warm_up: list = []
+        self._world = world
 
         laser = rig.laser
         if laser is not None and (name := emulated_name(laser.transport.get("port"))):
             device = SimulatedLaser(laser, world, laser_rng)
-            self._warm_up.append(lambda t: SimulatedLaser(laser, world, np.random.default_rng(0))
-                                 .measure(*self.motion.pose_at(t)))
             self._add(name, lambda port: Scip2Emulator(
                 port, laser, lambda t: device.measure(*self.motion.pose_at(t)),
                 seed=seed, **common, **options.get("laser", {})))
@@ -128,10 +127,11 @@ class EmulatorSet:
         if odometry.source == "odometry" and (
                 name := emulated_name(odometry.transport.get("port"))):
             drift = Odometry(self.motion.pose_at(0.0), odometry_rng)
+            assert odometry.wheel_base is not None and odometry.ticks_per_metre is not None
             self._add(name, lambda port: OdometryBoardEmulator(
                 port, lambda t: drift.update(tuple(self.motion.pose_at(t))),
-                wheel_base=odometry.wheel_base or 0.3,
-                ticks_per_metre=odometry.ticks_per_metre or 6366.2, seed=seed, **common))
+                wheel_base=odometry.wheel_base, ticks_per_metre=odometry.ticks_per_metre,
+                seed=seed, **common))
         if not self.devices:
             raise DflogError(f"rig {rig.name!r}: no transport port is \"{EMULATOR_PORT}<name>\""
                              ": nothing to emulate")
@@ -153,9 +153,6 @@ class EmulatorSet:
         def measure(spec):
             device = SimulatedSonar(spec, world, rngs[index[spec.name]])
             return lambda t: device.measure(*self.motion.pose_at(t))
-
-        self._warm_up.append(lambda t: SimulatedSonar(sonars[0], world, np.random.default_rng(0))
-                             .measure(*self.motion.pose_at(t)))
 
         if wiring.kind == "mux":
             name = emulated_name(sonars[0].transport["port"])
@@ -180,8 +177,8 @@ class EmulatorSet:
 
     def start(self) -> dict[str, str]:
         """Start every device; returns transport port -> path to open."""
-        for measure in self._warm_up:
-            measure(0.0)  # compiles the ray caster now, not while a device should be streaming
+        # load the compiled ray caster now, not while a device should be streaming
+        self._world.cast(0.0, 0.0, np.zeros(1), 1.0)
         for device in self.devices.values():
             device.start()
         return dict(self.ports)
