@@ -31,6 +31,7 @@ from mcap.summary import Summary
 from dflog import cdr
 from dflog.channels import EVENTS, POSE, SCAN, TF_STATIC
 from dflog.errors import DflogError
+from dflog.mcap_layout import MAGIC, MESSAGE_PREFIX, RECORD_HEADER, check_magic
 from dflog.messages import (
     LaserScan,
     Log,
@@ -48,13 +49,10 @@ if TYPE_CHECKING:
     from dflog.blueprint import Blueprint
     from dflog.rig import Rig
 
-MAGIC = b"\x89MCAP0\r\n"
 _FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary start, offsets start, crc
 _CHUNK_HEADER = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
-_RECORD_HEADER = struct.Struct("<BQ")
 _UINT64 = struct.Struct("<Q")
 _UINT32 = struct.Struct("<I")
-_MESSAGE_PREFIX = 1 + 8 + 22  # opcode, length, channel id, sequence, log and publish time
 
 
 @dataclass(frozen=True)
@@ -429,15 +427,13 @@ class _ScanBatcher:
 
 
 def _read_summary(path: Path) -> Summary:
+    if path.is_dir():
+        raise DflogError(f"{path}: a folder, expected a recording (.mcap file)")
     if not path.is_file():
         raise DflogError(f"{path}: no such recording")
     size = path.stat().st_size
     with open(path, "rb") as file:
-        head = file.read(len(MAGIC))
-        if head != MAGIC:
-            raise DflogError(f"{path}: not an MCAP file: it starts with bytes "
-                             f"{head.hex(' ') or '(none: empty file)'}, expected the MCAP magic "
-                             f"{MAGIC.hex(' ')}")
+        check_magic(path, file.read(len(MAGIC)))
         footer_at = size - len(MAGIC) - _FOOTER.size
         file.seek(max(footer_at, 0))
         tail = file.read()
@@ -551,8 +547,8 @@ def _walk_messages(records: memoryview, channel_id: int,
     log_times, offsets = [], []
     at, end = 0, len(records)
     while at < end:
-        opcode, length = _RECORD_HEADER.unpack_from(records, at) if at + 9 <= end else (0, -1)
-        short_message = opcode == Opcode.MESSAGE and length < _MESSAGE_PREFIX - 9
+        opcode, length = RECORD_HEADER.unpack_from(records, at) if at + 9 <= end else (0, -1)
+        short_message = opcode == Opcode.MESSAGE and length < MESSAGE_PREFIX - 9
         if length < 0 or at + 9 + length > end or short_message:
             raise DflogError(f"{path}: a chunk's record at byte {at} runs past the chunk's end; "
                              f"run `dflog recover {path} FIXED.mcap` to keep its readable part")
@@ -567,10 +563,10 @@ def _payloads(records: memoryview, offsets: np.ndarray, channel_id: int,
               path: Path) -> list[memoryview]:
     """The CDR payload of each message record at ``offsets`` (views, not copies)."""
     raw = np.frombuffer(records, np.uint8)
-    if len(offsets) and (offsets.min() < 0 or offsets.max() + _MESSAGE_PREFIX > len(raw)
+    if len(offsets) and (offsets.min() < 0 or offsets.max() + MESSAGE_PREFIX > len(raw)
                          or (raw[offsets] != Opcode.MESSAGE).any()):
         raise DflogError(f"{path}: a message index of channel {channel_id} points at bytes "
                          "that are not message records")
     unpack = _UINT64.unpack_from
-    return [records[at + _MESSAGE_PREFIX:at + 9 + unpack(records, at + 1)[0]]
+    return [records[at + MESSAGE_PREFIX:at + 9 + unpack(records, at + 1)[0]]
             for at in offsets.tolist()]

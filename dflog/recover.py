@@ -41,11 +41,10 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 from dflog.errors import DflogError
-from dflog.reader import MAGIC
+from dflog.mcap_layout import MAGIC, RECORD_HEADER, check_magic
 from dflog.writer import CHUNK_BYTES, output_file
 
 _CHUNK_FIXED = struct.Struct("<BQQQQII")  # opcode, length, start, end, size, crc, name length
-_RECORD_HEADER = struct.Struct("<BQ")
 _ZSTD_PIECE = 16 * 1024  # partial chunks are fed to zstd in pieces, so garbage loses one piece
 
 
@@ -125,17 +124,15 @@ class _Copier:
 def recover(broken: str | Path, out: str | Path) -> RecoveryReport:
     """Copy every readable record of ``broken`` into a new indexed recording at ``out``."""
     broken, out = Path(broken), Path(out)
+    if broken.is_dir():
+        raise DflogError(f"{broken}: a folder, expected a recording (.mcap file)")
     if not broken.is_file():
         raise DflogError(f"{broken}: no such recording")
     if out.exists() and out.resolve() == broken.resolve():
         raise DflogError(f"{out}: the output must be a new file, not the recording to recover")
     report = RecoveryReport(source_bytes=broken.stat().st_size)
     with open(broken, "rb") as source:
-        head = source.read(len(MAGIC))
-        if head != MAGIC:
-            raise DflogError(f"{broken}: not an MCAP file: it starts with bytes "
-                             f"{head.hex(' ') or '(none: empty file)'}, expected the MCAP magic "
-                             f"{MAGIC.hex(' ')}")
+        check_magic(broken, source.read(len(MAGIC)))
         source.seek(0)
         with output_file(out, force=True) as partial:
             copier = _copy_records(source, partial, report)
@@ -206,7 +203,7 @@ def _describe_stop(source: BinaryIO, start: int, error: Exception) -> str:
     head = source.read(9)
     if len(head) < 9:
         return "the file ends there" if not head else "the file ends inside a record header"
-    opcode, length = _RECORD_HEADER.unpack(head)
+    opcode, length = RECORD_HEADER.unpack(head)
     try:
         kind = Opcode(opcode).name.lower().replace("_", " ")
     except ValueError:
@@ -258,9 +255,9 @@ def _zstd_prefix(data: bytes) -> bytes:
 def _whole_records_length(records: bytes) -> int:
     """Length of the run of complete records at the start of ``records``."""
     at = 0
-    while at + _RECORD_HEADER.size <= len(records):
-        _, length = _RECORD_HEADER.unpack_from(records, at)
-        if at + _RECORD_HEADER.size + length > len(records):
+    while at + RECORD_HEADER.size <= len(records):
+        _, length = RECORD_HEADER.unpack_from(records, at)
+        if at + RECORD_HEADER.size + length > len(records):
             break
-        at += _RECORD_HEADER.size + length
+        at += RECORD_HEADER.size + length
     return at

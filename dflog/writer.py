@@ -27,13 +27,13 @@ from mcap.writer import Writer as McapWriter
 from dflog import __version__, cdr
 from dflog.channels import EVENTS, TF_STATIC
 from dflog.errors import DflogError
+from dflog.mcap_layout import MESSAGE_PREFIX
 from dflog.messages import Log, Message
 from dflog.schemas import SCHEMAS
 
 CHUNK_LOG_SPAN_NS = 1_000_000_000
 CHUNK_BYTES = 4 * 1024 * 1024
 SYNC_PERIOD_S = 0.5  # live: wall time between syncs while messages are pending
-_MESSAGE_RECORD_OVERHEAD = 1 + 8 + 22  # opcode, length, channel/sequence/log/publish time
 
 RIG_METADATA = "dflog.rig"
 SESSION_METADATA = "dflog.session"
@@ -141,7 +141,7 @@ class RecordingWriter:
                 self._chunk_first_ns = self._chunk_last_ns = log_time_ns
             self._chunk_first_ns = min(self._chunk_first_ns, log_time_ns)
             self._chunk_last_ns = max(self._chunk_last_ns, log_time_ns)
-            self._chunk_bytes += len(data) + _MESSAGE_RECORD_OVERHEAD
+            self._chunk_bytes += len(data) + MESSAGE_PREFIX
             self._mcap.add_message(channel.id, log_time_ns, data, publish_time_ns,
                                    channel.sequence)
             channel.last_log_time_ns = log_time_ns

@@ -309,7 +309,7 @@ def test_unreadable_bags_are_refused(foreign_bag: Path, tmp_path: Path) -> None:
         import_ros2(text, tmp_path / "x.mcap")
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(foreign_bag.read_bytes()[:5000])
-    with pytest.raises(DflogError, match=r"ends without an MCAP footer .* run 'dflog recover"):
+    with pytest.raises(DflogError, match=r"ends without an MCAP footer .* run `dflog recover"):
         import_ros2(cut, tmp_path / "x.mcap")
     with pytest.raises(DflogError, match="cannot open the bag"):
         import_ros2(tmp_path / "missing.mcap", tmp_path / "x.mcap")

@@ -208,6 +208,11 @@ def test_cli_prints_what_was_kept_and_lost(sample, tmp_path, capsys):
     (tmp_path / "text.mcap").write_text("hello")
     assert main(["recover", str(tmp_path / "text.mcap"), str(out)]) == 2
     assert "not an MCAP file: it starts with bytes 68 65 6c 6c 6f" in capsys.readouterr().err
+    (tmp_path / "start.mcap").write_bytes(data[:3])
+    assert main(["recover", str(tmp_path / "start.mcap"), str(out)]) == 2
+    assert "the file ends after 3 bytes, inside the MCAP magic" in capsys.readouterr().err
+    assert main(["recover", str(tmp_path), str(out)]) == 2
+    assert "a folder, expected a recording" in capsys.readouterr().err
     assert main(["recover", str(broken), str(broken)]) == 2
     assert "the output must be a new file" in capsys.readouterr().err
     assert main(["recover", str(broken), str(tmp_path / "no" / "out.mcap")]) == 2

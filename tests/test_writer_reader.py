@@ -257,6 +257,12 @@ def test_reader_errors_name_the_file_and_the_fix(tmp_path, sample):
     with pytest.raises(DflogError, match="starts with bytes 50 4b 03 04 00 00 00 00, expected "
                                          "the MCAP magic 89 4d 43 41 50 30 0d 0a"):
         open_recording(tmp_path / "zip.mcap")
+    with pytest.raises(DflogError, match="a folder, expected a recording"):
+        open_recording(tmp_path)
+    (tmp_path / "start.mcap").write_bytes(path.read_bytes()[:5])
+    with pytest.raises(DflogError, match=r"start\.mcap: the file ends after 5 bytes, inside the "
+                                         r"MCAP magic \(cut before any record\)"):
+        open_recording(tmp_path / "start.mcap")
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(path.read_bytes()[:5000])
     with pytest.raises(DflogError, match=r"truncated recording.*run `dflog recover"):
@@ -295,7 +301,7 @@ def test_a_spoiled_message_index_is_refused_in_one_line(tmp_path, sample):
     path, _ = sample
     spoiled = tmp_path / "spoiled.mcap"
     _spoil_scan_index(path, spoiled, 1, 23, (2**40).to_bytes(8, "little"))  # first of several
-    with pytest.raises(DflogError, match="a message index of channel .* points at bytes that "
+    with pytest.raises(DflogError, match=r"a message index of channel .* points at bytes that "
                                          "are not message records"):
         open_recording(spoiled).scans()
     _spoil_scan_index(path, spoiled, 1, 11, (2**31).to_bytes(4, "little"))

@@ -40,6 +40,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from dflog import channels
 from dflog.errors import DflogError
+from dflog.mcap_layout import MAGIC, check_magic
 from dflog.messages import (
     INFO,
     LaserScan,
@@ -65,7 +66,6 @@ KIND_OF_TYPE = {
     "rcl_interfaces/Log": EVENTS,
 }
 DEFAULT_BASE_FRAME = "base_link"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 MIN_FIRING_SPACING_S = 0.001  # sonars read at the same instant still need a positive spacing
 
 
@@ -312,19 +312,16 @@ def _open_bag(path: Path) -> tuple[BinaryIO, McapReader]:
     except OSError as error:
         raise DflogError(f"{path}: cannot open the bag ({error.strerror})") from None
     try:
-        head = stream.read(len(MCAP_MAGIC))
-        if head != MCAP_MAGIC:
-            raise DflogError(f"{path}: not an MCAP file (it starts with {head[:8]!r}, expected "
-                             f"the MCAP magic {MCAP_MAGIC!r})")
-        stream.seek(-len(MCAP_MAGIC), os.SEEK_END)
-        if stream.read() != MCAP_MAGIC:
+        check_magic(path, stream.read(len(MAGIC)))
+        stream.seek(-len(MAGIC), os.SEEK_END)
+        if stream.read() != MAGIC:
             raise DflogError(f"{path}: the bag ends without an MCAP footer (cut or still being "
-                             f"written); run 'dflog recover {path} FIXED.mcap' first")
+                             f"written); run `dflog recover {path} FIXED.mcap` first")
         stream.seek(0)
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         if reader.get_summary() is None:
             raise DflogError(f"{path}: the bag has no summary section (no index); run "
-                             f"'dflog recover {path} FIXED.mcap' first")
+                             f"`dflog recover {path} FIXED.mcap` first")
         return stream, reader
     except (McapError, ValueError, EOFError, OSError) as error:
         stream.close()
