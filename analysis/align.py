@@ -14,13 +14,12 @@ from typing import Protocol
 
 import numpy as np
 
+from dflog.blueprint import UNKNOWN
 from dflog.errors import DflogError
 
 # Beyond this ratio of cell sizes one of the two frames is almost certainly in the wrong unit
 # (centimetres for metres) or the wrong file; nearest resampling would silently wreck the map.
 MAX_RESOLUTION_RATIO = 8.0
-
-UNKNOWN = -1  # MapGrid value of a cell the blueprint says nothing about
 
 
 class Placed(Protocol):

@@ -15,11 +15,10 @@ from typing import Protocol
 
 import numpy as np
 
-from analysis.align import resample_nearest
-from dflog.blueprint import Blueprint, GridFrame
+from analysis.align import blueprint_on
+from dflog.blueprint import FREE, OCCUPIED, Blueprint, GridFrame
 from dflog.errors import DflogError
 
-FREE, OCCUPIED = 0, 100  # blueprint raster values; -1 (unknown) and anything else is not scored
 MATCH_CLAMP = (0.001, 0.999)
 
 
@@ -32,7 +31,8 @@ class Grid(Protocol):
 
 def match_bits(prob: np.ndarray, truth: np.ndarray) -> float:
     """MATCH of ``prob`` (P(occupied) per cell) against ``truth`` (blueprint raster on the same
-    frame: -1 unknown / 0 free / 100 occupied); NaN when the blueprint knows no cell."""
+    frame: -1 unknown / 0 free / 100 occupied; other values are not scored); NaN when the
+    blueprint knows no cell."""
     prob, truth = np.asarray(prob), np.asarray(truth)
     if prob.shape != truth.shape:
         raise DflogError(f"MATCH: map of {prob.shape[0]} x {prob.shape[1]} cells against a "
@@ -48,13 +48,10 @@ def match_bits(prob: np.ndarray, truth: np.ndarray) -> float:
 
 
 def match_grids(grids: Mapping[str, Grid], blueprint: Blueprint) -> dict[str, float]:
-    """MATCH of each grid against the blueprint rasterised at the grid's resolution and put on
-    its frame (nearest cell; blueprint cells outside the grid are not scored)."""
-    scores, truths = {}, {}
-    for name, grid in grids.items():
-        frame = grid.frame
-        if frame not in truths:
-            raster = blueprint.rasterise(frame.resolution)
-            truths[frame] = resample_nearest(raster.data, raster, frame)
-        scores[name] = match_bits(grid.prob, truths[frame])
-    return scores
+    """MATCH of each grid against the blueprint put on its frame (``analysis.align.blueprint_on``;
+    blueprint cells outside the grid are not scored)."""
+    truths: dict[GridFrame, np.ndarray] = {}
+    for grid in grids.values():
+        if grid.frame not in truths:
+            truths[grid.frame] = blueprint_on(blueprint, grid.frame)
+    return {name: match_bits(grid.prob, truths[grid.frame]) for name, grid in grids.items()}

@@ -20,9 +20,9 @@ import numpy as np
 from scipy import ndimage
 
 from analysis.match import MATCH_CLAMP, match_bits
+from dflog.blueprint import FREE, OCCUPIED
+from dflog.errors import DflogError
 
-OCCUPIED = 100  # MapGrid value of an occupied blueprint cell
-FREE = 0
 OCCUPIED_THRESHOLD = 0.5
 
 
@@ -54,7 +54,8 @@ METRIC_SENSE: dict[str, int] = {
 }
 
 
-def _region(truth: np.ndarray) -> np.ndarray:
+def evaluation_region(truth: np.ndarray) -> np.ndarray:
+    """The cells the blueprint knows (free or occupied): where every metric is evaluated."""
     return (truth == FREE) | (truth == OCCUPIED)
 
 
@@ -64,7 +65,7 @@ def _ratio(numerator: float, denominator: float) -> float:
 
 def brier_score(prob: np.ndarray, truth: np.ndarray) -> float:
     """Mean squared error of the probability against the blueprint state (0 free, 1 occupied)."""
-    region = _region(truth)
+    region = evaluation_region(truth)
     if not region.any():
         return float("nan")
     target = (truth[region] == OCCUPIED).astype(np.float64)
@@ -76,7 +77,7 @@ def cross_entropy_bits(prob: np.ndarray, truth: np.ndarray) -> float:
 
     Equals 1 - MATCH; kept because it is the form the literature reports.
     """
-    region = _region(truth)
+    region = evaluation_region(truth)
     if not region.any():
         return float("nan")
     p = np.clip(prob[region], *MATCH_CLAMP)
@@ -90,7 +91,7 @@ def roc_auc(prob: np.ndarray, truth: np.ndarray) -> float:
     Mann-Whitney form: the share of (occupied, free) pairs where the occupied cell scores
     higher, a tie counting 1/2.
     """
-    region = _region(truth)
+    region = evaluation_region(truth)
     scores = prob[region]
     positive = truth[region] == OCCUPIED
     occupied, free = scores[positive], np.sort(scores[~positive])
@@ -103,7 +104,7 @@ def roc_auc(prob: np.ndarray, truth: np.ndarray) -> float:
 
 def occupancy_confusion(prob: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     """Precision, recall, F1 and IoU of map-occupied (P > 0.5) against blueprint-occupied cells."""
-    region = _region(truth)
+    region = evaluation_region(truth)
     predicted = (prob > OCCUPIED_THRESHOLD) & region
     actual = truth == OCCUPIED
     tp = float(np.sum(predicted & actual))
@@ -130,7 +131,7 @@ def chamfer_distances(prob: np.ndarray, truth: np.ndarray,
     nearest blueprint-occupied cell; blueprint->map the reverse. Mean and 95th percentile of each,
     and the 95th-percentile Hausdorff distance: the larger of the two percentiles.
     """
-    region = _region(truth)
+    region = evaluation_region(truth)
     mapped = (prob > OCCUPIED_THRESHOLD) & region
     actual = truth == OCCUPIED
     nan = float("nan")
@@ -160,7 +161,7 @@ def occupied_thickness_ratio(prob: np.ndarray, truth: np.ndarray,
     actual = truth == OCCUPIED
     if not actual.any():
         return float("nan")
-    mapped = (prob > OCCUPIED_THRESHOLD) & _region(truth)
+    mapped = (prob > OCCUPIED_THRESHOLD) & evaluation_region(truth)
     near = _distance_to(actual) <= near_wall_cells
     return float(np.sum(mapped & near) / np.sum(actual))
 
@@ -175,7 +176,7 @@ def double_boundary_share(prob: np.ndarray, truth: np.ndarray, min_cells: float 
     taken over all map-occupied cells of the evaluation region.
     """
     actual = truth == OCCUPIED
-    mapped = (prob > OCCUPIED_THRESHOLD) & _region(truth)
+    mapped = (prob > OCCUPIED_THRESHOLD) & evaluation_region(truth)
     if not actual.any() or not mapped.any():
         return float("nan")
     distance, nearest = ndimage.distance_transform_edt(~actual, return_indices=True)
@@ -198,7 +199,7 @@ def double_boundary_share(prob: np.ndarray, truth: np.ndarray, min_cells: float 
 
 def unknown_fraction(known: np.ndarray, truth: np.ndarray) -> float:
     """Fraction of the blueprint's known cells that the map has no evidence for."""
-    region = _region(truth)
+    region = evaluation_region(truth)
     if not region.any():
         return float("nan")
     return float(np.mean(~known[region]))
@@ -209,8 +210,9 @@ def blueprint_metrics(prob: np.ndarray, known: np.ndarray, truth: np.ndarray, re
     """Every metric of METRIC_NAMES for one grid against its aligned blueprint raster."""
     options = options or MetricOptions()
     if prob.shape != truth.shape or known.shape != truth.shape:
-        raise ValueError(f"grid {prob.shape}, known {known.shape} and blueprint {truth.shape} "
-                         "must have the same shape (align the blueprint first)")
+        raise DflogError(f"metrics: grid {prob.shape}, known mask {known.shape} and blueprint "
+                         f"{truth.shape}: expected one shape (put the blueprint on the grid's "
+                         "frame first, analysis.align.blueprint_on)")
     values: dict[str, float] = {
         "match_bits": match_bits(prob, truth),
         "brier": brier_score(prob, truth),

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from dflog.blueprint import GridFrame, MapGrid, save_map_server
+from dflog.blueprint import UNKNOWN, GridFrame, MapGrid, save_map_server
 from dflog.channels import grid_topic
 from dflog.errors import DflogError
 from dflog.messages import OccupancyGrid
@@ -23,7 +23,6 @@ from dflog.writer import RecordingWriter
 GRIDS_MCAP = "grids.mcap"
 SUMMARY_JSON = "summary.json"
 MAP_FRAME = "map"
-UNKNOWN = -1  # OccupancyGrid / MapGrid value of a cell without evidence
 
 
 @dataclass(frozen=True)

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from analysis.match import match_bits
+from analysis.match import match_bits, match_grids
+from dflog.blueprint import GridFrame, MapGrid, blueprint_from_grid
 from dflog.errors import DflogError
 
 
@@ -40,3 +42,23 @@ def test_no_known_cell_is_nan() -> None:
 def test_frames_must_agree() -> None:
     with pytest.raises(DflogError, match="same grid frame"):
         match_bits(np.zeros((2, 3)), np.zeros((3, 2), np.int8))
+
+
+def test_match_grids_scores_each_grid_on_the_blueprint_put_on_its_frame() -> None:
+    # 0.1 m blueprint from (0, 0): a wall down column 0. The grid's 0.05 m cells from x = 0.05
+    # put the wall under grid column 0 of both rows (centres x = 0.075 and y = 0.025, 0.075),
+    # the rest free.
+    data = np.array([[100, 0, 0], [100, 0, -1]], np.int8)
+    blueprint = blueprint_from_grid(MapGrid(data, 0.1, 0.0, 0.0), "tiny")
+    frame = GridFrame(0.05, 0.0, 0.05, 4, 2)
+    prob = np.full((2, 4), 0.5)
+    prob[0, 0] = 0.9
+    grids = {"sharp": SimpleNamespace(prob=prob, frame=frame),
+             "blank": SimpleNamespace(prob=np.full((2, 4), 0.5), frame=frame)}
+    # 8 scored cells; only the wall cell at 0.9 scores: 1 + log2 0.9 = 0.847997.
+    assert match_grids(grids, blueprint) == pytest.approx({"sharp": 0.847997 / 8, "blank": 0.0},
+                                                          abs=1e-6)
+    metres = {"wrong unit": SimpleNamespace(prob=np.full((1, 1), 0.5),
+                                            frame=GridFrame(0.0, 0.0, 1.0, 1, 1))}
+    with pytest.raises(DflogError, match="differ by a factor 10"):
+        match_grids(metres, blueprint)

@@ -134,6 +134,13 @@ def test_blueprint_metrics_names_every_metric_and_match_is_one_minus_cross_entro
     assert values["match_bits"] == pytest.approx(1.0 - values["cross_entropy_bits"])
 
 
+def test_blueprint_metrics_refuse_a_blueprint_on_another_frame() -> None:
+    truth = _wall_world()
+    with pytest.raises(DflogError, match=r"grid \(5, 6\), known mask \(5, 7\) and blueprint "
+                                         r"\(5, 7\): expected one shape"):
+        blueprint_metrics(np.full((5, 6), 0.5), np.ones(truth.shape, bool), truth, 0.05)
+
+
 def test_a_perfect_map_scores_perfectly() -> None:
     truth = _wall_world()
     prob = np.where(truth == OCC, 1.0, 0.0)
