@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import tomli_w
@@ -25,8 +26,11 @@ from analysis.align import blueprint_on
 from analysis.filters import Band, FilterPreset, apply_filter
 from analysis.fusion import fuse
 from analysis.match import match_bits
-from analysis.metrics import brier_score, roc_auc
+from analysis.metrics import brier_score, evaluation_region, roc_auc
 from dflog.errors import DflogError
+
+if TYPE_CHECKING:
+    from analysis.outputs import ProbabilityGrid
 
 SENSORS = ("sonar", "laser")
 
@@ -71,15 +75,18 @@ class TuningCase:
     truth: np.ndarray  # 0 free / 100 occupied
 
     @classmethod
-    def from_grids(cls, name: str, sonar: object, laser: object,
-                   truth: np.ndarray) -> TuningCase:
-        """From the ``sonar`` and ``laser`` ProbabilityGrids and the aligned blueprint raster."""
-        region = (truth == 0) | (truth == 100)
+    def from_grids(cls, name: str, sonar: ProbabilityGrid | None,
+                   laser: ProbabilityGrid | None, truth: np.ndarray) -> TuningCase:
+        """From the ``sonar`` and ``laser`` LGMs (None: the recording has no such sensor, as
+        if it had observed nothing) and the blueprint raster on their frame."""
+        region = evaluation_region(truth)
         if not region.any():
             raise DflogError(f"{name}: the blueprint knows no cell of the grid: nothing to tune "
                              "against")
-        return cls(name, sonar.prob[region], sonar.known[region], laser.prob[region],
-                   laser.known[region], truth[region])
+        layers = [(np.full(int(region.sum()), 0.5), np.zeros(int(region.sum()), bool))
+                  if grid is None else (grid.prob[region], grid.known[region])
+                  for grid in (sonar, laser)]
+        return cls(name, *layers[0], *layers[1], truth[region])
 
 
 @dataclass(frozen=True)
@@ -226,18 +233,23 @@ def tune_with_validation(cases: Sequence[TuningCase], base: FilterPreset, sensor
                         tuple(results))
 
 
-def load_case(path: str, build_options: dict[str, object]) -> TuningCase:
-    """Build one recording once and keep its unfiltered LGMs and blueprint for tuning."""
-    from analysis import BuildConfig, build_maps
+def load_case(path: str, build_options: dict[str, object], sensor: str) -> TuningCase:
+    """Build one recording once and keep its unfiltered LGMs and blueprint for tuning
+    ``sensor``'s filter; a recording without that sensor is refused before it is built."""
+    from analysis import BuildConfig, iter_build
     from dflog.reader import open_recording
 
     recording = open_recording(path)
     if recording.blueprint is None:
         raise DflogError(f"{path}: no blueprint attached (blueprint.toml): nothing to tune "
                          "against")
-    grids = build_maps(recording, BuildConfig(**build_options)).grids
-    truth = blueprint_on(recording.blueprint, grids["sonar"].frame)
-    return TuningCase.from_grids(path, grids["sonar"], grids["laser"], truth)
+    build = iter_build(recording, BuildConfig(**{**build_options, "snapshot": "end"}))
+    if sensor in build.report.skipped:
+        raise DflogError(f"{path}: {build.report.skipped[sensor]}: nothing to tune the {sensor} "
+                         "filter on")
+    truth = blueprint_on(recording.blueprint, build.frame)
+    *_, final = build  # with snapshot "end", the one snapshot of the final state
+    return TuningCase.from_grids(path, final.grids.get("sonar"), final.grids.get("laser"), truth)
 
 
 def preset_toml(preset: FilterPreset) -> str:

@@ -9,18 +9,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from analysis import build_maps
 from analysis.filters import Band, apply_filter, load_preset
 from analysis.tune import (
     Scorer,
     SearchGrid,
     TuningCase,
     folds_of,
+    load_case,
     preset_toml,
     tune_filter,
     tune_with_validation,
 )
 from dflog.cli import main
 from dflog.errors import DflogError
+from dflog.reader import open_recording
+from dflog.writer import RecordingWriter
 from recorders.sim.session import simulate
 
 PERFECT = 1.0 + math.log2(0.999)   # MATCH of a certain, right cell (the clamp)
@@ -128,3 +132,26 @@ def test_tune_command_on_simulated_recordings(tmp_path: Path,
                       re.search(r"training score (\S+) \(base preset 'paper': (\S+)\)",
                                 report).groups())
     assert training >= base
+
+
+def test_a_case_scores_as_the_build_scores_its_fused_map_even_without_sonar(
+        tmp_path: Path) -> None:
+    full = tmp_path / "env1.mcap"
+    simulate("env1", full, seed=2, duration=2.0)
+    laser_only = tmp_path / "laser-only.mcap"
+    rec = open_recording(full)
+    with RecordingWriter(laser_only, session=rec.session, rig_text=rec.rig.to_toml(),
+                         blueprint=rec.blueprint) as writer:
+        for topic, log_time, message in rec.messages():
+            if not topic.startswith("/sonar/"):
+                writer.write(topic, message, log_time)
+    paper = load_preset("paper")
+    for path in (full, laser_only):
+        case = load_case(str(path), {}, "laser")
+        # the paper preset and bayes fusion: the build's own fused map and MATCH
+        assert Scorer().score([case], paper) == pytest.approx(build_maps(path).match["fused"],
+                                                              abs=1e-12)
+    assert not case.sonar_known.any() and (case.sonar_prob == 0.5).all()
+    with pytest.raises(DflogError, match=r"laser-only\.mcap: no sonar channel: nothing to tune "
+                                         "the sonar filter on"):
+        load_case(str(laser_only), {}, "sonar")

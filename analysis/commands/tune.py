@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     cases = []
     for path in paths:
         print(f"dflog tune: building {path}", file=sys.stderr, flush=True)
-        cases.append(load_case(path, build_options))
+        cases.append(load_case(path, build_options, args.sensor))
     fusion = args.fusion or BuildConfig().fusion
     report = tune_with_validation(cases, base, args.sensor, Scorer(args.metric, fusion),
                                   folds=args.folds,
