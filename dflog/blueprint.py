@@ -61,7 +61,7 @@ from PIL import Image
 from scipy import ndimage
 
 from dflog.errors import DflogError
-from dflog.rig import TomlChecker, file_degrees, parse_toml
+from dflog.rig import TomlChecker, file_degrees, parse_toml, read_text
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 KINDS = ("segment", "polygon")
@@ -363,13 +363,7 @@ def load_blueprint(path: str | Path) -> Blueprint:
     path = Path(path)
     if path.suffix.lower() in {".yaml", ".yml"}:
         return blueprint_from_grid(load_map_server(path), name=path.stem)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise DflogError(f"{path}: cannot read blueprint ({error.strerror})") from error
-    except UnicodeDecodeError as error:
-        raise DflogError(f"{path}: blueprint is not UTF-8 text (byte {error.start})") from error
-    return parse_blueprint(text, source=str(path))
+    return parse_blueprint(read_text(path, "blueprint"), source=str(path))
 
 
 def parse_blueprint(text: str, source: str = "<blueprint>") -> Blueprint:
@@ -631,12 +625,7 @@ _YAML_LINE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\s*:\s*(.*?)\s*$")
 
 def _read_map_yaml(path: Path) -> dict[str, Any]:
     """The flat ``key: value`` YAML map_server uses (numbers, strings, one [list] of numbers)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise DflogError(f"{path}: cannot read map YAML ({error.strerror})") from error
-    except UnicodeDecodeError as error:
-        raise DflogError(f"{path}: map YAML is not UTF-8 text (byte {error.start})") from error
+    text = read_text(path, "map YAML")
     keys: dict[str, Any] = {}
     for number, line in enumerate(text.splitlines(), start=1):
         content = line.split(" #", 1)[0].strip() if not line.lstrip().startswith("#") else ""

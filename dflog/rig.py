@@ -221,13 +221,18 @@ class Rig:
 def load_rig(path: str | Path) -> Rig:
     """Read and validate a rig file."""
     path = Path(path)
+    return parse_rig(read_text(path, "rig file"), source=str(path))
+
+
+def read_text(path: Path, what: str) -> str:
+    """The UTF-8 text of the file ``path`` (a ``what``: "rig file", "blueprint", ...); a
+    DflogError names the file when it cannot be read or is not UTF-8."""
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except OSError as error:
-        raise DflogError(f"{path}: cannot read rig file ({error.strerror})") from error
+        raise DflogError(f"{path}: cannot read {what} ({error.strerror})") from error
     except UnicodeDecodeError as error:
-        raise DflogError(f"{path}: rig file is not UTF-8 text (byte {error.start})") from error
-    return parse_rig(text, source=str(path))
+        raise DflogError(f"{path}: {what} is not UTF-8 text (byte {error.start})") from error
 
 
 def parse_rig(text: str, source: str = "<rig>") -> Rig:
