@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
+from dflog.blueprint import Feature
 from dflog.rig import LaserSpec, Mount, SonarSpec
 from recorders.sim.devices import (
     NO_OBJECT,
@@ -36,14 +36,6 @@ SONAR = SonarSpec(name="s4", topic="/sonar/s4", frame_id="sonar_s4", mount=Mount
 EXACT_SONAR = SonarPhysics(range_sigma=0.0)
 NO_STRAYS = LaserPhysics(spurious=0.0)
 FRONT = LASER.front_step - LASER.first_step  # index of the straight-ahead step
-
-
-@dataclass
-class Feature:
-    kind: str
-    material: str
-    points: np.ndarray
-    name: str
 
 
 def wall_at(x: float, material: str = "wall", half_width: float = 50.0) -> Feature:

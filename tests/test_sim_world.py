@@ -2,21 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 
+from dflog.blueprint import Feature
 from dflog.errors import DflogError
 from recorders.sim.world import ABSORBENT, GLASS, NO_MATERIAL, WALL, World
-
-
-@dataclass
-class Feature:
-    kind: str
-    material: str
-    points: np.ndarray
-    name: str
 
 
 def room(half: float = 2.0) -> Feature:

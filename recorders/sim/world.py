@@ -16,10 +16,12 @@ from typing import Any
 import numba
 import numpy as np
 
+from dflog.blueprint import MATERIALS
 from dflog.errors import DflogError
 
-MATERIALS: tuple[str, ...] = ("wall", "glass", "absorbent", "obstacle")
-WALL, GLASS, ABSORBENT, OBSTACLE = range(len(MATERIALS))
+# Material codes: indices into the blueprint's MATERIALS.
+WALL, GLASS, ABSORBENT, OBSTACLE = (MATERIALS.index(name)
+                                    for name in ("wall", "glass", "absorbent", "obstacle"))
 NO_MATERIAL = 255  # the material code of a ray that hit nothing
 
 _MIN_SEGMENT_LENGTH = 1e-9  # metres; shorter edges (repeated points) are dropped
