@@ -355,12 +355,14 @@ def test_the_python_api_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyP
 def test_dflog_build_reports_bad_input_in_one_line(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture) -> None:
     assert main(["build", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "o")]) == 2
-    error = capsys.readouterr().err.strip()
+    error = capsys.readouterr().err
     assert error.startswith("dflog build: error:") and "missing.mcap" in error
-    assert "\n" not in error
+    assert error.count("\n") == 1 and error.endswith("\n")
     rec = station_recording(tmp_path / "r.mcap")
     assert main(["build", str(rec), "--out", str(tmp_path / "o"), "--filter-preset", "nope"]) == 2
-    assert "filter preset 'nope'" in capsys.readouterr().err
+    error = capsys.readouterr().err
+    assert error.startswith("dflog build: error: filter preset 'nope'") and error.count("\n") == 1
+    assert not (tmp_path / "o").exists()  # refused before anything is written
     with pytest.raises(SystemExit):
         main(["build", str(rec), "--out", str(tmp_path / "o"), "--snapshot", "weekly"])
     assert "expected station, end, reading or a period" in capsys.readouterr().err

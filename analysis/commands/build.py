@@ -18,7 +18,14 @@ import math
 import time
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeRemainingColumn,
+)
 
 from analysis.build import DEFAULT_FUSION, SNAPSHOT_MODES, BuildConfig, BuildResult, build_maps
 from analysis.filters import DEFAULT_PRESET
@@ -29,7 +36,8 @@ from analysis.sync import MAPPED_CODES, REASONS
 MAPPED = (*(REASONS[code] for code in MAPPED_CODES), "mapped")
 
 
-def _snapshot(text: str) -> str | float:
+def snapshot_argument(text: str) -> str | float:
+    """argparse type of --snapshot: a mode of SNAPSHOT_MODES or a period in seconds (> 0)."""
     if text in SNAPSHOT_MODES:
         return text
     try:
@@ -52,7 +60,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"dedicated filter preset (default {DEFAULT_PRESET})")
     parser.add_argument("--fusion", choices=FUSION_RULES, default=DEFAULT_FUSION,
                         help=f"how the filtered LGMs are fused (default {DEFAULT_FUSION})")
-    parser.add_argument("--snapshot", type=_snapshot, default="station",
+    parser.add_argument("--snapshot", type=snapshot_argument, default="station",
                         metavar="station|end|SECONDS|reading",
                         help="when grids.mcap gets a snapshot: at the end of each station "
                              "(default), only at the end, every SECONDS of recording time, or "
@@ -64,15 +72,21 @@ def run(args: argparse.Namespace) -> int:
                          fusion=args.fusion, snapshot=args.snapshot)
     console = Console(stderr=True)
     started = time.perf_counter()
-    with Progress(TextColumn("building"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("readings"), TimeRemainingColumn(), console=console,
-                  transient=True) as bar:
-        task = bar.add_task("build", total=None)
+    bar = Progress(TextColumn("building"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("readings"), TimeRemainingColumn(), console=console,
+                   transient=True, disable=not console.is_terminal)
+    tasks: list[TaskID] = []
 
-        def progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
+    def progress(done: int, total: int) -> None:
+        if not tasks:  # the first reading: every check has passed, so a refusal stays one line
+            bar.start()
+            tasks.append(bar.add_task("build", total=total))
+        bar.update(tasks[0], completed=done, total=total)
 
+    try:
         result = build_maps(args.recording, config, args.out, progress)
+    finally:
+        bar.stop()
     _print_result(result, args.out, time.perf_counter() - started)
     return 0
 
