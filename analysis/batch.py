@@ -74,7 +74,8 @@ def collect_recordings(inputs: Sequence[str]) -> tuple[list[str], list[tuple[str
     """Recording paths named by files, directories (all ``*.mcap`` below) and glob patterns.
 
     Returns the paths in input order without repeats, and a problem for each input that named
-    nothing (the others still count).
+    nothing (the others still count). When no input names a recording, DflogError with every
+    problem.
     """
     found: list[str] = []
     problems: list[tuple[str, str]] = []
@@ -94,6 +95,10 @@ def collect_recordings(inputs: Sequence[str]) -> tuple[list[str], list[tuple[str
             matches = []
             problems.append((item, f"{item}: no such file or directory"))
         found += [m for m in matches if m not in found]
+    if not found:
+        raise DflogError(f"no recording found ({'; '.join(message for _, message in problems)}): "
+                         "expected .mcap files, directories holding them, or globs matching "
+                         "them")
     return found, problems
 
 
@@ -195,7 +200,8 @@ def _local_results(jobs: Sequence[MetricsJob], evaluate: Evaluator, workers: int
 def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None = None,
               evaluate: Evaluator = evaluate_recording, progress: bool = True,
               in_process: bool | None = None) -> BatchResult:
-    """Run ``evaluate`` on every job: here, on ``workers`` local processes, or on a cluster.
+    """Run ``evaluate`` on every job: here, on ``workers`` local processes, or on a cluster
+    (connected before any job runs: an unreachable one is a DflogError).
 
     ``in_process`` (default: when there is one worker) runs the jobs in this process; False
     uses worker processes even for one worker (the benchmark's like-for-like baseline).
@@ -216,7 +222,8 @@ def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None 
     results: list[RecordingResult | None] = [None] * len(jobs)
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(),
                MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=Console(stderr=True), disable=not progress,
+    console = Console(stderr=True)
+    with Progress(*columns, console=console, disable=not (progress and console.is_terminal),
                   transient=True) as bar:
         task = bar.add_task("recordings", total=len(jobs))
         for index, result in results_iter:

@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
+    from distributed import Client
+
     from analysis.batch import MetricsJob, RecordingResult
 
 CONNECT_TIMEOUT_S = 10.0
@@ -44,11 +46,9 @@ def cluster_results(address: str, jobs: Sequence[MetricsJob],
                     ) -> Iterator[tuple[int, RecordingResult]]:
     """(job index, result) as the cluster's workers finish them.
 
-    A job that raises on a worker (or whose worker dies) becomes a failed result; an unreachable
-    scheduler is a DflogError before any job runs.
+    Connects at the call: a bad address or an unreachable scheduler is a DflogError before any
+    job is sent. A job that raises on a worker (or whose worker dies) becomes a failed result.
     """
-    from analysis.batch import RecordingResult
-
     check_address(address)
     distributed = _distributed()
     try:
@@ -57,6 +57,14 @@ def cluster_results(address: str, jobs: Sequence[MetricsJob],
         raise DflogError(f"cannot reach the Dask scheduler at {address} within "
                          f"{connect_timeout_s:g} s ({error}): expected a running "
                          "'dask scheduler' there") from error
+    return _results(distributed, client, jobs, evaluate)
+
+
+def _results(distributed: ModuleType, client: Client, jobs: Sequence[MetricsJob],
+             evaluate: Callable[[MetricsJob], RecordingResult]
+             ) -> Iterator[tuple[int, RecordingResult]]:
+    from analysis.batch import RecordingResult
+
     try:
         futures = client.map(evaluate, list(jobs), pure=False)
         index_of = {future.key: index for index, future in enumerate(futures)}

@@ -91,6 +91,27 @@ def test_collect_recordings_from_files_directories_and_globs(tmp_path: Path) -> 
         f"no recording matches {str(tmp_path / 'nothing-*.mcap')!r}",
         f"directory {tmp_path / 'empty'} holds no .mcap recording",
         f"{tmp_path / 'gone.mcap'}: no such file or directory"]
+    with pytest.raises(DflogError) as nothing:
+        collect_recordings([str(tmp_path / "nothing-*.mcap"), str(tmp_path / "empty")])
+    assert str(nothing.value) == (
+        f"no recording found (no recording matches {str(tmp_path / 'nothing-*.mcap')!r}; "
+        f"directory {tmp_path / 'empty'} holds no .mcap recording): expected .mcap files, "
+        "directories holding them, or globs matching them")
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    ([], "dflog metrics: error: no recording found (no recording matches "),
+    (["--cluster", "127.0.0.1:8786"], "dflog metrics: error: --cluster '127.0.0.1:8786': "
+                                      "expected a scheduler address tcp://HOST:PORT"),
+])
+def test_metrics_command_refuses_bad_input_in_one_line(tmp_path: Path, extra: list[str],
+                                                       message: str,
+                                                       capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "t.md"
+    assert main(["metrics", str(tmp_path / "runs-*.mcap"), "--out", str(out), *extra]) == 2
+    error = capsys.readouterr().err
+    assert error.startswith(message) and error.count("\n") == 1
+    assert not out.exists()
 
 
 def _small_blueprint() -> Blueprint:

@@ -20,6 +20,7 @@ from pathlib import Path
 import polars as pl
 
 from analysis.batch import GRID_NAMES, BatchResult, MetricsJob, collect_recordings, run_batch
+from analysis.cluster import check_address
 from analysis.table1 import STD_FORMULAS, load_sample_blocks, to_csv, to_markdown
 from dflog.errors import DflogError
 
@@ -57,12 +58,11 @@ def run(args: argparse.Namespace) -> int:
     if args.out.suffix not in OUTPUT_SUFFIXES:
         raise DflogError(f"--out {args.out}: expected a file ending in "
                          f"{', '.join(OUTPUT_SUFFIXES)}")
+    if args.cluster is not None:
+        check_address(args.cluster)
     paths, problems = collect_recordings(args.recordings)
     for _, message in problems:
         print(f"dflog metrics: {message}", file=sys.stderr)
-    if not paths:
-        raise DflogError(f"no recordings found in {' '.join(args.recordings)}: expected .mcap "
-                         "files, directories holding them, or globs matching them")
     blocks = None if args.samples is None else tuple(load_sample_blocks(args.samples))
     build_options = tuple((key, value) for key, value in
                           (("resolution", args.resolution), ("filter_preset", args.preset))

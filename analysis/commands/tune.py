@@ -63,8 +63,6 @@ def run(args: argparse.Namespace) -> int:
     paths, problems = collect_recordings(args.recordings)
     for _, message in problems:
         print(f"dflog tune: {message}", file=sys.stderr)
-    if not paths:
-        raise DflogError(f"no recordings found in {' '.join(args.recordings)}")
     build_options: dict[str, object] = {"filter_preset": args.base}
     if args.resolution is not None:
         build_options["resolution"] = args.resolution
