@@ -1,6 +1,13 @@
-"""The Dask path: the same jobs on a real two-process LocalCluster give exactly the local tables."""
+"""The Dask path: the same jobs on a real two-process LocalCluster give exactly the local tables.
+
+The machine may be shared with other test runs: the cluster gets a scratch directory and ports of
+its own (two clusters sharing dask's default scratch space purge each other's worker directories,
+and the default dashboard port 8787 is contended) and start-up timeouts meant for a loaded host.
+"""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import pytest
 
@@ -10,6 +17,7 @@ from dflog.errors import DflogError
 from recorders.sim.session import simulate
 
 distributed = pytest.importorskip("distributed")
+dask = pytest.importorskip("dask")
 
 
 @pytest.fixture(scope="module")
@@ -24,11 +32,14 @@ def recordings(tmp_path_factory: pytest.TempPathFactory) -> list[str]:
     return [*paths, str(folder / "broken.mcap")]
 
 
-def test_local_cluster_equals_the_local_run(recordings: list[str]) -> None:
+def test_local_cluster_equals_the_local_run(recordings: list[str], tmp_path: Path) -> None:
     jobs = [MetricsJob(path, grids=("laser", "fused", "conventional")) for path in recordings]
     local = run_batch(jobs, workers=1, progress=False)
-    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
-                                  dashboard_address=None) as cluster:
+    # workers connect to the scheduler within 30 s by default: too short on a loaded host
+    with dask.config.set({"distributed.comm.timeouts.connect": "120s"}), distributed.LocalCluster(
+            n_workers=2, processes=True, threads_per_worker=1, scheduler_port=0,
+            dashboard_address=":0", local_directory=str(tmp_path)) as cluster:
+        assert len(cluster.scheduler_info["workers"]) == 2
         remote = run_batch(jobs, cluster=cluster.scheduler_address, progress=False)
     assert local.metrics.height == 2 * 3 * 16
     assert remote.metrics.equals(local.metrics)
@@ -38,12 +49,13 @@ def test_local_cluster_equals_the_local_run(recordings: list[str]) -> None:
     assert remote.problems == local.problems
 
 
-def test_unreachable_scheduler_is_a_clear_error() -> None:
-    # Port 9 (discard) on loopback: nothing listens there.
+def test_unreachable_scheduler_is_a_clear_error_before_any_job() -> None:
+    # Port 9 (discard) on loopback: nothing listens there. The call itself refuses, before a
+    # job is sent or a progress bar drawn.
     with pytest.raises(DflogError,
                        match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:9 "):
-        list(cluster_results("tcp://127.0.0.1:9", [MetricsJob("a.mcap")], lambda job: None,
-                             connect_timeout_s=0.5))
+        cluster_results("tcp://127.0.0.1:9", [MetricsJob("a.mcap")], lambda job: None,
+                        connect_timeout_s=0.5)
 
 
 @pytest.mark.parametrize("address", ["127.0.0.1:8786", "tcp://host", "tcp://host:0",
