@@ -13,7 +13,7 @@ import multiprocessing
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -145,7 +145,7 @@ def evaluate_recording(job: MetricsJob) -> RecordingResult:
 
 
 def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
-    from analysis import BuildConfig, build_maps, iter_build
+    from analysis import BuildConfig, iter_build
     from dflog.reader import open_recording
 
     recording = open_recording(job.recording)
@@ -154,20 +154,25 @@ def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
         raise DflogError(f"{job.recording}: no blueprint attached (blueprint.toml): expected a "
                          "recording of a known environment")
     result.environment = recording.session.get("environment", Path(job.recording).stem)
-    config = BuildConfig(**dict(job.build_options))
-    if job.per_step:
-        build = iter_build(recording, config)
-        final, truths = None, {}
-        for snapshot in build:
+    options = dict(job.build_options)
+    if not job.per_step:
+        options["snapshot"] = "end"  # only the final grids are scored
+    build = iter_build(recording, BuildConfig(**options))
+    # A blueprint that cannot be put on the grid fails the recording before it is built.
+    truths = {build.frame: blueprint_on(blueprint, build.frame)}
+    skipped = build.report.skipped
+    result.problems += [f"grid {name} not built ({skipped[name]})" for name in job.grids
+                        if name in skipped]
+    scored = replace(job, grids=tuple(name for name in job.grids if name not in skipped))
+    for snapshot in build:  # the build always ends with a snapshot of its final state
+        if job.per_step:
             result.metrics += evaluate_grids(job.recording, result.environment, snapshot.grids,
-                                             blueprint, job, step=snapshot.step,
+                                             blueprint, scored, step=snapshot.step,
                                              truth_by_frame=truths)
-            final = snapshot.grids
-        grids = final if final is not None else build.grids()
-    else:
-        grids = build_maps(recording, config).grids
+    grids = snapshot.grids
+    if not job.per_step:
         result.metrics += evaluate_grids(job.recording, result.environment, grids, blueprint,
-                                         job)
+                                         scored, truth_by_frame=truths)
     blocks = blueprint.samples if job.sample_blocks is None else job.sample_blocks
     for block in blocks:
         try:

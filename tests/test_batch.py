@@ -9,18 +9,23 @@ import numpy as np
 import polars as pl
 import pytest
 
+from analysis import BuildConfig, build_maps, iter_build
 from analysis.batch import (
     BatchResult,
     MetricsJob,
     RecordingResult,
     collect_recordings,
     evaluate_grids,
+    evaluate_recording,
     run_batch,
 )
+from analysis.lgm import LogOddsGrid
 from analysis.metrics import METRIC_NAMES
 from dflog.blueprint import Blueprint, GridFrame, MapGrid, blueprint_from_grid
 from dflog.cli import main
 from dflog.errors import DflogError
+from dflog.reader import open_recording
+from dflog.writer import RecordingWriter
 from recorders.sim.session import simulate
 
 
@@ -178,3 +183,52 @@ def test_metrics_command_tidy_parquet_with_table1_beside(env1_recording: Path,
     table = pl.read_csv(tmp_path / "m.table1.csv")
     assert table["sample"].to_list() == ["S1"] and table["total_cells"].to_list() == [12]
     assert "| env1 | S1 | 12 |" in (tmp_path / "m.table1.md").read_text()
+
+
+def test_a_laser_only_recording_scores_the_grids_it_has(env1_recording: Path,
+                                                        tmp_path: Path) -> None:
+    laser_only = tmp_path / "laser-only.mcap"
+    rec = open_recording(env1_recording)
+    with RecordingWriter(laser_only, session=rec.session, rig_text=rec.rig.to_toml(),
+                         blueprint=rec.blueprint) as writer:
+        for topic, log_time, message in rec.messages():
+            if not topic.startswith("/sonar/"):
+                writer.write(topic, message, log_time)
+    result = evaluate_recording(MetricsJob(str(laser_only)))
+    assert result.failure is None
+    assert result.problems == ["grid sonar not built (no sonar channel)",
+                               "grid df_sonar not built (no sonar channel)"]
+    scored = {row["grid"] for row in result.metrics}
+    assert scored == {"laser", "conventional", "df_laser", "fused"}
+    match = {row["grid"]: row["value"] for row in result.metrics if row["metric"] == "match_bits"}
+    assert match == pytest.approx(build_maps(laser_only).match, abs=1e-12)
+    assert [row["sample"] for row in result.table1] == ["P1", "P2", "P3", "P4"]
+
+
+def test_a_blueprint_that_does_not_fit_the_grid_fails_before_the_build(
+        env1_recording: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def no_reading(*args: object) -> None:
+        raise AssertionError("a reading was mapped")
+
+    monkeypatch.setattr(LogOddsGrid, "update_scan", no_reading)
+    monkeypatch.setattr(LogOddsGrid, "update_cone", no_reading)
+    result = evaluate_recording(MetricsJob(str(env1_recording),
+                                           build_options=(("resolution", 0.6),)))
+    assert result.failure == ("blueprint resolution 0.05 m and grid resolution 0.6 m differ by a "
+                              "factor 12: expected at most 8 (is one of them in the wrong unit?)")
+
+
+def test_per_step_rows_follow_the_snapshots_and_end_with_the_final_scores(
+        env1_recording: Path) -> None:
+    options = (("snapshot", 0.5),)
+    steps = [snapshot.step for snapshot in iter_build(env1_recording, BuildConfig(snapshot=0.5))]
+    per_step = evaluate_recording(MetricsJob(str(env1_recording), grids=("fused",),
+                                             per_step=True, build_options=options))
+    final = evaluate_recording(MetricsJob(str(env1_recording), grids=("fused",)))
+    assert len(steps) >= 3
+    assert [row["step"] for row in per_step.metrics] == [s for s in steps
+                                                         for _ in METRIC_NAMES]
+    last = [{k: v for k, v in row.items() if k != "step"}
+            for row in per_step.metrics[-len(METRIC_NAMES):]]
+    assert last == final.metrics
+    assert per_step.table1 == final.table1
