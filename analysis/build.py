@@ -31,7 +31,7 @@ import polars as pl
 
 from analysis.conventional import ConventionalParams, conventional_map
 from analysis.filters import DEFAULT_PRESET, FilterPreset, apply_filter, load_preset
-from analysis.fusion import FUSION_RULES, fuse
+from analysis.fusion import DEFAULT_FUSION, FUSION_RULES, fuse
 from analysis.lgm import LogOddsGrid
 from analysis.match import match_grids
 from analysis.outputs import (
@@ -69,7 +69,6 @@ from dflog.writer import RecordingWriter
 
 GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
 SNAPSHOT_MODES = ("station", "end", "reading")
-DEFAULT_FUSION = "bayes"
 STATION_EVENT = "dflog.station"
 RANGE_SCHEMA = "sensor_msgs/msg/Range"
 SCAN_SCHEMA = "sensor_msgs/msg/LaserScan"

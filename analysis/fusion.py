@@ -19,6 +19,7 @@ import numpy as np
 from dflog.errors import DflogError
 
 FUSION_RULES = ("bayes", "max", "layered")
+DEFAULT_FUSION = "bayes"  # the best mean MATCH over environments #1-#4 (docs/python-api.md)
 FUSION_EPSILON = 1e-3
 
 

@@ -24,7 +24,7 @@ import tomli_w
 
 from analysis.align import blueprint_on
 from analysis.filters import Band, FilterPreset, apply_filter
-from analysis.fusion import fuse
+from analysis.fusion import DEFAULT_FUSION, fuse
 from analysis.match import match_bits
 from analysis.metrics import brier_score, evaluation_region, roc_auc
 from dflog.errors import DflogError
@@ -94,7 +94,7 @@ class Scorer:
     """Scores a preset on cases: filter both LGMs, fuse by ``fusion``, apply ``metric``."""
 
     metric: str = "match"
-    fusion: str = "bayes"
+    fusion: str = DEFAULT_FUSION
 
     def __post_init__(self) -> None:
         if self.metric not in TUNING_METRICS:

@@ -232,3 +232,16 @@ def test_per_step_rows_follow_the_snapshots_and_end_with_the_final_scores(
             for row in per_step.metrics[-len(METRIC_NAMES):]]
     assert last == final.metrics
     assert per_step.table1 == final.table1
+
+
+def test_metrics_command_builds_with_the_filter_preset_and_fusion_asked_for(
+        env1_recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "m.csv"
+    assert main(["metrics", str(env1_recording), "--out", str(out), "--workers", "1",
+                 "--no-progress", "--grids", "fused", "--filter-preset", "paper-as-printed",
+                 "--fusion", "max"]) == 0
+    metrics = pl.read_csv(out).filter(pl.col("metric") == "match_bits")
+    config = BuildConfig(filter_preset="paper-as-printed", fusion="max")
+    expected = build_maps(env1_recording, config).match["fused"]
+    assert metrics["value"].to_list() == [pytest.approx(expected, abs=1e-12)]
+    assert expected != pytest.approx(build_maps(env1_recording).match["fused"], abs=1e-6)

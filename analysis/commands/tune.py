@@ -2,9 +2,9 @@
 
 Each recording is built once; then coordinate descent over the band edges and outputs of the
 chosen sensor's filter maximises the metric of the fused map against the recordings' blueprints.
-The preset tuned on all recordings is written to --out (use it with --preset FILE.toml); with two
-or more recordings, the report also scores each held-out fold (leave-one-out, or --folds K) with
-the preset tuned without it, next to the base preset.
+The preset tuned on all recordings is written to --out, for `dflog build` and `dflog metrics`
+--filter-preset FILE.toml; with two or more recordings, the report also scores each held-out
+fold (leave-one-out, or --folds K) with the preset tuned without it, next to the base preset.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from analysis.batch import collect_recordings
 from analysis.filters import DEFAULT_PRESET, load_preset
-from analysis.fusion import FUSION_RULES
+from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
 from analysis.tune import (
     SENSORS,
     TUNING_METRICS,
@@ -42,7 +42,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--base", default=DEFAULT_PRESET, metavar="NAME|FILE.toml",
                         help="preset to start from and compare with (default paper)")
     parser.add_argument("--fusion", choices=FUSION_RULES,
-                        help="fusion rule of the scored map (default: the build's)")
+                        help=f"fusion rule of the scored map (default {DEFAULT_FUSION})")
     parser.add_argument("--resolution", type=float, metavar="M",
                         help="grid cell size in metres (default: the build's)")
     parser.add_argument("--edge-step", type=float, default=SearchGrid.edge_step,
@@ -52,8 +52,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis import BuildConfig
-
     if args.out.suffix != ".toml":
         raise DflogError(f"--out {args.out}: expected a .toml preset file")
     for name, step in (("--edge-step", args.edge_step), ("--output-step", args.output_step)):
@@ -70,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     for path in paths:
         print(f"dflog tune: building {path}", file=sys.stderr, flush=True)
         cases.append(load_case(path, build_options, args.sensor))
-    fusion = args.fusion or BuildConfig().fusion
+    fusion = args.fusion or DEFAULT_FUSION
     report = tune_with_validation(cases, base, args.sensor, Scorer(args.metric, fusion),
                                   folds=args.folds,
                                   grid=SearchGrid(args.edge_step, args.output_step),
