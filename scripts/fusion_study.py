@@ -31,7 +31,7 @@ def main() -> None:
             scores[rule].append(result.match["fused"])
             row.append(f"{result.match['fused']:+.3f}")
         print(f"| {path.stem} | {' | '.join(row)} |", flush=True)
-    means = [f"**{sum(v) / len(v):+.3f}**" for v in scores.values()]
+    means = [f"**{sum(v) / len(v):+.4f}**" for v in scores.values()]
     print(f"| mean | {' | '.join(means)} |")
 
 
