@@ -202,12 +202,22 @@ def tune_filter(cases: Sequence[TuningCase], base: FilterPreset, sensor: str,
     return _with_bands(base, sensor, tuple(bands)), best
 
 
-def folds_of(count: int, folds: int | None) -> list[list[int]]:
-    """Case indices dealt round-robin into ``folds`` folds (None = leave-one-out)."""
-    folds = count if folds is None else folds
+def check_folds(count: int, folds: int | None) -> None:
+    """Refuse ``folds`` (None = leave-one-out, or no cross-validation for one recording) for
+    ``count`` recordings before anything is built."""
+    if folds is None:
+        return
+    if count < 2:
+        raise DflogError(f"--folds {folds}: cross-validation needs at least 2 recordings")
     if not 2 <= folds <= count:
         raise DflogError(f"--folds {folds}: expected 2..{count} for {count} recording(s) "
                          "(cross-validation needs a recording to hold out and one to tune on)")
+
+
+def folds_of(count: int, folds: int | None) -> list[list[int]]:
+    """Case indices dealt round-robin into ``folds`` folds (None = leave-one-out)."""
+    check_folds(count, count if folds is None else folds)
+    folds = count if folds is None else folds
     return [list(range(k, count, folds)) for k in range(folds)]
 
 
@@ -215,6 +225,7 @@ def tune_with_validation(cases: Sequence[TuningCase], base: FilterPreset, sensor
                          scorer: Scorer, folds: int | None = None,
                          grid: SearchGrid | None = None, name: str = "tuned") -> TuningReport:
     """Tune on all cases; cross-validate over ``folds`` folds when there are 2+ recordings."""
+    check_folds(len(cases), folds)
     results = []
     if len(cases) >= 2:
         for held in folds_of(len(cases), folds):
@@ -223,8 +234,6 @@ def tune_with_validation(cases: Sequence[TuningCase], base: FilterPreset, sensor
             tuned, _ = tune_filter(training, base, sensor, scorer, grid)
             results.append(FoldResult(tuple(case.name for case in testing),
                                       scorer.score(testing, tuned), scorer.score(testing, base)))
-    elif folds is not None:
-        raise DflogError(f"--folds {folds}: cross-validation needs at least 2 recordings")
     preset, score = tune_filter(cases, base, sensor, scorer, grid)
     description = (f"{sensor} filter tuned for {scorer.metric} (fusion {scorer.fusion}) on "
                    f"{len(cases)} recording(s), from preset {base.name!r}")

@@ -155,3 +155,15 @@ def test_a_case_scores_as_the_build_scores_its_fused_map_even_without_sonar(
     with pytest.raises(DflogError, match=r"laser-only\.mcap: no sonar channel: nothing to tune "
                                          "the sonar filter on"):
         load_case(str(laser_only), {}, "sonar")
+
+
+def test_tune_command_refuses_impossible_folds_before_building(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    recording = tmp_path / "a.mcap"
+    recording.write_bytes(b"")  # never opened: the folds are refused first
+    out = tmp_path / "t.toml"
+    assert main(["tune", str(recording), "--sensor", "sonar", "--out", str(out),
+                 "--folds", "3"]) == 2
+    error = capsys.readouterr().err
+    assert error == "dflog tune: error: --folds 3: cross-validation needs at least 2 recordings\n"
+    assert not out.exists()

@@ -21,6 +21,7 @@ from analysis.tune import (
     TUNING_METRICS,
     Scorer,
     SearchGrid,
+    check_folds,
     load_case,
     preset_toml,
     tune_with_validation,
@@ -59,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
             raise DflogError(f"{name} {step:g}: expected a step in (0, 0.5]")
     base = load_preset(args.base)
     paths, problems = collect_recordings(args.recordings)
+    check_folds(len(paths), args.folds)
     for _, message in problems:
         print(f"dflog tune: {message}", file=sys.stderr)
     build_options: dict[str, object] = {"filter_preset": args.base}
