@@ -131,7 +131,10 @@ def test_tune_command_on_simulated_recordings(tmp_path: Path,
     training, base = (float(v) for v in
                       re.search(r"training score (\S+) \(base preset 'paper': (\S+)\)",
                                 report).groups())
-    assert training >= base
+    # the written preset is the one that scored: rescored on the same recordings, as printed
+    cases = [load_case(path, {}, "laser") for path in recordings]
+    assert Scorer().score(cases, tuned) == pytest.approx(training, abs=5e-5)
+    assert Scorer().score(cases, paper) == pytest.approx(base, abs=5e-5)
 
 
 def test_a_case_scores_as_the_build_scores_its_fused_map_even_without_sonar(
