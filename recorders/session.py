@@ -411,25 +411,17 @@ def _record(rig: Rig, rig_text: str, rig_path: Path, out: Path, duration: float 
     try:
         for device in devices:
             identity.update(device.driver.connect())
+        writer = RecordingWriter(out, session=_session(rig, rig_path, stations, emulators,
+                                                       identity),
+                                 rig_text=rig_text,
+                                 blueprint=emulators.blueprint if emulators else None,
+                                 live=True)
     except DflogError:
         for device in devices:
             device.driver.close()
         raise
 
     start_ns = host_time_ns()
-    session = {"source": "recorder", "mode": "emulated" if emulators else "hardware",
-               "software_version": f"dflog {__version__}", "rig": rig.name,
-               "rig_file": rig_path.name, "start_time_ns": str(start_ns),
-               "start_time": str(np.datetime64(start_ns, "ns").astype("datetime64[ms]")) + "Z",
-               "pose_source": "stations" if stations else rig.odometry.source, **identity}
-    blueprint = None
-    if emulators is not None:
-        blueprint = emulators.blueprint
-        session.update(emulators.metadata)
-        session.update({f"port.{alias}": path for alias, path in aliases.items()})
-
-    writer = RecordingWriter(out, session=session, rig_text=rig_text, blueprint=blueprint,
-                             live=True)
     guard = DiskGuard(out, reserve_bytes)
     writer_thread = WriterThread(writer, sink, stopper)
     writer_thread.start()
@@ -463,6 +455,21 @@ def _record(rig: Rig, rig_text: str, rig_path: Path, out: Path, duration: float 
                if topic != EVENTS}
     return SessionSummary(out, elapsed, stopper.reason, written, sink.counts()[1],
                           out.stat().st_size, emulator_stats, cpu_s)
+
+
+def _session(rig: Rig, rig_path: Path, stations: Path | None, emulators: _Emulators | None,
+             identity: dict[str, str]) -> dict[str, str]:
+    """The session metadata: what recorded, with which rig and devices, when."""
+    now = host_time_ns()
+    session = {"source": "recorder", "mode": "emulated" if emulators else "hardware",
+               "software_version": f"dflog {__version__}", "rig": rig.name,
+               "rig_file": rig_path.name, "start_time_ns": str(now),
+               "start_time": str(np.datetime64(now, "ns").astype("datetime64[ms]")) + "Z",
+               "pose_source": "stations" if stations else rig.odometry.source, **identity}
+    if emulators is not None:
+        session.update(emulators.metadata)
+        session.update({f"port.{alias}": path for alias, path in emulators.ports.items()})
+    return session
 
 
 def _stop_devices(devices: list[Device], stop: threading.Event, sink: SessionSink,

@@ -101,6 +101,7 @@ class EmulatedDevice:
         self._frames = 0
         self._stop = threading.Event()
         self._paused = threading.Event()
+        self._quiet = threading.Event()  # the device's thread has seen the pause
         self._thread: threading.Thread | None = None
         self._started = time.monotonic()
         self._unplug_until: float | None = None
@@ -119,8 +120,11 @@ class EmulatedDevice:
         self._thread.start()
 
     def pause(self) -> None:
-        """Stop streaming (the port stays open), so that counts are final."""
+        """Stop streaming (the port stays open); returns once no frame is on its way out, so
+        that the counts are final."""
         self._paused.set()
+        if self._thread is not None and self._thread.is_alive():
+            self._quiet.wait(timeout=5.0)
 
     def stop(self) -> None:
         self._stop.set()
@@ -228,6 +232,8 @@ class EmulatedDevice:
     def _run(self) -> None:
         due = time.monotonic()
         while not self._stop.is_set():
+            if self._paused.is_set():
+                self._quiet.set()
             now = time.monotonic()
             if self._timed_faults(now):
                 time.sleep(0.01)
