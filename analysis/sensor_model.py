@@ -11,6 +11,9 @@ axis. A reading touches the cells inside the cone, |alpha| <= beta and r <= min(
 - A reading at or beyond R is a *no echo*: Region II runs up to R and nothing is marked occupied.
 - A NaN (or negative, or -inf) reading is invalid and touches nothing.
 
+This module holds the models' parameters; ``analysis.kernels`` evaluates the model cell by cell,
+folded into the Bayes update of eq. 8 (``analysis.lgm``).
+
 Likelihoods are clamped to [epsilon, 1 - epsilon]: the model reaches exactly 0 (Region I at r = R
 or |alpha| = beta) and exactly 1 (Region II at r = 0 on the axis), and a likelihood of 0 or 1 is an
 infinite log-odds under eq. 8, which would freeze the cell forever whatever later readings say.
@@ -30,8 +33,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-import numpy as np
 
 from dflog.errors import DflogError
 
@@ -97,31 +98,3 @@ class LaserModel:
         return cls(abs(angle_increment) * group / 2.0, max_range, tolerance, max_occupied, group,
                    epsilon, on_axis)
 
-
-def cone_likelihood(model: ConeModel, r: np.ndarray, alpha: np.ndarray,
-                    s: float) -> tuple[np.ndarray, np.ndarray]:
-    """P(s|Occupied) per cell (eq. 2 in Region I, eq. 4-5 in Region II) and a mask of the cells the
-    reading touches (Region I or II).
-
-    ``r`` (m) and ``alpha`` (rad, from the axis, either sign) are broadcast together; ``s`` is the
-    measured range (m). Untouched cells get 0.5 (no evidence). Likelihoods are clamped to
-    [epsilon, 1 - epsilon] (see the module docstring).
-    """
-    r, alpha = np.broadcast_arrays(np.asarray(r, np.float64), np.asarray(alpha, np.float64))
-    p_occ = np.full(r.shape, 0.5)
-    touched = np.zeros(r.shape, bool)
-    if not (s >= 0.0):  # NaN, -inf or negative: an invalid reading
-        return p_occ, touched
-    big_r, beta, tol = model.max_range, model.beta, model.tolerance
-    abs_alpha = np.abs(alpha)
-    no_echo = s >= big_r
-    reach = big_r if no_echo else min(s + tol, big_r)
-    touched = (abs_alpha <= beta) & (r <= reach)
-    belief = ((big_r - r) / big_r + (beta - abs_alpha) / beta) / 2.0
-    region_one = touched & (np.abs(r - s) <= tol) if not no_echo else np.zeros(r.shape, bool)
-    region_two = touched & ~region_one
-    p_occ[region_one] = belief[region_one] * model.max_occupied
-    p_occ[region_two] = 1.0 - belief[region_two]
-    eps = model.epsilon
-    np.clip(p_occ, eps, 1.0 - eps, out=p_occ)
-    return p_occ, touched

@@ -1,99 +1,82 @@
-"""Murphy's cone model (eq. 2-5): worked numbers, hand-computed cells, regions and guards."""
+"""Murphy's cone model (eq. 2-5) as the LGM kernel applies it: worked numbers, hand-computed
+cells, regions and guards.
+
+Each case places one cell centre at range r and bearing alpha from a sonar and applies one
+reading to the cell's prior 0.5: eq. 8 from 0.5 returns the likelihood P(s|Occupied) itself.
+"""
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
-from analysis.sensor_model import ConeModel, LaserModel, cone_likelihood
+from analysis.lgm import LogOddsGrid
+from analysis.sensor_model import ConeModel, LaserModel
+from dflog.blueprint import GridFrame
 from dflog.errors import DflogError
 
 MURPHY = ConeModel(beta=math.radians(15), max_range=10.0, tolerance=0.5)
+MODEL = ConeModel(beta=math.radians(20), max_range=5.0, tolerance=0.25)
+
+
+def likelihood(model: ConeModel, r: float, alpha_deg: float, s: float) -> float | None:
+    """P(s|Occupied) of a cell centred at (r, alpha) from the sensor, None if untouched."""
+    grid = LogOddsGrid(GridFrame(0.0, 0.0, 1.0, 1, 1))  # one cell, centred at (0.5, 0.5)
+    alpha = math.radians(alpha_deg)
+    grid.update_cone(0.5 - r * math.cos(alpha), 0.5 - r * math.sin(alpha), 0.0, s, model)
+    return float(grid.probability()[0, 0]) if grid.known()[0, 0] else None
 
 
 def test_murphy_region_two_worked_example() -> None:
     # Murphy 11.1: s = 6, cell at r = 3.5 on the axis: P(s|Empty) = 0.825.
-    p_occ, touched = cone_likelihood(MURPHY, np.array([3.5]), np.array([0.0]), 6.0)
-    assert touched[0]
-    assert 1.0 - p_occ[0] == pytest.approx(0.825, abs=1e-12)
+    assert 1.0 - likelihood(MURPHY, 3.5, 0.0, 6.0) == pytest.approx(0.825, abs=1e-12)
 
 
 def test_murphy_region_one_worked_example() -> None:
     # Murphy 11.1: s = 6, cell at r = 6, alpha = 5 deg: ((10-6)/10 + (15-5)/15)/2 * 0.98.
-    p_occ, touched = cone_likelihood(MURPHY, np.array([6.0]), np.array([math.radians(5)]), 6.0)
-    assert touched[0]
-    assert p_occ[0] == pytest.approx(0.52267, abs=1e-5)
-    assert round(p_occ[0], 4) == 0.5227
+    p_occ = likelihood(MURPHY, 6.0, 5.0, 6.0)
+    assert p_occ == pytest.approx(0.52267, abs=1e-5)
+    assert round(p_occ, 4) == 0.5227
 
 
-def test_hand_computed_cells() -> None:
-    model = ConeModel(beta=math.radians(20), max_range=5.0, tolerance=0.25)
-    r = np.array([1.0, 2.1, 1.75, 2.25, 2.3, 1.0, 1.0])
-    alpha = np.radians([10.0, -4.0, 0.0, 0.0, 0.0, 20.0, -21.0])
-    p_occ, touched = cone_likelihood(model, r, alpha, 2.0)
-    # Region II: P(E) = (0.8 + 0.5) / 2 = 0.65.
-    assert p_occ[0] == pytest.approx(0.35, abs=1e-12)
-    # Region I: ((5 - 2.1)/5 + 16/20) / 2 * 0.98 = 0.69 * 0.98.
-    assert p_occ[1] == pytest.approx(0.6762, abs=1e-12)
-    # r = s - tolerance and r = s + tolerance are in Region I (closed): (0.65 + 1)/2 * .98 and
-    # (0.55 + 1)/2 * .98.
-    assert p_occ[2] == pytest.approx(0.8085, abs=1e-12)
-    assert p_occ[3] == pytest.approx(0.7595, abs=1e-12)
-    # Beyond s + tolerance: untouched.
-    assert not touched[4] and p_occ[4] == 0.5
-    # |alpha| = beta is inside (closed cone): P(E) = (0.8 + 0) / 2 = 0.4.
-    assert touched[5] and p_occ[5] == pytest.approx(0.6, abs=1e-12)
-    # Outside the cone: untouched.
-    assert not touched[6] and p_occ[6] == 0.5
-    assert touched.tolist() == [True, True, True, True, False, True, False]
+@pytest.mark.parametrize(("r", "alpha_deg", "expected"), [
+    (1.0, 10.0, 0.35),                # Region II: P(E) = (0.8 + 0.5) / 2 = 0.65
+    (2.1, -4.0, 0.6762),              # Region I: ((5 - 2.1)/5 + 16/20) / 2 * 0.98 = 0.69 * 0.98
+    (1.75, 0.0, 0.8085),              # r = s - tolerance, Region I (closed): (0.65 + 1)/2 * .98
+    (2.25, 0.0, 0.7595),              # r = s + tolerance, Region I: (0.55 + 1)/2 * .98
+    (2.3, 0.0, None),                 # beyond s + tolerance: untouched
+    (1.0, 20.0 - 1e-9, 0.6),          # at the cone's edge: P(E) = (0.8 + 0) / 2 = 0.4
+    (1.0, -21.0, None),               # outside the cone: untouched
+])
+def test_hand_computed_cells(r: float, alpha_deg: float, expected: float | None) -> None:
+    p_occ = likelihood(MODEL, r, alpha_deg, 2.0)
+    assert p_occ == (None if expected is None else pytest.approx(expected, abs=1e-9))
 
 
-def test_no_echo_clears_up_to_max_range_and_marks_nothing_occupied() -> None:
-    model = ConeModel(beta=math.radians(20), max_range=5.0, tolerance=0.25)
-    r = np.array([4.75, 5.0, 5.05, 2.0])
-    alpha = np.zeros(4)
-    for reading in (5.0, 7.0, math.inf):
-        p_occ, touched = cone_likelihood(model, r, alpha, reading)
-        assert touched.tolist() == [True, True, False, True]
-        # Region II everywhere: P(E) = ((5 - 4.75)/5 + 1)/2 = 0.525, 0.5 at r = R, 0.8 at r = 2.
-        assert p_occ[0] == pytest.approx(0.475, abs=1e-12)
-        assert p_occ[1] == pytest.approx(0.5, abs=1e-12)
-        assert p_occ[3] == pytest.approx(0.2, abs=1e-12)
-        assert (p_occ <= 0.5).all()
+@pytest.mark.parametrize("reading", [5.0, 7.0, math.inf])
+def test_no_echo_clears_up_to_max_range_and_marks_nothing_occupied(reading: float) -> None:
+    # Region II everywhere: P(E) = ((5 - 4.75)/5 + 1)/2 = 0.525, 0.5 at r = R, 0.8 at r = 2.
+    assert likelihood(MODEL, 4.75, 0.0, reading) == pytest.approx(0.475, abs=1e-12)
+    assert likelihood(MODEL, 5.0, 0.0, reading) == pytest.approx(0.5, abs=1e-12)
+    assert likelihood(MODEL, 2.0, 0.0, reading) == pytest.approx(0.2, abs=1e-12)
+    assert likelihood(MODEL, 5.05, 0.0, reading) is None
 
 
 def test_epsilon_guards_the_certain_edges() -> None:
-    model = ConeModel(beta=math.radians(20), max_range=5.0, tolerance=0.25, epsilon=1e-3)
     # Region II at the sensor on the axis: P(E) = 1 -> P(O) = 0 -> epsilon.
-    p_occ, _ = cone_likelihood(model, np.array([0.0]), np.array([0.0]), 3.0)
-    assert p_occ[0] == pytest.approx(1e-3, abs=1e-15)
-    # Region I at r = R on the cone's edge: P(O) = 0 -> epsilon.
-    p_occ, touched = cone_likelihood(model, np.array([5.0]), np.array([math.radians(20)]), 4.9)
-    assert touched[0] and p_occ[0] == pytest.approx(1e-3, abs=1e-15)
+    assert likelihood(MODEL, 0.0, 0.0, 3.0) == pytest.approx(1e-3, abs=1e-12)
+    # Region I at r = R on the cone's edge: P(O) -> 0 -> epsilon.
+    assert likelihood(MODEL, 5.0, 20.0 - 1e-9, 4.9) == pytest.approx(1e-3, abs=1e-12)
     # max_occupied = 1 on the axis at r = 0 would be certain: 1 - epsilon.
     certain = ConeModel(beta=math.radians(20), max_range=5.0, tolerance=0.25, max_occupied=1.0)
-    p_occ, _ = cone_likelihood(certain, np.array([0.0]), np.array([0.0]), 0.1)
-    assert p_occ[0] == pytest.approx(1.0 - 1e-3, abs=1e-15)
+    assert likelihood(certain, 0.0, 0.0, 0.1) == pytest.approx(1.0 - 1e-3, abs=1e-12)
 
 
 @pytest.mark.parametrize("reading", [math.nan, -math.inf, -0.5])
 def test_invalid_reading_touches_nothing(reading: float) -> None:
-    p_occ, touched = cone_likelihood(MURPHY, np.array([1.0, 3.0]), np.zeros(2), reading)
-    assert not touched.any()
-    assert p_occ.tolist() == [0.5, 0.5]
-
-
-def test_broadcasts_a_grid_of_ranges_and_angles() -> None:
-    r = np.linspace(0.0, 12.0, 7)[:, None]
-    alpha = np.radians(np.linspace(-20.0, 20.0, 5))[None, :]
-    p_occ, touched = cone_likelihood(MURPHY, r, alpha, 6.0)
-    assert p_occ.shape == touched.shape == (7, 5)
-    # alpha = +-20 deg is outside the 15 deg cone; r = 8, 10, 12 are beyond s + tolerance.
-    assert not touched[:, [0, 4]].any()
-    assert not touched[4:].any()
-    assert touched[:4, 1:4].all()
+    assert likelihood(MURPHY, 1.0, 0.0, reading) is None
+    assert likelihood(MURPHY, 3.0, 0.0, reading) is None
 
 
 def test_laser_model_for_scan_tiles_the_beams() -> None:
