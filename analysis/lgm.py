@@ -111,10 +111,3 @@ class LogOddsGrid:
     def known(self) -> np.ndarray:
         """Cells touched by at least one reading, bool [H, W]."""
         return self.updates > 0
-
-    def copy(self) -> LogOddsGrid:
-        """An independent copy (for snapshots)."""
-        other = LogOddsGrid(self.frame, self.clamp)
-        other.logodds[...] = self.logodds
-        other.updates[...] = self.updates
-        return other

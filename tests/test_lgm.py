@@ -198,14 +198,13 @@ def test_clamp_bounds_the_logodds() -> None:
     assert unclamped.probability()[1, 5] > 0.999
 
 
-def test_probability_is_half_where_never_updated_and_copy_is_independent() -> None:
+def test_probability_is_half_where_never_updated_and_updates_count_touches() -> None:
     grid = LogOddsGrid(FRAME)
     grid.update_cone(0.5, 1.0, 0.0, 1.0, SONAR)
-    snapshot = grid.copy()
     grid.update_cone(0.5, 1.0, 0.0, 1.0, SONAR)
-    assert (snapshot.updates.max(), grid.updates.max()) == (1, 2)
-    assert (snapshot.probability()[~snapshot.known()] == 0.5).all()
-    assert snapshot.frame == grid.frame
+    assert grid.updates.max() == 2 and set(np.unique(grid.updates)) == {0, 2}
+    assert (grid.probability()[~grid.known()] == 0.5).all()
+    assert (grid.probability()[grid.known()] != 0.5).all()
 
 
 def test_bad_grid_and_scan_inputs_are_refused() -> None:
