@@ -35,7 +35,7 @@ NAMES = ("s1", "s2", "s3")
 
 
 def ring_toml(kind: str, ports: list[str], channels: list[int] | None = None,
-              spacing: float = 0.02) -> str:
+              spacing: float = 0.049) -> str:
     text = '[rig]\nname = "ring"\nbase_frame = "base_link"\n'
     for index, name in enumerate(NAMES):
         text += (f'[[sonar]]\nname = "{name}"\nframe = "sonar_{name}"\nx = 0.0\ny = 0.0\n'
