@@ -71,7 +71,8 @@ class LogOddsGrid:
 
     def update_scan(self, x: float, y: float, yaw: float, angles: np.ndarray,
                     ranges: np.ndarray, model: LaserModel) -> None:
-        """Add one laser scan taken from sensor pose (x, y, yaw) in the map frame.
+        """Add one laser scan taken from sensor pose (x, y, yaw) in the map frame: the cone model
+        per beam (eq. 2-5, ``LaserModel``) and eq. 8.
 
         ``angles`` (rad, sensor frame, within [-pi, pi], in any order) and ``ranges`` (m) per
         beam; NaN (or -inf) beams update nothing, +inf (no return) clears up to the model's
