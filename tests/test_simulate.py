@@ -356,6 +356,9 @@ def test_another_rig_gives_its_own_channels(room: Path, tmp_path: Path) -> None:
 @pytest.mark.parametrize(("arguments", "expected"), [
     (["--seed", "-1"], "seed -1: expected an integer >= 0"),
     (["--duration", "0"], "duration 0.0 s: expected a positive number of seconds"),
+    (["--duration", "nan"], "duration nan s: expected a positive number of seconds"),
+    (["--duration", "1e12"], "duration 1e+12 s: expected at most 86400 s (a day); the simulator "
+                             "holds every reading time of the session in memory"),
 ])
 def test_cli_bad_input_is_one_line(room: Path, tmp_path: Path,
                                    capsys: pytest.CaptureFixture[str], arguments: list[str],

@@ -7,6 +7,7 @@ shortest route that keeps its distance from every feature of the world.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -235,7 +236,7 @@ def follow_path(start: Pose, waypoints: np.ndarray, *, duration: float | None = 
     waypoints = np.asarray(waypoints, np.float64)
     if waypoints.ndim != 2 or waypoints.shape[1] < 2 or len(waypoints) == 0:
         raise DflogError(f"path of shape {waypoints.shape}: expected at least one (x, y) waypoint")
-    if duration is not None and duration <= 0.0:
+    if duration is not None and not 0.0 < duration < math.inf:
         raise DflogError(f"duration {duration} s: expected a positive number of seconds")
     driver = _Driver(start, speed, turn_rate)
     outward = waypoints[:, :2]

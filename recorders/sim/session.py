@@ -45,6 +45,7 @@ from recorders.sim.world import World
 DEFAULT_RIG = Path(__file__).resolve().parents[1] / "rigs" / "paper-robot.toml"
 MAP_FRAME = "map"
 POSE_RATE_HZ = 50.0
+MAX_DURATION_S = 86_400.0
 STATION_DWELL_S = 3.0  # standing still at each station
 STATION_SETTLE_S = 0.25  # after stopping, before the first reading is taken
 # Sessions start on 2024-01-01 09:00 UTC plus one day per seed: plausible, and never the clock.
@@ -130,6 +131,9 @@ def simulate(environment: str | Path, out: str | Path, *, seed: int,
     if stations and duration is not None:
         raise DflogError("a stop-and-go run (stations) takes as long as its stations; "
                          "give either stations or a duration, not both")
+    if duration is not None and duration > MAX_DURATION_S:
+        raise DflogError(f"duration {duration:g} s: expected at most {MAX_DURATION_S:g} s (a "
+                         "day); the simulator holds every reading time of the session in memory")
     blueprint_path = resolve_environment(environment)
     blueprint = load_blueprint(blueprint_path)
     if not blueprint.features:
