@@ -22,7 +22,7 @@ from dflog.messages import LaserScan
 from dflog.reader import open_recording
 from dflog.writer import RecordingWriter
 
-BEAMS = 683  # Hokuyo UBG-04LX-F01: steps 44..726
+BEAMS = 683  # the benchmark's scan size; the UBG-04LX-F01's steps 44..725 give 682
 SCAN_PERIOD_NS = 28_000_000
 _INCREMENT = 2 * np.pi / 1024
 _START_NS = 1_700_000_000_000_000_000
