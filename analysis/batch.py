@@ -23,11 +23,18 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from analysis.align import blueprint_on
-from analysis.build import GRID_NAMES
+from analysis.build import GRID_NAMES, BuildConfig, check_config, iter_build
 from analysis.metrics import MetricOptions, blueprint_metrics
-from analysis.table1 import CONVENTIONAL_GRID, DF_GRID, table1_frame, table1_rows
+from analysis.table1 import (
+    CONVENTIONAL_GRID,
+    DF_GRID,
+    check_std_formula,
+    table1_frame,
+    table1_rows,
+)
 from dflog.blueprint import Blueprint, GridFrame, SampleBlock
 from dflog.errors import DflogError
+from dflog.reader import open_recording
 
 if TYPE_CHECKING:
     from analysis.outputs import ProbabilityGrid
@@ -145,9 +152,6 @@ def evaluate_recording(job: MetricsJob) -> RecordingResult:
 
 
 def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
-    from analysis import BuildConfig, iter_build
-    from dflog.reader import open_recording
-
     recording = open_recording(job.recording)
     blueprint = recording.blueprint
     if blueprint is None:
@@ -208,6 +212,9 @@ def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None 
     """Run ``evaluate`` on every job: here, on ``workers`` local processes, or on a cluster
     (connected before any job runs: an unreachable one is a DflogError).
 
+    Every job's build configuration and Table 1 formula are checked first: a bad one is the
+    same DflogError for every recording, so it stops the batch before any job runs.
+
     ``in_process`` (default: when there is one worker) runs the jobs in this process; False
     uses worker processes even for one worker (the benchmark's like-for-like baseline).
 
@@ -216,6 +223,10 @@ def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None 
     """
     if workers < 1:
         raise DflogError(f"--workers {workers}: expected at least 1")
+    for options in {job.build_options for job in jobs}:
+        check_config(BuildConfig(**dict(options)))
+    for formula in {job.std_formula for job in jobs}:
+        check_std_formula(formula)
     if cluster is not None:
         from analysis.cluster import cluster_results
 

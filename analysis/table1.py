@@ -38,14 +38,19 @@ _HEADER = ("Environment", "Sample (position)", "Total cells",
            "Proposed approach using DF: standard deviation")
 
 
+def check_std_formula(formula: str) -> None:
+    """Refuse a standard-deviation formula that is not one of STD_FORMULAS."""
+    if formula not in STD_FORMULAS:
+        raise DflogError(f"standard deviation formula {formula!r}: expected one of "
+                         f"{', '.join(STD_FORMULAS)}")
+
+
 def standard_deviation(values: np.ndarray, formula: str = "sample") -> float:
     """Spread of ``values``: "sample" sqrt(sum (x-mean)^2/(n-1)), or the paper's printed formula.
 
     "paper-misprint" is sqrt(sum (x-mean)^2)/(n-1), as section 6 prints it. NaN for n < 2.
     """
-    if formula not in STD_FORMULAS:
-        raise DflogError(f"standard deviation formula {formula!r}: expected one of "
-                         f"{', '.join(STD_FORMULAS)}")
+    check_std_formula(formula)
     n = values.size
     if n < 2:
         return float("nan")

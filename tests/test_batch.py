@@ -81,6 +81,22 @@ def test_workers_must_be_positive() -> None:
         run_batch(_jobs(["a"]), workers=0, evaluate=fake_evaluate, progress=False)
 
 
+def test_a_bad_job_option_stops_the_batch_before_any_job() -> None:
+    ran = []
+
+    def evaluate(job: MetricsJob) -> RecordingResult:
+        ran.append(job)
+        return fake_evaluate(job)
+
+    jobs = [MetricsJob("a.mcap"), MetricsJob("b.mcap", build_options=(("fusion", "mean"),))]
+    with pytest.raises(DflogError, match="build config: fusion 'mean'"):
+        run_batch(jobs, evaluate=evaluate, progress=False)
+    with pytest.raises(DflogError, match="standard deviation formula 'population'"):
+        run_batch([MetricsJob("a.mcap", std_formula="population")], evaluate=evaluate,
+                  progress=False)
+    assert ran == []
+
+
 def test_collect_recordings_from_files_directories_and_globs(tmp_path: Path) -> None:
     (tmp_path / "env1").mkdir()
     (tmp_path / "env2").mkdir()
@@ -104,16 +120,24 @@ def test_collect_recordings_from_files_directories_and_globs(tmp_path: Path) -> 
         "directories holding them, or globs matching them")
 
 
-@pytest.mark.parametrize(("extra", "message"), [
-    ([], "dflog metrics: error: no recording found (no recording matches "),
-    (["--cluster", "127.0.0.1:8786"], "dflog metrics: error: --cluster '127.0.0.1:8786': "
-                                      "expected a scheduler address tcp://HOST:PORT"),
+@pytest.mark.parametrize(("inputs", "extra", "message"), [
+    ("runs-*.mcap", [], "dflog metrics: error: no recording found (no recording matches "),
+    ("runs-*.mcap", ["--cluster", "127.0.0.1:8786"],
+     "dflog metrics: error: --cluster '127.0.0.1:8786': expected a scheduler address "
+     "tcp://HOST:PORT"),
+    # the same for every recording: refused once, before any is opened (a.mcap is no MCAP)
+    ("a.mcap", ["--resolution", "0"], "dflog metrics: error: build config: resolution 0.0, "
+                                      "expected a positive cell size in metres"),
+    ("a.mcap", ["--filter-preset", "nope"], "dflog metrics: error: filter preset 'nope': "
+                                            "unknown, expected one of"),
 ])
-def test_metrics_command_refuses_bad_input_in_one_line(tmp_path: Path, extra: list[str],
-                                                       message: str,
+def test_metrics_command_refuses_bad_input_in_one_line(tmp_path: Path, inputs: str,
+                                                       extra: list[str], message: str,
                                                        capsys: pytest.CaptureFixture) -> None:
+    (tmp_path / "a.mcap").write_bytes(b"")
     out = tmp_path / "t.md"
-    assert main(["metrics", str(tmp_path / "runs-*.mcap"), "--out", str(out), *extra]) == 2
+    assert main(["metrics", str(tmp_path / inputs), "--out", str(out), "--workers", "1",
+                 *extra]) == 2
     error = capsys.readouterr().err
     assert error.startswith(message) and error.count("\n") == 1
     assert not out.exists()

@@ -170,3 +170,13 @@ def test_tune_command_refuses_impossible_folds_before_building(
     error = capsys.readouterr().err
     assert error == "dflog tune: error: --folds 3: cross-validation needs at least 2 recordings\n"
     assert not out.exists()
+
+
+def test_tune_command_refuses_a_bad_build_option_before_building(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    recording = tmp_path / "a.mcap"
+    recording.write_bytes(b"")  # never opened
+    assert main(["tune", str(recording), "--sensor", "sonar", "--out", str(tmp_path / "t.toml"),
+                 "--resolution", "-1"]) == 2
+    assert capsys.readouterr().err == ("dflog tune: error: build config: resolution -1.0, "
+                                       "expected a positive cell size in metres\n")

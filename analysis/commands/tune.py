@@ -14,7 +14,8 @@ import sys
 from pathlib import Path
 
 from analysis.batch import collect_recordings
-from analysis.filters import DEFAULT_PRESET, load_preset
+from analysis.build import BuildConfig, check_config
+from analysis.filters import DEFAULT_PRESET
 from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
 from analysis.tune import (
     SENSORS,
@@ -58,14 +59,14 @@ def run(args: argparse.Namespace) -> int:
     for name, step in (("--edge-step", args.edge_step), ("--output-step", args.output_step)):
         if not 0.0 < step <= 0.5:
             raise DflogError(f"{name} {step:g}: expected a step in (0, 0.5]")
-    base = load_preset(args.base)
+    build_options: dict[str, object] = {"filter_preset": args.base}
+    if args.resolution is not None:
+        build_options["resolution"] = args.resolution
+    base = check_config(BuildConfig(**build_options))  # the base preset, loaded
     paths, problems = collect_recordings(args.recordings)
     check_folds(len(paths), args.folds)
     for _, message in problems:
         print(f"dflog tune: {message}", file=sys.stderr)
-    build_options: dict[str, object] = {"filter_preset": args.base}
-    if args.resolution is not None:
-        build_options["resolution"] = args.resolution
     cases = []
     for path in paths:
         print(f"dflog tune: building {path}", file=sys.stderr, flush=True)
