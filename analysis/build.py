@@ -19,7 +19,6 @@ import json
 import math
 import os
 from collections.abc import Callable, Iterator
-from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from itertools import count
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from analysis.align import check_compatible
 from analysis.conventional import ConventionalParams, conventional_map
 from analysis.filters import DEFAULT_PRESET, FilterPreset, apply_filter, load_preset
 from analysis.fusion import DEFAULT_FUSION, FUSION_RULES, fuse
@@ -38,6 +38,7 @@ from analysis.outputs import (
     GRIDS_MCAP,
     SUMMARY_JSON,
     ProbabilityGrid,
+    grid_files,
     write_grid_files,
     write_snapshot,
     write_summary,
@@ -535,8 +536,11 @@ def _sonar_sensors(rec: Recording, table: pl.DataFrame | None,
         beta = spec.beta if spec else row["field_of_view"] / 2.0
         min_range = spec.min_range if spec else row["min_range"]
         max_range = spec.max_range if spec else row["max_range"]
-        model = ConeModel(float(beta), float(max_range), config.sonar_tolerance,
-                          config.max_occupied)
+        try:
+            model = ConeModel(float(beta), float(max_range), config.sonar_tolerance,
+                              config.max_occupied)
+        except DflogError as error:
+            raise DflogError(f"{rec.path.name}: sonar frame {frame_id!r}: {error}") from None
         sensors[frame_id] = _Sensor(*mounts[frame_id], float(min_range), float(max_range),
                                     model)
     return sensors
@@ -548,18 +552,27 @@ def _laser_sensor(rec: Recording, first_scan: LaserScans | None,
     """The laser, when its frame has a mount: ranges from the rig, else from the scans."""
     if first_scan is None or first_scan.frame_id not in mounts:
         return None
+    where = (f"{rec.path.name}: laser scans of frame {first_scan.frame_id!r} from stamp "
+             f"{int(first_scan.stamp_ns[0])} ns")
+    increment = first_scan.angle_increment
+    if not (math.isfinite(first_scan.angle_min) and math.isfinite(increment) and increment):
+        raise DflogError(f"{where}: angle_min {first_scan.angle_min!r}, angle_increment "
+                         f"{increment!r} rad: expected finite angles and a non-zero beam spacing")
     spec = rec.rig.laser if rec.rig and rec.rig.laser and (
         rec.rig.laser.frame_id == first_scan.frame_id) else None
     min_range = spec.min_range if spec else first_scan.range_min
     max_range = spec.max_range if spec else first_scan.range_max
-    if config.laser_beam_half_angle is None:
-        model = LaserModel.for_scan(first_scan.angle_increment, float(max_range),
-                                    config.laser_tolerance, config.laser_group,
-                                    config.max_occupied, on_axis=config.laser_on_axis)
-    else:
-        model = LaserModel(config.laser_beam_half_angle, float(max_range),
-                           config.laser_tolerance, config.max_occupied, config.laser_group,
-                           on_axis=config.laser_on_axis)
+    try:
+        if config.laser_beam_half_angle is None:
+            model = LaserModel.for_scan(increment, float(max_range), config.laser_tolerance,
+                                        config.laser_group, config.max_occupied,
+                                        on_axis=config.laser_on_axis)
+        else:
+            model = LaserModel(config.laser_beam_half_angle, float(max_range),
+                               config.laser_tolerance, config.max_occupied, config.laser_group,
+                               on_axis=config.laser_on_axis)
+    except DflogError as error:
+        raise DflogError(f"{where}: {error}") from None
     return _Sensor(*mounts[first_scan.frame_id], float(min_range), float(max_range), model)
 
 
@@ -649,28 +662,53 @@ def build_maps(recording: Recording | str | os.PathLike[str], config: BuildConfi
 
     With ``out_dir``, also write each final grid as map_server YAML + PGM and as .npy
     (probabilities and known mask), every snapshot to ``out_dir/grids.mcap`` and a summary JSON;
-    the same input gives the same bytes.
+    the same input gives the same bytes. A build that fails or is interrupted part-way removes
+    what it had written.
     """
     build = iter_build(recording, config, progress)
     rec, blueprint = build.recording, build.recording.blueprint
-    out = None if out_dir is None else _output_dir(out_dir, rec)
-    files = [] if out is None else [out / GRIDS_MCAP]
+    if blueprint is not None:  # MATCH needs the blueprint on the grid: refuse now, not at the end
+        reference = blueprint.frame
+        check_compatible(reference, (reference.height, reference.width), build.frame)
+    if out_dir is None:
+        *_, final = build  # the build always ends with a snapshot of its final state
+        return BuildResult(final.grids, build.report,
+                           match=match_grids(final.grids, blueprint) if blueprint else {})
+    created = not Path(out_dir).exists()
+    out = _output_dir(out_dir, rec)
+    files = [out / GRIDS_MCAP]
+    try:
+        return _build_into(build, out, files)
+    except BaseException:  # a refused reading, a full disk, Ctrl-C: leave no half-written output
+        for path in files:
+            path.unlink(missing_ok=True)
+        if created and not any(out.iterdir()):
+            out.rmdir()
+        raise
+
+
+def _build_into(build: MapBuild, out: Path, files: list[Path]) -> BuildResult:
+    """Run ``build`` writing every snapshot to ``files[0]`` (grids.mcap), then the final grids
+    and the summary; every file is listed in ``files`` before it is written."""
+    rec, blueprint = build.recording, build.recording.blueprint
     written = 0
-    with (nullcontext() if out is None else RecordingWriter(
-            files[0], session={"source": build.report.source, "derived_by": "dflog build",
-                               "config": json.dumps(build.config.to_dict(), sort_keys=True)},
-            rig_text=rec.rig.to_toml() if rec.rig else None, blueprint=blueprint)) as writer:
+    with RecordingWriter(files[0], session={"source": build.report.source,
+                                            "derived_by": "dflog build",
+                                            "config": json.dumps(build.config.to_dict(),
+                                                                 sort_keys=True)},
+                         rig_text=rec.rig.to_toml() if rec.rig else None,
+                         blueprint=blueprint) as writer:
         for snapshot in build:  # the build always ends with a snapshot of its final state
-            if writer is not None:
-                write_snapshot(writer, snapshot.stamp_ns, snapshot.grids)
-                written += 1
+            write_snapshot(writer, snapshot.stamp_ns, snapshot.grids)
+            written += 1
     grids = snapshot.grids
     match = match_grids(grids, blueprint) if blueprint is not None else {}
     result = BuildResult(grids, build.report, written, files, match)
-    if out is not None:
-        for name, grid in grids.items():
-            files += write_grid_files(out, name, grid)
-        files.append(write_summary(out / SUMMARY_JSON, summary(result, build.config)))
+    for name, grid in grids.items():
+        files += grid_files(out, name)
+        write_grid_files(out, name, grid)
+    files.append(out / SUMMARY_JSON)
+    write_summary(files[-1], summary(result, build.config))
     return result
 
 

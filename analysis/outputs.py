@@ -54,19 +54,23 @@ class ProbabilityGrid:
                              data=self.occupancy().reshape(-1))
 
 
+def grid_files(out_dir: Path, name: str) -> list[Path]:
+    """The files of grid ``name`` in ``out_dir``: ``<name>.yaml`` + ``.pgm`` (map_server),
+    ``<name>.prob.npy`` (float32 probabilities) and ``<name>.known.npy`` (bool mask)."""
+    return [out_dir / f"{name}{suffix}" for suffix in (".yaml", ".pgm", ".prob.npy", ".known.npy")]
+
+
 def write_grid_files(out_dir: Path, name: str, grid: ProbabilityGrid) -> list[Path]:
-    """``<name>.yaml`` + ``.pgm`` (map_server), ``<name>.prob.npy`` (float32 probabilities) and
-    ``<name>.known.npy`` (bool mask) in ``out_dir``; returns the files written."""
-    yaml_path = out_dir / f"{name}.yaml"
+    """Write the ``grid_files`` of ``grid``; returns them."""
+    yaml_path, _, prob_path, known_path = files = grid_files(out_dir, name)
     save_map_server(grid.to_map_grid(), yaml_path)
-    prob_path, known_path = out_dir / f"{name}.prob.npy", out_dir / f"{name}.known.npy"
     for path, array in ((prob_path, grid.prob.astype(np.float32)),
                         (known_path, grid.known.astype(bool))):
         try:
             np.save(path, array)
         except OSError as error:
             raise DflogError(f"{path}: cannot write the grid ({error.strerror})") from error
-    return [yaml_path, yaml_path.with_suffix(".pgm"), prob_path, known_path]
+    return files
 
 
 def write_snapshot(writer: RecordingWriter, stamp_ns: int,

@@ -402,3 +402,34 @@ def test_without_a_rig_mounts_come_from_tf_static_and_cones_from_the_readings(
     report = build_maps(path, BuildConfig(extent=EXTENT, snapshot="end")).report
     assert report.counts["sonar"]["unknown_frame"] == 1
     assert any("sonar_s1" in note for note in report.notes)
+
+
+def test_a_bad_scan_part_way_names_itself_and_leaves_no_output(tmp_path: Path) -> None:
+    # a good scan, a station's end (a snapshot is written), then a scan with no beam spacing
+    bad = scan(T0 + 6 * S // 10, [1.0] * 9)
+    bad = LaserScan(bad.stamp_ns, "laser", bad.angle_min, bad.angle_max, 0.0,
+                    bad.time_increment, bad.scan_time, bad.range_min, bad.range_max, bad.ranges)
+    rec = write_recording(tmp_path / "r.mcap", turning_poses(),
+                          [scan(T0 + 2 * S // 10, [1.0] * 9), bad],
+                          stations=[(T0 + 4 * S // 10, "end 0")])
+    mine = tmp_path / "kept"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    message = (r"r\.mcap: laser scans of frame 'laser' from stamp 1700000000600000000 ns: "
+               r"angle_min -0\.0245\d+, angle_increment 0\.0 rad: expected finite angles and a "
+               r"non-zero beam spacing")
+    for out in (tmp_path / "new", mine):
+        with pytest.raises(DflogError, match=message):
+            build_maps(rec, BuildConfig(extent=EXTENT), out_dir=out)
+    assert not (tmp_path / "new").exists()
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+
+
+def test_an_extent_off_the_blueprint_is_refused_before_writing(tmp_path: Path) -> None:
+    blueprint = load_blueprint(resolve_environment("env1"))
+    x, y, theta = blueprint.start_pose()
+    rec = write_recording(tmp_path / "r.mcap", [pose(T0, x, y, theta), pose(T0 + S, x, y, theta)],
+                          [sonar(T0, 1.0)], blueprint=blueprint)
+    with pytest.raises(DflogError, match=r"blueprint \(.*\) and grid \(.*\) do not overlap"):
+        build_maps(rec, BuildConfig(extent=(100.0, 100.0, 101.0, 101.0)), out_dir=tmp_path / "o")
+    assert not (tmp_path / "o").exists()
