@@ -8,6 +8,7 @@ machine paths).
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,6 +53,20 @@ class ProbabilityGrid:
                              origin_x=f.origin_x, origin_y=f.origin_y, origin_z=0.0,
                              origin_qx=0.0, origin_qy=0.0, origin_qz=0.0, origin_qw=1.0,
                              data=self.occupancy().reshape(-1))
+
+
+def prepare_output_file(path: Path) -> None:
+    """Create the folder of ``path`` and check that the file can be written there, so that work
+    that ends in writing it is refused before it starts."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise DflogError(f"{path}: cannot create its folder {path.parent} "
+                         f"({error.strerror})") from None
+    if path.is_dir():
+        raise DflogError(f"{path}: a directory, expected a file to write")
+    if not os.access(path.parent, os.W_OK):
+        raise DflogError(f"{path}: its folder {path.parent} is not writable")
 
 
 def grid_files(out_dir: Path, name: str) -> list[Path]:

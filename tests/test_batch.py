@@ -269,3 +269,17 @@ def test_metrics_command_builds_with_the_filter_preset_and_fusion_asked_for(
     expected = build_maps(env1_recording, config).match["fused"]
     assert metrics["value"].to_list() == [pytest.approx(expected, abs=1e-12)]
     assert expected != pytest.approx(build_maps(env1_recording).match["fused"], abs=1e-6)
+
+
+def test_metrics_command_refuses_an_unwritable_output_before_the_batch(
+        env1_recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    blocker = tmp_path / "results"
+    blocker.write_text("a file where the folder should be")
+    assert main(["metrics", str(env1_recording), "--out", str(blocker / "t.md"), "--workers", "1",
+                 "--no-progress"]) == 2
+    error = capsys.readouterr().err
+    assert error == (f"dflog metrics: error: {blocker / 't.md'}: cannot create its folder "
+                     f"{blocker} (File exists)\n")
+    (tmp_path / "t.md").mkdir()
+    assert main(["metrics", str(env1_recording), "--out", str(tmp_path / "t.md")]) == 2
+    assert capsys.readouterr().err.endswith("t.md: a directory, expected a file to write\n")

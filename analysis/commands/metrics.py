@@ -23,6 +23,7 @@ from analysis.batch import GRID_NAMES, BatchResult, MetricsJob, collect_recordin
 from analysis.cluster import check_address
 from analysis.filters import DEFAULT_PRESET
 from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
+from analysis.outputs import prepare_output_file
 from analysis.table1 import STD_FORMULAS, load_sample_blocks, to_csv, to_markdown
 from dflog.errors import DflogError
 
@@ -66,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
                          f"{', '.join(OUTPUT_SUFFIXES)}")
     if args.cluster is not None:
         check_address(args.cluster)
+    prepare_output_file(args.out)
     paths, problems = collect_recordings(args.recordings)
     for _, message in problems:
         print(f"dflog metrics: {message}", file=sys.stderr)
@@ -92,7 +94,14 @@ def run(args: argparse.Namespace) -> int:
 
 def write_outputs(result: BatchResult, out: Path) -> None:
     """The tidy metrics in ``out``'s format; Table 1 inside (.md) or beside it."""
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        _write_outputs(result, out)
+    except OSError as error:
+        raise DflogError(f"{error.filename or out}: cannot write the results "
+                         f"({error.strerror})") from None
+
+
+def _write_outputs(result: BatchResult, out: Path) -> None:
     if out.suffix == ".md":
         out.write_text("# Table 1\n\n" + to_markdown(result.table1)
                        + "\n# Blueprint metrics\n\n" + metrics_markdown(result.metrics),

@@ -17,6 +17,7 @@ from analysis.batch import collect_recordings
 from analysis.build import BuildConfig, check_config
 from analysis.filters import DEFAULT_PRESET
 from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
+from analysis.outputs import prepare_output_file
 from analysis.tune import (
     SENSORS,
     TUNING_METRICS,
@@ -63,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     if args.resolution is not None:
         build_options["resolution"] = args.resolution
     base = check_config(BuildConfig(**build_options))  # the base preset, loaded
+    prepare_output_file(args.out)
     paths, problems = collect_recordings(args.recordings)
     check_folds(len(paths), args.folds)
     for _, message in problems:
@@ -76,8 +78,10 @@ def run(args: argparse.Namespace) -> int:
                                   folds=args.folds,
                                   grid=SearchGrid(args.edge_step, args.output_step),
                                   name=args.out.stem)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(preset_toml(report.preset), encoding="utf-8")
+    try:
+        args.out.write_text(preset_toml(report.preset), encoding="utf-8")
+    except OSError as error:
+        raise DflogError(f"{args.out}: cannot write the preset ({error.strerror})") from None
     print(report.summary())
     print(f"preset written to {args.out}")
     return 0
