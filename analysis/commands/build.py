@@ -14,7 +14,6 @@ the blueprint's known cells of 1 + log2 of the probability the map gives to the 
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 from rich.console import Console
@@ -27,39 +26,18 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from analysis.build import DEFAULT_FUSION, SNAPSHOT_MODES, BuildConfig, BuildResult, build_maps
-from analysis.filters import DEFAULT_PRESET
-from analysis.fusion import FUSION_RULES
+from analysis.build import BuildConfig, BuildResult, build_maps
+from analysis.commands.options import add_map_options, snapshot_argument
 from analysis.sync import MAPPED_CODES, REASONS
 
 # the counts of readings that went into the maps (laser scans count as "mapped")
 MAPPED = (*(REASONS[code] for code in MAPPED_CODES), "mapped")
 
 
-def snapshot_argument(text: str) -> str | float:
-    """argparse type of --snapshot: a mode of SNAPSHOT_MODES or a period in seconds (> 0)."""
-    if text in SNAPSHOT_MODES:
-        return text
-    try:
-        seconds = float(text)
-    except ValueError:
-        seconds = math.nan
-    if not (math.isfinite(seconds) and seconds > 0):
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: expected {', '.join(SNAPSHOT_MODES)} or a period in seconds (> 0)")
-    return seconds
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", metavar="REC", help="the recording (.mcap)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    parser.add_argument("--resolution", type=float, default=0.05, metavar="M",
-                        help="cell size in metres (default 0.05)")
-    parser.add_argument("--filter-preset", default=DEFAULT_PRESET,
-                        metavar="paper|paper-as-printed|FILE.toml",
-                        help=f"dedicated filter preset (default {DEFAULT_PRESET})")
-    parser.add_argument("--fusion", choices=FUSION_RULES, default=DEFAULT_FUSION,
-                        help=f"how the filtered LGMs are fused (default {DEFAULT_FUSION})")
+    add_map_options(parser)
     parser.add_argument("--snapshot", type=snapshot_argument, default="station",
                         metavar="station|end|SECONDS|reading",
                         help="when grids.mcap gets a snapshot: at the end of each station "

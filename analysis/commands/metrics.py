@@ -21,8 +21,7 @@ import polars as pl
 
 from analysis.batch import GRID_NAMES, BatchResult, MetricsJob, collect_recordings, run_batch
 from analysis.cluster import check_address
-from analysis.filters import DEFAULT_PRESET
-from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
+from analysis.commands.options import add_map_options
 from analysis.outputs import prepare_output_file
 from analysis.table1 import STD_FORMULAS, load_sample_blocks, to_csv, to_markdown
 from dflog.errors import DflogError
@@ -50,14 +49,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--std-formula", choices=STD_FORMULAS, default="sample",
                         help="Table 1 standard deviation: the sample standard deviation "
                              "(default) or the paper's printed sqrt(sum (x-mean)^2)/(n-1)")
-    parser.add_argument("--resolution", type=float, metavar="M",
-                        help="grid cell size in metres (default: the build's)")
-    parser.add_argument("--filter-preset", "--preset", dest="filter_preset",
-                        metavar="NAME|FILE.toml",
-                        help=f"dedicated-filter preset, as for dflog build (default "
-                             f"{DEFAULT_PRESET})")
-    parser.add_argument("--fusion", choices=FUSION_RULES,
-                        help=f"how the filtered LGMs are fused (default {DEFAULT_FUSION})")
+    add_map_options(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -72,10 +64,8 @@ def run(args: argparse.Namespace) -> int:
     for _, message in problems:
         print(f"dflog metrics: {message}", file=sys.stderr)
     blocks = None if args.samples is None else tuple(load_sample_blocks(args.samples))
-    build_options = tuple((key, value) for key, value in
-                          (("resolution", args.resolution), ("filter_preset", args.filter_preset),
-                           ("fusion", args.fusion))
-                          if value is not None)
+    build_options = (("resolution", args.resolution), ("filter_preset", args.filter_preset),
+                     ("fusion", args.fusion))
     jobs = [MetricsJob(path, grids=tuple(args.grids), per_step=args.per_step,
                        std_formula=args.std_formula, sample_blocks=blocks,
                        build_options=build_options) for path in paths]

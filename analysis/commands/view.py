@@ -15,7 +15,6 @@ examples:
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import tempfile
 import time
@@ -26,9 +25,8 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from analysis.build import DEFAULT_FUSION, SNAPSHOT_MODES, BuildConfig
-from analysis.filters import DEFAULT_PRESET
-from analysis.fusion import FUSION_RULES
+from analysis.build import BuildConfig
+from analysis.commands.options import add_map_options, snapshot_argument
 from analysis.view import DEFAULT_PERIOD_S, ViewReport, default_snapshot, spawn_view, write_view
 from analysis.view.serve import (
     DEFAULT_BIND,
@@ -38,19 +36,6 @@ from analysis.view.serve import (
     start_web_viewer,
 )
 from dflog.reader import open_recording
-
-
-def _snapshot(text: str) -> str | float:
-    if text in SNAPSHOT_MODES:
-        return text
-    try:
-        seconds = float(text)
-    except ValueError:
-        seconds = math.nan
-    if not (math.isfinite(seconds) and seconds > 0):
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: expected {', '.join(SNAPSHOT_MODES)} or a period in seconds (> 0)")
-    return seconds
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -66,14 +51,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"--serve: the data's port (default {DEFAULT_GRPC_PORT})")
     parser.add_argument("--bind", default=DEFAULT_BIND, metavar="ADDR",
                         help=f"--serve: the address to listen on (default {DEFAULT_BIND})")
-    parser.add_argument("--resolution", type=float, default=0.05, metavar="M",
-                        help="cell size in metres (default 0.05)")
-    parser.add_argument("--filter-preset", default=DEFAULT_PRESET,
-                        metavar="paper|paper-as-printed|FILE.toml",
-                        help=f"dedicated filter preset (default {DEFAULT_PRESET})")
-    parser.add_argument("--fusion", choices=FUSION_RULES, default=DEFAULT_FUSION,
-                        help=f"how the filtered LGMs are fused (default {DEFAULT_FUSION})")
-    parser.add_argument("--snapshot", type=_snapshot, default=None,
+    add_map_options(parser)
+    parser.add_argument("--snapshot", type=snapshot_argument, default=None,
                         metavar="station|end|SECONDS|reading",
                         help="when the maps are drawn: at the end of each station (the default "
                              f"for stop-and-go), every SECONDS (default {DEFAULT_PERIOD_S:g} for "
