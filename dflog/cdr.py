@@ -40,8 +40,6 @@ _UINT8 = struct.Struct("<B")
 _UINT32 = struct.Struct("<I")
 _RANGE_FIELDS = struct.Struct("<ffff")
 _SCAN_FIELDS = struct.Struct("<fffffff")
-_FLOAT64_3 = struct.Struct("<ddd")
-_FLOAT64_4 = struct.Struct("<dddd")
 _FLOAT64_7 = struct.Struct("<ddddddd")
 _MAP_INFO = struct.Struct("<fII")
 
