@@ -14,8 +14,10 @@ from dflog.recover import recover
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("broken", type=Path, help="the cut or crashed .mcap recording")
-    parser.add_argument("out", type=Path, help="where to write the recovered recording")
+    parser.add_argument("broken", type=Path, metavar="BROKEN",
+                        help="the cut or crashed .mcap recording")
+    parser.add_argument("out", type=Path, metavar="OUT",
+                        help="where to write the recovered recording (replaced if it exists)")
 
 
 def run(args: argparse.Namespace) -> int:
