@@ -300,10 +300,18 @@ class Recording:
             count = sum(len(_read_index_entries(file, c, channel_id, self.path)[0])
                         for c in chunks)
         start = end = None
-        if count and chunks:
-            first = _read_index_entries(file, chunks[0], channel_id, self.path)[0]
-            last = _read_index_entries(file, chunks[-1], channel_id, self.path)[0]
-            start, end = int(first.min()), int(last.max())
+        if count:
+            # Chunks without message indexes may not hold the channel: look on until one does.
+            for chunk in chunks:
+                times = _read_index_entries(file, chunk, channel_id, self.path)[0]
+                if len(times):
+                    start = int(times.min())
+                    break
+            for chunk in reversed(chunks):
+                times = _read_index_entries(file, chunk, channel_id, self.path)[0]
+                if len(times):
+                    end = int(times.max())
+                    break
         channel = self._summary.channels[channel_id]
         return ChannelInfo(channel.topic, self._schema_name(channel_id), count, start, end)
 

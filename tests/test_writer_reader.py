@@ -312,6 +312,25 @@ def test_a_spoiled_message_index_is_refused_in_one_line(tmp_path, sample):
         open_recording(spoiled).scans()
 
 
+def test_chunks_without_message_indexes_are_walked(tmp_path):
+    path = tmp_path / "unindexed.mcap"
+    with open(path, "wb") as file:  # small chunks: /a fills the first ones, /b the last ones
+        writer = McapWriter(file, index_types=IndexType.CHUNK, chunk_size=200)
+        writer.start("ros2", "test")
+        schema = writer.register_schema("sensor_msgs/msg/Range", "ros2msg",
+                                        SCHEMAS["sensor_msgs/msg/Range"].encode())
+        for topic, first in (("/a", 0), ("/b", 10)):
+            channel = writer.register_channel(topic, "cdr", schema)
+            for k in range(first, first + 5):
+                writer.add_message(channel, T0 + k, cdr.encode(sonar(T0 + k, topic[1:])), T0 + k)
+        writer.finish()
+    rec = open_recording(path)
+    assert [(c.message_count, c.start_ns, c.end_ns) for c in rec.channels.values()] == [
+        (5, T0, T0 + 4), (5, T0 + 10, T0 + 14)]
+    assert rec.log_times("/b").tolist() == [T0 + k for k in range(10, 15)]
+    assert rec.sonar()["topic"].to_list() == ["/a"] * 5 + ["/b"] * 5
+
+
 def test_a_chunk_without_indexes_whose_records_overrun_it_is_refused(tmp_path):
     path = tmp_path / "unindexed.mcap"
     payload = cdr.encode(sonar(T0))
