@@ -18,7 +18,7 @@ import threading
 import time
 from pathlib import Path
 
-from recorders.bench import dropped, session
+from dflog.bench.record import dropped, session
 
 
 def resident_mb() -> float:

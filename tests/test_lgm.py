@@ -9,8 +9,8 @@ import pytest
 from numba import njit
 
 from analysis import kernels
-from analysis.bench import literal_cone_update
 from analysis.lgm import LogOddsGrid
+from analysis.literal import literal_cone_update
 from analysis.sensor_model import ConeModel, LaserModel
 from dflog.blueprint import GridFrame
 from dflog.errors import DflogError

@@ -15,11 +15,11 @@ import time
 # Each module exposes ``run(quick: bool) -> dict[str, float]``: raw figures and their ratios.
 SUITES: dict[str, str] = {
     "format": "dflog.format_bench",
-    "analysis": "analysis.bench",
-    "build": "analysis.build_bench",
-    "view": "analysis.view_bench",
-    "metrics": "analysis.metrics_bench",
-    "record": "recorders.bench",
+    "analysis": "dflog.bench.lgm",
+    "build": "dflog.bench.build",
+    "view": "dflog.bench.view",
+    "metrics": "dflog.bench.metrics",
+    "record": "dflog.bench.record",
 }
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from analysis import kernels
 from analysis.lgm import LogOddsGrid
+from analysis.literal import literal_cone_update
 from analysis.sensor_model import ConeModel, LaserModel
 from dflog.blueprint import GridFrame
 
@@ -30,43 +31,6 @@ ROOM = (0.0, 0.0, 5.0, 4.0)  # x_min, y_min, x_max, y_max (m)
 BOX = (3.0, 2.4, 3.8, 3.0)
 FRAME = GridFrame(-0.5, -0.5, 0.05, 120, 100)  # the room and a margin, 5 cm cells
 SONAR = ConeModel(beta=math.radians(15), max_range=6.45, tolerance=0.05)
-
-
-def literal_cone_update(prob: list[list[float]], frame: GridFrame, x: float, y: float,
-                        yaw: float, s: float, model: ConeModel,
-                        window: tuple[int, int, int, int] | None = None) -> None:
-    """One sonar reading into a grid of probabilities, the paper's equations one cell at a time:
-    Murphy's cone (eq. 2-5) and the recursive Bayes update (eq. 8), prior 0.5.
-
-    ``window`` = (col_first, col_last, row_first, row_last) limits the cells visited (default:
-    all). A cell is in the cone when |alpha| <= beta and r <= min(s + tolerance, R), alpha being
-    the bearing of its centre from the sensor axis (0 for a centre at the sensor itself).
-    """
-    beta, big_r, tol = model.beta, model.max_range, model.tolerance
-    if not s >= 0.0:
-        return
-    no_echo = s >= big_r
-    reach = big_r if no_echo else min(s + tol, big_r)
-    c0, c1, r0, r1 = window or (0, frame.width - 1, 0, frame.height - 1)
-    for row in range(r0, r1 + 1):
-        cy = frame.origin_y + (row + 0.5) * frame.resolution
-        for col in range(c0, c1 + 1):
-            cx = frame.origin_x + (col + 0.5) * frame.resolution
-            dx, dy = cx - x, cy - y
-            r = math.sqrt(dx * dx + dy * dy)
-            alpha = 0.0
-            if r > 0.0:
-                alpha = (math.atan2(dy, dx) - yaw + math.pi) % (2.0 * math.pi) - math.pi
-            if abs(alpha) > beta or r > reach:
-                continue
-            belief = ((big_r - r) / big_r + (beta - abs(alpha)) / beta) / 2.0
-            if not no_echo and abs(r - s) <= tol:
-                p_occ = belief * model.max_occupied  # eq. 2 (Region I)
-            else:
-                p_occ = 1.0 - belief  # eq. 4 with eq. 5 (Region II)
-            p_occ = min(max(p_occ, model.epsilon), 1.0 - model.epsilon)
-            old = prob[row][col]
-            prob[row][col] = p_occ * old / (p_occ * old + (1.0 - p_occ) * (1.0 - old))  # eq. 8
 
 
 def room_scan(x: float, y: float, yaw: float, rng: np.random.Generator) -> np.ndarray:

@@ -132,7 +132,7 @@ def _kernel_seconds(build: MapBuild) -> tuple[float, float]:
 
 def _in_child(path: Path, config: dict, out_dir: Path, kernels_only: bool = False,
               ) -> dict[str, float]:
-    code = ("import json, sys; from analysis.build_bench import _measure; "
+    code = ("import json, sys; from dflog.bench.build import _measure; "
             "print(json.dumps(_measure(*json.loads(sys.argv[1]))))")
     args = json.dumps([str(path), config, str(out_dir), kernels_only])
     env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",

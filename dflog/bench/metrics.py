@@ -9,11 +9,9 @@ the compiled kernels), so the ratio is the parallel speed-up of the batch.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 from analysis.batch import MetricsJob, run_batch
-
-RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
+from dflog.environments import RECORDINGS
 
 
 def sample_recordings() -> list[str]:
