@@ -124,3 +124,10 @@ def test_cli_prints_text_or_json(sample, capsys, tmp_path):
     assert main(["info", str(tmp_path / "missing.mcap")]) == 2
     assert capsys.readouterr().err.strip() == (f"dflog info: error: {tmp_path / 'missing.mcap'}: "
                                                "no such recording")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:-100])
+    assert main(["info", str(cut)]) == 2
+    printed = capsys.readouterr()
+    assert printed.out == "" and printed.err == (
+        f"dflog info: error: {cut}: truncated recording: no MCAP footer at the end (the writer "
+        f"did not finish, e.g. it crashed); run `dflog recover {cut} FIXED.mcap` to rebuild it\n")
