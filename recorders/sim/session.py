@@ -124,7 +124,8 @@ def simulate(environment: str | Path, out: str | Path, *, seed: int,
     stopped, ``/pose`` = the pose the operator enters. Otherwise a continuous drive along the
     blueprint's first path (or through its stations) for ``duration`` seconds (default: once
     along it), ``/pose`` = drifting odometry. ``/pose/truth`` always carries the true pose.
-    ``progress(done, total)`` is called now and then with counts of messages.
+    ``progress(done, total)`` is called now and then with counts of messages. ``out`` appears
+    only when the whole session is written (it replaces an existing file).
     """
     if seed < 0:
         raise DflogError(f"seed {seed}: expected an integer >= 0")
