@@ -15,6 +15,7 @@ from dflog.cli import main
 from dflog.commands.info import render, summarise
 from dflog.reader import open_recording
 from dflog.schemas import SCHEMAS
+from dflog.writer import RecordingWriter
 
 MS = 1_000_000
 
@@ -112,6 +113,15 @@ def test_text_fits_80_columns_and_says_what_matters(faulty, sample):
     assert max(len(line) for line in sample_text.splitlines()) <= 80
     assert "problems     none" in sample_text
     assert "events       1 x dflog.station" in sample_text
+
+
+def test_a_rig_without_sonars_says_so(tmp_path):
+    path = tmp_path / "laser-only.mcap"
+    rig = "[rig]\nname = \"bare\"\nbase_frame = \"base_link\"\n[odometry]\nsource = \"fixed\"\n"
+    with RecordingWriter(path, rig_text=rig) as writer:
+        writer.write("/scan", scan(T0, beams=10), T0)
+    text = render(summarise(open_recording(path)))
+    assert "rig          bare: no sonars, laser none, odometry fixed\n" in text
 
 
 def test_cli_prints_text_or_json(sample, capsys, tmp_path):

@@ -166,6 +166,12 @@ def _field(label: str, lines: list[str]) -> list[str]:
     return out
 
 
+def _rig_line(rig: dict[str, Any]) -> str:
+    sonars = (f"{len(rig['sonars'])} sonars ({', '.join(rig['sonars'])})" if rig["sonars"]
+              else "no sonars")
+    return f"{rig['name']}: {sonars}, laser {rig['laser'] or 'none'}, odometry {rig['odometry']}"
+
+
 def render(summary: dict[str, Any]) -> str:
     """The summary as text that fits an 80-column terminal."""
     start = summary["start_ns"]
@@ -194,9 +200,7 @@ def render(summary: dict[str, Any]) -> str:
     if lasers:
         lines += _field("laser", lasers)
     rig = summary["rig"]
-    lines += _field("rig", [] if rig is None else [
-        f"{rig['name']}: {len(rig['sonars'])} sonars ({', '.join(rig['sonars'])}), "
-        f"laser {rig['laser'] or 'none'}, odometry {rig['odometry']}"])
+    lines += _field("rig", [] if rig is None else [_rig_line(rig)])
     lines += _field("blueprint", [summary["blueprint"]] if summary["blueprint"] else [])
     lines += _field("session", [f"{key} = {value}" for key, value in summary["session"].items()])
     lines += _field("attachments", [f"{name} ({_size(size)})"
