@@ -14,7 +14,7 @@ import time
 
 # Each module exposes ``run(quick: bool) -> dict[str, float]``: raw figures and their ratios.
 SUITES: dict[str, str] = {
-    "format": "dflog.format_bench",
+    "format": "dflog.bench.format",
     "analysis": "dflog.bench.lgm",
     "build": "dflog.bench.build",
     "view": "dflog.bench.view",
