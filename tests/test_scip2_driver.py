@@ -215,7 +215,8 @@ def test_a_device_that_answers_something_else_is_refused(tmp_path):
     thread.start()
     try:
         driver = Scip2Laser(SPEC, CollectingSink(), str(port.path), reply_timeout=0.2)
-        with pytest.raises(DflogError, match=r"no SCIP 2\.0 device answered QT"):
+        with pytest.raises(DflogError, match=r"no SCIP 2\.0 device answered QT "
+                           r"\(no answer; expected a Hokuyo URG\)$"):
             driver.connect()
     finally:
         stop.set()

@@ -450,10 +450,10 @@ class Scip2Laser:
                 self.sink.event(self.source, "bring-up", "sent SCIP2.0: the device did not "
                                 "answer QT in SCIP 2.0", INFO)
             else:
-                answer = reply.echo + b" " + reply.status if reply else b"nothing"
+                answer = (f"last answer {(reply.echo + b' ' + reply.status)!r}" if reply
+                          else "no answer")
                 raise DflogError(f"laser {self.source} on {self.port}: no SCIP 2.0 device "
-                                 f"answered QT (is this port a Hokuyo URG? last answer: "
-                                 f"{answer!r})")
+                                 f"answered QT ({answer}; expected a Hokuyo URG)")
 
     def _drain_for(self, request: bytes) -> Reply | None:
         """Send ``request`` and read (and drop) whatever streams until its reply, or None."""
