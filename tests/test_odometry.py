@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+import serial
 
 from dflog.errors import DflogError
 from dflog.messages import quaternion_to_yaw
@@ -250,3 +251,18 @@ def test_fixed_pose_is_published_until_stopped():
     thread.join()
     pose = sink.on("/pose")[0]
     assert (pose.x, pose.y, yaw(pose)) == (1.0, -1.0, pytest.approx(math.radians(30.0)))
+
+
+def test_board_answers_identity_stop_bad_checksum_and_unknown_commands(tmp_path):
+    port = PtyPort(tmp_path / "odometry")
+    emulator = OdometryBoardEmulator(port, circle)
+    emulator.start()
+    host = serial.Serial(str(port.path), 57600, timeout=2.0)
+    try:
+        for request, answer in [(b"$I*49\r\n", b"$I,ODOMETRY,1.0*"), (b"$X*58\r\n", b"$X,OK*"),
+                                (b"$I*00\r\n", b"$E,checksum*"), (b"$Q*51\r\n", b"$E,unknown,Q*")]:
+            host.write(request)
+            assert host.read_until(b"\n").startswith(answer)
+    finally:
+        host.close()
+        emulator.stop()

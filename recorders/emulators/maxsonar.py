@@ -14,13 +14,9 @@ from collections.abc import Callable
 import numpy as np
 
 from recorders.drivers.clock import host_time_ns
-from recorders.drivers.lineproto import (
-    LineFormatError,
-    LineFramer,
-    decode_sentence,
-    encode_sentence,
-)
+from recorders.drivers.lineproto import encode_sentence
 from recorders.drivers.maxsonar import MUX_IDENTITY, RANGING_S, SERIAL_S, TRIGGER
+from recorders.emulators.board import LineBoardEmulator
 from recorders.emulators.device import DeviceTimer, EmulatedDevice
 from recorders.emulators.pty import PtyPort
 
@@ -57,61 +53,47 @@ class DirectSonarEmulator(EmulatedDevice):
         return np.flatnonzero((raw == ord("R")) | (raw == 0x0D))
 
 
-class MuxSonarEmulator(EmulatedDevice):
+class MuxSonarEmulator(LineBoardEmulator):
     """The multiplexer board: strobes its inputs in the configured order and spacing."""
 
     name = "sonar-mux"
 
-    def __init__(self, port: PtyPort, measures: dict[int, Measure], *, clock_start_ms: int = 0,
-                 clock_drift_ppm: float = 0.0, **options) -> None:
+    def __init__(self, port: PtyPort, measures: dict[int, Measure], **options) -> None:
         super().__init__(port, **options)
         self.measures = measures
-        self.timer = DeviceTimer(clock_start_ms, clock_drift_ppm)
-        self._framer = LineFramer(drop_first=False)
         self._sends: deque[tuple[float, bytes]] = deque()
         self.fired: deque[tuple[int, int]] = deque(maxlen=4096)  # (input, host ns of trigger)
 
     def power_up(self) -> None:
-        self.timer.reset(self.timer.start_ms)
-        self._framer.reset(drop_first=False)
+        super().power_up()
         self._sends.clear()
         self._sequence: list[int] = []
         self._spacing = 0.0
         self._next = 0
         self._next_fire = 0.0
 
-    def receive(self, data: bytes, now: float) -> None:
-        self._framer.feed(data)
-        while (line := self._framer.next_line()) is not None:
-            try:
-                fields = decode_sentence(line)
-            except LineFormatError:
-                self.reply(encode_sentence("E", "checksum"))
-                continue
-            self._command(fields, now)
+    def identity(self) -> list[object]:
+        return [MUX_IDENTITY, "1.0", len(self.measures)]
 
-    def _command(self, fields: list[str], now: float) -> None:
-        if fields[0] == "I":
-            self.reply(encode_sentence("I", MUX_IDENTITY, "1.0", len(self.measures)))
-        elif fields[0] == "C":
-            try:
-                spacing_ms, *sequence = (int(field) for field in fields[1:])
-            except ValueError:
-                sequence, spacing_ms = [], 0
-            if not sequence or spacing_ms <= 0 or any(ch not in self.measures
-                                                      for ch in sequence):
-                self.reply(encode_sentence("C", "ERR"))
-                return
-            self._sequence, self._spacing = sequence, spacing_ms / 1000.0
-            self._next, self._next_fire = 0, now
-            self._sends.clear()
-            self.reply(encode_sentence("C", "OK"))
-        elif fields[0] == "X":
-            self._sequence = []
-            self._sends.clear()
-            self.reply(encode_sentence("X", "OK"))
-        else:
-            self.reply(encode_sentence("E", "unknown", fields[0]))
+    def configure(self, fields: list[str], now: float) -> bool:
+        if fields[0] != "C":
+            return False
+        try:
+            spacing_ms, *sequence = (int(field) for field in fields[1:])
+        except ValueError:
+            sequence, spacing_ms = [], 0
+        if not sequence or spacing_ms <= 0 or any(ch not in self.measures for ch in sequence):
+            self.reply(encode_sentence("C", "ERR"))
+            return True
+        self._sequence, self._spacing = sequence, spacing_ms / 1000.0
+        self._next, self._next_fire = 0, now
+        self._sends.clear()
+        self.reply(encode_sentence("C", "OK"))
+        return True
+
+    def stop_streaming(self) -> None:
+        self._sequence = []
+        self._sends.clear()
 
     def tick(self, now: float) -> float:
         if self._sequence and now >= self._next_fire:

@@ -12,14 +12,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from recorders.drivers.lineproto import (
-    LineFormatError,
-    LineFramer,
-    decode_sentence,
-    encode_sentence,
-)
+from recorders.drivers.lineproto import encode_sentence
 from recorders.drivers.odometry import BOARD_MODES, ODOMETRY_IDENTITY, compose, inverse
-from recorders.emulators.device import DeviceTimer, EmulatedDevice
+from recorders.emulators.board import LineBoardEmulator
 from recorders.emulators.pty import PtyPort
 
 PoseAt = Callable[[float], tuple[float, float, float]]
@@ -29,18 +24,15 @@ def _int32(value: float) -> int:
     return (round(value) + (1 << 31)) % (1 << 32) - (1 << 31)
 
 
-class OdometryBoardEmulator(EmulatedDevice):
+class OdometryBoardEmulator(LineBoardEmulator):
     name = "odometry"
 
     def __init__(self, port: PtyPort, pose_at: PoseAt, *, wheel_base: float = 0.3,
-                 ticks_per_metre: float = 6366.2, clock_start_ms: int = 0,
-                 clock_drift_ppm: float = 0.0, **options) -> None:
+                 ticks_per_metre: float = 6366.2, **options) -> None:
         super().__init__(port, **options)
         self.pose_at = pose_at
         self.wheel_base = wheel_base
         self.ticks_per_metre = ticks_per_metre
-        self.timer = DeviceTimer(clock_start_ms, clock_drift_ppm)
-        self._framer = LineFramer(drop_first=False)
         self._origin: tuple[float, float, float] | None = None  # the world pose of its zero
 
     def power_up(self) -> None:
@@ -48,34 +40,27 @@ class OdometryBoardEmulator(EmulatedDevice):
             self._origin = (0.0, 0.0, 0.0)
         else:
             self._origin = tuple(self.pose_at(self.world_time()))
-        self.timer.reset(self.timer.start_ms)
-        self._framer.reset(drop_first=False)
+        super().power_up()
         self._mode: str | None = None
         self._period = 0.02
         self._next = 0.0
         self._wheels = [0.0, 0.0]  # cumulative travel in ticks
         self._last: tuple[float, float, float] | None = None
 
-    def receive(self, data: bytes, now: float) -> None:
-        self._framer.feed(data)
-        while (line := self._framer.next_line()) is not None:
-            try:
-                fields = decode_sentence(line)
-            except LineFormatError:
-                self.reply(encode_sentence("E", "checksum"))
-                continue
-            if fields[0] == "I":
-                self.reply(encode_sentence("I", ODOMETRY_IDENTITY, "1.0"))
-            elif fields[0] == "M" and len(fields) == 3 and fields[1] in BOARD_MODES.values() \
-                    and fields[2].isdigit() and int(fields[2]) > 0:
-                self._mode, self._period = fields[1], int(fields[2]) / 1000.0
-                self._next = now
-                self.reply(encode_sentence("M", "OK"))
-            elif fields[0] == "X":
-                self._mode = None
-                self.reply(encode_sentence("X", "OK"))
-            else:
-                self.reply(encode_sentence("E", "unknown", fields[0]))
+    def identity(self) -> list[object]:
+        return [ODOMETRY_IDENTITY, "1.0"]
+
+    def configure(self, fields: list[str], now: float) -> bool:
+        if not (fields[0] == "M" and len(fields) == 3 and fields[1] in BOARD_MODES.values()
+                and fields[2].isdigit() and int(fields[2]) > 0):
+            return False
+        self._mode, self._period = fields[1], int(fields[2]) / 1000.0
+        self._next = now
+        self.reply(encode_sentence("M", "OK"))
+        return True
+
+    def stop_streaming(self) -> None:
+        self._mode = None
 
     def _ticks(self, pose: tuple[float, float, float]) -> tuple[int, int]:
         if self._last is not None:
