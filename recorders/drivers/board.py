@@ -23,7 +23,13 @@ from recorders.drivers.lineproto import (
     decode_sentence,
     encode_sentence,
 )
-from recorders.drivers.serialport import Backoff, PortReader, Watchdog, open_port
+from recorders.drivers.serialport import (
+    Backoff,
+    PortReader,
+    Watchdog,
+    bring_up_or_close,
+    open_port,
+)
 from recorders.drivers.sink import Sink
 
 
@@ -71,13 +77,7 @@ class LineBoard:
     def connect(self) -> dict[str, str]:
         """Open, identify and configure the board; DflogError naming the port otherwise."""
         self._reader = PortReader(open_port(self.port, self.baudrate, self.what))
-        try:
-            self._bring_up()
-        except (DflogError, serial.SerialException, OSError) as error:
-            self.close()
-            if isinstance(error, DflogError):
-                raise
-            raise DflogError(f"{self.what} on {self.port}: {error}") from None
+        bring_up_or_close(self.what, self.port, self._bring_up, self.close)
         return self.identity
 
     def close(self) -> None:

@@ -27,7 +27,13 @@ from dflog.errors import DflogError
 from dflog.messages import INFO, WARN, LaserScan
 from dflog.rig import LaserSpec
 from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns, median_offset_ns
-from recorders.drivers.serialport import Backoff, PortReader, Watchdog, open_port
+from recorders.drivers.serialport import (
+    Backoff,
+    PortReader,
+    Watchdog,
+    bring_up_or_close,
+    open_port,
+)
 from recorders.drivers.sink import Sink
 
 TERMINATOR = b"\n\n"
@@ -402,13 +408,7 @@ class Scip2Laser:
 
         Returns the VV/PP/II replies as session metadata (``laser.pp.ARES`` ...)."""
         self._reader = PortReader(open_port(self.port, self.baudrate, f"laser {self.source}"))
-        try:
-            self._bring_up()
-        except (DflogError, serial.SerialException, OSError) as error:
-            self.close()
-            if isinstance(error, DflogError):
-                raise
-            raise DflogError(f"laser {self.source} on {self.port}: {error}") from None
+        bring_up_or_close(f"laser {self.source}", self.port, self._bring_up, self.close)
         return {"laser.port": self.port, **self.identity.metadata("laser")}
 
     def close(self) -> None:

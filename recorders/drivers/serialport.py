@@ -13,6 +13,7 @@ import errno
 import os
 import threading
 import time
+from collections.abc import Callable
 
 import serial
 
@@ -38,6 +39,19 @@ def open_port(path: str, baudrate: int, what: str) -> serial.Serial:
             raise DflogError(f"{what}: no permission to open {path} (is the user in the "
                              "dialout group?)") from None
         raise DflogError(f"{what}: cannot open port {path}: {text}") from None
+
+
+def bring_up_or_close(what: str, path: str, bring_up: Callable[[], None],
+                      close: Callable[[], None]) -> None:
+    """Run ``bring_up`` on a port just opened; when it fails, close the port and raise one
+    DflogError naming the port (a serial or OS error becomes one)."""
+    try:
+        bring_up()
+    except (DflogError, serial.SerialException, OSError) as error:
+        close()
+        if isinstance(error, DflogError):
+            raise
+        raise DflogError(f"{what} on {path}: {error}") from None
 
 
 class PortReader:
