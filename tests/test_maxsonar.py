@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from helpers_devices import wait_until
 
 from dflog.errors import DflogError
 from dflog.rig import parse_rig
@@ -51,14 +52,6 @@ def ring_toml(kind: str, ports: list[str], channels: list[int] | None = None,
 
 def inches_of(name: str) -> int:
     return 40 + 10 * NAMES.index(name)
-
-
-def wait_until(predicate, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not reached in time")
-        time.sleep(0.01)
 
 
 @contextlib.contextmanager

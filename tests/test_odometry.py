@@ -6,11 +6,11 @@ import contextlib
 import math
 import queue
 import threading
-import time
 
 import numpy as np
 import pytest
 import serial
+from helpers_devices import wait_until
 
 from dflog.errors import DflogError
 from dflog.messages import quaternion_to_yaw
@@ -31,14 +31,6 @@ from recorders.emulators.pty import PtyPort
 
 WHEEL_BASE = 0.3
 TICKS = 1000.0
-
-
-def wait_until(predicate, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not reached in time")
-        time.sleep(0.01)
 
 
 def yaw(message) -> float:

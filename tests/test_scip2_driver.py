@@ -10,6 +10,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import serial
+from helpers_devices import wait_until
 
 from dflog.errors import DflogError
 from dflog.rig import LaserSpec, Mount
@@ -31,14 +32,6 @@ def ramp(world_time: float) -> np.ndarray:
     values = np.full(STEPS, 1000, np.int64)
     values[10], values[20] = 0, 7
     return values
-
-
-def wait_until(predicate, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not reached in time")
-        time.sleep(0.01)
 
 
 @contextlib.contextmanager
