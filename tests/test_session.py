@@ -252,3 +252,25 @@ def test_dflog_emulate_refuses_an_unknown_fault(tmp_path, capsys):
     assert dflog(["emulate", str(EMULATED_RIG), "--dir", str(tmp_path),
                   "--fault", "melt_every=5"]) == 2
     assert "emulation.faults.melt_every: unknown fault" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("option", "value"), [("--rate-scale", "0"), ("--duration", "-1")])
+def test_dflog_emulate_refuses_a_non_positive_option(tmp_path, capsys, option, value):
+    assert dflog(["emulate", str(EMULATED_RIG), "--dir", str(tmp_path / "devices"),
+                  option, value]) == 2
+    assert f"{option} {float(value)}: expected a positive number" in capsys.readouterr().err
+    assert not (tmp_path / "devices").exists()
+
+
+@pytest.mark.parametrize(("good", "bad", "key"),
+                         [("rate_scale = 1.0", 'rate_scale = "fast"', "emulation.rate_scale"),
+                          ("rate_scale = 1.0", "rate_scale = 0", "emulation.rate_scale"),
+                          ("seed = 1", 'seed = "x"', "emulation.seed")])
+def test_a_bad_emulation_value_is_refused_by_key(tmp_path, capsys, good, bad, key):
+    text = EMULATED_RIG.read_text()
+    assert f"\n{good}\n" in text
+    rig = tmp_path / "bad.toml"
+    rig.write_text(text.replace(f"\n{good}\n", f"\n{bad}\n", 1))
+    assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == 2
+    assert f"{key}: expected" in capsys.readouterr().err
+    assert not (tmp_path / "x.mcap").exists()

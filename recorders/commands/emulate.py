@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import signal
 import threading
 from pathlib import Path
@@ -57,6 +58,9 @@ def _faults(items: list[str]) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    for option, value in (("--rate-scale", args.rate_scale), ("--duration", args.duration)):
+        if value is not None and not 0 < value < math.inf:
+            raise DflogError(f"{option} {value}: expected a positive number")
     emulators = EmulatorSet(load_rig(args.rig), args.dir, args.rate_scale,
                             _faults(args.fault))
     stop = threading.Event()

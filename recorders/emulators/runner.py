@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import sys
 import tempfile
@@ -65,6 +66,14 @@ def _options(rig: Rig) -> dict[str, Any]:
     if set(laser) - LASER_KEYS:
         raise DflogError(f"rig {rig.name!r}: emulation.laser.{sorted(set(laser) - LASER_KEYS)[0]}"
                          f": unknown key (known: {', '.join(sorted(LASER_KEYS))})")
+    rate_scale = options.get("rate_scale", 1.0)
+    if isinstance(rate_scale, bool) or not isinstance(rate_scale, int | float) \
+            or not 0 < rate_scale < math.inf:
+        raise DflogError(f"rig {rig.name!r}: emulation.rate_scale: expected a positive factor "
+                         f"(10 = ten times the real rates), got {rate_scale!r}")
+    seed = options.get("seed", 1)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise DflogError(f"rig {rig.name!r}: emulation.seed: expected an integer, got {seed!r}")
     if options.get("trajectory", "path") not in ("path", "stations"):
         raise DflogError(f"rig {rig.name!r}: emulation.trajectory: expected \"path\" or "
                          f"\"stations\", got {options['trajectory']!r}")
@@ -93,13 +102,17 @@ class EmulatorSet:
                  faults: dict[str, float] | None = None) -> None:
         """``rate_scale`` and ``faults`` (FaultPlan keys) override the rig's [emulation]."""
         options = _options(rig)
+        if rate_scale is not None and not 0 < rate_scale < math.inf:
+            raise DflogError(f"rate scale {rate_scale}: expected a positive factor "
+                             "(10 = ten times the real rates)")
         self.rig = rig
         self.blueprint = emulation_blueprint(rig)
         self._own_directory = directory is None
         self.directory = Path(directory or tempfile.mkdtemp(prefix="dflog-emulators-"))
         self.directory.mkdir(parents=True, exist_ok=True)
-        self.rate_scale = float(rate_scale or options.get("rate_scale", 1.0))
-        seed = int(options.get("seed", 1))
+        self.rate_scale = float(rate_scale if rate_scale is not None
+                                else options.get("rate_scale", 1.0))
+        seed = options.get("seed", 1)
         streams = np.random.SeedSequence(seed).spawn(3 + len(rig.sonars))
         motion_rng, odometry_rng, laser_rng, *sonar_rngs = (np.random.default_rng(s)
                                                             for s in streams)
