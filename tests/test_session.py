@@ -93,7 +93,7 @@ def test_dflog_record_of_the_emulated_rig_has_every_channel(tmp_path):
         counts["sonar-mux.reading"]
     scans = recording.scans()
     assert scans.ranges.shape[1] == 682
-    assert ((scans.ranges >= 0.02) | ~(scans.ranges < 0.02)).all()  # no error code as range
+    assert not (scans.ranges < 0.02).any()  # no error code as a range: inf or NaN instead
     assert "sent SCIP2.0" in " ".join(driver_events(out))  # it powered up in SCIP 1.1
 
 
@@ -236,7 +236,9 @@ def test_a_rig_naming_a_sensor_twice_is_one_clear_line(tmp_path, capsys):
     rig = tmp_path / "twice.toml"
     rig.write_text(text)
     assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == 2
-    assert "sonar[1].name" in capsys.readouterr().err
+    error = capsys.readouterr().err.strip()
+    assert error.count("\n") == 0 and "sonar[1].name: 's1' is already used by sonar[0]" in error
+    assert not (tmp_path / "x.mcap").exists()
 
 
 def test_dflog_emulate_prints_the_device_paths(tmp_path, capsys):
