@@ -3,7 +3,7 @@ for every rule, on the shipped recordings of environments #1-#4.
 
     uv run python scripts/fusion_study.py [--recordings recordings]
 
-The default rule (analysis.build.DEFAULT_FUSION) is the one with the best mean here; the README
+The default rule (analysis.fusion.DEFAULT_FUSION) is the one with the best mean here; the README
 reports this table.
 """
 
