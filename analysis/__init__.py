@@ -24,7 +24,7 @@ _HOMES = {
     "build_maps": "analysis.build",
     "iter_build": "analysis.build",
     "ProbabilityGrid": "analysis.outputs",
-    "open_recording": "dflog.reader",
+    "open_recording": "dflog.recording.reader",
 }
 
 __all__ = [  # each imported on first use by __getattr__

@@ -14,8 +14,8 @@ from typing import Protocol
 
 import numpy as np
 
-from dflog.blueprint import UNKNOWN
 from dflog.errors import DflogError
+from dflog.world.blueprint import UNKNOWN
 
 # Beyond this ratio of cell sizes one of the two frames is almost certainly in the wrong unit
 # (centimetres for metres) or the wrong file; nearest resampling would silently wreck the map.

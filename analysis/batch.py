@@ -32,9 +32,9 @@ from analysis.table1 import (
     table1_frame,
     table1_rows,
 )
-from dflog.blueprint import Blueprint, GridFrame, SampleBlock
 from dflog.errors import DflogError
-from dflog.reader import open_recording
+from dflog.recording.reader import open_recording
+from dflog.world.blueprint import Blueprint, GridFrame, SampleBlock
 
 if TYPE_CHECKING:
     from analysis.outputs import ProbabilityGrid

@@ -61,12 +61,12 @@ from analysis.sync import (
     scan_yaw_ramp,
     wrap_angle,
 )
-from dflog.blueprint import GridFrame
-from dflog.channels import EVENTS, POSE, SCAN, TF_STATIC
 from dflog.errors import DflogError
-from dflog.messages import quaternion_to_yaw
-from dflog.reader import LaserScans, Recording, open_recording
-from dflog.writer import RecordingWriter
+from dflog.recording.contract import EVENTS, POSE, SCAN, TF_STATIC
+from dflog.recording.messages import quaternion_to_yaw
+from dflog.recording.reader import LaserScans, Recording, open_recording
+from dflog.recording.writer import RecordingWriter
+from dflog.world.blueprint import GridFrame
 
 GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
 SNAPSHOT_MODES = ("station", "end", "reading")

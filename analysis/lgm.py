@@ -24,7 +24,7 @@ from analysis.sensor_model import ConeModel, LaserModel
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
-    from dflog.blueprint import GridFrame
+    from dflog.world.blueprint import GridFrame
 
 
 def logit(p: float) -> float:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from analysis.sensor_model import ConeModel
-from dflog.blueprint import GridFrame
+from dflog.world.blueprint import GridFrame
 
 
 def literal_cone_update(prob: list[list[float]], frame: GridFrame, x: float, y: float,

@@ -16,8 +16,8 @@ from typing import Protocol
 import numpy as np
 
 from analysis.align import blueprint_on
-from dflog.blueprint import FREE, OCCUPIED, Blueprint, GridFrame
 from dflog.errors import DflogError
+from dflog.world.blueprint import FREE, OCCUPIED, Blueprint, GridFrame
 
 MATCH_CLAMP = (0.001, 0.999)
 

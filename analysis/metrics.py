@@ -20,8 +20,8 @@ import numpy as np
 from scipy import ndimage
 
 from analysis.match import MATCH_CLAMP, match_bits
-from dflog.blueprint import FREE, OCCUPIED
 from dflog.errors import DflogError
+from dflog.world.blueprint import FREE, OCCUPIED
 
 OCCUPIED_THRESHOLD = 0.5
 

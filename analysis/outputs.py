@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from dflog.blueprint import UNKNOWN, GridFrame, MapGrid, save_map_server
-from dflog.channels import grid_topic
 from dflog.errors import DflogError
-from dflog.messages import OccupancyGrid
-from dflog.writer import RecordingWriter
+from dflog.recording.contract import grid_topic
+from dflog.recording.messages import OccupancyGrid
+from dflog.recording.writer import RecordingWriter
+from dflog.world.blueprint import UNKNOWN, GridFrame, MapGrid, save_map_server
 
 GRIDS_MCAP = "grids.mcap"
 SUMMARY_JSON = "summary.json"

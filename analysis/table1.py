@@ -19,9 +19,9 @@ import numpy as np
 import polars as pl
 
 from analysis.align import Frame, Placed, map_block
-from dflog.blueprint import TRUTHS, SampleBlock
 from dflog.errors import DflogError
-from dflog.rig import TomlChecker, parse_toml
+from dflog.world.blueprint import TRUTHS, SampleBlock
+from dflog.world.rig import TomlChecker, parse_toml
 
 STD_FORMULAS = ("sample", "paper-misprint")
 

@@ -246,7 +246,7 @@ def load_case(path: str, build_options: dict[str, object], sensor: str) -> Tunin
     """Build one recording once and keep its unfiltered LGMs and blueprint for tuning
     ``sensor``'s filter; a recording without that sensor is refused before it is built."""
     from analysis import BuildConfig, iter_build
-    from dflog.reader import open_recording
+    from dflog.recording.reader import open_recording
 
     recording = open_recording(path)
     if recording.blueprint is None:

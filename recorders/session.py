@@ -1,7 +1,7 @@
 """The session recorder: every device of a rig at once, on one host clock, into one recording.
 
 Each device has a thread running its driver; drivers publish into a queue that one writer thread
-drains into a live :class:`~dflog.writer.RecordingWriter` (chunks fsync'ed every second). Log
+drains into a live :class:`~dflog.recording.writer.RecordingWriter` (chunks fsync'ed every second). Log
 times are host arrival times (never decreasing per channel), header stamps the devices' own
 times mapped onto the host clock. Faults become events on ``/events``: ``dflog.driver.<sensor>``
 (``checksum: ...``, ``resync: ...``, ``disconnect: ...``, ``reconnect: ...``), and
@@ -40,9 +40,9 @@ from rich.live import Live
 from rich.table import Table
 
 from dflog import __version__
-from dflog.channels import EVENTS, TF_STATIC
 from dflog.errors import DflogError
-from dflog.messages import (
+from dflog.recording.contract import EVENTS, TF_STATIC
+from dflog.recording.messages import (
     ERROR,
     INFO,
     WARN,
@@ -51,8 +51,8 @@ from dflog.messages import (
     TransformStamped,
     yaw_to_quaternion,
 )
-from dflog.rig import Rig, load_rig
-from dflog.writer import RecordingWriter
+from dflog.recording.writer import RecordingWriter
+from dflog.world.rig import Rig, load_rig
 from recorders.drivers.clock import host_time_ns
 from recorders.drivers.maxsonar import open_ring
 from recorders.drivers.odometry import (

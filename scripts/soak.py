@@ -18,7 +18,7 @@ import threading
 import time
 from pathlib import Path
 
-from dflog.bench.record import dropped, session
+from dflog.app.bench.record import dropped, session
 
 
 def resident_mb() -> float:

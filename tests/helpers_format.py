@@ -10,8 +10,7 @@ from typing import Any
 import numpy as np
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 
-from dflog.blueprint import load_blueprint
-from dflog.messages import (
+from dflog.recording.messages import (
     INFO,
     WARN,
     LaserScan,
@@ -24,8 +23,9 @@ from dflog.messages import (
     TransformStamped,
     yaw_to_quaternion,
 )
-from dflog.schemas import SCHEMAS
-from dflog.writer import RecordingWriter
+from dflog.recording.schemas import SCHEMAS
+from dflog.recording.writer import RecordingWriter
+from dflog.world.blueprint import load_blueprint
 
 NS = 1_000_000_000
 REPO = Path(__file__).resolve().parents[1]

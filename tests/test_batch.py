@@ -21,11 +21,11 @@ from analysis.batch import (
 )
 from analysis.lgm import LogOddsGrid
 from analysis.metrics import METRIC_NAMES
-from dflog.blueprint import Blueprint, GridFrame, MapGrid, blueprint_from_grid
-from dflog.cli import main
+from dflog.app.cli import main
 from dflog.errors import DflogError
-from dflog.reader import open_recording
-from dflog.writer import RecordingWriter
+from dflog.recording.reader import open_recording
+from dflog.recording.writer import RecordingWriter
+from dflog.world.blueprint import Blueprint, GridFrame, MapGrid, blueprint_from_grid
 from recorders.sim.session import simulate
 
 

@@ -11,7 +11,8 @@ import pytest
 import tomli_w
 from PIL import Image
 
-from dflog.blueprint import (
+from dflog.errors import DflogError
+from dflog.world.blueprint import (
     FREE,
     OCCUPIED,
     UNKNOWN,
@@ -25,7 +26,6 @@ from dflog.blueprint import (
     parse_blueprint,
     save_map_server,
 )
-from dflog.errors import DflogError
 
 SQUARE = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]]
 

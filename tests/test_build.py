@@ -14,13 +14,13 @@ from analysis import BuildConfig, build_maps, iter_build
 from analysis.conventional import ConventionalParams
 from analysis.lgm import LogOddsGrid
 from analysis.sensor_model import ConeModel, LaserModel
-from dflog.blueprint import GridFrame, load_blueprint, load_map_server
-from dflog.cli import main
-from dflog.environments import resolve_environment
+from dflog.app.cli import main
 from dflog.errors import DflogError
-from dflog.messages import INFO, LaserScan, PoseStamped, Range, yaw_to_quaternion
-from dflog.reader import open_recording
-from dflog.writer import RecordingWriter
+from dflog.recording.messages import INFO, LaserScan, PoseStamped, Range, yaw_to_quaternion
+from dflog.recording.reader import open_recording
+from dflog.recording.writer import RecordingWriter
+from dflog.world.blueprint import GridFrame, load_blueprint, load_map_server
+from dflog.world.environments import resolve_environment
 
 T0 = 1_700_000_000 * 10**9
 S = 10**9
@@ -378,7 +378,7 @@ def test_the_source_recording_is_never_overwritten(tmp_path: Path) -> None:
 
 def test_without_a_rig_mounts_come_from_tf_static_and_cones_from_the_readings(
         tmp_path: Path) -> None:
-    from dflog.messages import TFMessage, TransformStamped
+    from dflog.recording.messages import TFMessage, TransformStamped
 
     path = write_recording(tmp_path / "r.mcap",
                            [pose(T0, 0, 0, 0), pose(T0 + S, 1.0, 0, math.pi / 2)],

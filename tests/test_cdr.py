@@ -16,9 +16,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from dflog import cdr
 from dflog.errors import DflogError
-from dflog.messages import (
+from dflog.recording import cdr
+from dflog.recording.messages import (
     LaserScan,
     Log,
     OccupancyGrid,

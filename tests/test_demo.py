@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from dflog.blueprint import load_map_server
-from dflog.reader import open_recording
+from dflog.recording.reader import open_recording
+from dflog.world.blueprint import load_map_server
 
 
 def test_demo_records_builds_views_and_says_what_next(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    done = subprocess.run([sys.executable, "-m", "dflog.cli", "demo", "--out", str(out)],
+    done = subprocess.run([sys.executable, "-m", "dflog.app.cli", "demo", "--out", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     text = done.stdout

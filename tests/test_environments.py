@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dflog.blueprint import FREE, OCCUPIED, Blueprint, load_blueprint, parse_blueprint
-from dflog.environments import RECORDINGS, resolve_environment, shipped_environments
 from dflog.errors import DflogError
+from dflog.world.blueprint import FREE, OCCUPIED, Blueprint, load_blueprint, parse_blueprint
+from dflog.world.environments import RECORDINGS, resolve_environment, shipped_environments
 
 ENVIRONMENTS = ["env1", "env2", "env3", "env4"]
 CLEARANCE = 0.4  # metres from any feature, for stations and drives

@@ -12,8 +12,8 @@ import pytest
 from scipy import ndimage
 
 from dflog.errors import DflogError
-from dflog.reader import open_recording
-from dflog.rig import load_rig
+from dflog.recording.reader import open_recording
+from dflog.world.rig import load_rig
 from recorders.importers.carmen import (
     SYNTHETIC_STEP_NS,
     import_carmen,

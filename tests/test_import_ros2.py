@@ -11,11 +11,18 @@ import pytest
 from mcap_ros2.writer import Writer as Ros2Writer
 
 from dflog.errors import DflogError
-from dflog.messages import INFO, ULTRASOUND, LaserScan, PoseStamped, Range, yaw_to_quaternion
-from dflog.reader import open_recording
-from dflog.rig import load_rig
-from dflog.schemas import SCHEMAS
-from dflog.writer import RecordingWriter
+from dflog.recording.messages import (
+    INFO,
+    ULTRASOUND,
+    LaserScan,
+    PoseStamped,
+    Range,
+    yaw_to_quaternion,
+)
+from dflog.recording.reader import open_recording
+from dflog.recording.schemas import SCHEMAS
+from dflog.recording.writer import RecordingWriter
+from dflog.world.rig import load_rig
 from recorders.importers.ros2 import import_ros2, parse_mapping
 
 REPO = Path(__file__).resolve().parents[1]

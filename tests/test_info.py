@@ -10,12 +10,12 @@ import pytest
 from helpers_format import NS, T0, scan, sonar, write_sample
 from mcap.writer import Writer as McapWriter
 
-from dflog import cdr
-from dflog.cli import main
-from dflog.commands.info import render, summarise
-from dflog.reader import open_recording
-from dflog.schemas import SCHEMAS
-from dflog.writer import RecordingWriter
+from dflog.app.cli import main
+from dflog.app.commands.info import render, summarise
+from dflog.recording import cdr
+from dflog.recording.reader import open_recording
+from dflog.recording.schemas import SCHEMAS
+from dflog.recording.writer import RecordingWriter
 
 MS = 1_000_000
 

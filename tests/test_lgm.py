@@ -12,8 +12,8 @@ from analysis import kernels
 from analysis.lgm import LogOddsGrid
 from analysis.literal import literal_cone_update
 from analysis.sensor_model import ConeModel, LaserModel
-from dflog.blueprint import GridFrame
 from dflog.errors import DflogError
+from dflog.world.blueprint import GridFrame
 
 FRAME = GridFrame(-1.0, -0.5, 0.1, 36, 30)  # 3.6 m x 3.0 m, 10 cm cells
 SONAR = ConeModel(beta=math.radians(15), max_range=3.0, tolerance=0.1)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from analysis.match import match_bits, match_grids
-from dflog.blueprint import GridFrame, MapGrid, blueprint_from_grid
 from dflog.errors import DflogError
+from dflog.world.blueprint import GridFrame, MapGrid, blueprint_from_grid
 
 
 def test_hand_computed_mean_over_known_cells() -> None:

@@ -12,7 +12,7 @@ import pytest
 from helpers_devices import wait_until
 
 from dflog.errors import DflogError
-from dflog.rig import parse_rig
+from dflog.world.rig import parse_rig
 from recorders.drivers.lineproto import (
     LineChecksumError,
     LineFormatError,
@@ -273,7 +273,7 @@ def test_mux_reconnects_after_an_unplug(tmp_path):
 
 
 def test_mux_port_with_a_laser_behind_it_is_refused(tmp_path):
-    from dflog.rig import LaserSpec, Mount
+    from dflog.world.rig import LaserSpec, Mount
 
     spec = LaserSpec("hokuyo", "/scan", "laser", Mount(0, 0, 0), 0.02, 5.6, 44, 725, 384,
                      1024, 0.028)

@@ -20,8 +20,8 @@ from analysis.metrics import (
     roc_auc,
     unknown_fraction,
 )
-from dflog.blueprint import GridFrame, MapGrid, blueprint_from_grid
 from dflog.errors import DflogError
+from dflog.world.blueprint import GridFrame, MapGrid, blueprint_from_grid
 
 OCC, FREE, UNK = 100, 0, -1  # blueprint raster values
 

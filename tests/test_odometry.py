@@ -13,8 +13,8 @@ import serial
 from helpers_devices import wait_until
 
 from dflog.errors import DflogError
-from dflog.messages import quaternion_to_yaw
-from dflog.rig import OdometrySpec
+from dflog.recording.messages import quaternion_to_yaw
+from dflog.world.rig import OdometrySpec
 from recorders.drivers.odometry import (
     DiffDrive,
     FixedPose,

@@ -19,12 +19,12 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
-from dflog import cdr
-from dflog.cli import main
+from dflog.app.cli import main
 from dflog.errors import DflogError
-from dflog.reader import open_recording
-from dflog.recover import recover
-from dflog.writer import RecordingWriter
+from dflog.recording import cdr
+from dflog.recording.reader import open_recording
+from dflog.recording.recover import recover
+from dflog.recording.writer import RecordingWriter
 
 MessageKey = tuple[str, int, bytes]  # topic, log time, CDR payload
 
@@ -223,8 +223,8 @@ def test_cli_prints_what_was_kept_and_lost(sample, tmp_path, capsys):
 
 WRITER_SCRIPT = """
 import sys, time
-from dflog.messages import Range
-from dflog.writer import RecordingWriter
+from dflog.recording.messages import Range
+from dflog.recording.writer import RecordingWriter
 with RecordingWriter(sys.argv[1], session={"test": "kill"}, live=True) as writer, \\
         open(sys.argv[2], "w") as side:
     while True:

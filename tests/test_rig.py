@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dflog.errors import DflogError
-from dflog.rig import LaserSpec, SonarSpec, load_rig, parse_rig
+from dflog.world.rig import LaserSpec, SonarSpec, load_rig, parse_rig
 
 PAPER_ROBOT = Path(__file__).resolve().parents[1] / "recorders" / "rigs" / "paper-robot.toml"
 

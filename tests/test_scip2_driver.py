@@ -13,7 +13,7 @@ import serial
 from helpers_devices import wait_until
 
 from dflog.errors import DflogError
-from dflog.rig import LaserSpec, Mount
+from dflog.world.rig import LaserSpec, Mount
 from recorders.drivers.clock import DeviceClock, Unwrapper, median_offset_ns
 from recorders.drivers.scip2 import Scip2Laser
 from recorders.drivers.sink import CollectingSink

@@ -13,8 +13,8 @@ import pytest
 
 from analysis.lgm import LogOddsGrid
 from analysis.sensor_model import ConeModel, LaserModel
-from dflog.blueprint import GridFrame
 from dflog.errors import DflogError
+from dflog.world.blueprint import GridFrame
 
 MURPHY = ConeModel(beta=math.radians(15), max_range=10.0, tolerance=0.5)
 MODEL = ConeModel(beta=math.radians(20), max_range=5.0, tolerance=0.25)

@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 import serial
 
-from dflog.cli import main as dflog
-from dflog.reader import open_recording
-from dflog.writer import RecordingWriter
+from dflog.app.cli import main as dflog
+from dflog.recording.reader import open_recording
+from dflog.recording.writer import RecordingWriter
 from recorders import session as session_module
 from recorders.emulators.maxsonar import DirectSonarEmulator
 from recorders.emulators.pty import PtyPort
@@ -73,7 +73,7 @@ def emitted_counts(path: Path) -> dict[str, int]:
 
 def test_dflog_record_of_the_emulated_rig_has_every_channel(tmp_path):
     out = tmp_path / "emulated.mcap"
-    done = subprocess.run([sys.executable, "-m", "dflog.cli", "record", "--rig",
+    done = subprocess.run([sys.executable, "-m", "dflog.app.cli", "record", "--rig",
                            str(EMULATED_RIG), "--out", str(out), "--duration", "2.5"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr

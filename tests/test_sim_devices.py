@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from dflog.blueprint import Feature
-from dflog.rig import LaserSpec, Mount, SonarSpec
+from dflog.world.blueprint import Feature
+from dflog.world.rig import LaserSpec, Mount, SonarSpec
 from recorders.sim.devices import (
     NO_OBJECT,
     SONAR_MAX_INCHES,

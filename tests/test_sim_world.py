@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dflog.blueprint import Feature
 from dflog.errors import DflogError
+from dflog.world.blueprint import Feature
 from recorders.sim.world import ABSORBENT, GLASS, NO_MATERIAL, WALL, World
 
 

@@ -15,11 +15,11 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from dflog import cli
-from dflog.environments import resolve_environment
+from dflog.app import cli
 from dflog.errors import DflogError
-from dflog.messages import quaternion_to_yaw
-from dflog.reader import open_recording
+from dflog.recording.messages import quaternion_to_yaw
+from dflog.recording.reader import open_recording
+from dflog.world.environments import resolve_environment
 from recorders.sim.motion import RoutePlanner, follow_path, stop_and_go
 from recorders.sim.session import simulate, start_time_ns
 from recorders.sim.world import World
@@ -143,7 +143,7 @@ def test_stop_and_go_placement_error_is_small_and_seeded() -> None:
 
 def fence() -> World:
     """A 2 m wall along x = 0 from y = -1 to y = 1."""
-    from dflog.blueprint import Feature
+    from dflog.world.blueprint import Feature
 
     return World.from_features([Feature("segment", "wall", np.array([[0.0, -1.0], [0.0, 1.0]]),
                                         "fence")])
@@ -172,7 +172,7 @@ def test_route_is_straight_when_nothing_is_in_the_way() -> None:
 
 
 def test_no_route_into_a_closed_box() -> None:
-    from dflog.blueprint import Feature
+    from dflog.world.blueprint import Feature
 
     box = Feature("polygon", "wall", np.array([[2.0, 2.0], [4.0, 2.0], [4.0, 4.0], [2.0, 4.0]]),
                   "box")
@@ -414,8 +414,8 @@ def test_an_interrupted_simulation_leaves_no_file(room: Path, tmp_path: Path) ->
 
 @pytest.mark.parametrize("environment", ["env1", "env2", "env3", "env4"])
 def test_shipped_recordings_match_their_blueprint_and_rig(environment: str) -> None:
-    from dflog.blueprint import load_blueprint
-    from dflog.rig import load_rig
+    from dflog.world.blueprint import load_blueprint
+    from dflog.world.rig import load_rig
     from recorders.sim.session import DEFAULT_RIG
 
     blueprint_path = resolve_environment(environment)

@@ -17,8 +17,8 @@ from analysis.table1 import (
     to_csv,
     to_markdown,
 )
-from dflog.blueprint import GridFrame, SampleBlock
 from dflog.errors import DflogError
+from dflog.world.blueprint import GridFrame, SampleBlock
 
 
 def test_sample_standard_deviation_and_the_paper_misprint() -> None:

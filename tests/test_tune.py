@@ -21,10 +21,10 @@ from analysis.tune import (
     tune_filter,
     tune_with_validation,
 )
-from dflog.cli import main
+from dflog.app.cli import main
 from dflog.errors import DflogError
-from dflog.reader import open_recording
-from dflog.writer import RecordingWriter
+from dflog.recording.reader import open_recording
+from dflog.recording.writer import RecordingWriter
 from recorders.sim.session import simulate
 
 PERFECT = 1.0 + math.log2(0.999)   # MATCH of a certain, right cell (the clamp)

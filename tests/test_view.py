@@ -42,10 +42,10 @@ from analysis.view import ViewPlan, spawn_view, write_view
 from analysis.view.layout import Clock
 from analysis.view.log_grids import UNKNOWN_CLASS, fused_boxes, image_placement
 from analysis.view.serve import check_port_free, start_web_viewer
-from dflog.blueprint import GridFrame, parse_blueprint
-from dflog.cli import main
+from dflog.app.cli import main
 from dflog.errors import DflogError
-from dflog.writer import RecordingWriter
+from dflog.recording.writer import RecordingWriter
+from dflog.world.blueprint import GridFrame, parse_blueprint
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "recordings" / "env1" / "env1.mcap"

@@ -25,13 +25,13 @@ from mcap.writer import CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 
-import dflog.reader
-from dflog import cdr
+import dflog.recording.reader
 from dflog.errors import DflogError
-from dflog.messages import INFO, WARN
-from dflog.reader import open_recording
-from dflog.schemas import SCHEMAS
-from dflog.writer import RecordingWriter
+from dflog.recording import cdr
+from dflog.recording.messages import INFO, WARN
+from dflog.recording.reader import open_recording
+from dflog.recording.schemas import SCHEMAS
+from dflog.recording.writer import RecordingWriter
 
 
 @pytest.fixture(scope="module")
@@ -176,8 +176,8 @@ def test_time_range_reads_only_overlapping_chunks(sample, monkeypatch):
     overlapping = [c for c in chunks if c.message_end_time >= start
                    and c.message_start_time < end and scan_id in c.message_index_offsets]
     decompressed = []
-    real = dflog.reader._decompress_chunk
-    monkeypatch.setattr(dflog.reader, "_decompress_chunk",
+    real = dflog.recording.reader._decompress_chunk
+    monkeypatch.setattr(dflog.recording.reader, "_decompress_chunk",
                         lambda blob, chunk, *rest: decompressed.append(chunk) or
                         real(blob, chunk, *rest))
     scans = rec.scans(start_ns=start, end_ns=end)

@@ -13,9 +13,9 @@ import numpy as np
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
-from dflog.blueprint import parse_blueprint
-from dflog.messages import INFO, WARN, LaserScan, PoseStamped, Range, yaw_to_quaternion
-from dflog.writer import RecordingWriter
+from dflog.recording.messages import INFO, WARN, LaserScan, PoseStamped, Range, yaw_to_quaternion
+from dflog.recording.writer import RecordingWriter
+from dflog.world.blueprint import parse_blueprint
 
 S = 10**9
 T0 = 1_700_000_000 * S

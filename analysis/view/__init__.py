@@ -26,10 +26,10 @@ from analysis.build import GRID_NAMES, STATION_EVENT, BuildConfig, MapBuild, ite
 from analysis.view import log_grids, log_raw
 from analysis.view.layout import Clock, Contents, default_layout
 from analysis.view.serve import listening, rerun_executable
-from dflog.blueprint import GridFrame
-from dflog.channels import EVENTS
 from dflog.errors import DflogError
-from dflog.reader import Recording, open_recording
+from dflog.recording.contract import EVENTS
+from dflog.recording.reader import Recording, open_recording
+from dflog.world.blueprint import GridFrame
 
 APP_ID = "dflog"
 DEFAULT_PERIOD_S = 2.0

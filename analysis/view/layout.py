@@ -31,7 +31,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from dflog.blueprint import GridFrame
+from dflog.world.blueprint import GridFrame
 
 TIME = "time"
 STEP = "step"

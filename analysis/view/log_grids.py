@@ -32,8 +32,8 @@ from analysis.view.layout import (
     table1_series,
     world_to_view,
 )
-from dflog.blueprint import Blueprint, GridFrame
 from dflog.errors import DflogError
+from dflog.world.blueprint import Blueprint, GridFrame
 
 UNKNOWN_CLASS = 101
 UNKNOWN_COLOUR = (58, 92, 150)

@@ -37,8 +37,8 @@ from analysis.view.layout import (
     sonar_cone,
     sonar_range,
 )
-from dflog.reader import LaserScans
-from dflog.rig import Rig
+from dflog.recording.reader import LaserScans
+from dflog.world.rig import Rig
 
 LASER_COLOUR = (255, 60, 60)
 ROBOT_COLOUR = (80, 255, 120)

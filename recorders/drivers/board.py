@@ -14,7 +14,7 @@ import time
 import serial
 
 from dflog.errors import DflogError
-from dflog.messages import INFO
+from dflog.recording.messages import INFO
 from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns
 from recorders.drivers.lineproto import (
     LineChecksumError,

@@ -28,8 +28,8 @@ from typing import Any
 import serial
 
 from dflog.errors import DflogError
-from dflog.messages import INFO, ULTRASOUND, Range
-from dflog.rig import Rig, SonarSpec
+from dflog.recording.messages import INFO, ULTRASOUND, Range
+from dflog.world.rig import Rig, SonarSpec
 from recorders.drivers.board import LineBoard
 from recorders.drivers.clock import host_time_ns
 from recorders.drivers.lineproto import LineFormatError, LineFramer, encode_sentence

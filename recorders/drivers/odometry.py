@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from dflog.errors import DflogError
-from dflog.messages import INFO, PoseStamped, yaw_to_quaternion
-from dflog.rig import OdometrySpec
+from dflog.recording.messages import INFO, PoseStamped, yaw_to_quaternion
+from dflog.world.rig import OdometrySpec
 from recorders.drivers.board import LineBoard
 from recorders.drivers.clock import host_time_ns
 from recorders.drivers.lineproto import encode_sentence

@@ -24,8 +24,8 @@ import numpy as np
 import serial
 
 from dflog.errors import DflogError
-from dflog.messages import INFO, WARN, LaserScan
-from dflog.rig import LaserSpec
+from dflog.recording.messages import INFO, WARN, LaserScan
+from dflog.world.rig import LaserSpec
 from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns, median_offset_ns
 from recorders.drivers.serialport import (
     Backoff,

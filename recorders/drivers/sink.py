@@ -14,7 +14,7 @@ import threading
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from dflog.messages import INFO, WARN, Message
+from dflog.recording.messages import INFO, WARN, Message
 
 # kinds the status line counts as errors, resyncs and reconnects
 ERROR_KINDS = frozenset({"checksum", "device", "stall", "timeout", "clock"})

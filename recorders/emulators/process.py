@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from dflog.errors import DflogError
-from dflog.rig import Rig
+from dflog.world.rig import Rig
 
 EMULATOR_PORT = "emulator:"
 

@@ -35,10 +35,10 @@ from typing import Any
 
 import numpy as np
 
-from dflog.blueprint import Blueprint, load_blueprint
-from dflog.environments import resolve_environment
 from dflog.errors import DflogError
-from dflog.rig import Rig, load_rig
+from dflog.world.blueprint import Blueprint, load_blueprint
+from dflog.world.environments import resolve_environment
+from dflog.world.rig import Rig, load_rig
 from recorders.drivers.maxsonar import sonar_wiring
 from recorders.emulators.device import EmulatedDevice, FaultPlan
 from recorders.emulators.maxsonar import DirectSonarEmulator, MuxSonarEmulator

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from dflog.errors import DflogError
-from dflog.rig import LaserSpec
+from dflog.world.rig import LaserSpec
 from recorders.drivers.clock import host_time_ns
 from recorders.drivers.scip2 import (
     TIMESTAMP_BITS,

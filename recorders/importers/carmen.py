@@ -43,9 +43,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dflog import channels
 from dflog.errors import DflogError
-from dflog.messages import (
+from dflog.recording import contract
+from dflog.recording.messages import (
     INFO,
     ULTRASOUND,
     LaserScan,
@@ -54,8 +54,8 @@ from dflog.messages import (
     Range,
     yaw_to_quaternion,
 )
-from dflog.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
-from dflog.writer import RecordingWriter, output_file
+from dflog.recording.writer import RecordingWriter, output_file
+from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from recorders.importers import ImportSummary
 
 DEFAULT_MAX_RANGE_M = 50.0  # SICK logs: 50 m or more (81.83 in Intel's) means no return
@@ -446,7 +446,7 @@ class _Laser:
 
 def _resolve_lasers(log: CarmenLog) -> list[_Laser]:
     lasers = []
-    for laser, topic, frame in (("front", channels.SCAN, FRONT_FRAME),
+    for laser, topic, frame in (("front", contract.SCAN, FRONT_FRAME),
                                 ("rear", REAR_SCAN_TOPIC, REAR_FRAME)):
         new_kind, old_kind = ("ROBOTLASER1", "FLASER") if laser == "front" else (
             "ROBOTLASER2", "RLASER")
@@ -508,7 +508,7 @@ def import_carmen(log_path: Path, out_path: Path, rig: Rig | None = None,
     if log.sonars and len(rig.sonars) != log.sonars[0].ranges.size:
         raise DflogError(f"rig {rig.name!r} has {len(rig.sonars)} sonars, the SONAR lines of "
                          f"{log_path} {log.sonars[0].ranges.size}")
-    front = next((laser for laser in lasers if laser.topic == channels.SCAN), None)
+    front = next((laser for laser in lasers if laser.topic == contract.SCAN), None)
     if front is not None and rig.laser is not None:
         front.topic, front.frame_id = rig.laser.topic, rig.laser.frame_id
 
@@ -521,11 +521,11 @@ def import_carmen(log_path: Path, out_path: Path, rig: Rig | None = None,
         start_ns = records[0].stamp_ns if records else 0
         rear = tuple((laser.frame_id, Mount(*laser.mount)) for laser in lasers
                      if laser.topic == REAR_SCAN_TOPIC)
-        writer.write(channels.TF_STATIC, rig.static_transforms(start_ns, rear), start_ns)
-        summary.written[channels.TF_STATIC] += 1
+        writer.write(contract.TF_STATIC, rig.static_transforms(start_ns, rear), start_ns)
+        summary.written[contract.TF_STATIC] += 1
         for note in summary.notes:
             writer.event(start_ns, INFO, "dflog.import", note)
-            summary.written[channels.EVENTS] += 1
+            summary.written[contract.EVENTS] += 1
         for topic, message, time_ns in carmen_messages(log, records, lasers, rig, corrected):
             writer.write(topic, message, time_ns)
             summary.written[topic] += 1
@@ -559,21 +559,21 @@ def carmen_messages(log: CarmenLog, records: list[LaserLine | PoseLine | SonarLi
             laser = laser_of[id(record)]
             yield laser.topic, _scan(record, laser), t
             if not odometry_poses:
-                yield channels.POSE, _pose(t, pose_frame, record.robot_pose), t
+                yield contract.POSE, _pose(t, pose_frame, record.robot_pose), t
         elif isinstance(record, SonarLine):
             for spec, reading in zip(rig.sonars, record.ranges.tolist(), strict=True):
                 echo = reading if reading < spec.max_range else math.inf
                 yield spec.topic, Range(t, spec.frame_id, ULTRASOUND, spec.field_of_view,
                                         spec.min_range, spec.max_range, echo), t
         elif id(record) in truth:
-            yield channels.TRUE_POSE, _pose(t, "map", record.pose), t
+            yield contract.TRUE_POSE, _pose(t, "map", record.pose), t
         elif odometry_poses:
-            yield channels.POSE, _pose(t, pose_frame, record.pose), t
+            yield contract.POSE, _pose(t, pose_frame, record.pose), t
 
 
 def built_rig(log: CarmenLog, lasers: list[_Laser], log_path: Path) -> Rig:
     """The rig the log implies: its front laser and its SONAR ring."""
-    front = next((laser for laser in lasers if laser.topic == channels.SCAN), None)
+    front = next((laser for laser in lasers if laser.topic == contract.SCAN), None)
     laser_spec = None if front is None else _laser_spec(front)
     sonars: tuple[SonarSpec, ...] = ()
     firing = SonarFiring((), 0.0)
@@ -581,14 +581,14 @@ def built_rig(log: CarmenLog, lasers: list[_Laser], log_path: Path) -> Rig:
         first = log.sonars[0]
         max_range = _sonar_max_range(log)
         sonars = tuple(
-            SonarSpec(f"s{i}", channels.sonar_topic(f"s{i}"), f"sonar_s{i}",
+            SonarSpec(f"s{i}", contract.sonar_topic(f"s{i}"), f"sonar_s{i}",
                       Mount(float(x), float(y), float(yaw)), first.cone / 2.0, 0.0, max_range)
             for i, (x, y, yaw) in enumerate(first.offsets.tolist(), start=1))
         # The ring reads all at once; its firing spacing is the cycle shared out evenly.
         cycle = _median_interval([line.stamp_s for line in log.sonars])
         firing = SonarFiring(tuple(s.name for s in sonars), cycle / len(sonars))
     rig = Rig(f"carmen-{_log_name(log_path)}", BASE_FRAME, sonars, laser_spec,
-              OdometrySpec("imported", channels.POSE), firing)
+              OdometrySpec("imported", contract.POSE), firing)
     # Parsing the text back validates what the log implied (a cone over 180 deg, ...).
     return parse_rig(rig.to_toml(), source=f"the rig built from {log_path}")
 

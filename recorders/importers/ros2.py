@@ -38,10 +38,10 @@ from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from dflog import channels
 from dflog.errors import DflogError
-from dflog.mcap_layout import MAGIC, check_magic
-from dflog.messages import (
+from dflog.recording import contract
+from dflog.recording.mcap_layout import MAGIC, check_magic
+from dflog.recording.messages import (
     INFO,
     LaserScan,
     Log,
@@ -50,9 +50,9 @@ from dflog.messages import (
     Range,
     quaternion_to_yaw,
 )
-from dflog.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
-from dflog.schemas import short_type
-from dflog.writer import RecordingWriter, output_file
+from dflog.recording.schemas import short_type
+from dflog.recording.writer import RecordingWriter, output_file
+from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from recorders.importers import ImportSummary
 
 SCAN, SONAR, POSE, TF, EVENTS = "laser scans", "sonar readings", "poses", "transforms", "events"
@@ -71,16 +71,16 @@ MIN_FIRING_SPACING_S = 0.001  # sonars read at the same instant still need a pos
 
 def channel_kind(channel: str) -> str | None:
     """The kind of reading a dflog channel carries, None for a name that is no dflog channel."""
-    if channel == channels.SCAN or channel.startswith(channels.SCAN + "/"):
+    if channel == contract.SCAN or channel.startswith(contract.SCAN + "/"):
         return SCAN
-    if channel.startswith(channels.SONAR_PREFIX) and len(channel) > len(channels.SONAR_PREFIX) \
-            and "/" not in channel[len(channels.SONAR_PREFIX):]:
+    if channel.startswith(contract.SONAR_PREFIX) and len(channel) > len(contract.SONAR_PREFIX) \
+            and "/" not in channel[len(contract.SONAR_PREFIX):]:
         return SONAR
-    if channel == channels.POSE or channel.startswith(channels.POSE + "/"):
+    if channel == contract.POSE or channel.startswith(contract.POSE + "/"):
         return POSE
-    if channel in (channels.TF_STATIC, "/tf"):
+    if channel in (contract.TF_STATIC, "/tf"):
         return TF
-    if channel == channels.EVENTS:
+    if channel == contract.EVENTS:
         return EVENTS
     return None
 
@@ -138,7 +138,7 @@ def plan_topics(topics: list[BagTopic], mapping: dict[str, str],
         plan[topic] = channel
     taken: set[str] = set()
     for channel in plan.values():
-        if channel in taken and channel != channels.TF_STATIC:
+        if channel in taken and channel != contract.TF_STATIC:
             raise DflogError(f"--map: two topics map to {channel}")
         taken.add(channel)
 
@@ -146,7 +146,7 @@ def plan_topics(topics: list[BagTopic], mapping: dict[str, str],
     for bag_topic in rest:  # dflog channel names first, so that a recording maps onto itself
         if bag_topic.kind is not None and channel_kind(bag_topic.topic) == bag_topic.kind \
                 and bag_topic.topic not in taken:
-            plan[bag_topic.topic] = (channels.TF_STATIC if bag_topic.kind == TF
+            plan[bag_topic.topic] = (contract.TF_STATIC if bag_topic.kind == TF
                                      else bag_topic.topic)
             taken.add(bag_topic.topic)
     unmapped = []
@@ -172,14 +172,14 @@ def plan_topics(topics: list[BagTopic], mapping: dict[str, str],
 def _default_channel(bag_topic: BagTopic, taken: set[str]) -> str | None:
     kind = bag_topic.kind
     if kind == TF:
-        return channels.TF_STATIC
+        return contract.TF_STATIC
     if kind == SONAR:
         parts = bag_topic.topic.strip("/").split("/")
         for name in (parts[-1], "_".join(parts)):
-            if channels.sonar_topic(name) not in taken:
-                return channels.sonar_topic(name)
+            if contract.sonar_topic(name) not in taken:
+                return contract.sonar_topic(name)
         return None
-    first_choice = {SCAN: channels.SCAN, POSE: channels.POSE}.get(kind or "")
+    first_choice = {SCAN: contract.SCAN, POSE: contract.POSE}.get(kind or "")
     return first_choice if first_choice not in taken else None
 
 
@@ -271,11 +271,11 @@ def build_rig(name: str, base_frame: str, tree: TransformTree, first: dict[str, 
             continue
         ros = messages[0]
         frame = ros.header.frame_id
-        if channel == channels.SCAN:
+        if channel == contract.SCAN:
             laser = _laser_spec(ros, messages, frame, mount_of(frame, topic))
         elif channel_kind(channel) == SONAR:
             sonars.append((_stamp_ns(ros.header), SonarSpec(
-                channel.removeprefix(channels.SONAR_PREFIX), channel, frame,
+                channel.removeprefix(contract.SONAR_PREFIX), channel, frame,
                 mount_of(frame, topic), _f32(ros.field_of_view) / 2.0,
                 max(_f32(ros.min_range), 0.0), _f32(ros.max_range))))
     sonars.sort(key=lambda item: item[0])  # firing order: by first reading
@@ -286,7 +286,7 @@ def build_rig(name: str, base_frame: str, tree: TransformTree, first: dict[str, 
         firing = SonarFiring(tuple(s.name for _, s in sonars),
                              max(spacing, MIN_FIRING_SPACING_S))
     rig = Rig(name, base_frame, tuple(s for _, s in sonars), laser,
-              OdometrySpec("imported", channels.POSE), firing)
+              OdometrySpec("imported", contract.POSE), firing)
     return parse_rig(rig.to_toml(), source="the rig built from the bag")
 
 
@@ -297,7 +297,7 @@ def _laser_spec(ros: Any, messages: list[Any], frame: str, mount: Mount) -> Lase
     period = _f32(ros.scan_time)
     if period <= 0 and len(messages) > 1:
         period = (_stamp_ns(messages[1].header) - _stamp_ns(ros.header)) / 1e9
-    return LaserSpec("laser", channels.SCAN, frame, mount, max(_f32(ros.range_min), 0.0),
+    return LaserSpec("laser", contract.SCAN, frame, mount, max(_f32(ros.range_min), 0.0),
                      _f32(ros.range_max), 0, beams - 1, round(-ros.angle_min / increment),
                      steps_per_turn, period if period > 0 else 0.1)
 
@@ -378,12 +378,12 @@ def import_ros2(bag_path: Path, out_path: Path, mapping: dict[str, str] | None =
             for topic, ros, log_time, publish_time in _decoded_with_times(
                     reader, sensor_topics, bag_path):
                 if not started:
-                    writer.write(channels.TF_STATIC, rig.static_transforms(log_time, extra),
+                    writer.write(contract.TF_STATIC, rig.static_transforms(log_time, extra),
                                  log_time)
-                    summary.written[channels.TF_STATIC] += 1
+                    summary.written[contract.TF_STATIC] += 1
                     for note in summary.notes:
                         writer.event(log_time, INFO, "dflog.import", note)
-                        summary.written[channels.EVENTS] += 1
+                        summary.written[contract.EVENTS] += 1
                     started = True
                 summary.read[f"{topic} ({kinds[topic]})"] += 1
                 writer.write(plan[topic], convert(kinds[topic], ros), log_time, publish_time)
@@ -394,7 +394,7 @@ def import_ros2(bag_path: Path, out_path: Path, mapping: dict[str, str] | None =
 def _check_frames(rig: Rig, first: dict[str, list[Any]], plan: dict[str, str]) -> None:
     """A given rig must describe the sensor of each /scan and /sonar/<name> topic."""
     for topic, messages in first.items():
-        if messages and (plan[topic] == channels.SCAN or channel_kind(plan[topic]) == SONAR):
+        if messages and (plan[topic] == contract.SCAN or channel_kind(plan[topic]) == SONAR):
             try:
                 rig.sensor_by_frame(messages[0].header.frame_id)
             except DflogError as error:

@@ -16,7 +16,7 @@ import numpy as np
 from recorders.sim.world import ABSORBENT, GLASS, NO_MATERIAL, World
 
 if TYPE_CHECKING:
-    from dflog.rig import LaserSpec, Mount, SonarSpec
+    from dflog.world.rig import LaserSpec, Mount, SonarSpec
 
 # SCIP 2.0: any value below 20 is an error code, never a distance.
 SCIP_ERROR_LIMIT_MM = 20

@@ -17,11 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from dflog import __version__, channels
-from dflog.blueprint import Blueprint, load_blueprint
-from dflog.environments import resolve_environment
+from dflog import __version__
 from dflog.errors import DflogError
-from dflog.messages import (
+from dflog.recording import contract
+from dflog.recording.messages import (
     INFO,
     ULTRASOUND,
     LaserScan,
@@ -30,8 +29,10 @@ from dflog.messages import (
     Range,
     yaw_to_quaternion,
 )
-from dflog.rig import LaserSpec, Rig, load_rig
-from dflog.writer import RecordingWriter, output_file
+from dflog.recording.writer import RecordingWriter, output_file
+from dflog.world.blueprint import Blueprint, load_blueprint
+from dflog.world.environments import resolve_environment
+from dflog.world.rig import LaserSpec, Rig, load_rig
 from recorders.sim.devices import (
     METRES_PER_INCH,
     Odometry,
@@ -189,7 +190,7 @@ def simulate(environment: str | Path, out: str | Path, *, seed: int,
         merged = heapq.merge(*(items for _, items in sources), _station_events(timeline),
                              key=lambda item: item[0])
         for log_ns, topic, message in merged:
-            if topic == channels.EVENTS:
+            if topic == contract.EVENTS:
                 writer.event(log_ns, INFO, "dflog.station", message)
             else:
                 writer.write(topic, message, log_ns, publish_time_ns=_stamp(message, log_ns))
@@ -244,7 +245,7 @@ def _pose_message(stamp_ns: int, pose: np.ndarray) -> PoseStamped:
 
 
 def _tf_static(rig: Rig, t0_ns: int) -> Source:
-    return 1, iter([(t0_ns, channels.TF_STATIC, rig.static_transforms(t0_ns))])
+    return 1, iter([(t0_ns, contract.TF_STATIC, rig.static_transforms(t0_ns))])
 
 
 def _pose_slots(timeline: _Timeline) -> np.ndarray:
@@ -258,7 +259,7 @@ def _truth(timeline: _Timeline) -> Source:
     def items() -> Iterator[Item]:
         for offset, pose in zip(offsets, poses, strict=True):
             stamp = timeline.t0_ns + int(offset)
-            yield stamp, channels.TRUE_POSE, _pose_message(stamp, pose)
+            yield stamp, contract.TRUE_POSE, _pose_message(stamp, pose)
 
     return len(offsets), items()
 
@@ -339,6 +340,6 @@ def _sonar_ring(timeline: _Timeline, rig: Rig, devices: dict[str, SimulatedSonar
 
 def _station_events(timeline: _Timeline) -> Iterator[Item]:
     for stop in timeline.motion.stops:
-        yield (timeline.t0_ns + round(stop.begin_s * 1e9), channels.EVENTS,
+        yield (timeline.t0_ns + round(stop.begin_s * 1e9), contract.EVENTS,
                f"begin {stop.index}")
-        yield timeline.t0_ns + round(stop.end_s * 1e9), channels.EVENTS, f"end {stop.index}"
+        yield timeline.t0_ns + round(stop.end_s * 1e9), contract.EVENTS, f"end {stop.index}"

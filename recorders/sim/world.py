@@ -16,8 +16,8 @@ from typing import Any
 import numba
 import numpy as np
 
-from dflog.blueprint import MATERIALS
 from dflog.errors import DflogError
+from dflog.world.blueprint import MATERIALS
 
 # Material codes: indices into the blueprint's MATERIALS.
 WALL, GLASS, ABSORBENT, OBSTACLE = (MATERIALS.index(name)
@@ -131,7 +131,7 @@ class World:
 
     @classmethod
     def from_blueprint(cls, blueprint: Any) -> World:
-        """The world of a ``dflog.blueprint.Blueprint``: every feature, with its material."""
+        """The world of a ``dflog.world.blueprint.Blueprint``: every feature, with its material."""
         return cls.from_features(blueprint.features, source=f"blueprint {blueprint.name!r}")
 
     def clearance(self, xy: np.ndarray) -> np.ndarray:

@@ -41,8 +41,8 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 from dflog.errors import DflogError
-from dflog.mcap_layout import MAGIC, RECORD_HEADER, check_magic
-from dflog.writer import CHUNK_BYTES, output_file
+from dflog.recording.mcap_layout import MAGIC, RECORD_HEADER, check_magic
+from dflog.recording.writer import CHUNK_BYTES, output_file
 
 _CHUNK_FIXED = struct.Struct("<BQQQQII")  # opcode, length, start, end, size, crc, name length
 _ZSTD_PIECE = 16 * 1024  # partial chunks are fed to zstd in pieces, so garbage loses one piece

@@ -26,7 +26,6 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from analysis.build import BuildConfig
-from analysis.commands.options import add_map_options, snapshot_argument
 from analysis.view import DEFAULT_PERIOD_S, ViewReport, default_snapshot, spawn_view, write_view
 from analysis.view.serve import (
     DEFAULT_BIND,
@@ -35,7 +34,8 @@ from analysis.view.serve import (
     check_port_free,
     start_web_viewer,
 )
-from dflog.reader import open_recording
+from dflog.app.commands.options import add_map_options, snapshot_argument
+from dflog.recording.reader import open_recording
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -53,7 +53,7 @@ def _measure(recording: str, warm_up: str, out: str, view: bool) -> dict[str, fl
 
 
 def _in_child(recording: Path, warm_up: Path, out: Path, view: bool) -> dict[str, float]:
-    code = ("import json, sys; from dflog.bench.view import _measure; "
+    code = ("import json, sys; from dflog.app.bench.view import _measure; "
             "print(json.dumps(_measure(*json.loads(sys.argv[1]))))")
     args = json.dumps([str(recording), str(warm_up), str(out), view])
     env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",

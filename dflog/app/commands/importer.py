@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dflog.rig import load_rig
+from dflog.world.rig import load_rig
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 
 from analysis.batch import MetricsJob, run_batch
-from dflog.environments import RECORDINGS
+from dflog.world.environments import RECORDINGS
 
 
 def sample_recordings() -> list[str]:

@@ -21,7 +21,7 @@ from analysis import kernels
 from analysis.lgm import LogOddsGrid
 from analysis.literal import literal_cone_update
 from analysis.sensor_model import ConeModel, LaserModel
-from dflog.blueprint import GridFrame
+from dflog.world.blueprint import GridFrame
 
 # The Hokuyo UBG-04LX-F01: 683 steps of 360/1024 deg over 240 deg, 20-5600 mm.
 BEAMS = 683

@@ -14,12 +14,12 @@ import time
 
 # Each module exposes ``run(quick: bool) -> dict[str, float]``: raw figures and their ratios.
 SUITES: dict[str, str] = {
-    "format": "dflog.bench.format",
-    "analysis": "dflog.bench.lgm",
-    "build": "dflog.bench.build",
-    "view": "dflog.bench.view",
-    "metrics": "dflog.bench.metrics",
-    "record": "dflog.bench.record",
+    "format": "dflog.app.bench.format",
+    "analysis": "dflog.app.bench.lgm",
+    "build": "dflog.app.bench.build",
+    "view": "dflog.app.bench.view",
+    "metrics": "dflog.app.bench.metrics",
+    "record": "dflog.app.bench.record",
 }
 
 

@@ -28,11 +28,11 @@ from mcap.reader import SeekingReader
 from mcap.records import Channel, ChunkIndex
 from mcap.summary import Summary
 
-from dflog import cdr
-from dflog.channels import EVENTS, POSE, SCAN, TF_STATIC
 from dflog.errors import DflogError
-from dflog.mcap_layout import MAGIC, MESSAGE_PREFIX, RECORD_HEADER, check_magic
-from dflog.messages import (
+from dflog.recording import cdr
+from dflog.recording.contract import EVENTS, POSE, SCAN, TF_STATIC
+from dflog.recording.mcap_layout import MAGIC, MESSAGE_PREFIX, RECORD_HEADER, check_magic
+from dflog.recording.messages import (
     LaserScan,
     Log,
     Message,
@@ -42,12 +42,12 @@ from dflog.messages import (
     TransformStamped,
     quaternion_to_yaw,
 )
-from dflog.schemas import same_type
-from dflog.writer import BLUEPRINT_ATTACHMENT, RIG_METADATA, SESSION_METADATA
+from dflog.recording.schemas import same_type
+from dflog.recording.writer import BLUEPRINT_ATTACHMENT, RIG_METADATA, SESSION_METADATA
 
 if TYPE_CHECKING:
-    from dflog.blueprint import Blueprint
-    from dflog.rig import Rig
+    from dflog.world.blueprint import Blueprint
+    from dflog.world.rig import Rig
 
 _FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary start, offsets start, crc
 _CHUNK_HEADER = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
@@ -132,7 +132,7 @@ class Recording:
     @functools.cached_property
     def rig(self) -> Rig | None:
         """The rig the session used, parsed from the ``dflog.rig`` metadata."""
-        from dflog.rig import parse_rig
+        from dflog.world.rig import parse_rig
 
         text = self.metadata.get(RIG_METADATA, {}).get("toml")
         return None if text is None else parse_rig(text, source=f"{self.path} ({RIG_METADATA})")
@@ -140,7 +140,7 @@ class Recording:
     @functools.cached_property
     def blueprint(self) -> Blueprint | None:
         """The reference floor plan, parsed from the ``blueprint.toml`` attachment."""
-        from dflog.blueprint import parse_blueprint
+        from dflog.world.blueprint import parse_blueprint
 
         data = self.attachments.get(BLUEPRINT_ATTACHMENT)
         if data is None:

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from dflog.blueprint import Blueprint
+    from dflog.world.blueprint import Blueprint
 
 ENVIRONMENT = "env1"
 
@@ -55,8 +55,8 @@ def _print_table1(grids: dict, blueprint: Blueprint, recording: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.build import BuildConfig, build_maps
-    from dflog.commands import info
-    from dflog.reader import open_recording
+    from dflog.app.commands import info
+    from dflog.recording.reader import open_recording
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dflog.errors import DflogError
-from dflog.messages import (
+from dflog.recording.messages import (
     LaserScan,
     Log,
     Message,
@@ -29,7 +29,7 @@ from dflog.messages import (
     TFMessage,
     TransformStamped,
 )
-from dflog.schemas import short_type
+from dflog.recording.schemas import short_type
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, no options
 _HEADER_SIZE = len(ENCAPSULATION)

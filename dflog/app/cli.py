@@ -16,18 +16,18 @@ from dflog.errors import DflogError
 # name -> (module, one-line summary). The summary is here, not in the module, so the top-level
 # help needs no imports.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("dflog.commands.demo", "run the whole pipeline on the shipped sample data"),
-    "info": ("dflog.commands.info", "summarise a recording: channels, rates, gaps, rig, problems"),
-    "recover": ("dflog.commands.recover", "turn a cut or crashed recording into a valid file"),
-    "simulate": ("recorders.commands.simulate", "simulate the rig in a shipped environment"),
-    "record": ("recorders.commands.record", "record a field session from the real sensors"),
-    "emulate": ("recorders.commands.emulate", "run device emulators on pseudo-terminals"),
-    "import": ("recorders.commands.importer", "convert CARMEN logs or ROS 2 bags to recordings"),
-    "build": ("analysis.commands.build", "rebuild LGMs, conventional, DF and fused maps"),
-    "view": ("analysis.commands.view", "scrub through the mapping in Rerun"),
-    "metrics": ("analysis.commands.metrics", "Table 1 and blueprint metrics over many recordings"),
-    "tune": ("analysis.commands.tune", "search dedicated-filter presets against blueprints"),
-    "bench": ("dflog.commands.bench", "speed and memory benchmarks against named baselines"),
+    "demo": ("dflog.app.commands.demo", "run the whole pipeline on the shipped sample data"),
+    "info": ("dflog.app.commands.info", "summarise a recording: channels, rates, gaps, rig, problems"),
+    "recover": ("dflog.app.commands.recover", "turn a cut or crashed recording into a valid file"),
+    "simulate": ("dflog.app.commands.simulate", "simulate the rig in a shipped environment"),
+    "record": ("dflog.app.commands.record", "record a field session from the real sensors"),
+    "emulate": ("dflog.app.commands.emulate", "run device emulators on pseudo-terminals"),
+    "import": ("dflog.app.commands.importer", "convert CARMEN logs or ROS 2 bags to recordings"),
+    "build": ("dflog.app.commands.build", "rebuild LGMs, conventional, DF and fused maps"),
+    "view": ("dflog.app.commands.view", "scrub through the mapping in Rerun"),
+    "metrics": ("dflog.app.commands.metrics", "Table 1 and blueprint metrics over many recordings"),
+    "tune": ("dflog.app.commands.tune", "search dedicated-filter presets against blueprints"),
+    "bench": ("dflog.app.commands.bench", "speed and memory benchmarks against named baselines"),
 }
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from dflog.errors import DflogError
 
-RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
+RECORDINGS = Path(__file__).resolve().parents[2] / "recordings"
 BLUEPRINT_FILE = "blueprint.toml"
 BLUEPRINT_SUFFIXES = (".toml", ".yaml", ".yml")
 

@@ -61,7 +61,7 @@ from PIL import Image
 from scipy import ndimage
 
 from dflog.errors import DflogError
-from dflog.rig import TomlChecker, file_degrees, parse_toml, read_text
+from dflog.world.rig import TomlChecker, file_degrees, parse_toml, read_text
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 KINDS = ("segment", "polygon")

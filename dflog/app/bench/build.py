@@ -48,9 +48,9 @@ def _synthetic_long_recording(folder: Path, duration_s: float) -> Path:
     """Scans at 35.7 Hz, seven sonars at 20 Hz in all and poses at 50 Hz along a lawnmower path
     over the 40 m square; short ranges, so that the build's time goes to streaming, not to the
     sensor model."""
-    from dflog.messages import LaserScan, PoseStamped, Range, yaw_to_quaternion
-    from dflog.rig import load_rig
-    from dflog.writer import RecordingWriter
+    from dflog.recording.messages import LaserScan, PoseStamped, Range, yaw_to_quaternion
+    from dflog.recording.writer import RecordingWriter
+    from dflog.world.rig import load_rig
     from recorders.sim.session import DEFAULT_RIG
 
     rig = load_rig(DEFAULT_RIG)
@@ -112,7 +112,7 @@ def _measure(path: str, config: dict, out_dir: str, kernels_only: bool) -> dict[
 def _warm_up_kernels() -> None:
     from analysis.lgm import LogOddsGrid
     from analysis.sensor_model import ConeModel, LaserModel
-    from dflog.blueprint import GridFrame
+    from dflog.world.blueprint import GridFrame
 
     grid = LogOddsGrid(GridFrame(0.0, 0.0, 0.05, 20, 20))
     grid.update_cone(0.5, 0.5, 0.0, 0.3, ConeModel(0.2, 1.0, 0.05))
@@ -132,7 +132,7 @@ def _kernel_seconds(build: MapBuild) -> tuple[float, float]:
 
 def _in_child(path: Path, config: dict, out_dir: Path, kernels_only: bool = False,
               ) -> dict[str, float]:
-    code = ("import json, sys; from dflog.bench.build import _measure; "
+    code = ("import json, sys; from dflog.app.bench.build import _measure; "
             "print(json.dumps(_measure(*json.loads(sys.argv[1]))))")
     args = json.dumps([str(path), config, str(out_dir), kernels_only])
     env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",

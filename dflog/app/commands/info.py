@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from dflog.errors import DflogError
-from dflog.messages import LaserScan
-from dflog.reader import Recording, open_recording
-from dflog.schemas import same_type
+from dflog.recording.messages import LaserScan
+from dflog.recording.reader import Recording, open_recording
+from dflog.recording.schemas import same_type
 
 GAP_FACTOR = 2.0  # a gap is longer than this many nominal periods
 INVALID_SCAN_FRACTION = 0.5  # more invalid laser steps than this is a problem

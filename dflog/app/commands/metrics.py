@@ -21,9 +21,9 @@ import polars as pl
 
 from analysis.batch import GRID_NAMES, BatchResult, MetricsJob, collect_recordings, run_batch
 from analysis.cluster import check_address
-from analysis.commands.options import add_map_options
 from analysis.outputs import prepare_output_file
 from analysis.table1 import STD_FORMULAS, load_sample_blocks, to_csv, to_markdown
+from dflog.app.commands.options import add_map_options
 from dflog.errors import DflogError
 
 OUTPUT_SUFFIXES = (".parquet", ".csv", ".md")

@@ -29,7 +29,7 @@ import threading
 from pathlib import Path
 
 from dflog.errors import DflogError
-from dflog.rig import load_rig
+from dflog.world.rig import load_rig
 from recorders.emulators.runner import EmulatorSet
 
 

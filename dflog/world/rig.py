@@ -66,9 +66,9 @@ from typing import Any
 
 import tomli_w
 
-from dflog.channels import POSE, SCAN, sonar_topic
 from dflog.errors import DflogError
-from dflog.messages import TFMessage, TransformStamped, yaw_to_quaternion
+from dflog.recording.contract import POSE, SCAN, sonar_topic
+from dflog.recording.messages import TFMessage, TransformStamped, yaw_to_quaternion
 
 SONAR_TRANSPORT_KINDS = ("maxsonar", "mux")
 ODOMETRY_SOURCES = ("odometry", "stations", "fixed", "simulated", "imported")

@@ -27,8 +27,8 @@ from rich.progress import (
 )
 
 from analysis.build import BuildConfig, BuildResult, build_maps
-from analysis.commands.options import add_map_options, snapshot_argument
 from analysis.sync import MAPPED_CODES, REASONS
+from dflog.app.commands.options import add_map_options, snapshot_argument
 
 # the counts of readings that went into the maps (laser scans count as "mapped")
 MAPPED = (*(REASONS[code] for code in MAPPED_CODES), "mapped")

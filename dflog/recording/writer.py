@@ -24,12 +24,13 @@ from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as McapWriter
 
-from dflog import __version__, cdr
-from dflog.channels import EVENTS, TF_STATIC
+from dflog import __version__
 from dflog.errors import DflogError
-from dflog.mcap_layout import MESSAGE_PREFIX
-from dflog.messages import Log, Message
-from dflog.schemas import SCHEMAS
+from dflog.recording import cdr
+from dflog.recording.contract import EVENTS, TF_STATIC
+from dflog.recording.mcap_layout import MESSAGE_PREFIX
+from dflog.recording.messages import Log, Message
+from dflog.recording.schemas import SCHEMAS
 
 CHUNK_LOG_SPAN_NS = 1_000_000_000
 CHUNK_BYTES = 4 * 1024 * 1024
@@ -59,7 +60,7 @@ _QOS_TRANSIENT_LOCAL = _offered_qos(1)
 
 
 class HasToml(Protocol):
-    """Anything that serialises itself as TOML (a ``dflog.blueprint.Blueprint``)."""
+    """Anything that serialises itself as TOML (a ``dflog.world.blueprint.Blueprint``)."""
 
     def to_toml(self) -> str: ...
 

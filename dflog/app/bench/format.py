@@ -17,10 +17,10 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from dflog.channels import SCAN
-from dflog.messages import LaserScan
-from dflog.reader import open_recording
-from dflog.writer import RecordingWriter
+from dflog.recording.contract import SCAN
+from dflog.recording.messages import LaserScan
+from dflog.recording.reader import open_recording
+from dflog.recording.writer import RecordingWriter
 
 BEAMS = 683  # the benchmark's scan size; the UBG-04LX-F01's steps 44..725 give 682
 SCAN_PERIOD_NS = 28_000_000

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dflog.recover import recover
+from dflog.recording.recover import recover
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
