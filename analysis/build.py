@@ -57,22 +57,27 @@ from analysis.sync import (
     UNKNOWN_FRAME,
     PoseTrack,
     classify_ranges,
-    compose_mount,
     scan_yaw_ramp,
-    wrap_angle,
 )
 from dflog.errors import DflogError
-from dflog.recording.contract import EVENTS, POSE, SCAN, TF_STATIC
+from dflog.recording.contract import (
+    EVENTS,
+    POSE,
+    RANGE_SCHEMA,
+    SCAN,
+    SCAN_SCHEMA,
+    STATION_EVENT,
+    TF_STATIC,
+    parse_station,
+)
 from dflog.recording.messages import quaternion_to_yaw
 from dflog.recording.reader import LaserScans, Recording, open_recording
 from dflog.recording.writer import RecordingWriter
 from dflog.world.blueprint import GridFrame
+from dflog.world.se2 import compose_arrays, wrap_angles
 
 GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
 SNAPSHOT_MODES = ("station", "end", "reading")
-STATION_EVENT = "dflog.station"
-RANGE_SCHEMA = "sensor_msgs/msg/Range"
-SCAN_SCHEMA = "sensor_msgs/msg/LaserScan"
 SCAN_BATCH = 2048
 # Peak memory of a build per grid cell: two LGMs (log-odds float64 + update count int32), the six
 # snapshot grids (float64 + bool) and the temporaries of filtering and fusion.
@@ -408,7 +413,7 @@ class _SonarFeed:
         per_row = {key: np.array([getattr(s, key) for s in self.sensors])[self.which]
                    for key in ("mount_x", "mount_y", "mount_yaw", "min_range", "max_range")}
         placed = build.track.interpolate(self.stamp_ns)
-        self.x, self.y, self.yaw = compose_mount(placed.x, placed.y, placed.theta,
+        self.x, self.y, self.yaw = compose_arrays(placed.x, placed.y, placed.theta,
                                                  per_row["mount_x"], per_row["mount_y"],
                                                  per_row["mount_yaw"])
         codes = placed.status.copy()
@@ -478,13 +483,13 @@ class _LaserFeed:
         # no-echo beams are sent as +inf so that the model's own float64 test agrees.
         self.ranges[(codes == INVALID) | (codes == TOO_CLOSE)] = np.nan
         self.ranges[codes == NO_ECHO] = np.inf
-        self.x, self.y, self.yaw = compose_mount(placed.x, placed.y, placed.theta, s.mount_x,
+        self.x, self.y, self.yaw = compose_arrays(placed.x, placed.y, placed.theta, s.mount_x,
                                                  s.mount_y, s.mount_yaw)
         # Deskew: beam i of B is measured (i / (B - 1) - 1/2) of a sweep after mid-sweep, when
         # the robot has turned that share of the sweep's turn.
         ramp = np.linspace(-0.5, 0.5, beams) if self.deskew else np.zeros(beams)
         angles = scans.angles()[None, :] + turn[self.placed][:, None] * ramp[None, :]
-        self.angles = wrap_angle(angles) if np.abs(angles).max() > np.pi else angles
+        self.angles = wrap_angles(angles) if np.abs(angles).max() > np.pi else angles
         return order
 
     def updater(self, j: int) -> Callable[[], None]:
@@ -627,10 +632,9 @@ def _station_ends(rec: Recording) -> list[int]:
     """Stamps (ns) of the ``end <k>`` station events, in time order."""
     if EVENTS not in rec.channels:
         return []
-    events = rec.events()
-    ends = events.filter((pl.col("name") == STATION_EVENT)
-                         & pl.col("msg").str.starts_with("end"))
-    return sorted(int(t) for t in ends["stamp_ns"])
+    events = rec.events().filter(pl.col("name") == STATION_EVENT)
+    return sorted(int(stamp) for stamp, name, msg in events.select("stamp_ns", "name", "msg")
+                  .iter_rows() if (mark := parse_station(name, msg)) and not mark.begin)
 
 
 def iter_build(recording: Recording | str | os.PathLike[str], config: BuildConfig | None = None,

@@ -28,6 +28,10 @@ import math
 import numpy as np
 from numba import njit
 
+from dflog.world.se2 import wrap_angle
+
+_wrap = njit(cache=True, inline="always")(wrap_angle)
+
 _MANTISSA_BITS = 0x000FFFFFFFFFFFFF
 _EXPONENT_ONE = 0x3FF0000000000000  # the bits of 1.0
 _LN2 = 0.6931471805599453
@@ -121,7 +125,7 @@ def cone_window(origin_x: float, origin_y: float, res: float, width: int, height
             a = yaw - beta if k == 0 else yaw + beta
         else:
             a = (k - 2) * (math.pi / 2.0)
-            if abs((a - yaw + math.pi) % (2.0 * math.pi) - math.pi) > beta:
+            if abs(_wrap(a - yaw)) > beta:
                 continue
         px = x + reach * math.cos(a)
         py = y + reach * math.sin(a)

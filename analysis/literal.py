@@ -7,6 +7,7 @@ import math
 
 from analysis.sensor_model import ConeModel
 from dflog.world.blueprint import GridFrame
+from dflog.world.se2 import wrap_angle
 
 
 def literal_cone_update(prob: list[list[float]], frame: GridFrame, x: float, y: float,
@@ -33,7 +34,7 @@ def literal_cone_update(prob: list[list[float]], frame: GridFrame, x: float, y: 
             r = math.sqrt(dx * dx + dy * dy)
             alpha = 0.0
             if r > 0.0:
-                alpha = (math.atan2(dy, dx) - yaw + math.pi) % (2.0 * math.pi) - math.pi
+                alpha = wrap_angle(math.atan2(dy, dx) - yaw)
             if abs(alpha) > beta or r > reach:
                 continue
             belief = ((big_r - r) / big_r + (beta - abs(alpha)) / beta) / 2.0

@@ -23,6 +23,7 @@ import numpy as np
 import polars as pl
 
 from dflog.errors import DflogError
+from dflog.world.se2 import wrap_angles
 
 # Reason codes, one per reading. ECHO and NO_ECHO are mapped; every other code is not.
 ECHO, NO_ECHO, INVALID, TOO_CLOSE, BEFORE_TRACK, AFTER_TRACK, IN_GAP, UNKNOWN_FRAME = range(8)
@@ -37,11 +38,6 @@ DEFAULT_GAP_FACTOR = 2.0
 # Ranges travel as float32: a reading of exactly the minimum or maximum range may come back a
 # few ulp (6e-8 relative) on the wrong side of the float64 limit.
 RANGE_LIMIT_TOLERANCE = 1e-6
-
-
-def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(angle, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)
@@ -119,17 +115,9 @@ class PoseTrack:
         status[(span > self.max_gap_ns) & ~at_pose & (status == PLACED)] = IN_GAP
         x = self.x[k] + (self.x[k + 1] - self.x[k]) * fraction
         y = self.y[k] + (self.y[k + 1] - self.y[k]) * fraction
-        turn = wrap_angle(self.theta[k + 1] - self.theta[k])
-        theta = wrap_angle(self.theta[k] + turn * fraction)
+        turn = wrap_angles(self.theta[k + 1] - self.theta[k])
+        theta = wrap_angles(self.theta[k] + turn * fraction)
         return Placement(x, y, theta, status)
-
-
-def compose_mount(x: np.ndarray, y: np.ndarray, theta: np.ndarray, mount_x: float,
-                  mount_y: float, mount_yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sensor pose in the map frame: robot pose (x, y, theta) composed with the mount (SE(2))."""
-    cos, sin = np.cos(theta), np.sin(theta)
-    return (x + cos * mount_x - sin * mount_y, y + sin * mount_x + cos * mount_y,
-            wrap_angle(theta + mount_yaw))
 
 
 def classify_ranges(ranges: np.ndarray, min_range: float | np.ndarray,
@@ -164,5 +152,5 @@ def scan_yaw_ramp(track: PoseTrack, start_ns: np.ndarray, duration_ns: np.ndarra
     status = middle.status.copy()
     for edge in (first.status, last.status):
         status = np.where(status == PLACED, edge, status).astype(np.int8)
-    turn = wrap_angle(last.theta - first.theta)
+    turn = wrap_angles(last.theta - first.theta)
     return Placement(middle.x, middle.y, middle.theta, status), turn

@@ -41,7 +41,7 @@ from rich.table import Table
 
 from dflog import __version__
 from dflog.errors import DflogError
-from dflog.recording.contract import EVENTS, TF_STATIC
+from dflog.recording.contract import EVENTS, RECORDER_EVENT, TF_STATIC, driver_event
 from dflog.recording.messages import (
     ERROR,
     INFO,
@@ -69,7 +69,7 @@ from recorders.emulators.process import EmulatorProcess, uses_emulators
 EMULATED_RIG = Path(__file__).resolve().parent / "rigs" / "emulated.toml"
 RESERVE_BYTES = 32 << 20
 STATUS_PERIOD_S = 0.25
-RECORDER = "dflog.recorder"
+RECORDER = RECORDER_EVENT
 
 
 # --- the sink the drivers write into --------------------------------------------------------
@@ -91,7 +91,7 @@ class SessionSink:
     def event(self, source: str, kind: str, text: str, level: int = WARN) -> None:
         with self._lock:
             self.kinds[kind] += 1
-        self.log(f"dflog.driver.{source}", f"{kind}: {text}", level)
+        self.log(driver_event(source), f"{kind}: {text}", level)
 
     def log(self, name: str, text: str, level: int = INFO) -> None:
         self.items.put((EVENTS, (level, name, text), host_time_ns()))

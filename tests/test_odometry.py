@@ -15,13 +15,12 @@ from helpers_devices import wait_until
 from dflog.errors import DflogError
 from dflog.recording.messages import quaternion_to_yaw
 from dflog.world.rig import OdometrySpec
+from dflog.world.se2 import compose
 from recorders.drivers.odometry import (
     DiffDrive,
     FixedPose,
     OdometryBoard,
     StationsPrompt,
-    compose,
-    inverse,
     load_stations,
     parse_typed_pose,
 )
@@ -64,18 +63,6 @@ def test_tick_counters_wrap_at_32_bits():
     wheels.update(2**31 - 100, 2**31 - 100)
     x, _, _ = wheels.update(-(2**31) + 100, -(2**31) + 100)  # +200 ticks through the wrap
     assert x == pytest.approx(0.2)
-
-
-def test_inverse_undoes_a_pose():
-    pose = (1.0, -2.0, 0.7)
-    assert compose(pose, inverse(pose)) == pytest.approx((0.0, 0.0, 0.0))
-    assert inverse((1.0, 0.0, math.pi / 2)) == pytest.approx((0.0, 1.0, -math.pi / 2))
-
-
-def test_compose_by_hand():
-    assert compose((1.0, 0.0, math.pi / 2), (0.5, 0.0, 0.0)) == pytest.approx(
-        (1.0, 0.5, math.pi / 2))
-    assert compose((0.0, 0.0, 3.0), (0.0, 0.0, 0.5))[2] == pytest.approx(3.5 - 2 * math.pi)
 
 
 # --- the board over a pty --------------------------------------------------------------------

@@ -19,9 +19,7 @@ from analysis.sync import (
     TOO_CLOSE,
     PoseTrack,
     classify_ranges,
-    compose_mount,
     scan_yaw_ramp,
-    wrap_angle,
 )
 from dflog.errors import DflogError
 
@@ -98,19 +96,6 @@ def test_from_frame_reads_the_reader_columns() -> None:
                           "x": [0.0, 1.0], "y": [0.0, 2.0], "theta": [0.0, 0.0]})
     track = PoseTrack.from_frame(poses)
     np.testing.assert_allclose(track.interpolate(np.array([5 * MS])).y, [1.0])
-
-
-def test_compose_mount() -> None:
-    # robot at (1, 2) facing +y; a sensor 0.2 m ahead and 0.1 m to the left, looking left
-    x, y, yaw = compose_mount(np.array([1.0]), np.array([2.0]), np.array([math.pi / 2]),
-                              0.2, 0.1, math.pi / 2)
-    np.testing.assert_allclose([x[0], y[0]], [0.9, 2.2])
-    np.testing.assert_allclose(yaw, [-math.pi])  # pi wraps to -pi
-
-
-def test_wrap_angle() -> None:
-    np.testing.assert_allclose(wrap_angle(np.array([3 * math.pi / 2, -3 * math.pi / 2, 0.1])),
-                               [-math.pi / 2, math.pi / 2, 0.1])
 
 
 def test_classify_ranges() -> None:

@@ -22,12 +22,12 @@ import numpy as np
 import rerun as rr
 
 from analysis.align import blueprint_on
-from analysis.build import GRID_NAMES, STATION_EVENT, BuildConfig, MapBuild, iter_build
+from analysis.build import GRID_NAMES, BuildConfig, MapBuild, iter_build
 from analysis.view import log_grids, log_raw
 from analysis.view.layout import Clock, Contents, default_layout
 from analysis.view.serve import listening, rerun_executable
 from dflog.errors import DflogError
-from dflog.recording.contract import EVENTS
+from dflog.recording.contract import EVENTS, STATION_EVENT, parse_station
 from dflog.recording.reader import Recording, open_recording
 from dflog.world.blueprint import GridFrame
 
@@ -69,10 +69,9 @@ def _station_begins(rec: Recording) -> list[tuple[int, int]]:
         return []
     begins = []
     for stamp, name, msg in rec.events().select("stamp_ns", "name", "msg").iter_rows():
-        words = msg.split()
-        if name == STATION_EVENT and len(words) == 2 and words[0] == "begin" and (
-                words[1].isdigit()):
-            begins.append((int(stamp), int(words[1])))
+        mark = parse_station(name, msg)
+        if mark is not None and mark.begin:
+            begins.append((int(stamp), mark.index))
     return begins
 
 

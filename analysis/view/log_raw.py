@@ -23,7 +23,6 @@ from analysis.sync import (
     PLACED,
     PoseTrack,
     classify_ranges,
-    compose_mount,
     scan_yaw_ramp,
 )
 from analysis.view.layout import (
@@ -39,6 +38,7 @@ from analysis.view.layout import (
 )
 from dflog.recording.reader import LaserScans
 from dflog.world.rig import Rig
+from dflog.world.se2 import compose_arrays
 
 LASER_COLOUR = (255, 60, 60)
 ROBOT_COLOUR = (80, 255, 120)
@@ -132,7 +132,7 @@ def scan_points(track: PoseTrack, scans: LaserScans, mount: tuple[float, float, 
     increment = scans.time_increment if math.isfinite(scans.time_increment) else 0.0
     sweep_ns = np.full(count, round((beams - 1) * max(increment, 0.0) * 1e9), np.int64)
     placed, turn = scan_yaw_ramp(track, scans.stamp_ns, sweep_ns)
-    x, y, yaw = compose_mount(placed.x, placed.y, placed.theta, *mount)
+    x, y, yaw = compose_arrays(placed.x, placed.y, placed.theta, *mount)
     ramp = np.linspace(-0.5, 0.5, beams) if deskew else np.zeros(beams)
     angles = yaw[:, None] + scans.angles()[None, :] + turn[:, None] * ramp[None, :]
     ranges = scans.ranges.astype(np.float64)
@@ -222,7 +222,7 @@ def log_sonar(stream: rr.RecordingStream, clock: Clock, build: MapBuild) -> int:
         if mount is None:
             continue  # the build's report notes the unmounted frame
         placed = build.track.interpolate(stamps)
-        x, y, yaw = compose_mount(placed.x, placed.y, placed.theta, *mount)
+        x, y, yaw = compose_arrays(placed.x, placed.y, placed.theta, *mount)
         max_range = rows["max_range"].to_numpy().astype(np.float64)
         codes = classify_ranges(ranges, rows["min_range"].to_numpy(), max_range)
         drawn = (placed.status == PLACED) & np.isin(codes, (ECHO, NO_ECHO))

@@ -30,7 +30,15 @@ from mcap.summary import Summary
 
 from dflog.errors import DflogError
 from dflog.recording import cdr
-from dflog.recording.contract import EVENTS, POSE, SCAN, TF_STATIC
+from dflog.recording.contract import (
+    BLUEPRINT_ATTACHMENT,
+    EVENTS,
+    POSE,
+    RIG_METADATA,
+    SCAN,
+    SESSION_METADATA,
+    TF_STATIC,
+)
 from dflog.recording.mcap_layout import MAGIC, MESSAGE_PREFIX, RECORD_HEADER, check_magic
 from dflog.recording.messages import (
     LaserScan,
@@ -43,7 +51,6 @@ from dflog.recording.messages import (
     quaternion_to_yaw,
 )
 from dflog.recording.schemas import same_type
-from dflog.recording.writer import BLUEPRINT_ATTACHMENT, RIG_METADATA, SESSION_METADATA
 
 if TYPE_CHECKING:
     from dflog.world.blueprint import Blueprint

@@ -27,7 +27,14 @@ from mcap.writer import Writer as McapWriter
 from dflog import __version__
 from dflog.errors import DflogError
 from dflog.recording import cdr
-from dflog.recording.contract import EVENTS, TF_STATIC
+from dflog.recording.contract import (
+    BLUEPRINT_ATTACHMENT,
+    EVENTS,
+    RIG_ATTACHMENT,
+    RIG_METADATA,
+    SESSION_METADATA,
+    TF_STATIC,
+)
 from dflog.recording.mcap_layout import MESSAGE_PREFIX
 from dflog.recording.messages import Log, Message
 from dflog.recording.schemas import SCHEMAS
@@ -36,10 +43,6 @@ CHUNK_LOG_SPAN_NS = 1_000_000_000
 CHUNK_BYTES = 4 * 1024 * 1024
 SYNC_PERIOD_S = 0.5  # live: wall time between syncs while messages are pending
 
-RIG_METADATA = "dflog.rig"
-SESSION_METADATA = "dflog.session"
-RIG_ATTACHMENT = "rig.toml"
-BLUEPRINT_ATTACHMENT = "blueprint.toml"
 TOML_MEDIA_TYPE = "application/toml"
 
 

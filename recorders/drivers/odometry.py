@@ -28,8 +28,10 @@ from typing import Any
 import numpy as np
 
 from dflog.errors import DflogError
+from dflog.recording.contract import STATION_EVENT, station_begin, station_end
 from dflog.recording.messages import INFO, PoseStamped, yaw_to_quaternion
 from dflog.world.rig import OdometrySpec
+from dflog.world.se2 import Pose, compose, inverse
 from recorders.drivers.board import LineBoard
 from recorders.drivers.clock import host_time_ns
 from recorders.drivers.lineproto import encode_sentence
@@ -41,26 +43,9 @@ BOARD_BAUDRATE = 57600
 BOARD_MODES = {"pose": "P", "ticks": "T"}
 STATION_POSE_RATE_HZ = 10.0
 
-Pose = tuple[float, float, float]
-
-
 def pose_message(stamp_ns: int, pose: Pose) -> PoseStamped:
     qx, qy, qz, qw = yaw_to_quaternion(pose[2])
     return PoseStamped(stamp_ns, MAP_FRAME, pose[0], pose[1], 0.0, qx, qy, qz, qw)
-
-
-def compose(base: Pose, local: Pose) -> Pose:
-    """``base`` followed by ``local`` (a pose expressed in the frame of ``base``)."""
-    c, s = math.cos(base[2]), math.sin(base[2])
-    theta = base[2] + local[2]
-    return (base[0] + c * local[0] - s * local[1], base[1] + s * local[0] + c * local[1],
-            math.atan2(math.sin(theta), math.cos(theta)))
-
-
-def inverse(pose: Pose) -> Pose:
-    """The pose that undoes ``pose``: ``compose(pose, inverse(pose)) == (0, 0, 0)``."""
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return (-c * pose[0] - s * pose[1], s * pose[0] - c * pose[1], -pose[2])
 
 
 def pose_from_degrees(value: Any, where: str) -> Pose:
@@ -328,7 +313,7 @@ class StationsPrompt:
                 pose = planned if not line.strip() else parse_typed_pose(line)
                 if pose is None:
                     self.say(f"{line!r}: expected Enter or three numbers 'x y theta_deg'")
-            self.sink.log("dflog.station", f"begin {index}")
+            self.sink.log(STATION_EVENT, station_begin(index))
             self.say(f"station {index + 1}: measuring at ({pose[0]:.3f}, {pose[1]:.3f}, "
                      f"{math.degrees(pose[2]):.1f} deg); press Enter to leave it")
 
@@ -339,7 +324,7 @@ class StationsPrompt:
             publish()
             line = self._wait_line(stop, 1.0 / self.rate_hz, publish)
             publish()
-            self.sink.log("dflog.station", f"end {index}")
+            self.sink.log(STATION_EVENT, station_end(index))
             if line is None:
                 self._end_early(stop)
                 return
@@ -348,5 +333,5 @@ class StationsPrompt:
 
     def _end_early(self, stop: threading.Event) -> None:
         if not stop.is_set():
-            self.sink.log("dflog.station", "operator input ended before the last station")
+            self.sink.log(STATION_EVENT, "operator input ended before the last station")
         self.finished.set()

@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from dflog.world.se2 import compose, inverse, wrap_angle
 from recorders.drivers.lineproto import encode_sentence
-from recorders.drivers.odometry import BOARD_MODES, ODOMETRY_IDENTITY, compose, inverse
+from recorders.drivers.odometry import BOARD_MODES, ODOMETRY_IDENTITY
 from recorders.emulators.board import LineBoardEmulator
 from recorders.emulators.pty import PtyPort
 
@@ -65,7 +66,7 @@ class OdometryBoardEmulator(LineBoardEmulator):
     def _ticks(self, pose: tuple[float, float, float]) -> tuple[int, int]:
         if self._last is not None:
             x0, y0, theta0 = self._last
-            dtheta = math.atan2(math.sin(pose[2] - theta0), math.cos(pose[2] - theta0))
+            dtheta = wrap_angle(pose[2] - theta0)
             middle = theta0 + dtheta / 2.0
             ds = (pose[0] - x0) * math.cos(middle) + (pose[1] - y0) * math.sin(middle)
             if abs(dtheta) > 1e-12:  # the chord of an arc is shorter than the arc
@@ -86,7 +87,7 @@ class OdometryBoardEmulator(LineBoardEmulator):
             x, y, theta = compose(inverse(self._origin), tuple(self.pose_at(
                 self.world_time(sample))))
             if self._mode == "P":
-                theta = math.atan2(math.sin(theta), math.cos(theta))
+                theta = wrap_angle(theta)
                 frame = encode_sentence("P", board_ms, round(x * 1000), round(y * 1000),
                                         round(theta * 1000))
             else:

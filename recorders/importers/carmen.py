@@ -56,6 +56,7 @@ from dflog.recording.messages import (
 )
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
+from dflog.world.se2 import between, compose, inverse
 from recorders.importers import ImportSummary
 
 DEFAULT_MAX_RANGE_M = 50.0  # SICK logs: 50 m or more (81.83 in Intel's) means no return
@@ -338,21 +339,12 @@ def param_mount(params: dict[str, str], laser: str) -> Pose2D:
 
 def relative_pose(robot: Pose2D, sensor: Pose2D) -> Pose2D:
     """The sensor's pose in the robot's frame (robot^-1 * sensor in SE(2))."""
-    dx, dy = sensor[0] - robot[0], sensor[1] - robot[1]
-    cos, sin = math.cos(robot[2]), math.sin(robot[2])
-    return cos * dx + sin * dy, -sin * dx + cos * dy, _wrap(sensor[2] - robot[2])
+    return between(robot, sensor)
 
 
 def remove_mount(sensor: Pose2D, mount: Pose2D) -> Pose2D:
     """The robot pose whose sensor at ``mount`` is at ``sensor`` (sensor * mount^-1)."""
-    theta = sensor[2] - mount[2]
-    cos, sin = math.cos(theta), math.sin(theta)
-    return (sensor[0] - cos * mount[0] + sin * mount[1],
-            sensor[1] - sin * mount[0] - cos * mount[1], theta)
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+    return compose(sensor, inverse(mount))
 
 
 def line_mount(lines: list[LaserLine]) -> Pose2D:
@@ -524,7 +516,7 @@ def import_carmen(log_path: Path, out_path: Path, rig: Rig | None = None,
         writer.write(contract.TF_STATIC, rig.static_transforms(start_ns, rear), start_ns)
         summary.written[contract.TF_STATIC] += 1
         for note in summary.notes:
-            writer.event(start_ns, INFO, "dflog.import", note)
+            writer.event(start_ns, INFO, contract.IMPORT_EVENT, note)
             summary.written[contract.EVENTS] += 1
         for topic, message, time_ns in carmen_messages(log, records, lasers, rig, corrected):
             writer.write(topic, message, time_ns)

@@ -53,6 +53,7 @@ from dflog.recording.messages import (
 from dflog.recording.schemas import short_type
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
+from dflog.world.se2 import compose
 from recorders.importers import ImportSummary
 
 SCAN, SONAR, POSE, TF, EVENTS = "laser scans", "sonar readings", "poses", "transforms", "events"
@@ -245,9 +246,8 @@ class TransformTree:
                 return None  # a loop: no chain to the base
             seen.add(frame)
             # (parent <- frame) composed with what we have so far (frame <- sensor).
-            cos, sin = math.cos(step.yaw), math.sin(step.yaw)
-            x, y, yaw = step.x + cos * x - sin * y, step.y + sin * x + cos * y, step.yaw + yaw
-        return Mount(x, y, math.atan2(math.sin(yaw), math.cos(yaw)))
+            x, y, yaw = compose((step.x, step.y, step.yaw), (x, y, yaw))
+        return Mount(x, y, yaw)
 
 
 def build_rig(name: str, base_frame: str, tree: TransformTree, first: dict[str, list[Any]],
@@ -382,7 +382,7 @@ def import_ros2(bag_path: Path, out_path: Path, mapping: dict[str, str] | None =
                                  log_time)
                     summary.written[contract.TF_STATIC] += 1
                     for note in summary.notes:
-                        writer.event(log_time, INFO, "dflog.import", note)
+                        writer.event(log_time, INFO, contract.IMPORT_EVENT, note)
                         summary.written[contract.EVENTS] += 1
                     started = True
                 summary.read[f"{topic} ({kinds[topic]})"] += 1

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dflog.world.se2 import compose, wrap_angle
 from recorders.sim.world import ABSORBENT, GLASS, NO_MATERIAL, World
 
 if TYPE_CHECKING:
@@ -34,8 +35,7 @@ SONAR_MAX_INCHES = 254
 
 def sensor_pose(x: float, y: float, theta: float, mount: Mount) -> tuple[float, float, float]:
     """World pose of a sensor mounted at ``mount`` (base_link frame) on a robot at (x, y, theta)."""
-    c, s = np.cos(theta), np.sin(theta)
-    return (x + c * mount.x - s * mount.y, y + s * mount.x + c * mount.y, theta + mount.yaw)
+    return compose((x, y, theta), (mount.x, mount.y, mount.yaw))
 
 
 def laser_accuracy(distance: np.ndarray) -> np.ndarray:
@@ -194,7 +194,7 @@ class Odometry:
         x1, y1, theta1 = true_pose
         dx, dy = x1 - x0, y1 - y0
         distance = float(np.hypot(dx, dy))
-        turn = float(np.arctan2(np.sin(theta1 - theta0), np.cos(theta1 - theta0)))
+        turn = wrap_angle(theta1 - theta0)
         # Direction of travel in the robot frame (0 forwards, pi backwards).
         bearing = float(np.arctan2(dy, dx) - theta0) if distance > 0.0 else 0.0
         noisy_distance = distance + self.rng.normal(0.0, self.translation_sigma

@@ -15,6 +15,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from dflog.errors import DflogError
+from dflog.world.se2 import wrap_angle, wrap_angles
 from recorders.sim.world import World
 
 Pose = tuple[float, float, float]
@@ -64,7 +65,7 @@ class Motion:
     def pose_at(self, t: np.ndarray | float) -> np.ndarray:
         """True pose(s) at time(s) ``t`` in s: float64[..., 3], theta wrapped to (-pi, pi]."""
         pose = self.interpolate(t)
-        pose[..., 2] = np.arctan2(np.sin(pose[..., 2]), np.cos(pose[..., 2]))
+        pose[..., 2] = wrap_angles(pose[..., 2])
         return pose
 
 
@@ -93,7 +94,7 @@ class _Driver:
 
     def turn_to(self, heading: float) -> None:
         x, y, theta = self.pose
-        delta = float(np.arctan2(np.sin(heading - theta), np.cos(heading - theta)))
+        delta = wrap_angle(heading - theta)
         if delta != 0.0:
             self._append(abs(delta) / self.turn_rate, np.array([x, y, theta + delta]))
 

@@ -191,7 +191,7 @@ def simulate(environment: str | Path, out: str | Path, *, seed: int,
                              key=lambda item: item[0])
         for log_ns, topic, message in merged:
             if topic == contract.EVENTS:
-                writer.event(log_ns, INFO, "dflog.station", message)
+                writer.event(log_ns, INFO, contract.STATION_EVENT, message)
             else:
                 writer.write(topic, message, log_ns, publish_time_ns=_stamp(message, log_ns))
             counts[topic] = counts.get(topic, 0) + 1
@@ -341,5 +341,6 @@ def _sonar_ring(timeline: _Timeline, rig: Rig, devices: dict[str, SimulatedSonar
 def _station_events(timeline: _Timeline) -> Iterator[Item]:
     for stop in timeline.motion.stops:
         yield (timeline.t0_ns + round(stop.begin_s * 1e9), contract.EVENTS,
-               f"begin {stop.index}")
-        yield timeline.t0_ns + round(stop.end_s * 1e9), contract.EVENTS, f"end {stop.index}"
+               contract.station_begin(stop.index))
+        yield (timeline.t0_ns + round(stop.end_s * 1e9), contract.EVENTS,
+               contract.station_end(stop.index))
