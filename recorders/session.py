@@ -1,11 +1,12 @@
 """The session recorder: every device of a rig at once, on one host clock, into one recording.
 
 Each device has a thread running its driver; drivers publish into a queue that one writer thread
-drains into a live :class:`~dflog.recording.writer.RecordingWriter` (chunks fsync'ed every second). Log
-times are host arrival times (never decreasing per channel), header stamps the devices' own
-times mapped onto the host clock. Faults become events on ``/events``: ``dflog.driver.<sensor>``
-(``checksum: ...``, ``resync: ...``, ``disconnect: ...``, ``reconnect: ...``), and
-``dflog.recorder`` for the session itself (start, stop and why, the emulators' counts).
+drains into a live :class:`~dflog.recording.writer.RecordingWriter` (chunks fsync'ed every
+second). Log times are host arrival times (never decreasing per channel), header stamps the
+devices' own times mapped onto the host clock. Faults become events on ``/events``:
+``dflog.driver.<sensor>`` (``checksum: ...``, ``resync: ...``, ``disconnect: ...``,
+``reconnect: ...``), and ``dflog.recorder`` for the session itself (start, stop and why, the
+emulators' counts).
 
 The session ends after ``duration``, after the last station, on Ctrl-C or SIGTERM, or when the
 disk is full; in every case the file is closed properly. Disk space: the recorder keeps

@@ -21,6 +21,7 @@ from dflog.recording.messages import (
 )
 from dflog.recording.reader import open_recording
 from dflog.recording.schemas import SCHEMAS
+from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter
 from dflog.world.rig import load_rig
 from recorders.importers.ros2 import import_ros2, parse_mapping
@@ -54,7 +55,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     laser = rig.laser
     path = tmp_path_factory.mktemp("dflog") / "session.mcap"
     with RecordingWriter(path, session={"environment": "env1"}, rig_text=rig.to_toml()) as w:
-        w.write("/tf_static", rig.static_transforms(T0), T0)
+        w.write("/tf_static", static_transforms(rig, T0), T0)
         w.event(T0, INFO, "dflog.recorder", "start")
         for k in range(5):
             t = T0 + k * 100_000_000

@@ -13,13 +13,6 @@ from helpers_devices import wait_until
 
 from dflog.errors import DflogError
 from dflog.world.rig import parse_rig
-from recorders.drivers.lineproto import (
-    LineChecksumError,
-    LineFormatError,
-    LineFramer,
-    decode_sentence,
-    encode_sentence,
-)
 from recorders.drivers.maxsonar import (
     DirectRing,
     MuxRing,
@@ -31,6 +24,13 @@ from recorders.drivers.sink import CollectingSink
 from recorders.emulators.maxsonar import DirectSonarEmulator, MuxSonarEmulator
 from recorders.emulators.pty import PtyPort
 from recorders.emulators.scip2 import Scip2Emulator
+from recorders.protocols.lineproto import (
+    LineChecksumError,
+    LineFormatError,
+    LineFramer,
+    decode_sentence,
+    encode_sentence,
+)
 
 NAMES = ("s1", "s2", "s3")
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from recorders.drivers.scip2 import (
-    LaserGeometry,
+from recorders.protocols.scip2 import (
+    DeviceParameters,
     ReplyFramer,
     ScanRequest,
     ScipChecksumError,
@@ -119,7 +119,7 @@ def test_pp_transcript_parses_and_gives_the_geometry():
     reply = parse_reply(PP_TRANSCRIPT[:-2])
     pp = parse_info(reply.lines, "PP")
     assert pp["MODL"] == "URG-04LX(Hokuyo Automatic Co.,Ltd.)"
-    geometry = LaserGeometry.from_pp(pp, "/dev/ttyACM0")
+    geometry = DeviceParameters.from_pp(pp, "/dev/ttyACM0")
     assert (geometry.first_step, geometry.front_step, geometry.last_step) == (44, 384, 725)
     assert geometry.steps_per_turn == 1024 and geometry.rpm == 600
     assert geometry.scan_time == pytest.approx(0.1)
@@ -133,7 +133,7 @@ def test_pp_with_a_missing_key_is_refused_by_name():
     pp = {"MODL": "x", "DMIN": "20", "DMAX": "5600", "ARES": "1024", "AMIN": "44",
           "AMAX": "725", "SCAN": "600"}
     with pytest.raises(Exception, match="AFRT"):
-        LaserGeometry.from_pp(pp, "/dev/ttyACM0")
+        DeviceParameters.from_pp(pp, "/dev/ttyACM0")
 
 
 def test_info_line_with_bad_checksum():

@@ -87,8 +87,8 @@ class ViewPlan:
         self.build: MapBuild = iter_build(rec, config, progress)
         build, report = self.build, self.build.report
         self.grids = tuple(g for g in GRID_NAMES if g not in report.skipped)
-        sonar_stamps = (build.sonar_table["stamp_ns"].to_numpy()
-                        if build.sonar_table is not None else np.zeros(0, np.int64))
+        sonar_stamps = (build.plan.sonar_table["stamp_ns"].to_numpy()
+                        if build.plan.sonar_table is not None else np.zeros(0, np.int64))
         begins = _station_begins(rec) if config.snapshot == "station" else []
         self.clock = Clock(np.concatenate([sonar_stamps, log_raw.scan_stamps(build)]), begins)
         self.sonars = log_raw.sonar_names(build)
@@ -132,7 +132,7 @@ class ViewPlan:
     def recording_id(self) -> str:
         """Stable per source recording, so reopening a view replaces it in the viewer."""
         rec = self.build.recording
-        start = rec.session.get("start_time_ns", str(self.build.track.start_ns))
+        start = rec.session.get("start_time_ns", str(self.build.plan.track.start_ns))
         return str(uuid.uuid5(uuid.NAMESPACE_URL, f"dflog-view:{self.report.source}:{start}"))
 
     def log(self, stream: rr.RecordingStream) -> ViewReport:
@@ -145,17 +145,17 @@ class ViewPlan:
         log_grids.log_grid_frames(stream, build.frame, self.grids)
         if rec.blueprint is not None:
             log_grids.log_blueprint(stream, rec.blueprint, build.frame, self.truth, self.grids)
-        log_raw.log_robot(stream, clock, build.track, log_raw.body_radius(rec.rig))
-        report.poses = int(build.track.stamp_ns.size)
+        log_raw.log_robot(stream, clock, build.plan.track, log_raw.body_radius(rec.rig))
+        report.poses = int(build.plan.track.stamp_ns.size)
         report.sonar_readings = log_raw.log_sonar(stream, clock, build)
-        if build.laser_topic is not None:
+        if build.plan.laser_topic is not None:
             report.scans = log_raw.log_laser(stream, clock, build)
         if self.events is not None:
             report.events = log_raw.log_events(stream, clock, self.events)
         self._log_snapshots(stream, self.metrics)
         if self.metrics is not None:
             self.metrics.send(stream, clock)
-        log_raw.log_notes(stream, clock, build.track.start_ns, report.notes)
+        log_raw.log_notes(stream, clock, build.plan.track.start_ns, report.notes)
         return report
 
     def _log_snapshots(self, stream: rr.RecordingStream,
@@ -183,7 +183,7 @@ class ViewPlan:
             return clock.reading_stamps_ns.size + 1
         if isinstance(snapshot, str):
             return 1
-        track = self.build.track
+        track = self.build.plan.track
         return int((track.end_ns - track.start_ns) / (snapshot * 1e9)) + 1
 
 

@@ -145,19 +145,19 @@ def scan_points(track: PoseTrack, scans: LaserScans, mount: tuple[float, float, 
 
 def log_laser(stream: rr.RecordingStream, clock: Clock, build: MapBuild) -> int:
     """Each scan's echoes at the scan's stamp, batch by batch; returns the scans sent."""
-    rec, topic = build.recording, build.laser_topic
+    rec, topic = build.recording, build.plan.laser_topic
     spec = rec.rig.laser if rec.rig else None
     stream.log(LASER, rr.Points2D.from_fields(colors=[LASER_COLOUR], radii=[POINT_RADIUS],
                                               draw_order=READINGS_DRAW_ORDER), static=True)
     sent = 0
     for scans in rec.iter_scans(topic=topic):
-        mount = build.mounts.get(scans.frame_id)
+        mount = build.plan.mounts.get(scans.frame_id)
         if mount is None:
             continue  # the build's report notes the unmounted frame
         same = spec is not None and spec.frame_id == scans.frame_id
         min_range = spec.min_range if same else scans.range_min
         max_range = spec.max_range if same else scans.range_max
-        points, lengths = scan_points(build.track, scans, mount, min_range, max_range,
+        points, lengths = scan_points(build.plan.track, scans, mount, min_range, max_range,
                                       build.config.laser_deskew)
         stream.send_columns(LASER, indexes=clock.columns(scans.stamp_ns),
                             columns=rr.Points2D.columns(positions=points).partition(lengths))
@@ -167,9 +167,9 @@ def log_laser(stream: rr.RecordingStream, clock: Clock, build: MapBuild) -> int:
 
 def scan_stamps(build: MapBuild) -> np.ndarray:
     """Stamps of every scan of the build's laser channel (none without one)."""
-    if build.laser_topic is None:
+    if build.plan.laser_topic is None:
         return np.zeros(0, np.int64)
-    parts = [s.stamp_ns for s in build.recording.iter_scans(topic=build.laser_topic)]
+    parts = [s.stamp_ns for s in build.recording.iter_scans(topic=build.plan.laser_topic)]
     return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
 
@@ -190,7 +190,7 @@ def cone_strips(apex_x: np.ndarray, apex_y: np.ndarray, yaw: np.ndarray, half_an
 def sonar_names(build: MapBuild) -> dict[str, str]:
     """Sonar frame -> display name (the rig's sonar name, else the topic's last part), in the
     rig's order, then the others by frame."""
-    table = build.sonar_table
+    table = build.plan.sonar_table
     if table is None:
         return {}
     rig = build.recording.rig
@@ -205,7 +205,7 @@ def sonar_names(build: MapBuild) -> dict[str, str]:
 def log_sonar(stream: rr.RecordingStream, clock: Clock, build: MapBuild) -> int:
     """Each sonar's cone at every reading (its range arc, or the maximum range for a no-echo)
     and its ranges as a time series; returns the readings sent."""
-    table = build.sonar_table
+    table = build.plan.sonar_table
     if table is None:
         return 0
     sent = 0
@@ -218,10 +218,10 @@ def log_sonar(stream: rr.RecordingStream, clock: Clock, build: MapBuild) -> int:
         stream.log(sonar_range(name), rr.SeriesLines(names=name, colors=colour), static=True)
         stream.send_columns(sonar_range(name), indexes=indexes,
                             columns=rr.Scalars.columns(scalars=ranges))
-        mount = build.mounts.get(frame)
+        mount = build.plan.mounts.get(frame)
         if mount is None:
             continue  # the build's report notes the unmounted frame
-        placed = build.track.interpolate(stamps)
+        placed = build.plan.track.interpolate(stamps)
         x, y, yaw = compose_arrays(placed.x, placed.y, placed.theta, *mount)
         max_range = rows["max_range"].to_numpy().astype(np.float64)
         codes = classify_ranges(ranges, rows["min_range"].to_numpy(), max_range)

@@ -17,7 +17,8 @@ from dflog.errors import DflogError
 # help needs no imports.
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("dflog.app.commands.demo", "run the whole pipeline on the shipped sample data"),
-    "info": ("dflog.app.commands.info", "summarise a recording: channels, rates, gaps, rig, problems"),
+    "info": ("dflog.app.commands.info",
+             "summarise a recording: channels, rates, gaps, rig, problems"),
     "recover": ("dflog.app.commands.recover", "turn a cut or crashed recording into a valid file"),
     "simulate": ("dflog.app.commands.simulate", "simulate the rig in a shipped environment"),
     "record": ("dflog.app.commands.record", "record a field session from the real sensors"),

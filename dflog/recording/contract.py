@@ -1,4 +1,4 @@
-"""The contract of a recording: default topic names (configurable per rig), schema names,
+"""The contract of a recording: default topic names (the rig's defaults), schema names,
 metadata and attachment names, and the events producers write and consumers parse.
 
 Producers (simulator, drivers, importers) build events with the functions here and consumers
@@ -10,12 +10,19 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-SCAN = "/scan"
-POSE = "/pose"
+from dflog.world.rig import (
+    DEFAULT_LASER_TOPIC,
+    DEFAULT_POSE_TOPIC,
+    SONAR_TOPIC_PREFIX,
+    default_sonar_topic,
+)
+
+SCAN = DEFAULT_LASER_TOPIC
+POSE = DEFAULT_POSE_TOPIC
 TRUE_POSE = "/pose/truth"
 TF_STATIC = "/tf_static"
 EVENTS = "/events"
-SONAR_PREFIX = "/sonar/"
+SONAR_PREFIX = SONAR_TOPIC_PREFIX
 GRID_PREFIX = "/grid/"
 
 RANGE_SCHEMA = "sensor_msgs/msg/Range"
@@ -36,8 +43,8 @@ _STATION_TEXT = re.compile(r"(begin|end) (\d+)")
 
 
 def sonar_topic(name: str) -> str:
-    """``/sonar/<name>``, the channel of one sonar of the ring."""
-    return f"{SONAR_PREFIX}{name}"
+    """``/sonar/<name>``, the channel of one sonar of the ring (the rig's default)."""
+    return default_sonar_topic(name)
 
 
 def grid_topic(name: str) -> str:

@@ -67,8 +67,18 @@ from typing import Any
 import tomli_w
 
 from dflog.errors import DflogError
-from dflog.recording.contract import POSE, SCAN, sonar_topic
-from dflog.recording.messages import TFMessage, TransformStamped, yaw_to_quaternion
+
+# The topics a sensor publishes on unless the rig names another; the recording contract
+# (dflog.recording.contract) takes its defaults from here.
+DEFAULT_LASER_TOPIC = "/scan"
+DEFAULT_POSE_TOPIC = "/pose"
+SONAR_TOPIC_PREFIX = "/sonar/"
+
+
+def default_sonar_topic(name: str) -> str:
+    """``/sonar/<name>``, the channel of one sonar of the ring."""
+    return f"{SONAR_TOPIC_PREFIX}{name}"
+
 
 SONAR_TRANSPORT_KINDS = ("maxsonar", "mux")
 ODOMETRY_SOURCES = ("odometry", "stations", "fixed", "simulated", "imported")
@@ -183,18 +193,6 @@ class Rig:
 
     def _sensors(self) -> list[SonarSpec | LaserSpec]:
         return [*self.sonars, *([self.laser] if self.laser else [])]
-
-    def static_transforms(self, stamp_ns: int,
-                          extra: tuple[tuple[str, Mount], ...] = ()) -> TFMessage:
-        """The mounts as ``/tf_static``: base frame -> each sensor frame, plus ``extra``
-        (frame, mount) pairs of sensors the rig cannot describe (a second laser)."""
-        mounts = [(s.frame_id, s.mount) for s in self._sensors()]
-        transforms = []
-        for frame_id, mount in (*mounts, *extra):
-            qx, qy, qz, qw = yaw_to_quaternion(mount.yaw)
-            transforms.append(TransformStamped(stamp_ns, self.base_frame, frame_id, mount.x,
-                                               mount.y, 0.0, qx, qy, qz, qw))
-        return TFMessage(transforms)
 
     def to_toml(self) -> str:
         """The rig as TOML text that :func:`parse_rig` reads back to an equal ``Rig``."""
@@ -398,7 +396,8 @@ class _RigReader(TomlChecker):
         low, high = self.ranges(table, path)
         return SonarSpec(
             name=name,
-            topic=self.string(table, "topic", path) if "topic" in table else sonar_topic(name),
+            topic=(self.string(table, "topic", path) if "topic" in table
+                   else default_sonar_topic(name)),
             frame_id=self.string(table, "frame", path), mount=self.mount(table, path),
             beta=math.radians(beta_deg), min_range=low, max_range=high,
             transport=self.transport(table, path, SONAR_TRANSPORT_KINDS))
@@ -420,7 +419,7 @@ class _RigReader(TomlChecker):
                             f"{steps} must exceed the scanned span {first}..{last}")
         return LaserSpec(
             name=self.string(table, "name", path),
-            topic=self.string(table, "topic", path) if "topic" in table else SCAN,
+            topic=self.string(table, "topic", path) if "topic" in table else DEFAULT_LASER_TOPIC,
             frame_id=self.string(table, "frame", path), mount=self.mount(table, path),
             min_range=low, max_range=high, first_step=first, last_step=last, front_step=front,
             steps_per_turn=steps, scan_period=self.positive(table, "scan_period_s", path),
@@ -441,7 +440,7 @@ class _RigReader(TomlChecker):
                 geometry[key] = None
         return OdometrySpec(
             source=source,
-            topic=self.string(table, "topic", path) if "topic" in table else POSE,
+            topic=self.string(table, "topic", path) if "topic" in table else DEFAULT_POSE_TOPIC,
             transport=self.transport(table, path), **geometry)
 
     def firing(self, document: dict[str, Any], sonars: tuple[SonarSpec, ...]) -> SonarFiring:

@@ -16,13 +16,6 @@ import serial
 from dflog.errors import DflogError
 from dflog.recording.messages import INFO
 from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns
-from recorders.drivers.lineproto import (
-    LineChecksumError,
-    LineFormatError,
-    LineFramer,
-    decode_sentence,
-    encode_sentence,
-)
 from recorders.drivers.serialport import (
     Backoff,
     PortReader,
@@ -31,6 +24,13 @@ from recorders.drivers.serialport import (
     open_port,
 )
 from recorders.drivers.sink import Sink
+from recorders.protocols.lineproto import (
+    LineChecksumError,
+    LineFormatError,
+    LineFramer,
+    decode_sentence,
+    encode_sentence,
+)
 
 
 class LineBoard:

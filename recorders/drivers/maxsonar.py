@@ -32,9 +32,9 @@ from dflog.recording.messages import INFO, ULTRASOUND, Range
 from dflog.world.rig import Rig, SonarSpec
 from recorders.drivers.board import LineBoard
 from recorders.drivers.clock import host_time_ns
-from recorders.drivers.lineproto import LineFormatError, LineFramer, encode_sentence
 from recorders.drivers.serialport import Backoff, PortReader, open_port
 from recorders.drivers.sink import Sink
+from recorders.protocols.lineproto import LineFormatError, LineFramer, encode_sentence
 
 METRES_PER_INCH = 0.0254
 MIN_INCHES, MAX_INCHES = 6, 254

@@ -34,8 +34,8 @@ from dflog.world.rig import OdometrySpec
 from dflog.world.se2 import Pose, compose, inverse
 from recorders.drivers.board import LineBoard
 from recorders.drivers.clock import host_time_ns
-from recorders.drivers.lineproto import encode_sentence
 from recorders.drivers.sink import Sink
+from recorders.protocols.lineproto import encode_sentence
 
 MAP_FRAME = "map"
 ODOMETRY_IDENTITY = "ODOMETRY"

@@ -4,14 +4,14 @@ checksum or an unknown command answered with an ``E`` sentence."""
 
 from __future__ import annotations
 
-from recorders.drivers.lineproto import (
+from recorders.emulators.device import DeviceTimer, EmulatedDevice
+from recorders.emulators.pty import PtyPort
+from recorders.protocols.lineproto import (
     LineFormatError,
     LineFramer,
     decode_sentence,
     encode_sentence,
 )
-from recorders.emulators.device import DeviceTimer, EmulatedDevice
-from recorders.emulators.pty import PtyPort
 
 
 class LineBoardEmulator(EmulatedDevice):

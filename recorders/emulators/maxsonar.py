@@ -14,11 +14,11 @@ from collections.abc import Callable
 import numpy as np
 
 from recorders.drivers.clock import host_time_ns
-from recorders.drivers.lineproto import encode_sentence
 from recorders.drivers.maxsonar import MUX_IDENTITY, RANGING_S, SERIAL_S, TRIGGER
 from recorders.emulators.board import LineBoardEmulator
 from recorders.emulators.device import DeviceTimer, EmulatedDevice
 from recorders.emulators.pty import PtyPort
+from recorders.protocols.lineproto import encode_sentence
 
 Measure = Callable[[float], int]  # world time (s) -> inches
 

@@ -13,10 +13,10 @@ import math
 from collections.abc import Callable
 
 from dflog.world.se2 import compose, inverse, wrap_angle
-from recorders.drivers.lineproto import encode_sentence
 from recorders.drivers.odometry import BOARD_MODES, ODOMETRY_IDENTITY
 from recorders.emulators.board import LineBoardEmulator
 from recorders.emulators.pty import PtyPort
+from recorders.protocols.lineproto import encode_sentence
 
 PoseAt = Callable[[float], tuple[float, float, float]]
 

@@ -18,7 +18,9 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.world.rig import LaserSpec
 from recorders.drivers.clock import host_time_ns
-from recorders.drivers.scip2 import (
+from recorders.emulators.device import DeviceTimer, EmulatedDevice
+from recorders.emulators.pty import PtyPort
+from recorders.protocols.scip2 import (
     TIMESTAMP_BITS,
     TIMESTAMP_CHARS,
     ScanRequest,
@@ -29,8 +31,6 @@ from recorders.drivers.scip2 import (
     info_line,
     seal,
 )
-from recorders.emulators.device import DeviceTimer, EmulatedDevice
-from recorders.emulators.pty import PtyPort
 
 START_MODES = ("scip2", "scip1.1", "time_adjust", "streaming")
 

@@ -1,9 +1,10 @@
 """Importers: other formats' logs become dflog recordings.
 
 ``carmen`` reads CARMEN text logs (FLASER, ROBOTLASER1, ODOM, SONAR ... lines), ``ros2`` reads
-ROS 2 MCAP bags. Both write through ``dflog.recording.writer.RecordingWriter(live=False)``, so the same
-input gives the same bytes, and both return an ``ImportSummary``: what was read, what was
-written, what was skipped and why, and the decisions the importer took on the reader's behalf.
+ROS 2 MCAP bags. Both write through ``dflog.recording.writer.RecordingWriter(live=False)``,
+so the same input gives the same bytes, and both return an ``ImportSummary``: what was read,
+what was written, what was skipped and why, and the decisions the importer took on the
+reader's behalf.
 """
 
 from __future__ import annotations

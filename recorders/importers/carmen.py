@@ -54,6 +54,7 @@ from dflog.recording.messages import (
     Range,
     yaw_to_quaternion,
 )
+from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import between, compose, inverse
@@ -77,7 +78,7 @@ class _Malformed(ValueError):
 
 
 @dataclass(frozen=True)
-class LaserGeometry:
+class BeamLayout:
     """Beam angles of a scan (radians, in the laser frame) and its maximum range (metres)."""
 
     angle_min: float
@@ -96,7 +97,7 @@ class LaserLine:
     ranges: np.ndarray
     laser_pose: Pose2D
     robot_pose: Pose2D | None = None
-    geometry: LaserGeometry | None = None
+    geometry: BeamLayout | None = None
     stamp_ns: int = 0
 
 
@@ -195,7 +196,7 @@ def _parse_robot_laser(tokens: list[str], laser: str) -> LaserLine:
     if resolution <= 0 or max_range <= 0:
         raise _Malformed(f"resolution {resolution} and max range {max_range}: expected both > 0")
     return LaserLine(0, _stamp(tokens, poses_at + 11), laser, ranges, (lx, ly, ltheta),
-                     (rx, ry, rtheta), LaserGeometry(start, resolution, max_range))
+                     (rx, ry, rtheta), BeamLayout(start, resolution, max_range))
 
 
 def _parse_pose(tokens: list[str]) -> PoseLine:
@@ -308,7 +309,7 @@ def read_carmen(path: Path) -> CarmenLog:
 # Interpretation
 
 
-def laser_geometry(params: dict[str, str], laser: str, beams: int) -> LaserGeometry:
+def laser_geometry(params: dict[str, str], laser: str, beams: int) -> BeamLayout:
     """Geometry of an old-format laser line of ``beams`` ranges, from the PARAM values."""
     fov = math.radians(_param(params, f"laser_{laser}_laser_fov", DEFAULT_FOV_DEG))
     resolution = params.get(f"laser_{laser}_laser_resolution")
@@ -317,7 +318,7 @@ def laser_geometry(params: dict[str, str], laser: str, beams: int) -> LaserGeome
     else:
         increment = fov / beams if beams % 2 == 0 else fov / max(beams - 1, 1)
     max_range = _param(params, f"robot_{laser}_laser_max", DEFAULT_MAX_RANGE_M)
-    return LaserGeometry(-fov / 2.0, increment, max_range)
+    return BeamLayout(-fov / 2.0, increment, max_range)
 
 
 def _param(params: dict[str, str], name: str, default: float) -> float:
@@ -430,7 +431,7 @@ class _Laser:
 
     kind: str
     lines: list[LaserLine]
-    geometry: LaserGeometry
+    geometry: BeamLayout
     mount: Pose2D
     topic: str
     frame_id: str
@@ -513,7 +514,7 @@ def import_carmen(log_path: Path, out_path: Path, rig: Rig | None = None,
         start_ns = records[0].stamp_ns if records else 0
         rear = tuple((laser.frame_id, Mount(*laser.mount)) for laser in lasers
                      if laser.topic == REAR_SCAN_TOPIC)
-        writer.write(contract.TF_STATIC, rig.static_transforms(start_ns, rear), start_ns)
+        writer.write(contract.TF_STATIC, static_transforms(rig, start_ns, rear), start_ns)
         summary.written[contract.TF_STATIC] += 1
         for note in summary.notes:
             writer.event(start_ns, INFO, contract.IMPORT_EVENT, note)

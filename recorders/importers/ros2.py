@@ -51,6 +51,7 @@ from dflog.recording.messages import (
     quaternion_to_yaw,
 )
 from dflog.recording.schemas import short_type
+from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import compose
@@ -378,7 +379,7 @@ def import_ros2(bag_path: Path, out_path: Path, mapping: dict[str, str] | None =
             for topic, ros, log_time, publish_time in _decoded_with_times(
                     reader, sensor_topics, bag_path):
                 if not started:
-                    writer.write(contract.TF_STATIC, rig.static_transforms(log_time, extra),
+                    writer.write(contract.TF_STATIC, static_transforms(rig, log_time, extra),
                                  log_time)
                     summary.written[contract.TF_STATIC] += 1
                     for note in summary.notes:

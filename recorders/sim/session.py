@@ -29,6 +29,7 @@ from dflog.recording.messages import (
     Range,
     yaw_to_quaternion,
 )
+from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.blueprint import Blueprint, load_blueprint
 from dflog.world.environments import resolve_environment
@@ -245,7 +246,7 @@ def _pose_message(stamp_ns: int, pose: np.ndarray) -> PoseStamped:
 
 
 def _tf_static(rig: Rig, t0_ns: int) -> Source:
-    return 1, iter([(t0_ns, contract.TF_STATIC, rig.static_transforms(t0_ns))])
+    return 1, iter([(t0_ns, contract.TF_STATIC, static_transforms(rig, t0_ns))])
 
 
 def _pose_slots(timeline: _Timeline) -> np.ndarray:

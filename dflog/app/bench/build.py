@@ -123,7 +123,7 @@ def _warm_up_kernels() -> None:
 def _kernel_seconds(build: MapBuild) -> tuple[float, float]:
     """Wall and CPU time of the build's LGM updates alone: every mapped reading's update
     prepared (placed, classified) first, then only the updates timed."""
-    updates = [update for _, update in build._readings()]
+    updates = [update for _, update in build.readings()]
     started, cpu_started = time.perf_counter(), time.process_time()
     for update in updates:
         update()

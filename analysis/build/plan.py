@@ -1,0 +1,273 @@
+"""The build plan: what will be built from what, decided and checked before any reading is
+applied. ``plan_build`` refuses a recording or configuration that cannot be built (DflogError
+naming the file, frame and stamp); the plan it returns is frozen and is the public face the run,
+the view and the benchmarks read.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import polars as pl
+
+from analysis.build.config import BuildConfig, check_config
+from analysis.filters import FilterPreset
+from analysis.sensor_model import ConeModel, LaserModel
+from analysis.sync import PoseTrack
+from dflog.errors import DflogError
+from dflog.recording.contract import (
+    EVENTS,
+    POSE,
+    RANGE_SCHEMA,
+    SCAN,
+    SCAN_SCHEMA,
+    STATION_EVENT,
+    TF_STATIC,
+    parse_station,
+)
+from dflog.recording.messages import quaternion_to_yaw
+from dflog.recording.reader import LaserScans, Recording, open_recording
+from dflog.world.blueprint import GridFrame
+
+# Peak memory of a build per grid cell: two LGMs (log-odds float64 + update count int32), the six
+# snapshot grids (float64 + bool) and the temporaries of filtering and fusion.
+BYTES_PER_CELL = 128
+
+Mount = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """A range sensor as the build uses it: mount in the base frame, valid ranges, model."""
+
+    mount_x: float
+    mount_y: float
+    mount_yaw: float
+    min_range: float
+    max_range: float
+    model: ConeModel | LaserModel | None
+
+
+@dataclass(frozen=True)
+class BuildPlan:
+    """What a build maps, and with what.
+
+    - ``recording``, ``config``, ``preset`` (the dedicated filters of eq. 10, 11);
+    - ``track``: the poses the readings are placed by; ``mounts``: sensor frame -> (x, y, yaw);
+    - ``sonar_table`` (the reader's sonar frame, None without sonar) and ``sonars``: sonar frame
+      -> ``Sensor`` for the frames with a mount;
+    - ``laser_topic`` (None without laser) and ``laser``: the laser of the first scan's layout,
+      None when its frame has no mount;
+    - ``frame``: the grid; ``skipped``: grid -> why it is not built; ``notes``;
+    - ``station_ends``: stamps of the stop-and-go stations' ends (snapshot "station").
+    """
+
+    recording: Recording
+    config: BuildConfig
+    preset: FilterPreset
+    track: PoseTrack
+    mounts: dict[str, Mount]
+    sonar_table: pl.DataFrame | None
+    sonars: dict[str, Sensor]
+    laser_topic: str | None
+    laser: Sensor | None
+    frame: GridFrame
+    skipped: dict[str, str]
+    notes: tuple[str, ...]
+    station_ends: tuple[int, ...]
+
+    @property
+    def source(self) -> str:
+        """The recording's file name, as errors and reports name it."""
+        return self.recording.path.name
+
+    def laser_for(self, scans: LaserScans) -> Sensor | None:
+        """The laser of a batch of scans (its layout may differ from the first scan's)."""
+        return laser_sensor(self.recording, scans, self.mounts, self.config)
+
+
+def plan_build(recording: Recording | str | os.PathLike[str],
+               config: BuildConfig | None = None) -> BuildPlan:
+    """Check ``config`` and the recording and decide the grid; no reading is applied."""
+    config = config or BuildConfig()
+    preset = check_config(config)
+    rec = open_recording(recording) if isinstance(recording, str | os.PathLike) else recording
+    source = rec.path.name
+    channels = rec.channels
+    pose_topic = config.pose_topic or (rec.rig.odometry.topic if rec.rig else POSE)
+    if pose_topic not in channels or channels[pose_topic].message_count == 0:
+        raise DflogError(f"{source}: no poses on {pose_topic}: expected the robot pose "
+                         "(odometry, stations or a corrected track) to map with")
+    has_sonar = any(c.schema_name == RANGE_SCHEMA and c.message_count
+                    for c in channels.values())
+    laser_topic = _laser_topic(rec)
+    if not has_sonar and laser_topic is None:
+        raise DflogError(f"{source}: no range channel: expected sonar readings "
+                         f"({RANGE_SCHEMA}) or laser scans ({SCAN_SCHEMA})")
+    gap_ns = None if config.max_pose_gap is None else int(config.max_pose_gap * 1e9)
+    track = PoseTrack.from_frame(rec.poses(pose_topic), gap_ns)
+    mounts = _mounts(rec)
+    sonar_table = rec.sonar() if has_sonar else None
+    sonars = _sonar_sensors(rec, sonar_table, mounts, config)
+    first_scan = (next(iter(rec.iter_scans(batch=1, topic=laser_topic)), None)
+                  if laser_topic else None)
+    laser = laser_sensor(rec, first_scan, mounts, config)
+    frame = _grid_frame(rec, track, [*sonars.values(), laser], config)
+    _check_memory(frame, source)
+    skipped: dict[str, str] = {}
+    if not has_sonar:
+        skipped.update(sonar="no sonar channel", df_sonar="no sonar channel")
+    if laser_topic is None:
+        skipped.update(laser="no laser channel", df_laser="no laser channel")
+    notes = []
+    if skipped:
+        notes.append("conventional and fused use only the "
+                     f"{'sonar' if has_sonar else 'laser'} LGM")
+    if first_scan is not None and laser is None:
+        notes.append(f"laser frame {first_scan.frame_id!r} has no mount in the rig or "
+                     f"{TF_STATIC}: its scans are not mapped")
+    unmounted = sorted(set(sonar_table["frame_id"].unique()) - set(sonars)
+                       if sonar_table is not None else ())
+    if unmounted:
+        notes.append(f"sonar frames {', '.join(unmounted)} have no mount in the rig or "
+                     f"{TF_STATIC}: their readings are not mapped")
+    station_ends = tuple(_station_ends(rec)) if config.snapshot == "station" else ()
+    return BuildPlan(rec, config, preset, track, mounts, sonar_table, sonars, laser_topic, laser,
+                     frame, skipped, tuple(notes), station_ends)
+
+
+def _laser_topic(rec: Recording) -> str | None:
+    """The laser channel: the rig's, else /scan, else the first LaserScan channel by name."""
+    topics = sorted(t for t, c in rec.channels.items()
+                    if c.schema_name == SCAN_SCHEMA and c.message_count)
+    preferred = rec.rig.laser.topic if rec.rig and rec.rig.laser else SCAN
+    if preferred in topics:
+        return preferred
+    return topics[0] if topics else None
+
+
+def _mounts(rec: Recording) -> dict[str, tuple[float, float, float]]:
+    """Sensor frame -> mount (x, y, yaw) in the base frame: the rig's, else /tf_static's."""
+    mounts: dict[str, tuple[float, float, float]] = {}
+    if TF_STATIC in rec.channels:
+        for t in rec.transforms():
+            mounts[t.child_frame_id] = (t.x, t.y, quaternion_to_yaw(t.qx, t.qy, t.qz, t.qw))
+    if rec.rig:
+        for spec in (*rec.rig.sonars, *([rec.rig.laser] if rec.rig.laser else [])):
+            mounts[spec.frame_id] = (spec.mount.x, spec.mount.y, spec.mount.yaw)
+    return mounts
+
+
+def _sonar_sensors(rec: Recording, table: pl.DataFrame | None,
+                   mounts: dict[str, tuple[float, float, float]],
+                   config: BuildConfig) -> dict[str, Sensor]:
+    """Sonar frame -> sensor, for the frames with a mount. Cone half-angle and ranges come from
+    the rig, else from the frame's first reading (field_of_view = 2 beta)."""
+    if table is None:
+        return {}
+    specs = {s.frame_id: s for s in rec.rig.sonars} if rec.rig else {}
+    sensors = {}
+    for row in table.group_by("frame_id", maintain_order=True).first().iter_rows(named=True):
+        frame_id = row["frame_id"]
+        if frame_id not in mounts:
+            continue
+        spec = specs.get(frame_id)
+        beta = spec.beta if spec else row["field_of_view"] / 2.0
+        min_range = spec.min_range if spec else row["min_range"]
+        max_range = spec.max_range if spec else row["max_range"]
+        try:
+            model = ConeModel(float(beta), float(max_range), config.sonar_tolerance,
+                              config.max_occupied)
+        except DflogError as error:
+            raise DflogError(f"{rec.path.name}: sonar frame {frame_id!r}: {error}") from None
+        sensors[frame_id] = Sensor(*mounts[frame_id], float(min_range), float(max_range),
+                                    model)
+    return sensors
+
+
+def laser_sensor(rec: Recording, first_scan: LaserScans | None,
+                  mounts: dict[str, tuple[float, float, float]],
+                  config: BuildConfig) -> Sensor | None:
+    """The laser, when its frame has a mount: ranges from the rig, else from the scans."""
+    if first_scan is None or first_scan.frame_id not in mounts:
+        return None
+    where = (f"{rec.path.name}: laser scans of frame {first_scan.frame_id!r} from stamp "
+             f"{int(first_scan.stamp_ns[0])} ns")
+    increment = first_scan.angle_increment
+    if not (math.isfinite(first_scan.angle_min) and math.isfinite(increment) and increment):
+        raise DflogError(f"{where}: angle_min {first_scan.angle_min!r}, angle_increment "
+                         f"{increment!r} rad: expected finite angles and a non-zero beam spacing")
+    spec = rec.rig.laser if rec.rig and rec.rig.laser and (
+        rec.rig.laser.frame_id == first_scan.frame_id) else None
+    min_range = spec.min_range if spec else first_scan.range_min
+    max_range = spec.max_range if spec else first_scan.range_max
+    try:
+        if config.laser_beam_half_angle is None:
+            model = LaserModel.for_scan(increment, float(max_range), config.laser_tolerance,
+                                        config.laser_group, config.max_occupied,
+                                        on_axis=config.laser_on_axis)
+        else:
+            model = LaserModel(config.laser_beam_half_angle, float(max_range),
+                               config.laser_tolerance, config.max_occupied, config.laser_group,
+                               on_axis=config.laser_on_axis)
+    except DflogError as error:
+        raise DflogError(f"{where}: {error}") from None
+    return Sensor(*mounts[first_scan.frame_id], float(min_range), float(max_range), model)
+
+
+def _grid_frame(rec: Recording, track: PoseTrack, sensors: list[Sensor | None],
+                config: BuildConfig) -> GridFrame:
+    """The extent if given, else the blueprint's frame at the build's resolution, else the pose
+    track's bounding box grown by the farthest a sensor reaches (origin on the resolution)."""
+    res = config.resolution
+    if config.extent is not None:
+        return _frame_around(*config.extent, res)
+    if rec.blueprint is not None:
+        return rec.blueprint.frame.at_resolution(res)
+    reach = max((math.hypot(s.mount_x, s.mount_y) + s.max_range for s in sensors if s),
+                default=0.0)
+    x_min, x_max = track.x.min() - reach, track.x.max() + reach
+    y_min, y_max = track.y.min() - reach, track.y.max() + reach
+    return _frame_around(math.floor(x_min / res) * res, math.floor(y_min / res) * res,
+                         x_max, y_max, res)
+
+
+def _frame_around(x_min: float, y_min: float, x_max: float, y_max: float,
+                  res: float) -> GridFrame:
+    """The frame with its origin at (x_min, y_min) covering up to (x_max, y_max)."""
+    return GridFrame(x_min, y_min, res, max(1, math.ceil((x_max - x_min) / res - 1e-9)),
+                     max(1, math.ceil((y_max - y_min) / res - 1e-9)))
+
+
+def _available_memory() -> int:
+    """Bytes of memory available to a new allocation (Linux MemAvailable, else physical)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def _check_memory(frame: GridFrame, source: str) -> None:
+    """Refuse a grid whose build would not fit in the memory available now."""
+    need = frame.width * frame.height * BYTES_PER_CELL
+    have = _available_memory()
+    if need > have:
+        raise DflogError(
+            f"{source}: a grid of {frame.width} x {frame.height} cells at {frame.resolution:g} m "
+            f"needs about {need / 2**30:.1f} GiB, {have / 2**30:.1f} GiB is available: expected "
+            "a coarser resolution or a smaller extent")
+
+
+def _station_ends(rec: Recording) -> list[int]:
+    """Stamps (ns) of the ``end <k>`` station events, in time order."""
+    if EVENTS not in rec.channels:
+        return []
+    events = rec.events().filter(pl.col("name") == STATION_EVENT)
+    return sorted(int(stamp) for stamp, name, msg in events.select("stamp_ns", "name", "msg")
+                  .iter_rows() if (mark := parse_station(name, msg)) and not mark.begin)

@@ -1,0 +1,19 @@
+"""The rig's mounts as ``/tf_static`` (tf2_msgs/TFMessage): base frame -> each sensor frame."""
+
+from __future__ import annotations
+
+from dflog.recording.messages import TFMessage, TransformStamped, yaw_to_quaternion
+from dflog.world.rig import Mount, Rig
+
+
+def static_transforms(rig: Rig, stamp_ns: int,
+                      extra: tuple[tuple[str, Mount], ...] = ()) -> TFMessage:
+    """The rig's mounts at ``stamp_ns``, plus ``extra`` (frame, mount) pairs of sensors the rig
+    cannot describe (a second laser)."""
+    mounts = [(s.frame_id, s.mount) for s in (*rig.sonars, *([rig.laser] if rig.laser else []))]
+    transforms = []
+    for frame_id, mount in (*mounts, *extra):
+        qx, qy, qz, qw = yaw_to_quaternion(mount.yaw)
+        transforms.append(TransformStamped(stamp_ns, rig.base_frame, frame_id, mount.x,
+                                           mount.y, 0.0, qx, qy, qz, qw))
+    return TFMessage(transforms)
