@@ -1,0 +1,640 @@
+"""ROS bags become dflog recordings: ROS 1 ``.bag`` files and ROS 2 bags in either storage
+(a folder with ``metadata.yaml`` and ``.db3`` or ``.mcap`` files, or one ``.mcap`` file).
+
+Bags are read with ``rosbags`` (pure Python, no ROS install); every message is decoded from the
+definitions the bag carries, so any ROS 1 or ROS 2 definition of a type works. What is read:
+
+| type | dflog channel |
+|---|---|
+| ``sensor_msgs/LaserScan`` | ``/scan`` (a second laser: ``/scan/<name>`` through ``--map``) |
+| ``sensor_msgs/Range`` | ``/sonar/<name>`` |
+| ``sensor_msgs/PointCloud`` (a ring, RosAria's ``/sonar``) | ``/sonar/s1`` ... ``/sonar/sN`` |
+| ``nav_msgs/Odometry``, ``geometry_msgs/PoseStamped`` | ``/pose`` (or ``/pose/<name>``) |
+| ``tf2_msgs/TFMessage``, ``tf/tfMessage`` (``/tf``, ``/tf_static``) | the rig, and ``/tf_static`` |
+| ``rcl_interfaces/Log`` on ``/events`` | ``/events`` |
+
+Topics are matched in this order: ``--map TOPIC=CHANNEL`` first; then a topic already named as
+a dflog channel of its type keeps its name (a dflog recording imports as itself); then by type,
+in topic order: the first laser takes ``/scan``, the first odometry or pose topic ``/pose``, each
+Range topic ``/sonar/<last part of its name>``, the first PointCloud topic the ring ``/sonar``.
+Every other topic is listed and skipped.
+
+The rig (unless ``--rig`` is given) is built from the bag: a sensor's mount is the chain of
+transforms from the base frame to its ``frame_id`` (planar: z, roll and pitch dropped; a frame
+with no chain is mounted at the origin and noted); the laser's angles and ranges come from its
+first scan, a sonar's beta from ``field_of_view / 2`` and its ranges from ``min_range`` /
+``max_range``; the firing order and spacing from the sonars' first readings.
+
+A PointCloud ring holds point i = where sonar i's echo is, in the cloud's frame (RosAria: the
+robot's centre, one point per sonar in ARIA's order). Each point becomes one Range reading on
+the channel of sonar i, with the cloud's stamp. With ``--rig`` the rig's sonars are the ring, in
+the rig's order, and a reading is the distance from the sonar's mount to its point. Without one
+the mounts come from the points (``fit_ring``): sonar i's points lie on one ray, whose direction
+is sonar i's yaw; the ray's closest point to the base origin stands for its mount (exact for a
+sonar whose axis passes through the centre, otherwise the ranges grow by the mount's offset along
+the axis: give the true mounts with ``--rig``). Beta is ``RING_BETA_DEG``; each sonar's largest
+reading is its maximum range. Either way a reading within ``NO_ECHO_TOLERANCE_M`` of the maximum
+is a no-echo (+inf, REP 117) and a reading of zero is invalid (NaN).
+
+Times: log times from the bag, stamps from the headers (publish time = stamp).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dflog import channels
+from dflog.errors import DflogError
+from dflog.mcap_layout import MAGIC, check_magic
+from dflog.messages import (
+    INFO,
+    ULTRASOUND,
+    LaserScan,
+    Log,
+    Message,
+    PoseStamped,
+    Range,
+    quaternion_to_yaw,
+)
+from dflog.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
+from dflog.schemas import short_type
+from dflog.writer import RecordingWriter, output_file
+from recorders.importers import ImportSummary
+
+SCAN, SONAR, RING, POSE, TF, EVENTS = (
+    "laser scans", "sonar readings", "sonar rings", "poses", "transforms", "events")
+# Normalised type name (no "/msg/") -> kind of reading.
+KIND_OF_TYPE = {
+    "sensor_msgs/LaserScan": SCAN,
+    "sensor_msgs/Range": SONAR,
+    "sensor_msgs/PointCloud": RING,
+    "nav_msgs/Odometry": POSE,
+    "geometry_msgs/PoseStamped": POSE,
+    "tf2_msgs/TFMessage": TF,
+    "tf/tfMessage": TF,
+    "rcl_interfaces/Log": EVENTS,
+}
+RING_CHANNEL = channels.SONAR_PREFIX.rstrip("/")  # "/sonar": one channel per sonar of the ring
+DEFAULT_BASE_FRAME = "base_link"
+MIN_FIRING_SPACING_S = 0.001  # sonars read at the same instant still need a positive spacing
+RING_BETA_DEG = 15.0  # Polaroid 6500 (Pioneer ring): a cone of about 30 degrees
+NO_ECHO_TOLERANCE_M = 0.005  # a no-echo point sits at the maximum, give or take print rounding
+RING_MIN_SPREAD_M = 0.05  # points closer together than this give no direction of their own
+RING_MAX_OFF_RAY_M = 0.05  # rms distance of a sonar's points from its ray
+
+
+def channel_kind(channel: str) -> str | None:
+    """The kind of reading a dflog channel carries, None for a name that is no dflog channel."""
+    if channel == channels.SCAN or channel.startswith(channels.SCAN + "/"):
+        return SCAN
+    if channel == RING_CHANNEL:
+        return RING
+    if channel.startswith(channels.SONAR_PREFIX) and len(channel) > len(channels.SONAR_PREFIX) \
+            and "/" not in channel[len(channels.SONAR_PREFIX):]:
+        return SONAR
+    if channel == channels.POSE or channel.startswith(channels.POSE + "/"):
+        return POSE
+    if channel in (channels.TF_STATIC, "/tf"):
+        return TF
+    if channel == channels.EVENTS:
+        return EVENTS
+    return None
+
+
+@dataclass(frozen=True)
+class BagTopic:
+    """One topic of the bag: its type (``pkg/msg/Type``), message count and connections."""
+
+    topic: str
+    msgtype: str
+    messages: int
+    connections: tuple[Any, ...] = ()
+
+    @property
+    def kind(self) -> str | None:
+        return KIND_OF_TYPE.get(short_type(self.msgtype))
+
+
+def parse_mapping(items: Iterable[str]) -> dict[str, str]:
+    """``--map TOPIC=CHANNEL`` arguments as {topic: channel}."""
+    mapping: dict[str, str] = {}
+    for item in items:
+        topic, sep, channel = item.partition("=")
+        if not sep or not topic.startswith("/") or not channel.startswith("/"):
+            raise DflogError(f"--map {item!r}: expected TOPIC=CHANNEL, both starting with '/' "
+                             f"(e.g. /base_scan=/scan)")
+        if topic in mapping:
+            raise DflogError(f"--map {item!r}: {topic} is mapped twice")
+        mapping[topic] = channel
+    return mapping
+
+
+def plan_topics(topics: list[BagTopic], mapping: dict[str, str],
+                summary: ImportSummary) -> dict[str, str]:
+    """{bag topic: dflog channel} of the readings to import (TF topics map to /tf_static, a
+    ring to ``/sonar``). Skipped topics are counted in ``summary`` and named in its notes."""
+    by_name = {t.topic: t for t in topics}
+    plan: dict[str, str] = {}
+    for topic, channel in mapping.items():
+        if topic not in by_name:
+            known = ", ".join(sorted(by_name)) or "none"
+            raise DflogError(f"--map {topic}={channel}: the bag has no topic {topic} "
+                             f"(its topics: {known})")
+        wanted, kind = channel_kind(channel), by_name[topic].kind
+        if wanted is None:
+            raise DflogError(f"--map {topic}={channel}: {channel} is no dflog channel (expected "
+                             f"/scan[/name], /sonar/<name>, /sonar (a PointCloud ring), "
+                             f"/pose[/name], /tf_static or /events)")
+        if wanted != kind:
+            raise DflogError(f"--map {topic}={channel}: {topic} carries "
+                             f"{by_name[topic].msgtype}, but {channel} takes {wanted}")
+        plan[topic] = channel
+    taken: set[str] = set()
+    for channel in plan.values():
+        if channel in taken and channel != channels.TF_STATIC:
+            raise DflogError(f"--map: two topics map to {channel}")
+        taken.add(channel)
+
+    rest = sorted((t for t in topics if t.topic not in plan), key=lambda t: t.topic)
+    for bag_topic in rest:  # dflog channel names first, so that a recording maps onto itself
+        if bag_topic.kind is not None and channel_kind(bag_topic.topic) == bag_topic.kind \
+                and bag_topic.topic not in taken:
+            plan[bag_topic.topic] = (channels.TF_STATIC if bag_topic.kind == TF
+                                     else bag_topic.topic)
+            taken.add(bag_topic.topic)
+    unmapped = []
+    for bag_topic in rest:
+        if bag_topic.topic in plan:
+            continue
+        channel = _default_channel(bag_topic, taken)
+        if channel is None:
+            unmapped.append(bag_topic)
+            continue
+        plan[bag_topic.topic] = channel
+        taken.add(channel)
+    for bag_topic in unmapped:
+        summary.skipped[f"messages on unmapped {bag_topic.topic}"] += bag_topic.messages
+    if unmapped:
+        listed = ", ".join(f"{t.topic} ({t.msgtype}, {t.messages} messages)" for t in unmapped)
+        summary.notes.append(f"unmapped topics, skipped (map one with --map TOPIC=CHANNEL): "
+                             f"{listed}")
+    return plan
+
+
+def _default_channel(bag_topic: BagTopic, taken: set[str]) -> str | None:
+    kind = bag_topic.kind
+    if kind == TF:
+        return channels.TF_STATIC
+    if kind == SONAR:
+        parts = bag_topic.topic.strip("/").split("/")
+        for name in (parts[-1], "_".join(parts)):
+            if channels.sonar_topic(name) not in taken:
+                return channels.sonar_topic(name)
+        return None
+    first_choice = {SCAN: channels.SCAN, POSE: channels.POSE, RING: RING_CHANNEL}.get(kind or "")
+    return first_choice if first_choice not in taken else None
+
+
+# ---------------------------------------------------------------------------------------------
+# Decoded messages -> dflog messages
+
+
+def _f32(value: float) -> float:
+    """A float32 field as the shortest decimal that is that float32 (0.02, not 0.0199999995)."""
+    return float(str(np.float32(value)))
+
+
+def _stamp_ns(header: Any) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def convert(kind: str, ros: Any) -> Message:
+    """A decoded ROS message as the dflog message of its kind (not for transforms or rings)."""
+    if kind == SCAN:
+        return LaserScan(_stamp_ns(ros.header), ros.header.frame_id, ros.angle_min,
+                         ros.angle_max, ros.angle_increment, ros.time_increment, ros.scan_time,
+                         ros.range_min, ros.range_max, np.asarray(ros.ranges, np.float32),
+                         np.asarray(ros.intensities, np.float32))
+    if kind == SONAR:
+        return Range(_stamp_ns(ros.header), ros.header.frame_id, ros.radiation_type,
+                     ros.field_of_view, ros.min_range, ros.max_range, ros.range)
+    if kind == POSE:
+        pose = ros.pose.pose if hasattr(ros.pose, "pose") else ros.pose  # Odometry nests it
+        p, q = pose.position, pose.orientation
+        return PoseStamped(_stamp_ns(ros.header), ros.header.frame_id, p.x, p.y, p.z,
+                           q.x, q.y, q.z, q.w)
+    if kind == EVENTS:
+        return Log(int(ros.stamp.sec) * 1_000_000_000 + int(ros.stamp.nanosec), ros.level,
+                   ros.name, ros.msg, ros.file, ros.function, ros.line)
+    raise ValueError(f"no conversion for {kind}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Transforms
+
+
+@dataclass
+class TransformTree:
+    """Planar transforms parent -> child; the latest one of each child wins."""
+
+    parent_of: dict[str, tuple[str, Mount]] = field(default_factory=dict)
+
+    def add(self, ros_tf_message: Any) -> None:
+        for tf in ros_tf_message.transforms:
+            t, r = tf.transform.translation, tf.transform.rotation
+            self.parent_of[tf.child_frame_id.lstrip("/")] = (
+                tf.header.frame_id.lstrip("/"),
+                Mount(t.x, t.y, quaternion_to_yaw(r.x, r.y, r.z, r.w)))
+
+    def mount(self, base_frame: str, frame: str) -> Mount | None:
+        """Pose of ``frame`` in ``base_frame`` through the chain of parents; None without one."""
+        frame = frame.lstrip("/")  # ROS 1 frames may carry a leading slash
+        x, y, yaw = 0.0, 0.0, 0.0
+        seen = {frame}
+        while frame != base_frame:
+            if frame not in self.parent_of:
+                return None
+            frame, step = self.parent_of[frame]
+            if frame in seen:
+                return None  # a loop: no chain to the base
+            seen.add(frame)
+            # (parent <- frame) composed with what we have so far (frame <- sensor).
+            cos, sin = math.cos(step.yaw), math.sin(step.yaw)
+            x, y, yaw = step.x + cos * x - sin * y, step.y + sin * x + cos * y, step.yaw + yaw
+        return Mount(x, y, math.atan2(math.sin(yaw), math.cos(yaw)))
+
+
+def _in_base(points: np.ndarray, mount: Mount) -> np.ndarray:
+    """(..., 2) points of a frame mounted at ``mount`` in the base frame."""
+    cos, sin = math.cos(mount.yaw), math.sin(mount.yaw)
+    x, y = points[..., 0], points[..., 1]
+    return np.stack([mount.x + cos * x - sin * y, mount.y + sin * x + cos * y], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# A sonar ring published as one PointCloud
+
+
+def cloud_points(ros: Any) -> np.ndarray:
+    """The (n, 2) x, y of a ``sensor_msgs/PointCloud``'s points (z dropped)."""
+    return np.array([(p.x, p.y) for p in ros.points], dtype=np.float64).reshape(-1, 2)
+
+
+def fit_ring(points: np.ndarray, topic: str) -> tuple[list[Mount], list[str]]:
+    """Each sonar's mount from its points in the base frame, ``points`` (messages, sonars, 2).
+
+    Sonar i's echoes lie on one ray: its direction (the points' principal axis, pointing away
+    from the base origin) is the yaw, and the ray's point closest to the base origin stands for
+    the mount. Points that do not spread (a sonar that always read the same) give no direction:
+    then the mount is the origin and the yaw points at them. Returns the mounts and notes.
+    """
+    mounts, notes = [], []
+    for index in range(points.shape[1]):
+        own = points[:, index, :]
+        own = own[np.isfinite(own).all(axis=1) & (np.hypot(own[:, 0], own[:, 1]) > 0)]
+        if own.shape[0] == 0:
+            raise DflogError(f"{topic}: sonar {index + 1} has no point to place it by; give the "
+                             f"ring with --rig")
+        centre = own.mean(axis=0)
+        _, spread, axes = np.linalg.svd(own - centre, full_matrices=False)
+        if own.shape[0] < 2 or spread[0] / math.sqrt(own.shape[0]) < RING_MIN_SPREAD_M:
+            notes.append(f"{topic}: sonar {index + 1}'s points do not spread (under "
+                         f"{RING_MIN_SPREAD_M} m): mounted at the origin, facing them")
+            mounts.append(Mount(0.0, 0.0, math.atan2(centre[1], centre[0])))
+            continue
+        axis = axes[0] if centre @ axes[0] >= 0 else -axes[0]
+        off_ray = own - centre - np.outer((own - centre) @ axis, axis)
+        rms = float(np.sqrt(np.mean(np.sum(off_ray ** 2, axis=1))))
+        if rms > RING_MAX_OFF_RAY_M:
+            raise DflogError(f"{topic}: the points of sonar {index + 1} do not lie on one ray "
+                             f"(rms {rms:.3f} m off it, expected under {RING_MAX_OFF_RAY_M} m):"
+                             f" not one point per sonar in a fixed order; give the ring with "
+                             f"--rig")
+        foot = centre - (centre @ axis) * axis
+        mounts.append(Mount(float(foot[0]), float(foot[1]),
+                            math.atan2(float(axis[1]), float(axis[0]))))
+    return mounts, notes
+
+
+def ring_ranges(points: np.ndarray, sonars: tuple[SonarSpec, ...]) -> np.ndarray:
+    """Each sonar's reading from its point (n, 2, base frame): the distance from its mount;
+    +inf within ``NO_ECHO_TOLERANCE_M`` of its maximum range, NaN at zero."""
+    mounts = np.array([(s.mount.x, s.mount.y) for s in sonars])
+    ranges = np.hypot(points[:, 0] - mounts[:, 0], points[:, 1] - mounts[:, 1])
+    maxima = np.array([s.max_range for s in sonars])
+    ranges[ranges >= maxima - NO_ECHO_TOLERANCE_M] = np.inf
+    ranges[np.hypot(points[:, 0], points[:, 1]) == 0] = np.nan
+    return ranges
+
+
+@dataclass
+class Ring:
+    """The PointCloud ring being imported: its topic, its frame's mount, its sonars."""
+
+    topic: str
+    frame_mount: Mount
+    sonars: tuple[SonarSpec, ...] = ()
+
+
+# ---------------------------------------------------------------------------------------------
+# The rig from the bag
+
+
+def build_rig(name: str, base_frame: str, tree: TransformTree, first: dict[str, list[Any]],
+              plan: dict[str, str], ring: Ring | None, summary: ImportSummary) -> Rig:
+    """The rig of the mapped sensors; ``first`` holds each sensor topic's first messages
+    (decoded, up to two), ``plan`` maps bag topics to dflog channels, ``ring`` the ring's
+    sonars (fitted)."""
+    laser = None
+    sonars = []
+    for topic, channel in plan.items():
+        messages = first.get(topic)
+        if not messages:
+            continue
+        ros = messages[0]
+        frame = ros.header.frame_id
+        if channel == channels.SCAN:
+            laser = _laser_spec(ros, messages, frame, mount_of(tree, base_frame, frame, topic,
+                                                               summary))
+        elif channel_kind(channel) == SONAR:
+            sonars.append((_stamp_ns(ros.header), SonarSpec(
+                channel.removeprefix(channels.SONAR_PREFIX), channel, frame,
+                mount_of(tree, base_frame, frame, topic, summary),
+                _f32(ros.field_of_view) / 2.0, max(_f32(ros.min_range), 0.0),
+                _f32(ros.max_range))))
+    sonars.sort(key=lambda item: item[0])  # firing order: by first reading
+    specs = [s for _, s in sonars] + list(ring.sonars if ring else ())
+    firing = SonarFiring((), 0.0)
+    if specs:
+        starts = np.array([start for start, _ in sonars], dtype=np.int64)
+        spacing = float(np.median(np.diff(starts))) / 1e9 if len(sonars) > 1 else 0.0
+        firing = SonarFiring(tuple(s.name for s in specs), max(spacing, MIN_FIRING_SPACING_S))
+    rig = Rig(name, base_frame, tuple(specs), laser, OdometrySpec("imported", channels.POSE),
+              firing)
+    return parse_rig(rig.to_toml(), source="the rig built from the bag")
+
+
+def mount_of(tree: TransformTree, base_frame: str, frame: str, topic: str,
+             summary: ImportSummary) -> Mount:
+    """The frame's mount in the base frame; the origin (noted) without a chain of transforms."""
+    mount = tree.mount(base_frame, frame)
+    if mount is None:
+        summary.notes.append(f"no transform chain {base_frame} -> {frame} ({topic}): "
+                             f"mounted at the origin")
+        return Mount(0.0, 0.0, 0.0)
+    return mount
+
+
+def _laser_spec(ros: Any, messages: list[Any], frame: str, mount: Mount) -> LaserSpec:
+    increment = abs(_f32(ros.angle_increment))
+    beams = len(ros.ranges)
+    steps_per_turn = max(round(2.0 * math.pi / increment), beams)
+    period = _f32(ros.scan_time)
+    if period <= 0 and len(messages) > 1:
+        period = (_stamp_ns(messages[1].header) - _stamp_ns(ros.header)) / 1e9
+    return LaserSpec("laser", channels.SCAN, frame, mount, max(_f32(ros.range_min), 0.0),
+                     _f32(ros.range_max), 0, beams - 1, round(-ros.angle_min / increment),
+                     steps_per_turn, period if period > 0 else 0.1)
+
+
+# ---------------------------------------------------------------------------------------------
+# The import
+
+
+class Bag:
+    """An open bag: its topics and its messages, decoded (``rosbags.highlevel.AnyReader``)."""
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.highlevel import AnyReader, AnyReaderError
+
+        self.path = path
+        _check_bag_path(path)
+        try:
+            self._reader = AnyReader([path])
+            self._reader.open()
+        except (AnyReaderError, FileNotFoundError, OSError, ValueError, KeyError) as error:
+            raise DflogError(f"{path}: cannot read the bag ({error})") from None
+        self._error = AnyReaderError
+        self.ros1 = not self._reader.is2
+
+    def close(self) -> None:
+        self._reader.close()
+
+    def __enter__(self) -> Bag:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def topics(self) -> list[BagTopic]:
+        """The bag's topics (only CDR ones for ROS 2: a JSON channel is not decodable here)."""
+        topics = []
+        for name, info in self._reader.topics.items():
+            formats = {getattr(c.ext, "serialization_format", "cdr") for c in info.connections}
+            msgtype = info.msgtype or ""
+            if formats != {"cdr"}:
+                msgtype = f"{msgtype or 'schemaless'} ({', '.join(sorted(formats))})"
+            topics.append(BagTopic(name, msgtype, info.msgcount, tuple(info.connections)))
+        return topics
+
+    def decoded(self, topics: list[BagTopic], limit: int | None = None,
+                ) -> Iterator[tuple[str, Any, int]]:
+        """(topic, decoded message, log time) of ``topics``, in log-time order; ``limit``
+        messages in all at most."""
+        connections = [c for t in topics for c in t.connections]
+        if not connections:
+            return
+        try:
+            for count, (connection, log_time, raw) in enumerate(
+                    self._reader.messages(connections=connections)):
+                if limit is not None and count >= limit:
+                    return
+                yield connection.topic, self._reader.deserialize(raw, connection.msgtype), \
+                    log_time
+        except (self._error, ValueError, EOFError, IndexError, KeyError) as error:
+            raise DflogError(f"{self.path}: cannot decode the bag's messages ({error})") from None
+
+
+def _check_bag_path(path: Path) -> None:
+    """Refuse what is no bag before rosbags sees it, saying what was expected."""
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            raise DflogError(f"{path}: a folder without metadata.yaml: expected a ROS 2 bag "
+                             f"folder, a .bag (ROS 1) or a .mcap file")
+        return
+    if not path.exists():
+        raise DflogError(f"{path}: cannot open the bag (no such file or folder)")
+    if path.suffix not in (".bag", ".mcap", ".db3"):
+        raise DflogError(f"{path}: expected a ROS 1 .bag file, a ROS 2 bag folder, or a "
+                         f".mcap or .db3 file")
+    if path.suffix == ".mcap":
+        try:
+            with open(path, "rb") as stream:
+                check_magic(path, stream.read(len(MAGIC)))
+                stream.seek(-len(MAGIC), os.SEEK_END)
+                ends_well = stream.read() == MAGIC
+        except OSError as error:
+            raise DflogError(f"{path}: cannot open the bag ({error.strerror})") from None
+        if not ends_well:
+            raise DflogError(f"{path}: the bag ends without an MCAP footer (cut or still being "
+                             f"written); run `dflog recover {path} FIXED.mcap` first")
+
+
+def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[str],
+                  mapping: dict[str, str] | None = None, rig: Rig | None = None,
+                  base_frame: str = DEFAULT_BASE_FRAME, force: bool = False) -> ImportSummary:
+    """Convert a ROS 1 or ROS 2 bag into a recording at ``out_path``; returns what was done."""
+    bag_path, out_path = Path(bag_path), Path(out_path)
+    summary = ImportSummary(str(bag_path))
+    with Bag(bag_path) as bag:
+        topics = bag.topics()
+        by_name = {t.topic: t for t in topics}
+        kinds = {t.topic: t.kind for t in topics}
+        plan = plan_topics(topics, mapping or {}, summary)
+        sensor_topics = [by_name[topic] for topic in plan if kinds[topic] != TF]
+        if not sensor_topics:
+            listed = ", ".join(f"{t.topic} ({t.msgtype})" for t in topics) or "none"
+            raise DflogError(f"{bag_path}: no topic to import (its topics: {listed}); expected "
+                             f"LaserScan, Range, PointCloud, Odometry or PoseStamped topics")
+        tree = TransformTree()
+        for topic, ros, _ in bag.decoded([by_name[t] for t in plan if kinds[t] == TF]):
+            tree.add(ros)
+            summary.read[f"{topic} ({TF})"] += 1
+        first: dict[str, list[Any]] = {}
+        for topic, channel in plan.items():
+            if channel_kind(channel) in (SCAN, SONAR):
+                first[topic] = [ros for _, ros, _ in bag.decoded([by_name[topic]], limit=2)]
+        ring = _ring(bag, by_name, plan, tree, base_frame, rig, summary)
+        if rig is None:
+            rig = build_rig(bag_path.stem, base_frame, tree, first, plan, ring, summary)
+            if ring is not None:  # the parsed rig's own specs (the ring's are its last sonars)
+                ring.sonars = rig.sonars[len(rig.sonars) - len(ring.sonars):]
+        else:
+            _check_frames(rig, first, plan)
+        extra = _extra_lasers(rig, tree, first, plan)
+        session = {"environment": bag_path.stem, "source": "ros1" if bag.ros1 else "ros2",
+                   "source_file": bag_path.name}
+        with output_file(out_path, force) as partial, \
+                RecordingWriter(partial, session=session, rig_text=rig.to_toml()) as writer:
+            started = False
+            for topic, ros, log_time in bag.decoded(sensor_topics):
+                if not started:
+                    writer.write(channels.TF_STATIC, rig.static_transforms(log_time, extra),
+                                 log_time)
+                    summary.written[channels.TF_STATIC] += 1
+                    for note in summary.notes:
+                        writer.event(log_time, INFO, "dflog.import", note)
+                        summary.written[channels.EVENTS] += 1
+                    started = True
+                summary.read[f"{topic} ({kinds[topic]})"] += 1
+                if kinds[topic] == RING:
+                    assert ring is not None
+                    _write_ring(writer, ring, ros, log_time, summary)
+                    continue
+                writer.write(plan[topic], convert(kinds[topic], ros), log_time)
+                summary.written[plan[topic]] += 1
+    return summary
+
+
+def _ring(bag: Bag, by_name: dict[str, BagTopic], plan: dict[str, str], tree: TransformTree,
+          base_frame: str, rig: Rig | None, summary: ImportSummary) -> Ring | None:
+    """The ring of the PointCloud topic mapped to ``/sonar``: from the rig, or fitted."""
+    topic = next((t for t, channel in plan.items() if channel == RING_CHANNEL), None)
+    if topic is None:
+        return None
+    first = next(bag.decoded([by_name[topic]], limit=1), None)
+    if first is None:
+        return None
+    cloud_frame = first[1].header.frame_id
+    ring = Ring(topic, mount_of(tree, base_frame, cloud_frame, topic, summary))
+    size = len(first[1].points)
+    if rig is not None:
+        ring.sonars = _rig_ring(rig, bag, by_name, plan)
+        if len(ring.sonars) != size:
+            raise DflogError(f"--rig: {topic} holds {size} points a message, rig {rig.name!r} "
+                             f"has {len(ring.sonars)} sonars besides the Range topics' ones")
+        summary.notes.append(f"{topic}: a ring of {size} sonars, point i is the rig's sonar i "
+                             f"({', '.join(s.name for s in ring.sonars)}); a reading is the "
+                             f"distance from its mount")
+        return ring
+    clouds = [_in_base(cloud_points(ros), ring.frame_mount)
+              for _, ros, _ in bag.decoded([by_name[topic]]) if len(ros.points) == size]
+    points = np.stack(clouds)
+    mounts, notes = fit_ring(points, topic)
+    summary.notes += notes
+    sonars = []
+    taken = set(plan.values())
+    for index, mount in enumerate(mounts, start=1):
+        name = f"s{index}"
+        if channels.sonar_topic(name) in taken:
+            raise DflogError(f"{topic}: the ring's sonar {name} would take "
+                             f"{channels.sonar_topic(name)}, which another topic has; map that "
+                             f"topic elsewhere with --map")
+        reach = np.hypot(points[:, index - 1, 0] - mount.x, points[:, index - 1, 1] - mount.y)
+        sonars.append(SonarSpec(name, channels.sonar_topic(name), f"sonar_{name}", mount,
+                                math.radians(RING_BETA_DEG), 0.0,
+                                float(reach[np.isfinite(reach)].max())))
+    ring.sonars = tuple(sonars)
+    summary.notes.append(
+        f"{topic}: a ring of {size} sonars s1..s{size} placed by their points (yaw along each "
+        f"sonar's ray, mount at the ray's point nearest {base_frame}; give true mounts with "
+        f"--rig); beta {RING_BETA_DEG:g} deg; a sonar's largest reading is its maximum range "
+        f"and a no-echo")
+    return ring
+
+
+def _rig_ring(rig: Rig, bag: Bag, by_name: dict[str, BagTopic],
+              plan: dict[str, str]) -> tuple[SonarSpec, ...]:
+    """The rig's sonars that no Range topic reads (by frame), in the rig's order."""
+    frames = set()
+    for topic, channel in plan.items():
+        if channel_kind(channel) == SONAR:
+            frames |= {ros.header.frame_id for _, ros, _ in bag.decoded([by_name[topic]], 1)}
+    return tuple(s for s in rig.sonars if s.frame_id not in frames)
+
+
+def _write_ring(writer: RecordingWriter, ring: Ring, ros: Any, log_time: int,
+                summary: ImportSummary) -> None:
+    """One Range reading per sonar from one PointCloud of the ring."""
+    if len(ros.points) != len(ring.sonars):
+        summary.skip(f"{ring.topic} messages with other than {len(ring.sonars)} points",
+                     f"{ring.topic} at log time {log_time}: {len(ros.points)} points")
+        return
+    stamp = _stamp_ns(ros.header)
+    ranges = ring_ranges(_in_base(cloud_points(ros), ring.frame_mount), ring.sonars)
+    for spec, reading in zip(ring.sonars, ranges.tolist(), strict=True):
+        writer.write(spec.topic, Range(stamp, spec.frame_id, ULTRASOUND, spec.field_of_view,
+                                       spec.min_range, spec.max_range, reading), log_time)
+        summary.written[spec.topic] += 1
+
+
+def _check_frames(rig: Rig, first: dict[str, list[Any]], plan: dict[str, str]) -> None:
+    """A given rig must describe the sensor of each /scan and /sonar/<name> topic."""
+    for topic, messages in first.items():
+        if messages and (plan[topic] == channels.SCAN or channel_kind(plan[topic]) == SONAR):
+            try:
+                rig.sensor_by_frame(messages[0].header.frame_id)
+            except DflogError as error:
+                raise DflogError(f"--rig: {topic} -> {plan[topic]}: {error}") from None
+
+
+def _extra_lasers(rig: Rig, tree: TransformTree, first: dict[str, list[Any]],
+                  plan: dict[str, str]) -> tuple[tuple[str, Mount], ...]:
+    """Mounts of mapped lasers the rig does not describe (/scan/<name>), for /tf_static."""
+    described = {s.frame_id for s in (*rig.sonars, *([rig.laser] if rig.laser else []))}
+    extra = []
+    for topic, channel in plan.items():
+        if channel_kind(channel) == SCAN and first.get(topic):
+            frame = first[topic][0].header.frame_id
+            mount = tree.mount(rig.base_frame, frame)
+            if frame not in described and mount is not None:
+                extra.append((frame, mount))
+                described.add(frame)
+    return tuple(extra)
