@@ -1,0 +1,201 @@
+"""Table importer: the shipped 8-sonar example gives the readings its files hold, the mapping's
+choices (spacing, units, time base, delimiter, poses in the sonar file) do what they say, and a
+bad mapping or a bad row is refused naming the key or the line."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from dflog.errors import DflogError
+from dflog.reader import open_recording
+from recorders.importers.table import import_table, load_table_mapping, parse_table_mapping
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLE = REPO / "recorders" / "importers" / "examples" / "pioneer8" / "mapping.toml"
+START_NS = 1_709_647_200 * 10**9  # 2024-03-05T14:00:00Z
+
+
+@pytest.fixture(scope="module")
+def example(tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    out = tmp_path_factory.mktemp("table") / "pioneer8.mcap"
+    summary = import_table(str(EXAMPLE), str(out))
+    return summary, open_recording(out)
+
+
+def test_the_example_gives_the_readings_of_its_files(example: tuple) -> None:
+    summary, rec = example
+    assert summary.read == {"sonar.txt rounds": 12, "poses.txt poses": 25}
+    assert summary.written["/sonar/s1"] == 12 and summary.written["/pose"] == 25
+    assert not summary.skipped and not summary.notes
+    sonar = rec.sonar()
+    # sonar.txt line 6: "0.4 864 1150 1844 2472 2472 2244 1411 1064"
+    row = sonar.filter(stamp_ns=START_NS + 400_000_000)
+    assert row["topic"].to_list() == [f"/sonar/s{i}" for i in range(1, 9)]
+    assert row["range_m"].to_list() == pytest.approx(
+        [0.864, 1.150, 1.844, 2.472, 2.472, 2.244, 1.411, 1.064], abs=1e-6)
+    # line 2: s4 and s5 read 5110, no echo.
+    first = sonar.filter(stamp_ns=START_NS)["range_m"].to_list()
+    assert first[3] == first[4] == math.inf
+    assert set(sonar["max_range"].to_list()) == {5.0}
+    assert sonar["field_of_view"].to_list() == pytest.approx([math.radians(30.0)] * 96)
+    # poses.txt line "1.15 1100 0 15": mm and tenths of a degree.
+    pose = rec.poses().filter(stamp_ns=START_NS + 1_150_000_000)
+    assert (pose["x"][0], pose["y"][0]) == (1.1, 0.0)
+    assert pose["theta"][0] == pytest.approx(math.radians(1.5))
+    assert set(rec.poses()["frame_id"].to_list()) == {"odom"}
+
+
+def test_the_example_rig_is_the_pioneer_front_ring(example: tuple) -> None:
+    _, rec = example
+    rig = rec.rig
+    assert rig.name == "pioneer8-example" and rig.firing.order == tuple(
+        f"s{i}" for i in range(1, 9))
+    s3 = rig.sonar("s3")
+    assert (s3.mount.x, s3.mount.y, s3.mount.yaw) == pytest.approx((0.148, 0.078,
+                                                                     math.radians(30)))
+    assert (s3.beta, s3.min_range, s3.max_range) == (pytest.approx(math.radians(15)), 0.0, 5.0)
+    frames = {t.child_frame_id: (t.x, t.y) for t in rec.transforms()}
+    assert frames["sonar_s8"] == pytest.approx((0.069, -0.136))
+
+
+def write_log(folder: Path, mapping: str, sonar: str, poses: str | None = None) -> Path:
+    (folder / "sonar.csv").write_text(sonar)
+    if poses is not None:
+        (folder / "poses.txt").write_text(poses)
+    path = folder / "mapping.toml"
+    path.write_text(mapping)
+    return path
+
+
+TWO_SONARS = """
+[time]
+unit = "ms"
+{time}
+
+[sonar]
+file = "sonar.csv"
+delimiter = ","
+time_column = 1
+range_unit = "cm"
+no_echo = 0
+max_range = 4.0
+beta_deg = 12.0
+{sonar}
+
+[[sonar.channel]]
+column = 3
+bearing_deg = 45
+
+[[sonar.channel]]
+name = "right"
+column = 2
+bearing_deg = -45
+beta_deg = 20.0
+max_range = 3.0
+
+{pose}
+"""
+SAME_FILE_POSES = """
+[pose]
+time_column = 1
+x_column = 4
+y_column = 5
+theta_column = 6
+length_unit = "m"
+angle_unit = "deg"
+frame = "map"
+"""
+
+
+def mapping_text(time: str = 'base = "absolute"', sonar: str = "",
+                 pose: str = SAME_FILE_POSES) -> str:
+    return TWO_SONARS.format(time=time, sonar=sonar, pose=pose)
+
+
+def test_columns_units_spacing_and_poses_in_the_sonar_file(tmp_path: Path) -> None:
+    log = ("# t_ms, right_cm, left_cm, x, y, heading_deg\n"
+           "1700000000000, 120, 0, 1.5, 2.0, 90\n"
+           "1700000000100, 350, 250.5, 1.6, 2.0, 90\n")
+    path = write_log(tmp_path, mapping_text(sonar="spacing_s = 0.02"), log)
+    summary = import_table(path, tmp_path / "out.mcap")
+    rec = open_recording(tmp_path / "out.mcap")
+    sonar = rec.sonar()
+    t0 = 1_700_000_000 * 10**9
+    # Firing order = channel order: s1 (column 3) at the round's time, right 20 ms later.
+    s1, right = sonar.filter(topic="/sonar/s1"), sonar.filter(topic="/sonar/right")
+    assert s1["stamp_ns"].to_list() == [t0, t0 + 100_000_000]
+    assert right["stamp_ns"].to_list() == [t0 + 20_000_000, t0 + 120_000_000]
+    assert s1["range_m"].to_list() == [math.inf, pytest.approx(2.505)]  # 0 = no echo
+    assert right["range_m"].to_list() == [pytest.approx(1.2), math.inf]  # 3.5 m > max 3 m
+    assert right["field_of_view"][0] == pytest.approx(math.radians(40))
+    poses = rec.poses()
+    assert poses["x"].to_list() == [1.5, 1.6] and set(poses["frame_id"]) == {"map"}
+    assert poses["theta"][0] == pytest.approx(math.pi / 2)
+    assert rec.rig.sonar("right").mount.yaw == pytest.approx(-math.pi / 4)
+    assert rec.rig.firing.spacing == 0.02
+    assert not summary.notes
+
+
+def test_times_before_2000_are_noted_and_a_relative_start_is_added(tmp_path: Path) -> None:
+    log = "0, 120, 100, 0, 0, 0\n500, 121, 101, 0.1, 0, 0\n"
+    path = write_log(tmp_path, mapping_text(), log)
+    summary = import_table(path, tmp_path / "a.mcap")
+    assert any("1970-01-01 00:00:00 UTC, before 2000: a relative clock?" in note
+               for note in summary.notes)
+    relative = 'base = "relative"\nstart = 1700000000.5'
+    path = write_log(tmp_path, mapping_text(time=relative), log)
+    import_table(path, tmp_path / "b.mcap")
+    stamps = open_recording(tmp_path / "b.mcap").poses()["stamp_ns"].to_list()
+    assert stamps == [1_700_000_000_500_000_000, 1_700_000_001_000_000_000]
+
+
+def test_bad_rows_are_listed_and_skipped(tmp_path: Path) -> None:
+    log = ("1700000000000, 120, 100, 0, 0, 0\n"
+           "1700000000100, 12O, 100, 0, 0, 0\n"
+           "1700000000200, 120\n"
+           "1699999999000, 120, 100, 0, 0, 0\n"
+           "1700000000300, 120, 100, 0, 0, 0\n")
+    path = write_log(tmp_path, mapping_text(), log)
+    summary = import_table(path, tmp_path / "out.mcap")
+    assert summary.read["sonar.csv rounds"] == 2
+    assert summary.read["sonar.csv poses"] == 3  # line 2 holds a good pose
+    assert summary.skipped["sonar.csv lines with a field that is no number"] == 1
+    assert summary.skipped["sonar.csv lines with too few columns"] == 2  # sonar and poses
+    assert summary.skipped["sonar.csv lines whose time goes backwards"] == 2
+    assert any(p.endswith("sonar.csv:2: could not convert string to float: '12O'")
+               for p in summary.problems)
+    assert any("sonar.csv:3: 2 columns, expected at least 3" in p for p in summary.problems)
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (("unit = \"ms\"", "unit = \"min\""), r"time\.unit: expected one of 's', 'ms'"),
+    (('base = "absolute"', 'base = "relative"'), r"time\.start: missing key"),
+    (('base = "absolute"', 'base = "relative"\nstart = 2024-03-05T14:00:00'),
+     r"time\.start: 2024-03-05 14:00:00 has no UTC offset"),
+    (("column = 3", "column = 0"), r"sonar\.channel\[0\]\.column: expected an integer >= 1"),
+    (("column = 3", "column = 2"), r"sonar\.channel\[1\]\.column: column 2 is already read"),
+    (("bearing_deg = 45", "bearing = 45"), r"sonar\.channel\[0\]\.bearing: unknown key"),
+    (('range_unit = "cm"', 'range_unit = "inch"'), r"sonar\.range_unit: expected one of"),
+    (("beta_deg = 20.0", "beta_deg = 95.0"), r"sonar\.channel\[1\]\.beta_deg: 95\.0 must be"),
+    (("max_range = 4.0\n", ""), r"sonar\.channel\[0\]\.max_range: missing key \(give it"),
+    (('delimiter = ","', 'delimiter = ", "'), r"sonar\.delimiter: expected \"whitespace\""),
+    (('angle_unit = "deg"', 'angle_unit = "grad"'), r"pose\.angle_unit: expected one of"),
+    (('x_column = 4', 'x_column = 4\nskip_lines = 1'), r"pose: delimiter, comment and"),
+])
+def test_bad_mappings_are_refused_naming_the_key(tmp_path: Path, change: tuple[str, str],
+                                                 message: str) -> None:
+    text = mapping_text().replace(*change, 1)
+    assert text != mapping_text()
+    with pytest.raises(DflogError, match=r"^m\.toml: " + message):
+        parse_table_mapping(text, "m.toml", tmp_path)
+
+
+def test_a_missing_log_file_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "mapping.toml"
+    path.write_text(mapping_text())
+    assert load_table_mapping(path).sonar_file.path == tmp_path / "sonar.csv"
+    with pytest.raises(DflogError, match=r"sonar\.csv: no such file \(named in the mapping\)"):
+        import_table(path, tmp_path / "out.mcap")
