@@ -18,9 +18,9 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from dflog.errors import DflogError
-from dflog.messages import yaw_to_quaternion
-from dflog.reader import Recording, open_recording
-from dflog.rig import Mount, SonarFiring, SonarSpec
+from dflog.recording.messages import yaw_to_quaternion
+from dflog.recording.reader import Recording, open_recording
+from dflog.world.rig import Mount, SonarFiring, SonarSpec
 from recorders.importers.rosbag import RING_BETA_DEG, fit_ring, import_rosbag
 
 T0_S = 1_700_000_000

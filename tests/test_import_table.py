@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from dflog.errors import DflogError
-from dflog.reader import open_recording
+from dflog.recording.reader import open_recording
 from recorders.importers.table import import_table, load_table_mapping, parse_table_mapping
 
 REPO = Path(__file__).resolve().parents[1]

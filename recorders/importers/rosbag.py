@@ -50,10 +50,10 @@ from typing import Any
 
 import numpy as np
 
-from dflog import channels
 from dflog.errors import DflogError
-from dflog.mcap_layout import MAGIC, check_magic
-from dflog.messages import (
+from dflog.recording import contract
+from dflog.recording.mcap_layout import MAGIC, check_magic
+from dflog.recording.messages import (
     INFO,
     ULTRASOUND,
     LaserScan,
@@ -63,9 +63,10 @@ from dflog.messages import (
     Range,
     quaternion_to_yaw,
 )
-from dflog.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
-from dflog.schemas import short_type
-from dflog.writer import RecordingWriter, output_file
+from dflog.recording.schemas import short_type
+from dflog.recording.writer import RecordingWriter, output_file
+from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
+from dflog.world.se2 import compose, compose_arrays
 from recorders.importers import ImportSummary
 
 SCAN, SONAR, RING, POSE, TF, EVENTS = (
@@ -81,7 +82,7 @@ KIND_OF_TYPE = {
     "tf/tfMessage": TF,
     "rcl_interfaces/Log": EVENTS,
 }
-RING_CHANNEL = channels.SONAR_PREFIX.rstrip("/")  # "/sonar": one channel per sonar of the ring
+RING_CHANNEL = contract.SONAR_PREFIX.rstrip("/")  # "/sonar": one channel per sonar of the ring
 DEFAULT_BASE_FRAME = "base_link"
 MIN_FIRING_SPACING_S = 0.001  # sonars read at the same instant still need a positive spacing
 RING_BETA_DEG = 15.0  # Polaroid 6500 (Pioneer ring): a cone of about 30 degrees
@@ -92,18 +93,18 @@ RING_MAX_OFF_RAY_M = 0.05  # rms distance of a sonar's points from its ray
 
 def channel_kind(channel: str) -> str | None:
     """The kind of reading a dflog channel carries, None for a name that is no dflog channel."""
-    if channel == channels.SCAN or channel.startswith(channels.SCAN + "/"):
+    if channel == contract.SCAN or channel.startswith(contract.SCAN + "/"):
         return SCAN
     if channel == RING_CHANNEL:
         return RING
-    if channel.startswith(channels.SONAR_PREFIX) and len(channel) > len(channels.SONAR_PREFIX) \
-            and "/" not in channel[len(channels.SONAR_PREFIX):]:
+    if channel.startswith(contract.SONAR_PREFIX) and len(channel) > len(contract.SONAR_PREFIX) \
+            and "/" not in channel[len(contract.SONAR_PREFIX):]:
         return SONAR
-    if channel == channels.POSE or channel.startswith(channels.POSE + "/"):
+    if channel == contract.POSE or channel.startswith(contract.POSE + "/"):
         return POSE
-    if channel in (channels.TF_STATIC, "/tf"):
+    if channel in (contract.TF_STATIC, "/tf"):
         return TF
-    if channel == channels.EVENTS:
+    if channel == contract.EVENTS:
         return EVENTS
     return None
 
@@ -158,7 +159,7 @@ def plan_topics(topics: list[BagTopic], mapping: dict[str, str],
         plan[topic] = channel
     taken: set[str] = set()
     for channel in plan.values():
-        if channel in taken and channel != channels.TF_STATIC:
+        if channel in taken and channel != contract.TF_STATIC:
             raise DflogError(f"--map: two topics map to {channel}")
         taken.add(channel)
 
@@ -166,7 +167,7 @@ def plan_topics(topics: list[BagTopic], mapping: dict[str, str],
     for bag_topic in rest:  # dflog channel names first, so that a recording maps onto itself
         if bag_topic.kind is not None and channel_kind(bag_topic.topic) == bag_topic.kind \
                 and bag_topic.topic not in taken:
-            plan[bag_topic.topic] = (channels.TF_STATIC if bag_topic.kind == TF
+            plan[bag_topic.topic] = (contract.TF_STATIC if bag_topic.kind == TF
                                      else bag_topic.topic)
             taken.add(bag_topic.topic)
     unmapped = []
@@ -191,14 +192,14 @@ def plan_topics(topics: list[BagTopic], mapping: dict[str, str],
 def _default_channel(bag_topic: BagTopic, taken: set[str]) -> str | None:
     kind = bag_topic.kind
     if kind == TF:
-        return channels.TF_STATIC
+        return contract.TF_STATIC
     if kind == SONAR:
         parts = bag_topic.topic.strip("/").split("/")
         for name in (parts[-1], "_".join(parts)):
-            if channels.sonar_topic(name) not in taken:
-                return channels.sonar_topic(name)
+            if contract.sonar_topic(name) not in taken:
+                return contract.sonar_topic(name)
         return None
-    first_choice = {SCAN: channels.SCAN, POSE: channels.POSE, RING: RING_CHANNEL}.get(kind or "")
+    first_choice = {SCAN: contract.SCAN, POSE: contract.POSE, RING: RING_CHANNEL}.get(kind or "")
     return first_choice if first_choice not in taken else None
 
 
@@ -266,16 +267,15 @@ class TransformTree:
                 return None  # a loop: no chain to the base
             seen.add(frame)
             # (parent <- frame) composed with what we have so far (frame <- sensor).
-            cos, sin = math.cos(step.yaw), math.sin(step.yaw)
-            x, y, yaw = step.x + cos * x - sin * y, step.y + sin * x + cos * y, step.yaw + yaw
-        return Mount(x, y, math.atan2(math.sin(yaw), math.cos(yaw)))
+            x, y, yaw = compose((step.x, step.y, step.yaw), (x, y, yaw))
+        return Mount(x, y, yaw)
 
 
 def _in_base(points: np.ndarray, mount: Mount) -> np.ndarray:
     """(..., 2) points of a frame mounted at ``mount`` in the base frame."""
-    cos, sin = math.cos(mount.yaw), math.sin(mount.yaw)
-    x, y = points[..., 0], points[..., 1]
-    return np.stack([mount.x + cos * x - sin * y, mount.y + sin * x + cos * y], axis=-1)
+    x, y, _ = compose_arrays(np.float64(mount.x), np.float64(mount.y), np.float64(mount.yaw),
+                             points[..., 0], points[..., 1], 0.0)
+    return np.stack([x, y], axis=-1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -360,12 +360,12 @@ def build_rig(name: str, base_frame: str, tree: TransformTree, first: dict[str, 
             continue
         ros = messages[0]
         frame = ros.header.frame_id
-        if channel == channels.SCAN:
+        if channel == contract.SCAN:
             laser = _laser_spec(ros, messages, frame, mount_of(tree, base_frame, frame, topic,
                                                                summary))
         elif channel_kind(channel) == SONAR:
             sonars.append((_stamp_ns(ros.header), SonarSpec(
-                channel.removeprefix(channels.SONAR_PREFIX), channel, frame,
+                channel.removeprefix(contract.SONAR_PREFIX), channel, frame,
                 mount_of(tree, base_frame, frame, topic, summary),
                 _f32(ros.field_of_view) / 2.0, max(_f32(ros.min_range), 0.0),
                 _f32(ros.max_range))))
@@ -376,7 +376,7 @@ def build_rig(name: str, base_frame: str, tree: TransformTree, first: dict[str, 
         starts = np.array([start for start, _ in sonars], dtype=np.int64)
         spacing = float(np.median(np.diff(starts))) / 1e9 if len(sonars) > 1 else 0.0
         firing = SonarFiring(tuple(s.name for s in specs), max(spacing, MIN_FIRING_SPACING_S))
-    rig = Rig(name, base_frame, tuple(specs), laser, OdometrySpec("imported", channels.POSE),
+    rig = Rig(name, base_frame, tuple(specs), laser, OdometrySpec("imported", contract.POSE),
               firing)
     return parse_rig(rig.to_toml(), source="the rig built from the bag")
 
@@ -399,7 +399,7 @@ def _laser_spec(ros: Any, messages: list[Any], frame: str, mount: Mount) -> Lase
     period = _f32(ros.scan_time)
     if period <= 0 and len(messages) > 1:
         period = (_stamp_ns(messages[1].header) - _stamp_ns(ros.header)) / 1e9
-    return LaserSpec("laser", channels.SCAN, frame, mount, max(_f32(ros.range_min), 0.0),
+    return LaserSpec("laser", contract.SCAN, frame, mount, max(_f32(ros.range_min), 0.0),
                      _f32(ros.range_max), 0, beams - 1, round(-ros.angle_min / increment),
                      steps_per_turn, period if period > 0 else 0.1)
 
@@ -526,12 +526,12 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
             started = False
             for topic, ros, log_time in bag.decoded(sensor_topics):
                 if not started:
-                    writer.write(channels.TF_STATIC, rig.static_transforms(log_time, extra),
+                    writer.write(contract.TF_STATIC, rig.static_transforms(log_time, extra),
                                  log_time)
-                    summary.written[channels.TF_STATIC] += 1
+                    summary.written[contract.TF_STATIC] += 1
                     for note in summary.notes:
                         writer.event(log_time, INFO, "dflog.import", note)
-                        summary.written[channels.EVENTS] += 1
+                        summary.written[contract.EVENTS] += 1
                     started = True
                 summary.read[f"{topic} ({kinds[topic]})"] += 1
                 if kinds[topic] == RING:
@@ -573,12 +573,12 @@ def _ring(bag: Bag, by_name: dict[str, BagTopic], plan: dict[str, str], tree: Tr
     taken = set(plan.values())
     for index, mount in enumerate(mounts, start=1):
         name = f"s{index}"
-        if channels.sonar_topic(name) in taken:
+        if contract.sonar_topic(name) in taken:
             raise DflogError(f"{topic}: the ring's sonar {name} would take "
-                             f"{channels.sonar_topic(name)}, which another topic has; map that "
+                             f"{contract.sonar_topic(name)}, which another topic has; map that "
                              f"topic elsewhere with --map")
         reach = np.hypot(points[:, index - 1, 0] - mount.x, points[:, index - 1, 1] - mount.y)
-        sonars.append(SonarSpec(name, channels.sonar_topic(name), f"sonar_{name}", mount,
+        sonars.append(SonarSpec(name, contract.sonar_topic(name), f"sonar_{name}", mount,
                                 math.radians(RING_BETA_DEG), 0.0,
                                 float(reach[np.isfinite(reach)].max())))
     ring.sonars = tuple(sonars)
@@ -618,7 +618,7 @@ def _write_ring(writer: RecordingWriter, ring: Ring, ros: Any, log_time: int,
 def _check_frames(rig: Rig, first: dict[str, list[Any]], plan: dict[str, str]) -> None:
     """A given rig must describe the sensor of each /scan and /sonar/<name> topic."""
     for topic, messages in first.items():
-        if messages and (plan[topic] == channels.SCAN or channel_kind(plan[topic]) == SONAR):
+        if messages and (plan[topic] == contract.SCAN or channel_kind(plan[topic]) == SONAR):
             try:
                 rig.sensor_by_frame(messages[0].header.frame_id)
             except DflogError as error:

@@ -30,10 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from dflog import channels
 from dflog.errors import DflogError
-from dflog.messages import INFO, ULTRASOUND, PoseStamped, Range, yaw_to_quaternion
-from dflog.rig import (
+from dflog.recording import contract
+from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range, yaw_to_quaternion
+from dflog.recording.writer import RecordingWriter, output_file
+from dflog.world.rig import (
     Mount,
     OdometrySpec,
     Rig,
@@ -44,7 +45,6 @@ from dflog.rig import (
     parse_toml,
     read_text,
 )
-from dflog.writer import RecordingWriter, output_file
 from recorders.importers import ImportSummary
 
 LENGTH_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
@@ -107,7 +107,7 @@ class TableMapping:
     def rig(self) -> Rig:
         """The rig the mapping describes: its sonars, odometry from the log."""
         specs = tuple(column.spec for column in self.sonars)
-        rig = Rig(self.name, self.base_frame, specs, None, OdometrySpec("imported", channels.POSE),
+        rig = Rig(self.name, self.base_frame, specs, None, OdometrySpec("imported", contract.POSE),
                   SonarFiring(tuple(s.name for s in specs),
                               max(self.spacing_s, MIN_FIRING_SPACING_S)))
         return parse_rig(rig.to_toml(), source=f"the rig of {self.source}")
@@ -195,7 +195,7 @@ class _MappingReader(TomlChecker):
         mount = Mount(self.number(table, "x", path) if "x" in table else 0.0,
                       self.number(table, "y", path) if "y" in table else 0.0,
                       math.radians(self.number(table, "bearing_deg", path)))
-        return SonarColumn(SonarSpec(name, channels.sonar_topic(name), f"sonar_{name}", mount,
+        return SonarColumn(SonarSpec(name, contract.sonar_topic(name), f"sonar_{name}", mount,
                                      math.radians(beta_deg), low, high), column)
 
     def poses(self, table: dict[str, Any], sonar_file: TextFile) -> PoseColumns:
@@ -380,11 +380,11 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
     start = int(min(sonar_times[0], pose_times[0] if pose_times.size else sonar_times[0]))
     with output_file(Path(out_path), force) as partial, \
             RecordingWriter(partial, session=session, rig_text=rig.to_toml()) as writer:
-        writer.write(channels.TF_STATIC, rig.static_transforms(start), start)
-        summary.written[channels.TF_STATIC] += 1
+        writer.write(contract.TF_STATIC, rig.static_transforms(start), start)
+        summary.written[contract.TF_STATIC] += 1
         for note in summary.notes:
             writer.event(start, INFO, "dflog.import", note)
-            summary.written[channels.EVENTS] += 1
+            summary.written[contract.EVENTS] += 1
         for topic, message, time in _messages(rig, sonar_times, ranges, spacing_ns, pose_times,
                                               poses, mapping):
             writer.write(topic, message, time)
@@ -404,7 +404,7 @@ def _messages(rig: Rig, sonar_times: np.ndarray, ranges: np.ndarray, spacing_ns:
     for time, kind, index in events:
         if kind == 0:
             x, y, theta = poses[index]
-            yield channels.POSE, PoseStamped(time, frame, float(x), float(y), 0.0,
+            yield contract.POSE, PoseStamped(time, frame, float(x), float(y), 0.0,
                                              *yaw_to_quaternion(float(theta))), time
         else:
             row, slot = divmod(index, len(rig.sonars))
