@@ -64,6 +64,7 @@ from dflog.recording.messages import (
     quaternion_to_yaw,
 )
 from dflog.recording.schemas import short_type
+from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import compose, compose_arrays
@@ -526,7 +527,7 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
             started = False
             for topic, ros, log_time in bag.decoded(sensor_topics):
                 if not started:
-                    writer.write(contract.TF_STATIC, rig.static_transforms(log_time, extra),
+                    writer.write(contract.TF_STATIC, static_transforms(rig, log_time, extra),
                                  log_time)
                     summary.written[contract.TF_STATIC] += 1
                     for note in summary.notes:

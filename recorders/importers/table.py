@@ -33,6 +33,7 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.recording import contract
 from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range, yaw_to_quaternion
+from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.rig import (
     Mount,
@@ -380,7 +381,7 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
     start = int(min(sonar_times[0], pose_times[0] if pose_times.size else sonar_times[0]))
     with output_file(Path(out_path), force) as partial, \
             RecordingWriter(partial, session=session, rig_text=rig.to_toml()) as writer:
-        writer.write(contract.TF_STATIC, rig.static_transforms(start), start)
+        writer.write(contract.TF_STATIC, static_transforms(rig, start), start)
         summary.written[contract.TF_STATIC] += 1
         for note in summary.notes:
             writer.event(start, INFO, "dflog.import", note)
