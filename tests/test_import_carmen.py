@@ -142,12 +142,13 @@ def test_malformed_lines_are_reported_with_their_number_and_skipped() -> None:
 def test_the_report_lists_twenty_problems_and_counts_the_rest() -> None:
     log = parse_carmen(["ODOM 1 2\n"] * 25 + ["ODOM 1 2 0.5 0 0 0 5.0 host 5.0\n"], "t.log")
     lines = log.summary.report().splitlines()
-    assert lines[:3] == ["imported t.log", "read: 1 ODOM", "written: nothing"]
-    assert lines[3] == "skipped: 25 malformed ODOM lines"
-    assert lines[4] == ("  t.log:1: ODOM: pose: expected 3 values from field 1, "
+    assert lines[:4] == ["imported t.log", "read: 1 ODOM", "written: nothing",
+                         "repaired: nothing"]
+    assert lines[4] == "skipped: 25 malformed ODOM lines"
+    assert lines[5] == ("  t.log:1: ODOM: pose: expected 3 values from field 1, "
                         "the line has 2 fields")
-    assert lines[23].startswith("  t.log:20: ODOM:")
-    assert lines[24:] == ["  ... and 5 more"]
+    assert lines[24].startswith("  t.log:20: ODOM:")
+    assert lines[25:] == ["  ... and 5 more"]
 
 
 def test_raw_log_maps_with_odometry(tmp_path: Path) -> None:
@@ -156,7 +157,7 @@ def test_raw_log_maps_with_odometry(tmp_path: Path) -> None:
     assert poses["x"].to_list() == [0.0, 0.5, 1.0]
     assert set(poses["frame_id"].to_list()) == {"odom"}
     assert poses["stamp_ns"].to_list() == [9_000_000_000, 10_000_000_000, 11_000_000_000]
-    assert rec.session["poses"] == "odometry"
+    assert rec.session["poses"] == "ODOM lines (raw odometry)"
     assert any(note.startswith("poses: raw odometry") for note in summary.notes)
     scans = rec.scans()
     assert scans.stamp_ns.tolist() == [10_000_000_000]
@@ -175,7 +176,7 @@ def test_corrected_log_maps_with_the_laser_poses(tmp_path: Path) -> None:
     assert summary.skipped["raw ODOM lines (the laser lines hold the corrected poses)"] == 2
     assert summary.skipped["gmapping particle counts (NEFF)"] == 1
     assert summary.read == {"ODOM": 3, "FLASER": 1}
-    assert rec.session["poses"] == "corrected"
+    assert rec.session["poses"] == "laser lines (corrected)"
 
 
 def test_laser_poses_off_the_odometry_count_as_corrected_without_echo_lines(
@@ -214,6 +215,53 @@ def test_robotlaser_lines_bring_geometry_and_mount(tmp_path: Path) -> None:
     assert laser.max_range == 8.0
     assert rec.poses().select("x", "y", "theta").rows() == [(2.0, 3.0, 0.0)]
     assert summary.skipped["FLASER lines (the log's ROBOTLASER1 lines hold the scans)"] == 1
+    assert rec.session["poses"] == "laser lines"  # no ODOM line: not "odometry"
+
+
+def test_a_field_of_view_in_radians_is_read_as_radians(tmp_path: Path) -> None:
+    # PARAM laser_front_laser_fov 3.14159 is pi radians, not a 3-degree laser.
+    summary, rec = imported(tmp_path, (
+        "PARAM laser_front_laser_fov 3.14159 nohost 0\n"
+        "FLASER 4 1.0 1.0 1.0 1.0 0 0 0 0 0 0 1.0 host 1.0\n"))
+    assert rec.scans().angles() == pytest.approx([-math.pi / 2, -math.pi / 4, 0.0, math.pi / 4],
+                                                 abs=1e-5)
+    assert summary.repaired == {"PARAM laser_front_laser_fov read as radians": 1}
+    assert any("read as radians (180.0 degrees)" in note for note in summary.notes)
+    # A resolution in radians beside it fits the beam count in radians; in degrees, degrees.
+    params = {"laser_front_laser_fov": "3.14159", "laser_front_laser_resolution": "0.0174533"}
+    assert laser_geometry(params, "front", 181).angle_increment == pytest.approx(math.pi / 180)
+    params["laser_front_laser_resolution"] = "1.0"
+    assert laser_geometry(params, "front", 181).angle_increment == pytest.approx(math.pi / 180)
+
+
+def test_times_too_coarse_to_order_the_lines_follow_the_lines(tmp_path: Path) -> None:
+    # 406 scans and two distinct stamps, as a log written with "%g" (1.13486e+09) has.
+    lines = [f"FLASER 2 1.0 1.0 {0.01 * k} 0 0 {0.01 * k} 0 0 "
+             f"{'1.13486e+09' if k < 300 else '1.13487e+09'} host 0\n" for k in range(406)]
+    summary, rec = imported(tmp_path, "".join(lines))
+    stamps = rec.scans().stamp_ns
+    assert stamps[0] == 1_134_860_000 * 10**9
+    assert np.all(np.diff(stamps) == SYNTHETIC_STEP_NS)
+    assert np.array_equal(rec.poses()["stamp_ns"].to_numpy(), stamps)
+    assert summary.repaired["line times synthesised in line order"] == 405  # all but the first
+    assert any(note.startswith("timestamps too coarse to order the lines (2 distinct among "
+                               "406 lines, e.g. 1.13486e+09)") for note in summary.notes)
+    # 3 distinct stamps in 12 lines (25 %) still order them; 2 in 12 (17 %) do not.
+    _, note = monotonic_times(np.array([1.0, 2.0, 3.0] * 4))
+    assert note.startswith("timestamps: 9 going backwards")
+    _, note = monotonic_times(np.array([1.0, 2.0] * 6))
+    assert note.startswith("timestamps too coarse")
+
+
+def test_plain_string_paths_and_the_counts_kept_in_the_recording(tmp_path: Path) -> None:
+    log = write_log(tmp_path, CORRECTED_LOG.replace("11.0 host 11.0", "8.0 host 8.0"))
+    summary = import_carmen(str(log), str(tmp_path / "out.mcap"))
+    stored = open_recording(tmp_path / "out.mcap").metadata["dflog.import"]
+    assert stored["source"] == str(log)
+    assert stored["read.FLASER"] == "1" and stored["written./scan"] == "1"
+    assert stored["repaired.line times synthesised in line order"] == "1"  # 8 s after 10 s
+    assert stored["skipped.gmapping particle counts (NEFF)"] == "1"
+    assert stored["notes"] == str(len(summary.notes))
 
 
 SONAR_LOG = """\
@@ -310,7 +358,7 @@ def test_shipped_logs_import(shipped: dict, name: str, scans: int, no_returns: i
     assert int(np.isposinf(laser.ranges).sum()) == no_returns  # readings >= 50 m
     assert np.all(np.diff(laser.stamp_ns) > 0)
     assert np.array_equal(rec.poses()["stamp_ns"].to_numpy(), laser.stamp_ns)
-    assert rec.session["poses"] == "corrected"
+    assert rec.session["poses"] == "laser lines (corrected)"
     assert any(note.startswith("timestamps:") for note in summary.notes) == repaired
 
 

@@ -30,6 +30,7 @@ SCAN_SCHEMA = "sensor_msgs/msg/LaserScan"
 
 RIG_METADATA = "dflog.rig"          # {"toml": the rig file's text}
 SESSION_METADATA = "dflog.session"  # str -> str: environment, seed, source, ...
+IMPORT_METADATA = "dflog.import"    # str -> str: an importer's counts (ImportSummary.metadata)
 RIG_ATTACHMENT = "rig.toml"
 BLUEPRINT_ATTACHMENT = "blueprint.toml"
 

@@ -38,6 +38,8 @@ from dflog.recording.contract import (
 from dflog.recording.mcap_layout import MESSAGE_PREFIX
 from dflog.recording.messages import Log, Message
 from dflog.recording.schemas import SCHEMAS
+from dflog.recording.transforms import static_transforms
+from dflog.world.rig import Rig
 
 CHUNK_LOG_SPAN_NS = 1_000_000_000
 CHUNK_BYTES = 4 * 1024 * 1024
@@ -79,11 +81,17 @@ class _Channel:
 class RecordingWriter:
     """Writes one recording; use as a context manager (the file is finished on exit)."""
 
-    def __init__(self, path: str | Path, session: Mapping[str, str] | None = None,
+    def __init__(self, path: str | os.PathLike[str], session: Mapping[str, str] | None = None,
                  rig_text: str | None = None, blueprint: HasToml | None = None,
-                 live: bool = False) -> None:
+                 live: bool = False, rig: Rig | None = None) -> None:
+        """``rig`` is stored (as ``rig_text`` would be, unless that is given too) and its mounts
+        are written on ``/tf_static`` right before the first message, unless that first
+        message is a ``/tf_static`` of the caller's own."""
         self.path = Path(path)
         self._live = live
+        self._rig = rig
+        if rig is not None and rig_text is None:
+            rig_text = rig.to_toml()
         session_metadata = None if session is None else _string_map(session, "session")
         try:
             self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
@@ -122,6 +130,10 @@ class RecordingWriter:
 
         ``publish_time_ns`` defaults to the message's header stamp (else ``log_time_ns``).
         """
+        if self._rig is not None:  # the rig's mounts come first
+            rig, self._rig = self._rig, None
+            if topic != TF_STATIC:
+                self.write(TF_STATIC, static_transforms(rig, log_time_ns), log_time_ns)
         data = cdr.encode(message)
         if publish_time_ns is None:
             publish_time_ns = getattr(message, "stamp_ns", log_time_ns)
@@ -154,6 +166,12 @@ class RecordingWriter:
     def event(self, log_time_ns: int, level: int, name: str, text: str) -> None:
         """Log an event on /events (``name`` says its kind, e.g. ``dflog.station``)."""
         self.write(EVENTS, Log(log_time_ns, level, name, text), log_time_ns)
+
+    def add_metadata(self, name: str, values: Mapping[str, str]) -> None:
+        """Add a file-level metadata record (``dflog.import``: an importer's counts)."""
+        with self._lock:
+            self._check_writable()
+            self._mcap.add_metadata(name, _string_map(values, name))
 
     def attach(self, name: str, data: bytes, media_type: str) -> None:
         """Add a file-level attachment (timestamped with the wall clock only when live)."""

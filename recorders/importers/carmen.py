@@ -15,7 +15,9 @@ Choices, each reported in the import's notes:
 - Laser geometry. A FLASER line carries ranges only: the beams cover ``laser_front_laser_fov``
   (default 180 deg) from -fov/2, ``laser_front_laser_resolution`` apart, or fov/n apart for an
   even beam count n (180 beams over -90..+89 deg) and fov/(n-1) for an odd one (181 or 361 beams
-  over -90..+90 deg). ROBOTLASER lines give start angle, resolution and maximum range.
+  over -90..+90 deg). ROBOTLASER lines give start angle, resolution and maximum range. A field
+  of view of at most ``RADIAN_FOV_LIMIT`` (``3.14159``) only makes sense in radians and is read
+  so; a resolution then takes the unit that fits the beam count.
 - Mounts. The pose on an old-format laser line is the laser's; the robot's is that pose with the
   mount removed. The mount is ``robot_frontlaser_offset``, ``_side_offset``,
   ``_angular_offset`` (metres, metres, radians; the rear laser's yaw defaults to pi), or the
@@ -27,6 +29,9 @@ Choices, each reported in the import's notes:
   never missing. Otherwise the line order rules: a missing (zero) or backward timestamp is placed
   ``SYNTHETIC_STEP_NS`` after the previous line, and after a jump back of more than
   ``CLOCK_RESTART_NS`` (a wrapped or restarted clock) times continue from the previous line.
+  Stamps too coarse to order the lines (fewer distinct ones than ``COARSE_DISTINCT_FRACTION``
+  of the lines, as ``1.13486e+09`` written with six digits gives) are dropped: the lines follow
+  the first stamp ``SYNTHETIC_STEP_NS`` apart. Every line moved is counted as repaired.
 - Sonar. ``SONAR cone n r1..rn (x y theta) x n`` lines give the ring: sonar i is ``s<i>`` with the
   mount of its offset, beta = cone / 2 (a cone over pi is taken as degrees); readings at or beyond
   the largest reading of the log are no-returns. The readings carry no pose: the analysis
@@ -37,6 +42,7 @@ from __future__ import annotations
 
 import gzip
 import math
+import os
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,6 +70,14 @@ DEFAULT_MAX_RANGE_M = 50.0  # SICK logs: 50 m or more (81.83 in Intel's) means n
 DEFAULT_FOV_DEG = 180.0
 SYNTHETIC_STEP_NS = 1_000_000
 CLOCK_RESTART_NS = 60_000_000_000
+# Fewer distinct stamps than this share of the lines (406 scans, 2 stamps in a log written with
+# "%g"): the stamps cannot order the lines, which then set the times alone.
+COARSE_DISTINCT_FRACTION = 0.2
+COARSE_MIN_LINES = 10
+RADIAN_FOV_LIMIT = 2.0 * math.pi  # a "degrees" field of view up to this is radians
+POSES_CORRECTED = "laser lines (corrected)"
+POSES_LASER = "laser lines"
+POSES_ODOMETRY = "ODOM lines (raw odometry)"
 # Interpolated raw odometry matches an uncorrected log's laser poses to print precision.
 CORRECTED_DEVIATION_M = 0.01
 
@@ -291,7 +305,7 @@ def _is_echo(odometry: PoseLine, laser: LaserLine) -> bool:
         odometry.stamp_s < laser.stamp_s or round(odometry.stamp_s * 1e9) <= 0)
 
 
-def read_carmen(path: Path) -> CarmenLog:
+def read_carmen(path: str | os.PathLike[str]) -> CarmenLog:
     """Parse a log file, plain or gzip-compressed (recognised by its content, not its name)."""
     try:
         with open(path, "rb") as raw:
@@ -309,16 +323,42 @@ def read_carmen(path: Path) -> CarmenLog:
 # Interpretation
 
 
-def laser_geometry(params: dict[str, str], laser: str, beams: int) -> BeamLayout:
-    """Geometry of an old-format laser line of ``beams`` ranges, from the PARAM values."""
-    fov = math.radians(_param(params, f"laser_{laser}_laser_fov", DEFAULT_FOV_DEG))
-    resolution = params.get(f"laser_{laser}_laser_resolution")
-    if resolution is not None:
-        increment = math.radians(_param(params, f"laser_{laser}_laser_resolution", 0.0))
+def laser_geometry(params: dict[str, str], laser: str, beams: int,
+                   summary: ImportSummary | None = None) -> BeamLayout:
+    """Geometry of an old-format laser line of ``beams`` ranges, from the PARAM values.
+
+    The PARAMs are degrees; a field of view of at most ``RADIAN_FOV_LIMIT`` only makes sense
+    in radians (a laser under 7 degrees wide) and is read so, and a resolution is then read in
+    the unit that fits the beam count; each such reading is noted and counted in ``summary``.
+    """
+    fov_name, resolution_name = f"laser_{laser}_laser_fov", f"laser_{laser}_laser_resolution"
+    fov = _param(params, fov_name, DEFAULT_FOV_DEG)
+    if 0 < fov <= RADIAN_FOV_LIMIT:
+        _repair(summary, f"PARAM {fov_name} read as radians",
+                f"PARAM {fov_name} {params[fov_name]}: no laser is {fov:g} degrees wide; "
+                f"read as radians ({math.degrees(fov):.1f} degrees)")
     else:
-        increment = fov / beams if beams % 2 == 0 else fov / max(beams - 1, 1)
+        fov = math.radians(fov)
+    spacing = fov / beams if beams % 2 == 0 else fov / max(beams - 1, 1)
+    if resolution_name in params:
+        value = _param(params, resolution_name, 0.0)
+        # The unit whose increment is nearer (by ratio) to the spacing the beam count implies.
+        increment = min((math.radians(value), value),
+                        key=lambda v: abs(math.log(v / spacing)) if v > 0 else math.inf)
+        if increment == value and value != math.radians(value):
+            _repair(summary, f"PARAM {resolution_name} read as radians",
+                    f"PARAM {resolution_name} {params[resolution_name]}: read as radians, "
+                    f"which fits {beams} beams over {math.degrees(fov):.1f} degrees")
+    else:
+        increment = spacing
     max_range = _param(params, f"robot_{laser}_laser_max", DEFAULT_MAX_RANGE_M)
     return BeamLayout(-fov / 2.0, increment, max_range)
+
+
+def _repair(summary: ImportSummary | None, what: str, note: str, count: int = 1) -> None:
+    if summary is not None:
+        summary.repaired[what] += count
+        summary.notes.append(note)
 
 
 def _param(params: dict[str, str], name: str, default: float) -> float:
@@ -364,6 +404,14 @@ def monotonic_times(stamps_s: np.ndarray) -> tuple[np.ndarray, str | None]:
     as the module docstring says.
     """
     stamps_ns = np.round(np.asarray(stamps_s, dtype=np.float64) * 1e9).astype(np.int64)
+    distinct = np.unique(stamps_ns[stamps_ns > 0]).size
+    if stamps_ns.size >= COARSE_MIN_LINES and distinct < COARSE_DISTINCT_FRACTION * stamps_ns.size:
+        first = int(stamps_ns[stamps_ns > 0][0]) if distinct else 0
+        example = next((float(s) for s in np.asarray(stamps_s) if s > 0), 0.0)
+        return (first + np.arange(stamps_ns.size, dtype=np.int64) * SYNTHETIC_STEP_NS,
+                f"timestamps too coarse to order the lines ({distinct} distinct among "
+                f"{stamps_ns.size} lines, e.g. {example:g}): times synthesised in line order, "
+                f"{SYNTHETIC_STEP_NS / 1e6:g} ms apart from the first (durations are not real)")
     if stamps_ns.size == 0 or ((stamps_ns > 0).all() and (np.diff(stamps_ns) >= 0).all()):
         return stamps_ns, None
     times = np.empty_like(stamps_ns)
@@ -454,7 +502,7 @@ def _resolve_lasers(log: CarmenLog) -> list[_Laser]:
             lines = log.lasers[old_kind]
             kind = old_kind
             mount = param_mount(log.params, laser)
-            geometry = laser_geometry(log.params, laser, lines[0].ranges.size)
+            geometry = laser_geometry(log.params, laser, lines[0].ranges.size, log.summary)
             for line in lines:
                 line.robot_pose = remove_mount(line.laser_pose, mount)
         else:
@@ -483,13 +531,14 @@ def _drop_odd_sonar_lines(log: CarmenLog) -> None:
     log.sonars = [line for line in log.sonars if line.ranges.size == count]
 
 
-def import_carmen(log_path: Path, out_path: Path, rig: Rig | None = None,
-                  force: bool = False) -> ImportSummary:
+def import_carmen(log_path: str | os.PathLike[str], out_path: str | os.PathLike[str],
+                  rig: Rig | None = None, force: bool = False) -> ImportSummary:
     """Convert a CARMEN log into a recording at ``out_path``; returns what was done.
 
     ``rig`` replaces the rig built from the log; its laser and sonars give the front laser's and
     the ring's topics, frames and sonar ranges.
     """
+    log_path, out_path = Path(log_path), Path(out_path)
     log = read_carmen(log_path)
     summary = log.summary
     lasers = _resolve_lasers(log)
@@ -507,8 +556,10 @@ def import_carmen(log_path: Path, out_path: Path, rig: Rig | None = None,
 
     records = _timed_records(log, lasers)
     corrected = _poses_corrected(log, [r for r in records if isinstance(r, LaserLine)])
+    poses = (POSES_CORRECTED if corrected else POSES_ODOMETRY if log.odometry
+             else POSES_LASER)
     session = {"environment": _log_name(log_path), "source": "carmen",
-               "source_file": log_path.name, "poses": "corrected" if corrected else "odometry"}
+               "source_file": log_path.name, "poses": poses}
     with output_file(out_path, force) as partial, \
             RecordingWriter(partial, session=session, rig_text=rig.to_toml()) as writer:
         start_ns = records[0].stamp_ns if records else 0
@@ -522,6 +573,7 @@ def import_carmen(log_path: Path, out_path: Path, rig: Rig | None = None,
         for topic, message, time_ns in carmen_messages(log, records, lasers, rig, corrected):
             writer.write(topic, message, time_ns)
             summary.written[topic] += 1
+        writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
 
 
@@ -530,11 +582,13 @@ def _timed_records(log: CarmenLog, lasers: list[_Laser]) -> list[LaserLine | Pos
     laser_lines = [line for laser in lasers for line in laser.lines]
     records = sorted([*laser_lines, *log.odometry, *log.truth, *log.sonars],
                      key=lambda record: record.line)
-    times, note = monotonic_times(np.array([record.stamp_s for record in records]))
+    stamps = np.array([record.stamp_s for record in records])
+    times, note = monotonic_times(stamps)
     for record, time in zip(records, times.tolist(), strict=True):
         record.stamp_ns = time
     if note:
-        log.summary.notes.append(note)
+        moved = int(np.sum(times != np.round(stamps * 1e9).astype(np.int64)))
+        _repair(log.summary, "line times synthesised in line order", note, moved)
     return records
 
 

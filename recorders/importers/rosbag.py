@@ -541,6 +541,7 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
                     continue
                 writer.write(plan[topic], convert(kinds[topic], ros), log_time)
                 summary.written[plan[topic]] += 1
+            writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
 
 

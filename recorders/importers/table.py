@@ -33,7 +33,6 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.recording import contract
 from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range, yaw_to_quaternion
-from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.rig import (
     Mount,
@@ -380,9 +379,8 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
                "source_file": mapping.sonar_file.path.name}
     start = int(min(sonar_times[0], pose_times[0] if pose_times.size else sonar_times[0]))
     with output_file(Path(out_path), force) as partial, \
-            RecordingWriter(partial, session=session, rig_text=rig.to_toml()) as writer:
-        writer.write(contract.TF_STATIC, static_transforms(rig, start), start)
-        summary.written[contract.TF_STATIC] += 1
+            RecordingWriter(partial, session=session, rig=rig) as writer:
+        summary.written[contract.TF_STATIC] += 1  # the writer's, from the rig
         for note in summary.notes:
             writer.event(start, INFO, "dflog.import", note)
             summary.written[contract.EVENTS] += 1
@@ -390,6 +388,7 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
                                               poses, mapping):
             writer.write(topic, message, time)
             summary.written[topic] += 1
+        writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
 
 

@@ -1,12 +1,15 @@
-"""Convert CARMEN logs or ROS 2 bags into dflog recordings.
+"""Convert CARMEN logs, ROS bags or text tables into dflog recordings.
 
   dflog import carmen LOG[.gz] --out REC.mcap [--rig RIG.toml]
-  dflog import ros2 BAG.mcap --out REC.mcap [--map TOPIC=CHANNEL ...] [--rig RIG.toml]
+  dflog import rosbag BAG --out REC.mcap [--map TOPIC=CHANNEL ...] [--rig RIG.toml]
+  dflog import table MAPPING.toml --out REC.mcap
 
-The rig is built from the input (laser mount and SONAR ring of a CARMEN log, transforms and
-sensor fields of a bag) unless --rig gives one. The summary says what was read, written and
-skipped, and which decisions were taken (corrected poses, synthesised times, unmapped topics).
-See docs/importers.md.
+BAG is a ROS 1 .bag file, a ROS 2 bag folder (sqlite3 .db3 or MCAP) or one .mcap file;
+`dflog import ros2` is the same command. The rig is built from the input (laser mount and SONAR
+ring of a CARMEN log, transforms and sensor fields of a bag, the mapping of a table) unless --rig
+gives one. The summary says what was read, written, repaired and skipped, and which decisions
+were taken (corrected poses, synthesised times, unmapped topics). See docs/importers.md and, for
+the table mapping, docs/rig.md.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from pathlib import Path
 
 from dflog.world.rig import load_rig
 
+BAG_HELP = "a ROS 1 .bag or ROS 2 bag (db3 or MCAP): LaserScan, Range, PointCloud, Odometry, /tf"
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     formats = parser.add_subparsers(dest="format", required=True, metavar="FORMAT")
@@ -23,35 +28,48 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "carmen", help="a CARMEN text log (FLASER, ROBOTLASER1, ODOM, SONAR ... lines)",
         description="Convert a CARMEN log (plain or gzip) into a recording.")
     carmen.add_argument("log", type=Path, help="the log, .log or .log.gz")
-    ros2 = formats.add_parser(
-        "ros2", help="a ROS 2 MCAP bag (LaserScan, Range, Odometry, PoseStamped, /tf)",
-        description="Convert a ROS 2 MCAP bag into a recording.")
-    ros2.add_argument("bag", type=Path, help="the bag, one .mcap file")
-    ros2.add_argument("--map", action="append", default=[], metavar="TOPIC=CHANNEL",
-                      help="import TOPIC as dflog CHANNEL, e.g. /base_scan=/scan or "
-                           "/ultrasound/left=/sonar/left (repeatable; other topics are "
-                           "matched by name and type)")
-    ros2.add_argument("--base-frame", default="base_link",
-                      help="the robot frame the sensor mounts are taken from (default "
-                           "base_link)")
-    for sub in (carmen, ros2):
+    bags = [formats.add_parser(name, help=BAG_HELP if name == "rosbag" else "= rosbag",
+                               description="Convert a ROS 1 or ROS 2 bag into a recording.")
+            for name in ("rosbag", "ros2")]
+    for bag in bags:
+        bag.add_argument("bag", type=Path,
+                         help="a .bag file, a ROS 2 bag folder, or one .mcap or .db3 file")
+        bag.add_argument("--map", action="append", default=[], metavar="TOPIC=CHANNEL",
+                         help="import TOPIC as dflog CHANNEL, e.g. /base_scan=/scan, "
+                              "/ultrasound/left=/sonar/left or /RosAria/sonar=/sonar (a "
+                              "PointCloud ring; repeatable; other topics are matched by name "
+                              "and type)")
+        bag.add_argument("--base-frame", default="base_link",
+                         help="the robot frame the sensor mounts are taken from (default "
+                              "base_link)")
+    table = formats.add_parser(
+        "table", help="a text log described by a TOML mapping (docs/rig.md)",
+        description="Convert a text sonar/pose log into a recording, as MAPPING.toml says.")
+    table.add_argument("mapping", type=Path, help="the mapping, .toml")
+    for sub in (carmen, *bags, table):
         sub.add_argument("--out", type=Path, required=True, metavar="REC",
                          help="the recording to write (.mcap)")
-        sub.add_argument("--rig", type=Path, help="use this rig instead of building one")
+        if sub is not table:
+            sub.add_argument("--rig", type=Path, help="use this rig instead of building one")
         sub.add_argument("--force", action="store_true", help="replace REC if it exists")
 
 
 def run(args: argparse.Namespace) -> int:
-    rig = load_rig(args.rig) if args.rig else None
-    if args.format == "carmen":
+    if args.format == "table":
+        from recorders.importers.table import import_table
+
+        summary = import_table(args.mapping, args.out, force=args.force)
+    elif args.format == "carmen":
         from recorders.importers.carmen import import_carmen
 
+        rig = load_rig(args.rig) if args.rig else None
         summary = import_carmen(args.log, args.out, rig=rig, force=args.force)
     else:
-        from recorders.importers.ros2 import import_ros2, parse_mapping
+        from recorders.importers.rosbag import import_rosbag, parse_mapping
 
-        summary = import_ros2(args.bag, args.out, parse_mapping(args.map), rig=rig,
-                              base_frame=args.base_frame, force=args.force)
+        rig = load_rig(args.rig) if args.rig else None
+        summary = import_rosbag(args.bag, args.out, parse_mapping(args.map), rig=rig,
+                                base_frame=args.base_frame, force=args.force)
     print(summary.report())
     print(f"wrote {args.out}")
     return 0

@@ -1,5 +1,6 @@
-"""ROS 2 importer: a dflog recording imports as itself; a foreign bag imports by type or --map,
-its rig comes from the transforms, and it builds a map of the room it was recorded in."""
+"""rosbag importer on single ROS 2 MCAP files (written by mcap_ros2): a dflog recording imports
+as itself; a foreign bag imports by type or --map, its rig comes from the transforms, and it
+builds a map of the room it was recorded in."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from dflog.recording.schemas import SCHEMAS
 from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter
 from dflog.world.rig import load_rig
-from recorders.importers.ros2 import import_ros2, parse_mapping
+from recorders.importers.rosbag import import_rosbag, parse_mapping
 
 REPO = Path(__file__).resolve().parents[1]
 T0 = 1_700_000_000_000_000_000
@@ -76,7 +77,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_a_recording_imports_as_itself(recording: Path, tmp_path: Path) -> None:
-    summary = import_ros2(recording, tmp_path / "back.mcap")
+    summary = import_rosbag(recording, tmp_path / "back.mcap")
     original, back = open_recording(recording), open_recording(tmp_path / "back.mcap")
     assert original.poses().equals(back.poses())
     assert original.poses("/pose/truth").equals(back.poses("/pose/truth"))
@@ -96,7 +97,7 @@ def test_the_shipped_sample_imports_as_itself(tmp_path: Path) -> None:
     sample = REPO / "recordings" / "env1" / "env1.mcap"
     if not sample.is_file():
         pytest.skip(f"no sample recording at {sample}")
-    summary = import_ros2(sample, tmp_path / "back.mcap")
+    summary = import_rosbag(sample, tmp_path / "back.mcap")
     original, back = open_recording(sample), open_recording(tmp_path / "back.mcap")
     for topic in ("/pose", "/pose/truth"):
         assert original.poses(topic).equals(back.poses(topic))
@@ -109,7 +110,7 @@ def test_the_shipped_sample_imports_as_itself(tmp_path: Path) -> None:
 
 def test_the_rig_built_from_a_recording_has_its_geometry(recording: Path,
                                                          tmp_path: Path) -> None:
-    import_ros2(recording, tmp_path / "back.mcap")
+    import_rosbag(recording, tmp_path / "back.mcap")
     rig, built = open_recording(recording).rig, open_recording(tmp_path / "back.mcap").rig
     for sonar, again in zip(rig.sonars, built.sonars, strict=True):
         assert (again.name, again.frame_id, again.topic) == (sonar.name, sonar.frame_id,
@@ -218,7 +219,7 @@ def foreign_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def imported_room(foreign_bag: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple:
     out = tmp_path_factory.mktemp("room") / "room-rec.mcap"
-    summary = import_ros2(foreign_bag, out)
+    summary = import_rosbag(foreign_bag, out)
     return summary, open_recording(out)
 
 
@@ -258,14 +259,14 @@ def test_the_rig_comes_from_the_transforms(imported_room: tuple) -> None:
 def test_map_arguments_give_the_same_recording(foreign_bag: Path, imported_room: tuple,
                                                tmp_path: Path) -> None:
     mapping = parse_mapping(["/base_scan=/scan", "/odom=/pose", "/ultrasound/front=/sonar/front"])
-    import_ros2(foreign_bag, tmp_path / "mapped.mcap", mapping)
+    import_rosbag(foreign_bag, tmp_path / "mapped.mcap", mapping)
     _, automatic = imported_room
     mapped = open_recording(tmp_path / "mapped.mcap")
     assert mapped.poses().equals(automatic.poses())
     assert mapped.sonar().equals(automatic.sonar())
     assert np.array_equal(mapped.scans().ranges, automatic.scans().ranges)
     renamed = tmp_path / "renamed.mcap"
-    import_ros2(foreign_bag, renamed, parse_mapping(["/ultrasound/front=/sonar/s4"]))
+    import_rosbag(foreign_bag, renamed, parse_mapping(["/ultrasound/front=/sonar/s4"]))
     assert open_recording(renamed).rig.sonars[0].name == "s4"
 
 
@@ -297,16 +298,16 @@ def test_bad_mappings_are_refused(foreign_bag: Path, recording: Path, tmp_path: 
     with pytest.raises(DflogError, match="expected TOPIC=CHANNEL"):
         parse_mapping(["base_scan=/scan"])
     with pytest.raises(DflogError, match="the bag has no topic /nope"):
-        import_ros2(foreign_bag, out, {"/nope": "/scan"})
+        import_rosbag(foreign_bag, out, {"/nope": "/scan"})
     with pytest.raises(DflogError, match="/odom carries nav_msgs/msg/Odometry, but /scan takes"):
-        import_ros2(foreign_bag, out, {"/odom": "/scan"})
+        import_rosbag(foreign_bag, out, {"/odom": "/scan"})
     with pytest.raises(DflogError, match="/chatter is no dflog channel"):
-        import_ros2(foreign_bag, out, {"/odom": "/chatter"})
+        import_rosbag(foreign_bag, out, {"/odom": "/chatter"})
     with pytest.raises(DflogError, match="two topics map to /pose"):
-        import_ros2(recording, out, {"/pose": "/pose", "/pose/truth": "/pose"})
+        import_rosbag(recording, out, {"/pose": "/pose", "/pose/truth": "/pose"})
     paper_robot = load_rig(REPO / "recorders" / "rigs" / "paper-robot.toml")
     with pytest.raises(DflogError, match=r"--rig: /base_scan -> /scan: .* 'base_laser'"):
-        import_ros2(foreign_bag, out, rig=paper_robot)
+        import_rosbag(foreign_bag, out, rig=paper_robot)
     assert not out.exists()
 
 
@@ -314,10 +315,10 @@ def test_unreadable_bags_are_refused(foreign_bag: Path, tmp_path: Path) -> None:
     text = tmp_path / "text.mcap"
     text.write_text("not a bag\n")
     with pytest.raises(DflogError, match=r"text\.mcap: not an MCAP file"):
-        import_ros2(text, tmp_path / "x.mcap")
+        import_rosbag(text, tmp_path / "x.mcap")
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(foreign_bag.read_bytes()[:5000])
     with pytest.raises(DflogError, match=r"ends without an MCAP footer .* run `dflog recover"):
-        import_ros2(cut, tmp_path / "x.mcap")
+        import_rosbag(cut, tmp_path / "x.mcap")
     with pytest.raises(DflogError, match="cannot open the bag"):
-        import_ros2(tmp_path / "missing.mcap", tmp_path / "x.mcap")
+        import_rosbag(tmp_path / "missing.mcap", tmp_path / "x.mcap")
