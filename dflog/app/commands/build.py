@@ -26,9 +26,9 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from analysis.build import BuildConfig, BuildResult, build_maps
+from analysis.build import BuildResult, build_maps
 from analysis.sync import MAPPED_CODES, REASONS
-from dflog.app.commands.options import add_map_options, snapshot_argument
+from dflog.app.commands.options import add_map_options, config_from_args, snapshot_argument
 
 # the counts of readings that went into the maps (laser scans count as "mapped")
 MAPPED = (*(REASONS[code] for code in MAPPED_CODES), "mapped")
@@ -38,7 +38,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", metavar="REC", help="the recording (.mcap)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_map_options(parser)
-    parser.add_argument("--snapshot", type=snapshot_argument, default="station",
+    parser.add_argument("--snapshot", type=snapshot_argument,
                         metavar="station|end|SECONDS|reading",
                         help="when grids.mcap gets a snapshot: at the end of each station "
                              "(default), only at the end, every SECONDS of recording time, or "
@@ -46,8 +46,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = BuildConfig(resolution=args.resolution, filter_preset=args.filter_preset,
-                         fusion=args.fusion, snapshot=args.snapshot)
+    config = config_from_args(args)
     console = Console(stderr=True)
     started = time.perf_counter()
     bar = Progress(TextColumn("building"), BarColumn(), MofNCompleteColumn(),

@@ -23,7 +23,7 @@ from analysis.batch import GRID_NAMES, BatchResult, MetricsJob, collect_recordin
 from analysis.cluster import check_address
 from analysis.outputs import prepare_output_file
 from analysis.table1 import STD_FORMULAS, load_sample_blocks, to_csv, to_markdown
-from dflog.app.commands.options import add_map_options
+from dflog.app.commands.options import add_map_options, build_options
 from dflog.errors import DflogError
 
 OUTPUT_SUFFIXES = (".parquet", ".csv", ".md")
@@ -64,11 +64,10 @@ def run(args: argparse.Namespace) -> int:
     for _, message in problems:
         print(f"dflog metrics: {message}", file=sys.stderr)
     blocks = None if args.samples is None else tuple(load_sample_blocks(args.samples))
-    build_options = (("resolution", args.resolution), ("filter_preset", args.filter_preset),
-                     ("fusion", args.fusion))
+    options = tuple(sorted(build_options(args).items()))
     jobs = [MetricsJob(path, grids=tuple(args.grids), per_step=args.per_step,
                        std_formula=args.std_formula, sample_blocks=blocks,
-                       build_options=build_options) for path in paths]
+                       build_options=options) for path in paths]
     result = run_batch(jobs, workers=args.workers, cluster=args.cluster,
                        progress=not args.no_progress)
     for recording, message in result.problems:

@@ -28,6 +28,7 @@ from analysis.tune import (
     preset_toml,
     tune_with_validation,
 )
+from dflog.app.commands.options import add_config_options, build_options
 from dflog.errors import DflogError
 
 
@@ -42,8 +43,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="where to write the tuned preset")
     parser.add_argument("--folds", type=int, metavar="K",
                         help="K-fold cross-validation (default: leave one recording out)")
-    parser.add_argument("--base", default=DEFAULT_PRESET, metavar="NAME|FILE.toml",
-                        help="preset to start from and compare with (default paper)")
+    parser.add_argument("--base", metavar="NAME|FILE.toml",
+                        help="preset to start from and compare with (default: --config's "
+                             f"filter_preset, else {DEFAULT_PRESET})")
     parser.add_argument("--fusion", choices=FUSION_RULES,
                         help=f"fusion rule of the scored map (default {DEFAULT_FUSION})")
     parser.add_argument("--resolution", type=float, metavar="M",
@@ -52,6 +54,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"band edge search step (default {SearchGrid.edge_step:g})")
     parser.add_argument("--output-step", type=float, default=SearchGrid.output_step,
                         help=f"band output search step (default {SearchGrid.output_step:g})")
+    add_config_options(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,10 +63,10 @@ def run(args: argparse.Namespace) -> int:
     for name, step in (("--edge-step", args.edge_step), ("--output-step", args.output_step)):
         if not 0.0 < step <= 0.5:
             raise DflogError(f"{name} {step:g}: expected a step in (0, 0.5]")
-    build_options: dict[str, object] = {"filter_preset": args.base}
-    if args.resolution is not None:
-        build_options["resolution"] = args.resolution
-    base = check_config(BuildConfig(**build_options))  # the base preset, loaded
+    options = build_options(args)
+    if args.base is not None or "filter_preset" not in options:
+        options["filter_preset"] = args.base or DEFAULT_PRESET
+    base = check_config(BuildConfig(**options))  # the base preset, loaded
     prepare_output_file(args.out)
     paths, problems = collect_recordings(args.recordings)
     check_folds(len(paths), args.folds)
@@ -72,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
     cases = []
     for path in paths:
         print(f"dflog tune: building {path}", file=sys.stderr, flush=True)
-        cases.append(load_case(path, build_options, args.sensor))
-    fusion = args.fusion or DEFAULT_FUSION
+        cases.append(load_case(path, options, args.sensor))
+    fusion = options.get("fusion", DEFAULT_FUSION)
     report = tune_with_validation(cases, base, args.sensor, Scorer(args.metric, fusion),
                                   folds=args.folds,
                                   grid=SearchGrid(args.edge_step, args.output_step),

@@ -34,7 +34,7 @@ from analysis.view.serve import (
     check_port_free,
     start_web_viewer,
 )
-from dflog.app.commands.options import add_map_options, snapshot_argument
+from dflog.app.commands.options import add_map_options, build_options, snapshot_argument
 from dflog.recording.reader import open_recording
 
 
@@ -61,9 +61,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     rec = open_recording(args.recording)
-    config = BuildConfig(resolution=args.resolution, filter_preset=args.filter_preset,
-                         fusion=args.fusion,
-                         snapshot=args.snapshot or default_snapshot(rec))
+    options = build_options(args)
+    config = BuildConfig(**{"snapshot": default_snapshot(rec), **options})
     with ExitStack() as stack:
         if args.serve:
             # Refuse busy ports before the build, not after it.
