@@ -13,7 +13,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dflog.errors import DflogError
-from dflog.world.rig import LaserSpec, SonarSpec, load_rig, parse_rig
+from dflog.world.rig import (
+    LaserSpec,
+    Mount,
+    OdometrySpec,
+    Rig,
+    SonarFiring,
+    SonarSpec,
+    firing_spacing,
+    load_rig,
+    parse_rig,
+)
 
 PAPER_ROBOT = Path(__file__).resolve().parents[1] / "recorders" / "rigs" / "paper-robot.toml"
 
@@ -160,8 +170,8 @@ def mutate(path: tuple[Any, ...], value: Any) -> dict[str, Any]:
     (("sonar_firing", "order"), ["a", "c"], r"sonar_firing\.order\[1\]: unknown sonar 'c'"),
     (("sonar_firing", "order"), ["a"], r"sonar_firing\.order: does not fire sonar\(s\) b"),
     (("sonar_firing", "order"), ["a", "a"], r"sonar_firing\.order\[1\]: .*named twice"),
-    (("sonar_firing", "spacing_s"), 0, r"sonar_firing\.spacing_s: expected a number > 0"),
-    (("sonar_firing",), ..., r"sonar_firing: missing table"),
+    (("sonar_firing", "spacing_s"), -0.1, r"sonar_firing\.spacing_s: expected a number >= 0"),
+    (("sonar_firing", "order"), ..., r"sonar_firing\.order: missing key"),
     (("laser", "first_step"), 800, r"laser\.first_step: 800 must not exceed last_step 725"),
     (("laser", "last_step"), 44.5, r"laser\.last_step: expected an integer"),
     (("laser", "steps_per_turn"), 600, r"laser\.steps_per_turn: 600 must exceed"),
@@ -203,3 +213,35 @@ def test_unreadable_rig_file(tmp_path: Path) -> None:
     binary.write_bytes(b"[rig]\nname = \"\xff\"\n")
     with pytest.raises(DflogError, match=r"binary\.toml: rig file is not UTF-8 text \(byte 14\)"):
         load_rig(binary)
+
+
+def test_firing_may_leave_out_the_spacing_or_the_whole_table() -> None:
+    # A log with one time a round knows the order (or not) but no spacing.
+    document = small_rig()
+    del document["sonar_firing"]["spacing_s"]
+    rig = parse(document)
+    assert (rig.firing.order, rig.firing.spacing) == (("b", "a"), 0.0)
+    assert "spacing_s" not in rig.to_toml() and parse_rig(rig.to_toml()) == rig
+    del document["sonar_firing"]
+    assert parse(document).firing == SonarFiring(("a", "b"), 0.0)  # file order
+    with pytest.raises(DflogError, match=r"rig 'small': \[sonar_firing\] spacing_s is not "
+                                         r"given \(0\): the simulator needs"):
+        firing_spacing(parse(document), "the simulator")
+    assert firing_spacing(parse(small_rig()), "the simulator") == 0.05
+
+
+def test_a_rig_written_from_python_reads_back() -> None:
+    sonar = SonarSpec("left", "/sonar/left", "sonar_left", Mount(0.1, 0.12, math.radians(45)),
+                      math.radians(12.5), 0.15, 6.45, {"kind": "mux", "port": "/dev/ttyACM1"})
+    rig = Rig("from-python", "base_link", (sonar,), None, OdometrySpec("imported", "/pose"),
+              SonarFiring(("left",), 0.0), {"seed": 3})
+    assert parse_rig(rig.to_toml()) == rig
+    # Any radians: the file keeps degrees to 1e-9, which reads back within 2e-11 rad and
+    # stays the same from then on.
+    odd = Rig("odd", "base_link", (SonarSpec("s", "/sonar/s", "f", Mount(0.0, 0.0, 0.1), 0.2,
+                                             0.0, 5.0),), None, rig.odometry,
+              SonarFiring(("s",), 0.04))
+    again = parse_rig(odd.to_toml())
+    assert again.sonars[0].mount.yaw == pytest.approx(0.1, abs=2e-11)
+    assert again.sonars[0].beta == pytest.approx(0.2, abs=2e-11)
+    assert parse_rig(again.to_toml()) == again

@@ -383,3 +383,23 @@ def test_channels_of_foreign_types_are_listed_but_not_decoded(tmp_path):
     with pytest.raises(DflogError, match="/chatter carries std_msgs/msg/String, which dflog "
                                          "cannot decode"):
         list(rec.messages(["/chatter"]))
+
+
+def test_the_writer_writes_the_rigs_mounts_before_the_first_message(tmp_path):
+    from dflog.recording.messages import PoseStamped
+    from dflog.recording.transforms import static_transforms
+    from dflog.world.rig import load_rig
+
+    rig = load_rig(Path(__file__).resolve().parents[1] / "recorders" / "rigs"
+                   / "paper-robot.toml")
+    with RecordingWriter(tmp_path / "a.mcap", rig=rig) as writer:
+        writer.write("/pose", PoseStamped(5, "map", 1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0), 7)
+    rec = open_recording(tmp_path / "a.mcap")
+    assert rec.rig == rig
+    assert rec.log_times("/tf_static").tolist() == [7]
+    assert rec.transforms() == static_transforms(rig, 7).transforms
+    # A /tf_static of the caller's own (a second laser's mount) comes instead.
+    with RecordingWriter(tmp_path / "b.mcap", rig=rig) as writer:
+        writer.write("/tf_static", static_transforms(rig, 3), 3)
+        writer.write("/pose", PoseStamped(5, "map", 1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0), 7)
+    assert open_recording(tmp_path / "b.mcap").log_times("/tf_static").tolist() == [3]

@@ -22,9 +22,9 @@ seconds. Example (every key shown; ``topic`` and the ``transport`` tables are op
     port = "/dev/ttyACM1"
     baudrate = 115200
 
-    [sonar_firing]               # required when there is a sonar
+    [sonar_firing]               # optional: default every sonar in file order, spacing 0
     order = ["s1"]
-    spacing_s = 0.049
+    spacing_s = 0.049            # optional (0: one time a round); the recorder needs it
 
     [laser]                      # optional
     name = "hokuyo"
@@ -59,6 +59,7 @@ and the key path (``sonar[3].beta_deg``, arrays counted from 0).
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -157,7 +158,11 @@ class OdometrySpec:
 
 @dataclass(frozen=True)
 class SonarFiring:
-    """The order the sonars are triggered in, one every ``spacing`` seconds (avoids crosstalk)."""
+    """The order the sonars are triggered in, one every ``spacing`` seconds (avoids crosstalk).
+
+    ``spacing`` 0: not known, the readings came one time a round (an imported log); the
+    recorder's drivers and the simulator need it > 0 (``firing_spacing``).
+    """
 
     order: tuple[str, ...]
     spacing: float
@@ -199,8 +204,9 @@ class Rig:
         document: dict[str, Any] = {"rig": {"name": self.name, "base_frame": self.base_frame}}
         if self.sonars:
             document["sonar"] = [_sonar_table(s) for s in self.sonars]
-            document["sonar_firing"] = {"order": list(self.firing.order),
-                                        "spacing_s": self.firing.spacing}
+            document["sonar_firing"] = {"order": list(self.firing.order)}
+            if self.firing.spacing > 0:
+                document["sonar_firing"]["spacing_s"] = self.firing.spacing
         if self.laser is not None:
             document["laser"] = _laser_table(self.laser)
         odometry: dict[str, Any] = {"source": self.odometry.source, "topic": self.odometry.topic}
@@ -216,7 +222,16 @@ class Rig:
         return tomli_w.dumps(document)
 
 
-def load_rig(path: str | Path) -> Rig:
+def firing_spacing(rig: Rig, what: str) -> float:
+    """The rig's firing spacing (s) for ``what`` ("the MaxSonar driver", ...), refused by name
+    when the rig does not give one."""
+    if rig.sonars and rig.firing.spacing <= 0:
+        raise DflogError(f"rig {rig.name!r}: [sonar_firing] spacing_s is not given (0): "
+                         f"{what} needs the time between two triggers")
+    return rig.firing.spacing
+
+
+def load_rig(path: str | os.PathLike[str]) -> Rig:
     """Read and validate a rig file."""
     path = Path(path)
     return parse_rig(read_text(path, "rig file"), source=str(path))
@@ -448,8 +463,10 @@ class _RigReader(TomlChecker):
             if "sonar_firing" in document:
                 raise self.fail("sonar_firing", "given but the rig has no [[sonar]]")
             return SonarFiring(order=(), spacing=0.0)
+        if "sonar_firing" not in document:  # a log with one time a round: in file order
+            return SonarFiring(order=tuple(s.name for s in sonars), spacing=0.0)
         table = self.table(document, "sonar_firing", "sonar_firing")
-        self.check_keys(table, "sonar_firing", {"order", "spacing_s"})
+        self.check_keys(table, "sonar_firing", {"order"}, {"spacing_s"})
         order = table["order"]
         if not isinstance(order, list) or not all(isinstance(n, str) for n in order):
             raise self.fail("sonar_firing.order", f"expected a list of sonar names, got {order!r}")
@@ -463,8 +480,11 @@ class _RigReader(TomlChecker):
         if len(order) != len(names):
             missing = ", ".join(n for n in names if n not in order)
             raise self.fail("sonar_firing.order", f"does not fire sonar(s) {missing}")
-        return SonarFiring(order=tuple(order),
-                           spacing=self.positive(table, "spacing_s", "sonar_firing"))
+        spacing = self.number(table, "spacing_s", "sonar_firing") if "spacing_s" in table \
+            else 0.0
+        if spacing < 0:
+            raise self.fail("sonar_firing.spacing_s", f"expected a number >= 0, got {spacing!r}")
+        return SonarFiring(order=tuple(order), spacing=spacing)
 
     def rig(self, document: dict[str, Any]) -> Rig:
         self.check_keys(document, "", {"rig", "odometry"},

@@ -29,7 +29,7 @@ import serial
 
 from dflog.errors import DflogError
 from dflog.recording.messages import INFO, ULTRASOUND, Range
-from dflog.world.rig import Rig, SonarSpec
+from dflog.world.rig import Rig, SonarSpec, firing_spacing
 from recorders.drivers.board import LineBoard
 from recorders.drivers.clock import host_time_ns
 from recorders.drivers.serialport import Backoff, PortReader, open_port
@@ -152,7 +152,7 @@ class DirectRing:
                  ) -> None:
         self.specs = {spec.name: spec for spec in rig.sonars}
         self.order = rig.firing.order
-        self.spacing = rig.firing.spacing
+        self.spacing = firing_spacing(rig, "the MaxSonar driver")
         self.sink = sink
         self.wiring = wiring
         self.reply_timeout = reply_timeout
@@ -337,7 +337,7 @@ class MuxRing(LineBoard):
         self.specs = {spec.name: spec for spec in rig.sonars}
         by_name = {name: channel for channel, name in wiring.channels.items()}
         self.sequence = [by_name[name] for name in rig.firing.order]
-        self.spacing = rig.firing.spacing
+        self.spacing = firing_spacing(rig, "the sonar multiplexer")
         self.wiring = wiring
 
     def configure(self) -> None:

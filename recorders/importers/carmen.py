@@ -631,9 +631,8 @@ def built_rig(log: CarmenLog, lasers: list[_Laser], log_path: Path) -> Rig:
             SonarSpec(f"s{i}", contract.sonar_topic(f"s{i}"), f"sonar_s{i}",
                       Mount(float(x), float(y), float(yaw)), first.cone / 2.0, 0.0, max_range)
             for i, (x, y, yaw) in enumerate(first.offsets.tolist(), start=1))
-        # The ring reads all at once; its firing spacing is the cycle shared out evenly.
-        cycle = _median_interval([line.stamp_s for line in log.sonars])
-        firing = SonarFiring(tuple(s.name for s in sonars), cycle / len(sonars))
+        # A SONAR line holds the whole ring at one time: no firing spacing is known.
+        firing = SonarFiring(tuple(s.name for s in sonars), 0.0)
     rig = Rig(f"carmen-{_log_name(log_path)}", BASE_FRAME, sonars, laser_spec,
               OdometrySpec("imported", contract.POSE), firing)
     # Parsing the text back validates what the log implied (a cone over 180 deg, ...).

@@ -85,7 +85,6 @@ KIND_OF_TYPE = {
 }
 RING_CHANNEL = contract.SONAR_PREFIX.rstrip("/")  # "/sonar": one channel per sonar of the ring
 DEFAULT_BASE_FRAME = "base_link"
-MIN_FIRING_SPACING_S = 0.001  # sonars read at the same instant still need a positive spacing
 RING_BETA_DEG = 15.0  # Polaroid 6500 (Pioneer ring): a cone of about 30 degrees
 NO_ECHO_TOLERANCE_M = 0.005  # a no-echo point sits at the maximum, give or take print rounding
 RING_MIN_SPREAD_M = 0.05  # points closer together than this give no direction of their own
@@ -376,7 +375,7 @@ def build_rig(name: str, base_frame: str, tree: TransformTree, first: dict[str, 
     if specs:
         starts = np.array([start for start, _ in sonars], dtype=np.int64)
         spacing = float(np.median(np.diff(starts))) / 1e9 if len(sonars) > 1 else 0.0
-        firing = SonarFiring(tuple(s.name for s in specs), max(spacing, MIN_FIRING_SPACING_S))
+        firing = SonarFiring(tuple(s.name for s in specs), max(spacing, 0.0))
     rig = Rig(name, base_frame, tuple(specs), laser, OdometrySpec("imported", contract.POSE),
               firing)
     return parse_rig(rig.to_toml(), source="the rig built from the bag")

@@ -53,7 +53,6 @@ TIME_UNITS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
 TIME_BASES = ("absolute", "relative")
 WHITESPACE = "whitespace"
 YEAR_2000_NS = 946_684_800 * 1_000_000_000
-MIN_FIRING_SPACING_S = 0.001  # the rig wants a positive spacing even for one time a round
 
 
 @dataclass(frozen=True)
@@ -108,8 +107,7 @@ class TableMapping:
         """The rig the mapping describes: its sonars, odometry from the log."""
         specs = tuple(column.spec for column in self.sonars)
         rig = Rig(self.name, self.base_frame, specs, None, OdometrySpec("imported", contract.POSE),
-                  SonarFiring(tuple(s.name for s in specs),
-                              max(self.spacing_s, MIN_FIRING_SPACING_S)))
+                  SonarFiring(tuple(s.name for s in specs), self.spacing_s))
         return parse_rig(rig.to_toml(), source=f"the rig of {self.source}")
 
 

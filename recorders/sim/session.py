@@ -33,7 +33,7 @@ from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.blueprint import Blueprint, load_blueprint
 from dflog.world.environments import resolve_environment
-from dflog.world.rig import LaserSpec, Rig, load_rig
+from dflog.world.rig import LaserSpec, Rig, firing_spacing, load_rig
 from recorders.sim.devices import (
     METRES_PER_INCH,
     Odometry,
@@ -321,8 +321,9 @@ def _sonar_ring(timeline: _Timeline, rig: Rig, devices: dict[str, SimulatedSonar
                 jitter: np.random.Generator) -> Source:
     """The ring fires one sonar per slot, in the rig's firing order, ``spacing`` apart."""
     order = rig.firing.order
-    spacing_ns = round(rig.firing.spacing * 1e9)
-    offsets = timeline.slots(rig.firing.spacing, rig.firing.spacing, STATION_SETTLE_S)
+    spacing = firing_spacing(rig, "the simulator")
+    spacing_ns = round(spacing * 1e9)
+    offsets = timeline.slots(spacing, spacing, STATION_SETTLE_S)
     poses = timeline.poses(offsets)
     delays = _SONAR_SERIAL_NS + jitter.integers(0, _JITTER_NS, len(offsets))
 
