@@ -64,8 +64,11 @@ def test_sample_summary_counts_rates_and_file_records(sample):
     assert laser["rate_hz"] == pytest.approx(1 / 0.028)
     assert laser["nominal_period_s"] == pytest.approx(0.028)
     ranges = np.stack([m.ranges for t, _, m in written if t == "/scan"])
-    assert laser["invalid_fraction"] == pytest.approx(1 - np.mean((ranges >= np.float32(0.02))
-                                                                  & (ranges <= np.float32(5.6))))
+    # Named as the build names them: NaN invalid, +inf or >= 5.6 m no-echo, < 0.02 m too close.
+    assert laser["invalid_fraction"] == pytest.approx(np.mean(np.isnan(ranges)))
+    assert laser["no_echo_fraction"] == pytest.approx(np.mean(ranges >= np.float32(5.6)))
+    assert laser["too_close_fraction"] == pytest.approx(np.mean(ranges < np.float32(0.02)))
+    assert laser["invalid_fraction"] + laser["no_echo_fraction"] > 0
     assert laser["beams"] == [40]
     assert channels["/sonar/s1"]["rate_hz"] == pytest.approx(1 / 0.140)
     assert summary["duration_s"] == pytest.approx(0.002 + 124 * 0.028)  # /tf_static to last scan
@@ -90,21 +93,26 @@ def test_problems_and_gaps_are_found(faulty):
     assert summary["rig"] is None
     problems = summary["problems"]
     assert problems[:4] == [
-        "/scan: 100% of laser steps are invalid (NaN, inf or outside the scan's limits)",
+        "/scan: 100% of laser steps cannot be mapped (invalid: NaN, or too close: below the "
+        "scan's minimum)",
         "/scan: header stamps are a median 5.0 s away from log times (device clock not "
         "mapped onto the host clock?)",
         "/sonar/s1: log time goes backwards 1 times",
         "/sonar/s2: no messages"]
-    assert problems[4] == (f"the rig does not parse: {faulty} (dflog.rig): odometry: "
+    # The scans stop at 75 ms and /chatter at 1 ms of the 1.1 s.
+    assert sorted(problems[4:6]) == [
+        "/chatter: ends 1.1 s before the recording does (100% of it): a sensor that stopped?",
+        "/scan: ends 1.0 s before the recording does (93% of it): a sensor that stopped?"]
+    assert problems[6] == (f"the rig does not parse: {faulty} (dflog.rig): odometry: "
                            "missing key")
-    assert len(problems) == 5
+    assert len(problems) == 7
 
 
 def test_text_fits_80_columns_and_says_what_matters(faulty, sample):
     text = render(summarise(open_recording(faulty)))
     assert max(len(line) for line in text.splitlines()) <= 80
     assert "gaps         /sonar/s1: 1 over 2 x 0.100 s, longest 0.60 s after 0.40 s" in text
-    assert "problems     /scan: 100% of laser steps are invalid" in text
+    assert "problems     /scan: 100% of laser steps cannot be mapped" in text
     assert "\n             /sonar/s2: no messages\n" in text
     assert "rig          none" in text
     channel_rows = [line.split() for line in text.splitlines() if line.startswith("/")]
@@ -141,3 +149,41 @@ def test_cli_prints_text_or_json(sample, capsys, tmp_path):
     assert printed.out == "" and printed.err == (
         f"dflog info: error: {cut}: truncated recording: no MCAP footer at the end (the writer "
         f"did not finish, e.g. it crashed); run `dflog recover {cut} FIXED.mcap` to rebuild it\n")
+
+
+def test_what_the_build_needs_to_know(tmp_path, capsys):
+    """A relative clock, a sensor that stopped, no-echo sonar readings, where the poses come
+    from and the importer's counts."""
+    from recorders.importers.table import import_table
+
+    (tmp_path / "s.txt").write_text("".join(
+        f"{k}.0 {'5110' if k % 2 else '1200'} {900 if k < 3 else 'x'}\n" for k in range(30)))
+    (tmp_path / "p.txt").write_text("".join(f"{k}.0 {k * 100} 0 0\n" for k in range(30)))
+    (tmp_path / "m.toml").write_text(
+        '[time]\nunit = "s"\n[sonar]\nfile = "s.txt"\ntime_column = 1\nrange_unit = "mm"\n'
+        'no_echo = 5110\nmax_range = 5.0\nbeta_deg = 15.0\n'
+        '[[sonar.channel]]\ncolumn = 2\nbearing_deg = 0\n'
+        '[[sonar.channel]]\ncolumn = 3\nbearing_deg = 90\n'
+        '[pose]\nfile = "p.txt"\ntime_column = 1\nx_column = 2\ny_column = 3\n'
+        'theta_column = 4\nlength_unit = "mm"\nangle_unit = "tenth_deg"\n')
+    import_table(tmp_path / "m.toml", tmp_path / "r.mcap")
+    summary = summarise(open_recording(tmp_path / "r.mcap"))
+    # Rows 4 to 30 of s.txt are refused (s2 reads "x"): the ring stops after 2 s of 29.
+    assert summary["problems"] == [
+        "times before 2000 (the first is 1970-01-01 00:00:00 UTC): a relative clock read as "
+        "absolute?",
+        "/sonar/s1: ends 27.0 s before the recording does (93% of it): a sensor that stopped?",
+        "/sonar/s2: ends 27.0 s before the recording does (93% of it): a sensor that stopped?"]
+    assert summary["sonar"] == {"readings": 6, "channels": 2, "echo": pytest.approx(5 / 6),
+                                "no_echo": pytest.approx(1 / 6), "too_close": 0.0,
+                                "invalid": 0.0}
+    assert summary["poses"] == {"topics": {"/pose": {"messages": 30, "frames": ["odom"]}},
+                                "from": "p.txt", "rig_odometry": "imported"}
+    assert summary["import"]["read.s.txt rounds"] == "3"
+    assert summary["import"]["skipped.s.txt lines with a field that is no number"] == "27"
+    text = render(summary)
+    assert "sonar        6 readings on 2 channels: 83.3% echo, 16.7% no-echo" in text
+    assert "poses        /pose: 30 in frame odom\n             from p.txt; rig odometry source " \
+        "imported" in text
+    assert "import       from " in text and "skipped: 27 s.txt lines with a field" in text
+    assert max(len(line) for line in text.splitlines()) <= 80

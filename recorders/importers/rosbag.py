@@ -519,8 +519,10 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
         else:
             _check_frames(rig, first, plan)
         extra = _extra_lasers(rig, tree, first, plan)
+        pose_topics = [f"{t} ({by_name[t].msgtype})" for t, c in plan.items()
+                       if c == contract.POSE]
         session = {"environment": bag_path.stem, "source": "ros1" if bag.ros1 else "ros2",
-                   "source_file": bag_path.name}
+                   "source_file": bag_path.name, "poses": ", ".join(pose_topics) or "none"}
         with output_file(out_path, force) as partial, \
                 RecordingWriter(partial, session=session, rig_text=rig.to_toml()) as writer:
             started = False

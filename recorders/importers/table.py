@@ -374,7 +374,8 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
     ranges = readings(raw, mapping)
     spacing_ns = round(mapping.spacing_s * 1e9)
     session = {"environment": mapping.name, "source": "table",
-               "source_file": mapping.sonar_file.path.name}
+               "source_file": mapping.sonar_file.path.name,
+               "poses": mapping.poses.source.path.name if mapping.poses else "none"}
     start = int(min(sonar_times[0], pose_times[0] if pose_times.size else sonar_times[0]))
     with output_file(Path(out_path), force) as partial, \
             RecordingWriter(partial, session=session, rig=rig) as writer:

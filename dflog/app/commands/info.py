@@ -1,9 +1,17 @@
 """Summarise a recording: channels, rates, gaps, rig, session, attachments and problems.
 
 A gap is a pause between two messages of a channel longer than twice its nominal period (the
-median time between its messages). Problems are what would spoil an analysis: channels without
-messages, log times going backwards, laser scans mostly invalid, header stamps far from log
-times, a rig or blueprint that does not parse.
+median time between its messages). Ranges are named as the build names them
+(``analysis.sync.classify_ranges``): an echo, a no-echo (at or beyond the maximum range, or
++inf: a no-return the build maps as free space), too close (below the minimum) or invalid (NaN).
+Poses: each pose channel with its frames, and where the poses come from (the session's
+``poses``, the rig's odometry source). An importer's counts (metadata ``dflog.import``): what
+it read, repaired and skipped.
+
+Problems are what would spoil an analysis: channels without messages, log times going
+backwards, laser steps mostly unmappable (invalid or too close), header stamps far from log
+times, times before 2000 (a relative clock read as absolute), a channel that ends long before
+the recording does (a sensor that stopped), a rig or blueprint that does not parse.
 """
 
 from __future__ import annotations
@@ -18,14 +26,21 @@ from typing import Any
 
 import numpy as np
 
+from analysis.sync import ECHO, INVALID, NO_ECHO, REASONS, TOO_CLOSE, classify_ranges
 from dflog.errors import DflogError
-from dflog.recording.messages import LaserScan
+from dflog.recording.contract import EVENTS, IMPORT_METADATA
+from dflog.recording.messages import LaserScan, PoseStamped
 from dflog.recording.reader import Recording, open_recording
 from dflog.recording.schemas import same_type
 
 GAP_FACTOR = 2.0  # a gap is longer than this many nominal periods
-INVALID_SCAN_FRACTION = 0.5  # more invalid laser steps than this is a problem
+UNMAPPABLE_SCAN_FRACTION = 0.5  # more invalid or too-close laser steps than this is a problem
 STAMP_SKEW_S = 1.0  # median |log time - header stamp| above this is a problem
+YEAR_2000_NS = 946_684_800 * 1_000_000_000  # an earlier start is a relative clock
+# A channel whose last message is this share of the recording (and at least STOPPED_MIN_S)
+# before the recording's end has stopped.
+STOPPED_FRACTION = 0.1
+STOPPED_MIN_S = 1.0
 _NS = 1e9
 _WIDTH = 80
 
@@ -48,7 +63,13 @@ def summarise(rec: Recording) -> dict[str, Any]:
     ends = [c.end_ns for c in rec.channels.values() if c.end_ns is not None]
     start_ns = min(starts) if starts else None
     end_ns = max(ends) if ends else None
+    if start_ns is not None and start_ns < YEAR_2000_NS:
+        problems.append(f"times before 2000 (the first is {_utc(start_ns)}): a relative clock "
+                        f"read as absolute?")
     channels = [_channel_summary(rec, topic, problems) for topic in rec.channels]
+    if start_ns is not None and end_ns is not None:
+        _stopped_channels(channels, start_ns, end_ns, problems)
+    sonar = _sonar_summary(rec)
     return {
         "path": str(rec.path),
         "bytes": rec.path.stat().st_size,
@@ -56,13 +77,64 @@ def summarise(rec: Recording) -> dict[str, Any]:
         "end_ns": end_ns,
         "duration_s": (end_ns - start_ns) / _NS if start_ns is not None else 0.0,
         "channels": channels,
+        "sonar": sonar,
+        "poses": _poses_summary(rec, channels),
         "rig": _rig_summary(rec, problems),
         "blueprint": _blueprint_name(rec, problems),
         "session": rec.session,
         "attachments": {name: len(data) for name, data in rec.attachments.items()},
         "events": dict(Counter(rec.events()["name"].to_list()).most_common()),
+        "import": rec.metadata.get(IMPORT_METADATA),
         "problems": problems,
     }
+
+
+def _utc(stamp_ns: int) -> str:
+    return datetime.fromtimestamp(stamp_ns / _NS, UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
+def _stopped_channels(channels: list[dict[str, Any]], start_ns: int, end_ns: int,
+                      problems: list[str]) -> None:
+    duration = end_ns - start_ns
+    for channel in channels:
+        if channel["messages"] < 2 or channel["topic"] == EVENTS:
+            continue
+        tail = end_ns - channel["last_ns"]
+        if tail > STOPPED_FRACTION * duration and tail > STOPPED_MIN_S * _NS:
+            problems.append(f"{channel['topic']}: ends {tail / _NS:.1f} s before the recording "
+                            f"does ({tail / duration:.0%} of it): a sensor that stopped?")
+
+
+def _range_fractions(codes: np.ndarray) -> dict[str, float]:
+    """Share of each range class (the build's names) among ``codes``."""
+    total = max(codes.size, 1)
+    return {name: float(np.sum(codes == code)) / total
+            for code, name in ((ECHO, "echo"), (NO_ECHO, "no_echo"), (TOO_CLOSE, "too_close"),
+                               (INVALID, "invalid"))}
+
+
+def _sonar_summary(rec: Recording) -> dict[str, Any] | None:
+    readings = rec.sonar()
+    if readings.height == 0:
+        return None
+    codes = classify_ranges(readings["range_m"].to_numpy(), readings["min_range"].to_numpy(),
+                            readings["max_range"].to_numpy())
+    return {"readings": readings.height, "channels": readings["topic"].n_unique(),
+            **_range_fractions(codes)}
+
+
+def _poses_summary(rec: Recording, channels: list[dict[str, Any]]) -> dict[str, Any]:
+    """Each pose channel with its frames, and where the poses come from."""
+    topics = {}
+    for channel in channels:
+        if same_type(channel["type"], PoseStamped.TYPE) and channel["messages"]:
+            frames = sorted(set(rec.poses(channel["topic"])["frame_id"].to_list()))
+            topics[channel["topic"]] = {"messages": channel["messages"], "frames": frames}
+    try:
+        source = rec.rig.odometry.source if rec.rig is not None else None
+    except DflogError:
+        source = None
+    return {"topics": topics, "from": rec.session.get("poses"), "rig_odometry": source}
 
 
 def _channel_summary(rec: Recording, topic: str, problems: list[str]) -> dict[str, Any]:
@@ -96,20 +168,22 @@ def _channel_summary(rec: Recording, topic: str, problems: list[str]) -> dict[st
 
 def _scan_checks(rec: Recording, topic: str, summary: dict[str, Any],
                  problems: list[str]) -> None:
-    steps = invalid = 0
+    counts = np.zeros(len(REASONS), dtype=np.int64)
     skews = []
     beams: set[int] = set()
     for scans in rec.iter_scans(topic=topic):
-        valid = (scans.ranges >= scans.range_min) & (scans.ranges <= scans.range_max)
-        steps += valid.size
-        invalid += int(valid.size - valid.sum())
+        codes = classify_ranges(scans.ranges, scans.range_min, scans.range_max)
+        counts += np.bincount(codes.ravel(), minlength=len(REASONS))[:len(REASONS)]
         beams.add(scans.ranges.shape[1])
         skews.append(np.abs(scans.log_time_ns - scans.stamp_ns))
     summary["beams"] = sorted(beams)
-    summary["invalid_fraction"] = invalid / steps if steps else 0.0
-    if summary["invalid_fraction"] > INVALID_SCAN_FRACTION:
-        problems.append(f"{topic}: {summary['invalid_fraction']:.0%} of laser steps are invalid "
-                        f"(NaN, inf or outside the scan's limits)")
+    total = max(int(counts.sum()), 1)
+    for code, name in ((NO_ECHO, "no_echo"), (TOO_CLOSE, "too_close"), (INVALID, "invalid")):
+        summary[f"{name}_fraction"] = int(counts[code]) / total
+    unmappable = summary["invalid_fraction"] + summary["too_close_fraction"]
+    if unmappable > UNMAPPABLE_SCAN_FRACTION:
+        problems.append(f"{topic}: {unmappable:.0%} of laser steps cannot be mapped (invalid: "
+                        f"NaN, or too close: below the scan's minimum)")
     skew = float(np.median(np.concatenate(skews))) / _NS
     if skew > STAMP_SKEW_S:
         problems.append(f"{topic}: header stamps are a median {skew:.1f} s away from log times "
@@ -166,6 +240,27 @@ def _field(label: str, lines: list[str]) -> list[str]:
     return out
 
 
+def _poses_lines(poses: dict[str, Any]) -> list[str]:
+    lines = [f"{topic}: {info['messages']} in frame {', '.join(info['frames'])}"
+             for topic, info in poses["topics"].items()]
+    origin = [f"from {poses['from']}"] if poses["from"] else []
+    if poses["rig_odometry"]:
+        origin.append(f"rig odometry source {poses['rig_odometry']}")
+    return [*lines, "; ".join(origin)] if origin else lines
+
+
+def _import_lines(counts: dict[str, str]) -> list[str]:
+    """The ``dflog.import`` counts: read, repaired, skipped (one line each) and problems."""
+    lines = [f"from {counts.get('source', '?')}"]
+    for prefix in ("read", "repaired", "skipped"):
+        items = [f"{value} {key.removeprefix(prefix + '.')}" for key, value in counts.items()
+                 if key.startswith(prefix + ".")]
+        lines.append(f"{prefix}: {', '.join(items) or 'nothing'}")
+    lines.append(f"{counts.get('problems', '0')} malformed inputs, {counts.get('notes', '0')} "
+                 f"notes (on /events)")
+    return lines
+
+
 def _rig_line(rig: dict[str, Any]) -> str:
     sonars = (f"{len(rig['sonars'])} sonars ({', '.join(rig['sonars'])})" if rig["sonars"]
               else "no sonars")
@@ -194,11 +289,19 @@ def render(summary: dict[str, Any]) -> str:
             f"{_seconds_after(start, c['longest_gaps'][0]['after_ns'])} s"
             for c in summary["channels"] if c["gaps"]]
     lines += _field("gaps", gaps)
-    lasers = [f"{c['topic']}: {'/'.join(map(str, c['beams']))} beams, "
-              f"{c['invalid_fraction']:.1%} of steps invalid"
+    lasers = [f"{c['topic']}: {'/'.join(map(str, c['beams']))} beams; steps "
+              f"{c['no_echo_fraction']:.1%} no-echo, {c['too_close_fraction']:.1%} too close, "
+              f"{c['invalid_fraction']:.1%} invalid"
               for c in summary["channels"] if "beams" in c]
     if lasers:
         lines += _field("laser", lasers)
+    sonar = summary["sonar"]
+    if sonar is not None:
+        lines += _field("sonar", [
+            f"{sonar['readings']} readings on {sonar['channels']} channels: "
+            f"{sonar['echo']:.1%} echo, {sonar['no_echo']:.1%} no-echo, "
+            f"{sonar['too_close']:.1%} too close, {sonar['invalid']:.1%} invalid"])
+    lines += _field("poses", _poses_lines(summary["poses"]))
     rig = summary["rig"]
     lines += _field("rig", [] if rig is None else [_rig_line(rig)])
     lines += _field("blueprint", [summary["blueprint"]] if summary["blueprint"] else [])
@@ -206,5 +309,7 @@ def render(summary: dict[str, Any]) -> str:
     lines += _field("attachments", [f"{name} ({_size(size)})"
                                     for name, size in summary["attachments"].items()])
     lines += _field("events", [f"{count} x {name}" for name, count in summary["events"].items()])
+    if summary["import"] is not None:
+        lines += _field("import", _import_lines(summary["import"]))
     lines += _field("problems", summary["problems"])
     return "\n".join(lines)
