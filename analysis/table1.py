@@ -12,6 +12,7 @@ sqrt(sum (x - mean)^2 / (n - 1)). The printed form is kept as the named option "
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -125,7 +126,7 @@ def to_csv(table: pl.DataFrame) -> str:
     return table.write_csv()
 
 
-def load_sample_blocks(path: Path) -> list[SampleBlock]:
+def load_sample_blocks(path: str | os.PathLike[str]) -> list[SampleBlock]:
     """Sample blocks from a TOML file of ``[[sample]]`` tables, laid out as in a blueprint file.
 
     Each table: ``name``, ``row``, ``col``, ``rows``, ``cols`` (blueprint reference cells, row 0

@@ -377,8 +377,9 @@ class Stopper:
         self.event.set()
 
 
-def record(rig_path: str | Path, out: str | Path, *, duration: float | None = None,
-           stations: str | Path | None = None, console: Console | None = None,
+def record(rig_path: str | os.PathLike[str], out: str | os.PathLike[str], *,
+           duration: float | None = None,
+           stations: str | os.PathLike[str] | None = None, console: Console | None = None,
            show_status: bool = True, emulators_in_process: bool = False,
            reserve_bytes: int = RESERVE_BYTES) -> SessionSummary:
     """Record a session from the rig's devices into ``out`` (see the module docstring)."""
@@ -525,7 +526,7 @@ def _signals(stopper: Stopper):
             signal.signal(number, handler)
 
 
-def record_emulated(out: Path, duration: float) -> Path:
+def record_emulated(out: str | os.PathLike[str], duration: float) -> Path:
     """Record ``duration`` seconds of the emulated rig (``recorders/rigs/emulated.toml``)."""
     summary = record(EMULATED_RIG, out, duration=duration, show_status=False)
     return summary.path

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import heapq
+import os
 import struct
 import zlib
 from collections.abc import Iterable, Iterator
@@ -96,7 +97,7 @@ class LaserScans:
         return self.angle_min + np.arange(self.ranges.shape[1]) * self.angle_increment
 
 
-def open_recording(path: str | Path) -> Recording:
+def open_recording(path: str | os.PathLike[str]) -> Recording:
     """Open a recording for reading (DflogError for a missing, non-MCAP or truncated file)."""
     return Recording(Path(path))
 

@@ -16,6 +16,7 @@ Reading stops at the first record that cannot be read (the cut, or garbage).
 
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -121,7 +122,7 @@ class _Copier:
         self.writer.finish()
 
 
-def recover(broken: str | Path, out: str | Path) -> RecoveryReport:
+def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> RecoveryReport:
     """Copy every readable record of ``broken`` into a new indexed recording at ``out``."""
     broken, out = Path(broken), Path(out)
     if broken.is_dir():

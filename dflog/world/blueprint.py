@@ -50,6 +50,7 @@ cell: ``#`` occupied, ``.`` free, ``?`` unknown.
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -358,7 +359,7 @@ def _resample(grid: MapGrid, frame: GridFrame) -> MapGrid:
 
 # --- TOML form ---------------------------------------------------------------------------------
 
-def load_blueprint(path: str | Path) -> Blueprint:
+def load_blueprint(path: str | os.PathLike[str]) -> Blueprint:
     """Read a blueprint: the TOML vector form, or a map_server ``.yaml`` (+ its image)."""
     path = Path(path)
     if path.suffix.lower() in {".yaml", ".yml"}:
@@ -508,7 +509,7 @@ class _BlueprintReader(TomlChecker):
 
 # --- ROS map_server YAML + image -----------------------------------------------------------------
 
-def save_map_server(grid: MapGrid, yaml_path: str | Path) -> None:
+def save_map_server(grid: MapGrid, yaml_path: str | os.PathLike[str]) -> None:
     """Write ``grid`` as map_server YAML + a binary PGM beside it (same stem).
 
     Trinary convention: occupied 0 (black), free 254, unknown 205; image row 0 is the top (the
@@ -537,7 +538,7 @@ def save_map_server(grid: MapGrid, yaml_path: str | Path) -> None:
         raise DflogError(f"{error.filename}: cannot write map ({error.strerror})") from error
 
 
-def load_map_server(yaml_path: str | Path) -> MapGrid:
+def load_map_server(yaml_path: str | os.PathLike[str]) -> MapGrid:
     """Read map_server YAML and its image (PGM or PNG; modes trinary, scale, raw).
 
     As map_server does: a pixel's value is the mean of its colour channels, p = (255 - value)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from dflog.errors import DflogError
@@ -18,7 +19,7 @@ def shipped_environments() -> list[str]:
     return sorted(d.name for d in RECORDINGS.iterdir() if (d / BLUEPRINT_FILE).is_file())
 
 
-def resolve_environment(name_or_path: str | Path) -> Path:
+def resolve_environment(name_or_path: str | os.PathLike[str]) -> Path:
     """The blueprint file of a shipped environment name, or a given .toml/.yaml blueprint path."""
     text = str(name_or_path)
     known = shipped_environments()

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import math
+import os
 import queue
 import sys
 import threading
@@ -202,7 +203,7 @@ class FixedPose:
             stop.wait(1.0 / self.rate_hz)
 
 
-def load_stations(path: str | Path) -> np.ndarray:
+def load_stations(path: str | os.PathLike[str]) -> np.ndarray:
     """Planned stations ``[[station]] x, y, theta_deg`` of a TOML file (a blueprint will do):
     float64[k, 3] with theta in radians; DflogError naming the file and key."""
     path = Path(path)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -116,9 +117,9 @@ def check_room(blueprint: Blueprint, source: Path, radius: float, stations: bool
                              "far round it)")
 
 
-def simulate(environment: str | Path, out: str | Path, *, seed: int,
+def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *, seed: int,
              duration: float | None = None, stations: bool = False,
-             rig: str | Path | None = None,
+             rig: str | os.PathLike[str] | None = None,
              progress: Callable[[int, int], None] | None = None) -> Summary:
     """Simulate the rig in ``environment`` and write the recording ``out``.
 
