@@ -17,6 +17,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from dflog.app.cli import main
 from dflog.errors import DflogError
 from dflog.recording.messages import yaw_to_quaternion
 from dflog.recording.reader import Recording, open_recording
@@ -269,3 +270,16 @@ def test_what_is_no_bag_is_refused(tmp_path: Path) -> None:
     with pytest.raises(DflogError, match=r"bad\.bag: cannot read the bag"):
         import_rosbag(tmp_path / "bad.bag", tmp_path / "x.mcap")
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_the_command_line_imports_bags_and_ros2_is_the_same_command(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    bag = ros1_bag(tmp_path)
+    assert main(["import", "rosbag", str(bag), "--out", str(tmp_path / "a.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"imported {bag}\nread: ") and f"wrote {tmp_path / 'a.mcap'}" in out
+    assert main(["import", "ros2", str(bag), "--out", str(tmp_path / "b.mcap"),
+                 "--map", "/RosAria/sonar=/sonar"]) == 0
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+    assert main(["import", "rosbag", str(bag), "--out", str(tmp_path / "a.mcap")]) == 2
+    assert "the output exists; pass --force" in capsys.readouterr().err

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from dflog.app.cli import main
 from dflog.errors import DflogError
 from dflog.recording.reader import open_recording
 from recorders.importers.table import import_table, load_table_mapping, parse_table_mapping
@@ -199,3 +200,13 @@ def test_a_missing_log_file_is_named(tmp_path: Path) -> None:
     assert load_table_mapping(path).sonar_file.path == tmp_path / "sonar.csv"
     with pytest.raises(DflogError, match=r"sonar\.csv: no such file \(named in the mapping\)"):
         import_table(path, tmp_path / "out.mcap")
+
+
+def test_the_command_line_imports_a_table(tmp_path: Path,
+                                          capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "p8.mcap"
+    assert main(["import", "table", str(EXAMPLE), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "written: 25 /pose, 12 /sonar/s1" in printed and printed.endswith(f"wrote {out}\n")
+    import_table(EXAMPLE, tmp_path / "python.mcap")
+    assert out.read_bytes() == (tmp_path / "python.mcap").read_bytes()
