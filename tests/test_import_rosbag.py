@@ -5,6 +5,7 @@ three Range sonars, an 8-sonar Pioneer ring as one PointCloud, odometry and stat
 from __future__ import annotations
 
 import math
+import sqlite3
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -283,3 +284,14 @@ def test_the_command_line_imports_bags_and_ros2_is_the_same_command(
     assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
     assert main(["import", "rosbag", str(bag), "--out", str(tmp_path / "a.mcap")]) == 2
     assert "the output exists; pass --force" in capsys.readouterr().err
+
+
+def test_a_sqlite3_bag_without_definitions_decodes_with_humbles(imported: dict,
+                                                               tmp_path: Path) -> None:
+    # rosbag2 before Iron kept no message definitions in its sqlite3 files.
+    bag = ros2_bag(tmp_path, StoragePlugin.SQLITE3)
+    with sqlite3.connect(next(bag.glob("*.db3"))) as db:
+        db.execute("DELETE FROM message_definitions")
+    import_rosbag(bag, tmp_path / "old.mcap")
+    rec, expected = open_recording(tmp_path / "old.mcap"), imported["db3"][1]
+    assert rec.sonar().equals(expected.sonar()) and rec.poses().equals(expected.poses())

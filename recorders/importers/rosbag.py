@@ -413,11 +413,16 @@ class Bag:
 
     def __init__(self, path: Path) -> None:
         from rosbags.highlevel import AnyReader, AnyReaderError
+        from rosbags.typesys import Stores, get_typestore
 
         self.path = path
         _check_bag_path(path)
+        # Bags without their message definitions (rosbag2's sqlite3 storage before Iron) are
+        # decoded with the standard definitions of the last ROS 2 LTS of that age.
+        default = get_typestore(Stores.ROS1_NOETIC if path.suffix == ".bag"
+                                else Stores.ROS2_HUMBLE)
         try:
-            self._reader = AnyReader([path])
+            self._reader = AnyReader([path], default_typestore=default)
             self._reader.open()
         except (AnyReaderError, FileNotFoundError, OSError, ValueError, KeyError) as error:
             raise DflogError(f"{path}: cannot read the bag ({error})") from None
