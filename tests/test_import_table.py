@@ -146,6 +146,9 @@ def test_times_before_2000_are_noted_and_a_relative_start_is_added(tmp_path: Pat
     summary = import_table(path, tmp_path / "a.mcap")
     assert any("1970-01-01 00:00:00 UTC, before 2000: a relative clock?" in note
                for note in summary.notes)
+    path = write_log(tmp_path, mapping_text(time='base = "relative"\nstart = 0'), log)
+    assert any("before 2000: a relative clock? (check [time] start in" in note
+               for note in import_table(path, tmp_path / "z.mcap").notes)
     relative = 'base = "relative"\nstart = 1700000000.5'
     path = write_log(tmp_path, mapping_text(time=relative), log)
     import_table(path, tmp_path / "b.mcap")

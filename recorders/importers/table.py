@@ -12,8 +12,8 @@ Choices, each a key of the mapping:
 - A reading equal to ``no_echo`` or at or beyond the sonar's ``max_range`` is a no-echo (+inf,
   REP 117); a reading below zero is invalid (NaN).
 - Times: ``[time] base = "absolute"`` takes them as seconds (``unit``) since the Unix epoch;
-  ``"relative"`` adds them to ``start``. Absolute times before 2000 are noted: they are almost
-  surely a relative clock.
+  ``"relative"`` adds them to ``start``. Times before 2000 are noted: they are almost surely a
+  relative clock.
 - A malformed row (too few columns, a field that is no number, a time going backwards) is listed
   with its file and line and skipped.
 """
@@ -415,11 +415,12 @@ def _messages(rig: Rig, sonar_times: np.ndarray, ranges: np.ndarray, spacing_ns:
 
 def _note_times(mapping: TableMapping, sonar_times: np.ndarray, pose_times: np.ndarray,
                 summary: ImportSummary) -> None:
-    if mapping.start_ns is None and sonar_times[0] < YEAR_2000_NS:
+    if sonar_times[0] < YEAR_2000_NS:
         first = dt.datetime.fromtimestamp(sonar_times[0] / 1e9, dt.UTC)
+        advice = ("set [time] base = \"relative\" and start" if mapping.start_ns is None
+                  else "check [time] start")
         summary.notes.append(f"times: the first sonar row is at {first:%Y-%m-%d %H:%M:%S} UTC, "
-                             f"before 2000: a relative clock? (set [time] base = \"relative\" "
-                             f"and start in {mapping.source})")
+                             f"before 2000: a relative clock? ({advice} in {mapping.source})")
     if mapping.poses is None:
         summary.notes.append("poses: the mapping has no [pose]: the recording has no /pose, "
                              "so it cannot be mapped")
