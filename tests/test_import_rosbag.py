@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import polars as pl
 import pytest
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
@@ -295,3 +296,46 @@ def test_a_sqlite3_bag_without_definitions_decodes_with_humbles(imported: dict,
     import_rosbag(bag, tmp_path / "old.mcap")
     rec, expected = open_recording(tmp_path / "old.mcap"), imported["db3"][1]
     assert rec.sonar().equals(expected.sonar()) and rec.poses().equals(expected.poses())
+
+
+def test_a_ring_as_pointcloud2_gives_the_same_readings(imported: dict, tmp_path: Path) -> None:
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    types = typestore.types
+    t0 = T0_S * 10**9
+    field = types["sensor_msgs/msg/PointField"]
+    with Writer2(tmp_path / "cloud2", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        tf = writer.add_connection("/tf_static", "tf2_msgs/msg/TFMessage", typestore=typestore)
+        ring = writer.add_connection("/RosAria/sonar_pointcloud2", "sensor_msgs/msg/PointCloud2",
+                                     typestore=typestore)
+
+        def header(t: int, frame: str) -> Any:
+            return types["std_msgs/msg/Header"](
+                stamp=types["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9),
+                frame_id=frame)
+
+        mount = types["geometry_msgs/msg/TransformStamped"](
+            header=header(t0, "base_link"), child_frame_id="sonar",
+            transform=types["geometry_msgs/msg/Transform"](
+                translation=types["geometry_msgs/msg/Vector3"](x=CLOUD_FRAME_X, y=0.0, z=0.0),
+                rotation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))
+        writer.write(tf, t0, typestore.serialize_cdr(
+            types["tf2_msgs/msg/TFMessage"](transforms=[mount]), "tf2_msgs/msg/TFMessage"))
+        for k in range(TICKS):
+            t = t0 + (2 * k + 1) * 50_000_000
+            xyz = np.array([(x / 1000 + ring_reading(i, k) * math.cos(math.radians(h))
+                             - CLOUD_FRAME_X,
+                             y / 1000 + ring_reading(i, k) * math.sin(math.radians(h)), 0.0)
+                            for i, (x, y, h) in enumerate(PIONEER)], dtype="<f4")
+            message = types["sensor_msgs/msg/PointCloud2"](
+                header=header(t, "sonar"), height=1, width=len(PIONEER),
+                fields=[field(name=n, offset=4 * j, datatype=7, count=1)
+                        for j, n in enumerate("xyz")],
+                is_bigendian=False, point_step=12, row_step=12 * len(PIONEER),
+                data=np.frombuffer(xyz.tobytes(), dtype=np.uint8), is_dense=True)
+            writer.write(ring, t + 3000, typestore.serialize_cdr(
+                message, "sensor_msgs/msg/PointCloud2"))
+    summary = import_rosbag(tmp_path / "cloud2", tmp_path / "cloud2.mcap")
+    assert summary.written["/sonar/s8"] == TICKS
+    got = open_recording(tmp_path / "cloud2.mcap").sonar()
+    want = imported["mcap"][1].sonar().filter(pl.col("topic").str.starts_with("/sonar/s"))
+    assert got.equals(want)

@@ -8,7 +8,7 @@ definitions the bag carries, so any ROS 1 or ROS 2 definition of a type works. W
 |---|---|
 | ``sensor_msgs/LaserScan`` | ``/scan`` (a second laser: ``/scan/<name>`` through ``--map``) |
 | ``sensor_msgs/Range`` | ``/sonar/<name>`` |
-| ``sensor_msgs/PointCloud`` (a ring, RosAria's ``/sonar``) | ``/sonar/s1`` ... ``/sonar/sN`` |
+| ``sensor_msgs/PointCloud(2)`` (a ring: RosAria's) | ``/sonar/s1`` ... ``/sonar/sN`` |
 | ``nav_msgs/Odometry``, ``geometry_msgs/PoseStamped`` | ``/pose`` (or ``/pose/<name>``) |
 | ``tf2_msgs/TFMessage``, ``tf/tfMessage`` (``/tf``, ``/tf_static``) | the rig, and ``/tf_static`` |
 | ``rcl_interfaces/Log`` on ``/events`` | ``/events`` |
@@ -16,7 +16,7 @@ definitions the bag carries, so any ROS 1 or ROS 2 definition of a type works. W
 Topics are matched in this order: ``--map TOPIC=CHANNEL`` first; then a topic already named as
 a dflog channel of its type keeps its name (a dflog recording imports as itself); then by type,
 in topic order: the first laser takes ``/scan``, the first odometry or pose topic ``/pose``, each
-Range topic ``/sonar/<last part of its name>``, the first PointCloud topic the ring ``/sonar``.
+Range topic ``/sonar/<last part of its name>``, the first point cloud topic the ring ``/sonar``.
 Every other topic is listed and skipped.
 
 The rig (unless ``--rig`` is given) is built from the bag: a sensor's mount is the chain of
@@ -77,6 +77,7 @@ KIND_OF_TYPE = {
     "sensor_msgs/LaserScan": SCAN,
     "sensor_msgs/Range": SONAR,
     "sensor_msgs/PointCloud": RING,
+    "sensor_msgs/PointCloud2": RING,
     "nav_msgs/Odometry": POSE,
     "geometry_msgs/PoseStamped": POSE,
     "tf2_msgs/TFMessage": TF,
@@ -282,9 +283,34 @@ def _in_base(points: np.ndarray, mount: Mount) -> np.ndarray:
 # A sonar ring published as one PointCloud
 
 
+POINT_FIELD_TYPES = {7: "f4", 8: "f8"}  # sensor_msgs/PointField FLOAT32, FLOAT64
+
+
+def cloud_size(ros: Any) -> int:
+    """The number of points of a ``sensor_msgs/PointCloud`` or ``PointCloud2``."""
+    return len(ros.points) if hasattr(ros, "points") else int(ros.width) * int(ros.height)
+
+
 def cloud_points(ros: Any) -> np.ndarray:
-    """The (n, 2) x, y of a ``sensor_msgs/PointCloud``'s points (z dropped)."""
-    return np.array([(p.x, p.y) for p in ros.points], dtype=np.float64).reshape(-1, 2)
+    """The (n, 2) x, y of a ``sensor_msgs/PointCloud``'s or ``PointCloud2``'s points (z
+    dropped)."""
+    if hasattr(ros, "points"):
+        return np.array([(p.x, p.y) for p in ros.points], dtype=np.float64).reshape(-1, 2)
+    fields = {f.name: f for f in ros.fields}
+    count = cloud_size(ros)
+    rows = np.asarray(ros.data, dtype=np.uint8)[:count * ros.point_step].reshape(
+        count, ros.point_step)
+    columns = []
+    for name in ("x", "y"):
+        field_ = fields.get(name)
+        if field_ is None or field_.datatype not in POINT_FIELD_TYPES:
+            raise DflogError(f"a PointCloud2 without a float field {name!r} (fields: "
+                             f"{', '.join(fields) or 'none'})")
+        kind = np.dtype(POINT_FIELD_TYPES[field_.datatype]).newbyteorder(
+            ">" if ros.is_bigendian else "<")
+        raw = rows[:, field_.offset:field_.offset + kind.itemsize].copy()
+        columns.append(raw.view(kind).ravel().astype(np.float64))
+    return np.stack(columns, axis=1)
 
 
 def fit_ring(points: np.ndarray, topic: str) -> tuple[list[Mount], list[str]]:
@@ -562,7 +588,7 @@ def _ring(bag: Bag, by_name: dict[str, BagTopic], plan: dict[str, str], tree: Tr
         return None
     cloud_frame = first[1].header.frame_id
     ring = Ring(topic, mount_of(tree, base_frame, cloud_frame, topic, summary))
-    size = len(first[1].points)
+    size = cloud_size(first[1])
     if rig is not None:
         ring.sonars = _rig_ring(rig, bag, by_name, plan)
         if len(ring.sonars) != size:
@@ -573,7 +599,7 @@ def _ring(bag: Bag, by_name: dict[str, BagTopic], plan: dict[str, str], tree: Tr
                              f"distance from its mount")
         return ring
     clouds = [_in_base(cloud_points(ros), ring.frame_mount)
-              for _, ros, _ in bag.decoded([by_name[topic]]) if len(ros.points) == size]
+              for _, ros, _ in bag.decoded([by_name[topic]]) if cloud_size(ros) == size]
     points = np.stack(clouds)
     mounts, notes = fit_ring(points, topic)
     summary.notes += notes
@@ -611,9 +637,9 @@ def _rig_ring(rig: Rig, bag: Bag, by_name: dict[str, BagTopic],
 def _write_ring(writer: RecordingWriter, ring: Ring, ros: Any, log_time: int,
                 summary: ImportSummary) -> None:
     """One Range reading per sonar from one PointCloud of the ring."""
-    if len(ros.points) != len(ring.sonars):
+    if cloud_size(ros) != len(ring.sonars):
         summary.skip(f"{ring.topic} messages with other than {len(ring.sonars)} points",
-                     f"{ring.topic} at log time {log_time}: {len(ros.points)} points")
+                     f"{ring.topic} at log time {log_time}: {cloud_size(ros)} points")
         return
     stamp = _stamp_ns(ros.header)
     ranges = ring_ranges(_in_base(cloud_points(ros), ring.frame_mount), ring.sonars)
