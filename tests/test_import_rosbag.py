@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import sqlite3
+import sys
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -339,3 +340,19 @@ def test_a_ring_as_pointcloud2_gives_the_same_readings(imported: dict, tmp_path:
     got = open_recording(tmp_path / "cloud2.mcap").sonar()
     want = imported["mcap"][1].sonar().filter(pl.col("topic").str.starts_with("/sonar/s"))
     assert got.equals(want)
+
+
+def test_a_fitted_sonar_whose_farthest_reading_comes_once_has_no_no_echo(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    module = sys.modules[__name__]
+    plain = module.ring_reading
+    # Sonar 1 never reads the no-echo value; its farthest echo (tick 9) comes once.
+    monkeypatch.setattr(module, "ring_reading",
+                        lambda i, k: 0.5 + 0.02 * k if i == 0 else plain(i, k))
+    summary = import_rosbag(ros2_bag(tmp_path, StoragePlugin.MCAP), tmp_path / "once.mcap")
+    s1 = open_recording(tmp_path / "once.mcap").sonar().filter(topic="/sonar/s1")
+    assert s1["range_m"].to_list() == pytest.approx([0.5 + 0.02 * k + 0.136
+                                                     for k in range(TICKS)], abs=1e-5)
+    assert s1["max_range"][0] == pytest.approx(0.5 + 0.18 + 0.136 + 0.01, abs=1e-5)
+    assert any(note.startswith("sonar s1: its largest reading (0.816 m) comes once")
+               for note in summary.notes)

@@ -33,8 +33,10 @@ the mounts come from the points (``fit_ring``): sonar i's points lie on one ray,
 is sonar i's yaw; the ray's closest point to the base origin stands for its mount (exact for a
 sonar whose axis passes through the centre, otherwise the ranges grow by the mount's offset along
 the axis: give the true mounts with ``--rig``). Beta is ``RING_BETA_DEG``; each sonar's largest
-reading is its maximum range. Either way a reading within ``NO_ECHO_TOLERANCE_M`` of the maximum
-is a no-echo (+inf, REP 117) and a reading of zero is invalid (NaN).
+reading is its maximum range when it comes ``NO_ECHO_MIN_REPEATS`` times (a no-echo is one fixed
+value; a farthest echo seldom repeats), else the maximum lies just beyond it. Either way a
+reading within ``NO_ECHO_TOLERANCE_M`` of the maximum is a no-echo (+inf, REP 117) and a reading
+of zero is invalid (NaN).
 
 Times: log times from the bag, stamps from the headers (publish time = stamp).
 """
@@ -88,6 +90,7 @@ RING_CHANNEL = contract.SONAR_PREFIX.rstrip("/")  # "/sonar": one channel per so
 DEFAULT_BASE_FRAME = "base_link"
 RING_BETA_DEG = 15.0  # Polaroid 6500 (Pioneer ring): a cone of about 30 degrees
 NO_ECHO_TOLERANCE_M = 0.005  # a no-echo point sits at the maximum, give or take print rounding
+NO_ECHO_MIN_REPEATS = 2  # a real echo at the farthest range seldom comes twice to 5 mm
 RING_MIN_SPREAD_M = 0.05  # points closer together than this give no direction of their own
 RING_MAX_OFF_RAY_M = 0.05  # rms distance of a sonar's points from its ray
 
@@ -614,13 +617,13 @@ def _ring(bag: Bag, by_name: dict[str, BagTopic], plan: dict[str, str], tree: Tr
         reach = np.hypot(points[:, index - 1, 0] - mount.x, points[:, index - 1, 1] - mount.y)
         sonars.append(SonarSpec(name, contract.sonar_topic(name), f"sonar_{name}", mount,
                                 math.radians(RING_BETA_DEG), 0.0,
-                                float(reach[np.isfinite(reach)].max())))
+                                _ring_maximum(reach[np.isfinite(reach)], name, summary)))
     ring.sonars = tuple(sonars)
     summary.notes.append(
         f"{topic}: a ring of {size} sonars s1..s{size} placed by their points (yaw along each "
         f"sonar's ray, mount at the ray's point nearest {base_frame}; give true mounts with "
-        f"--rig); beta {RING_BETA_DEG:g} deg; a sonar's largest reading is its maximum range "
-        f"and a no-echo")
+        f"--rig); beta {RING_BETA_DEG:g} deg; a sonar's largest reading, when it repeats, is "
+        f"its maximum range and a no-echo")
     return ring
 
 
@@ -632,6 +635,17 @@ def _rig_ring(rig: Rig, bag: Bag, by_name: dict[str, BagTopic],
         if channel_kind(channel) == SONAR:
             frames |= {ros.header.frame_id for _, ros, _ in bag.decoded([by_name[topic]], 1)}
     return tuple(s for s in rig.sonars if s.frame_id not in frames)
+
+
+def _ring_maximum(reach: np.ndarray, name: str, summary: ImportSummary) -> float:
+    """A fitted sonar's maximum range: its largest reading when that repeats (a no-echo is one
+    fixed value); otherwise the largest reading is an echo and the maximum lies just beyond."""
+    top = float(reach.max())
+    if int(np.sum(reach >= top - NO_ECHO_TOLERANCE_M)) >= NO_ECHO_MIN_REPEATS:
+        return top
+    summary.notes.append(f"sonar {name}: its largest reading ({top:.3f} m) comes once: no "
+                         f"no-echo; maximum range {top + 2 * NO_ECHO_TOLERANCE_M:.3f} m")
+    return top + 2 * NO_ECHO_TOLERANCE_M
 
 
 def _write_ring(writer: RecordingWriter, ring: Ring, ros: Any, log_time: int,
