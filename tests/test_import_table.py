@@ -140,6 +140,20 @@ def test_columns_units_spacing_and_poses_in_the_sonar_file(tmp_path: Path) -> No
     assert not summary.notes
 
 
+def test_a_pose_file_may_count_time_in_its_own_unit(tmp_path: Path) -> None:
+    log = "1700000000000, 120, 100\n1700000000500, 121, 101\n"
+    pose_block = SAME_FILE_POSES.replace("[pose]\n", '[pose]\nfile = "poses.txt"\n'
+                                         'time_unit = "s"\n').replace("x_column = 4",
+                                         "x_column = 2").replace("y_column = 5", "y_column = 3"
+                                         ).replace("theta_column = 6", "theta_column = 4")
+    path = write_log(tmp_path, mapping_text(pose=pose_block), log,
+                     poses="1700000000.25 1.0 2.0 0\n")
+    import_table(path, tmp_path / "out.mcap")
+    rec = open_recording(tmp_path / "out.mcap")
+    assert rec.poses()["stamp_ns"].to_list() == [1_700_000_000_250_000_000]
+    assert rec.sonar()["stamp_ns"].to_list()[-1] == 1_700_000_000_500_000_000
+
+
 def test_times_before_2000_are_noted_and_a_relative_start_is_added(tmp_path: Path) -> None:
     log = "0, 120, 100, 0, 0, 0\n500, 121, 101, 0.1, 0, 0\n"
     path = write_log(tmp_path, mapping_text(), log)

@@ -25,6 +25,7 @@ import math
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
+from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +65,7 @@ class TextFile:
     comment: str
     skip_lines: int
     time_column: int  # counted from 0 here, from 1 in the mapping
+    time_scale_ns: int  # ns per unit of the time column
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,6 @@ class TableMapping:
     source: str
     name: str
     base_frame: str
-    time_scale_ns: int
     start_ns: int | None  # None: absolute times
     sonar_file: TextFile
     range_scale: float
@@ -129,7 +130,13 @@ class _MappingReader(TomlChecker):
             return units[default]
         return units[self.choice(table, key, path, tuple(units))]
 
-    def text_file(self, table: dict[str, Any], path: str, default: Path | None) -> TextFile:
+    def time_scale(self, table: dict[str, Any], path: str, default: int) -> int:
+        if "time_unit" not in table:
+            return default
+        return TIME_UNITS[self.choice(table, "time_unit", path, tuple(TIME_UNITS))]
+
+    def text_file(self, table: dict[str, Any], path: str, default: Path | None,
+                  time_scale_ns: int) -> TextFile:
         if "file" in table:
             file = self.folder / self.string(table, "file", path)
         elif default is not None:
@@ -145,7 +152,8 @@ class _MappingReader(TomlChecker):
             raise self.fail(f"{path}.comment", f"expected a string, got {comment!r}")
         skip = self.integer(table, "skip_lines", path) if "skip_lines" in table else 0
         return TextFile(file, None if delimiter == WHITESPACE else delimiter, comment, skip,
-                        self.column(table, "time_column", path))
+                        self.column(table, "time_column", path),
+                        self.time_scale(table, path, time_scale_ns))
 
     def start(self, table: dict[str, Any]) -> int | None:
         base = self.choice(table, "base", "time", TIME_BASES) if "base" in table else "absolute"
@@ -163,7 +171,8 @@ class _MappingReader(TomlChecker):
                 raise self.fail("time.start", f"{start} has no UTC offset (write e.g. "
                                               f"{start.isoformat()}Z)")
             return round(start.timestamp() * 1e6) * 1000
-        return round(self.number(table, "start", "time") * 1e9)
+        return int((Decimal(repr(self.number(table, "start", "time"))) * 10**9)
+                   .to_integral_value())
 
     def sonar(self, table: dict[str, Any], index: int, defaults: dict[str, Any],
               names: set[str], columns: set[int]) -> SonarColumn:
@@ -196,18 +205,20 @@ class _MappingReader(TomlChecker):
         return SonarColumn(SonarSpec(name, contract.sonar_topic(name), f"sonar_{name}", mount,
                                      math.radians(beta_deg), low, high), column)
 
-    def poses(self, table: dict[str, Any], sonar_file: TextFile) -> PoseColumns:
+    def poses(self, table: dict[str, Any], sonar_file: TextFile,
+              time_scale_ns: int) -> PoseColumns:
         path = "pose"
         self.check_keys(table, path, {"time_column", "x_column", "y_column", "theta_column",
                                       "length_unit", "angle_unit"},
-                        {"file", "delimiter", "comment", "skip_lines", "frame"})
+                        {"file", "delimiter", "comment", "skip_lines", "frame", "time_unit"})
         if "file" not in table and any(k in table for k in ("delimiter", "comment",
                                                              "skip_lines")):
             raise self.fail(path, "delimiter, comment and skip_lines belong to a pose file of "
                                   "its own (give pose.file, or set them in [sonar])")
-        source = self.text_file(table, path, None) if "file" in table else TextFile(
-            sonar_file.path, sonar_file.delimiter, sonar_file.comment, sonar_file.skip_lines,
-            self.column(table, "time_column", path))
+        source = self.text_file(table, path, None, time_scale_ns) if "file" in table \
+            else TextFile(sonar_file.path, sonar_file.delimiter, sonar_file.comment,
+                          sonar_file.skip_lines, self.column(table, "time_column", path),
+                          self.time_scale(table, path, time_scale_ns))
         return PoseColumns(source, self.column(table, "x_column", path),
                            self.column(table, "y_column", path),
                            self.column(table, "theta_column", path),
@@ -224,8 +235,9 @@ class _MappingReader(TomlChecker):
         sonar = self.table(document, "sonar", "sonar")
         self.check_keys(sonar, "sonar", {"file", "time_column", "range_unit", "channel"},
                         {"delimiter", "comment", "skip_lines", "no_echo", "spacing_s",
-                         "beta_deg", "min_range", "max_range"})
-        sonar_file = self.text_file(sonar, "sonar", None)
+                         "beta_deg", "min_range", "max_range", "time_unit"})
+        time_scale_ns = TIME_UNITS[self.choice(time, "unit", "time", tuple(TIME_UNITS))]
+        sonar_file = self.text_file(sonar, "sonar", None, time_scale_ns)
         tables = self.tables(sonar, "channel")
         if not tables:
             raise self.fail("sonar.channel", "expected at least one [[sonar.channel]]")
@@ -236,14 +248,13 @@ class _MappingReader(TomlChecker):
         spacing = self.number(sonar, "spacing_s", "sonar") if "spacing_s" in sonar else 0.0
         if spacing < 0:
             raise self.fail("sonar.spacing_s", f"expected a number >= 0, got {spacing}")
-        poses = self.poses(self.table(document, "pose", "pose"), sonar_file) \
+        poses = self.poses(self.table(document, "pose", "pose"), sonar_file, time_scale_ns) \
             if "pose" in document else None
         return TableMapping(
             source=self.source,
             name=self.string(head, "name", "recording") if "name" in head else default_name,
             base_frame=self.string(head, "base_frame", "recording") if "base_frame" in head
             else "base_link",
-            time_scale_ns=TIME_UNITS[self.choice(time, "unit", "time", tuple(TIME_UNITS))],
             start_ns=self.start(time), sonar_file=sonar_file,
             range_scale=self.unit(sonar, "range_unit", "sonar", LENGTH_UNITS),
             no_echo=self.number(sonar, "no_echo", "sonar") if "no_echo" in sonar else None,
@@ -318,7 +329,9 @@ def timed_rows(source: TextFile, columns: list[int], mapping: TableMapping,
             summary.skip(f"{source.path.name} lines with no time",
                          f"{source.path}:{number}: time {fields[source.time_column]!r}")
             continue
-        time = round(parsed[0] * mapping.time_scale_ns) + (mapping.start_ns or 0)
+        # Decimal: seconds since 1970 with decimals lose whole microseconds as a float64.
+        time = int((Decimal(fields[source.time_column]) * source.time_scale_ns)
+                   .to_integral_value()) + (mapping.start_ns or 0)
         if times and time < times[-1]:
             summary.skip(f"{source.path.name} lines whose time goes backwards",
                          f"{source.path}:{number}: time {fields[source.time_column]} is before "
