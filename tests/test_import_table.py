@@ -154,6 +154,14 @@ def test_a_pose_file_may_count_time_in_its_own_unit(tmp_path: Path) -> None:
     assert rec.sonar()["stamp_ns"].to_list()[-1] == 1_700_000_000_500_000_000
 
 
+def test_zero_is_invalid_unless_it_is_the_no_echo_value(tmp_path: Path) -> None:
+    log = "1700000000000, 0, -5, 0, 0, 0\n"
+    path = write_log(tmp_path, mapping_text().replace("no_echo = 0", "no_echo = 9999"), log)
+    import_table(path, tmp_path / "out.mcap")
+    ranges = open_recording(tmp_path / "out.mcap").sonar()["range_m"].to_list()
+    assert all(math.isnan(r) for r in ranges) and len(ranges) == 2
+
+
 def test_times_before_2000_are_noted_and_a_relative_start_is_added(tmp_path: Path) -> None:
     log = "0, 120, 100, 0, 0, 0\n500, 121, 101, 0.1, 0, 0\n"
     path = write_log(tmp_path, mapping_text(), log)

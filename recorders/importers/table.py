@@ -10,7 +10,7 @@ at the row's time plus its place in the round times ``[sonar] spacing_s``; each 
 
 Choices, each a key of the mapping:
 - A reading equal to ``no_echo`` or at or beyond the sonar's ``max_range`` is a no-echo (+inf,
-  REP 117); a reading below zero is invalid (NaN).
+  REP 117); a reading of zero or below is invalid (NaN: no sonar measures 0).
 - Times: ``[time] base = "absolute"`` takes them as seconds (``unit``) since the Unix epoch;
   ``"relative"`` adds them to ``start``. Times before 2000 are noted: they are almost surely a
   relative clock.
@@ -356,7 +356,7 @@ def readings(raw: np.ndarray, mapping: TableMapping) -> np.ndarray:
     if mapping.no_echo is not None:
         no_echo |= raw == mapping.no_echo
     out[no_echo] = np.inf
-    out[(raw < 0) & ~no_echo] = np.nan
+    out[(raw <= 0) & ~no_echo] = np.nan
     return out
 
 
