@@ -20,6 +20,7 @@ SUITES: dict[str, str] = {
     "view": "dflog.app.bench.view",
     "metrics": "dflog.app.bench.metrics",
     "record": "dflog.app.bench.record",
+    "import": "dflog.app.bench.importer",
 }
 
 
