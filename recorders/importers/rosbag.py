@@ -566,7 +566,7 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
                                  log_time)
                     summary.written[contract.TF_STATIC] += 1
                     for note in summary.notes:
-                        writer.event(log_time, INFO, "dflog.import", note)
+                        writer.event(log_time, INFO, contract.IMPORT_EVENT, note)
                         summary.written[contract.EVENTS] += 1
                     started = True
                 summary.read[f"{topic} ({kinds[topic]})"] += 1

@@ -394,7 +394,7 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
             RecordingWriter(partial, session=session, rig=rig) as writer:
         summary.written[contract.TF_STATIC] += 1  # the writer's, from the rig
         for note in summary.notes:
-            writer.event(start, INFO, "dflog.import", note)
+            writer.event(start, INFO, contract.IMPORT_EVENT, note)
             summary.written[contract.EVENTS] += 1
         for topic, message, time in _messages(rig, sonar_times, ranges, spacing_ns, pose_times,
                                               poses, mapping):
