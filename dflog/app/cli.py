@@ -23,7 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("dflog.app.commands.simulate", "simulate the rig in a shipped environment"),
     "record": ("dflog.app.commands.record", "record a field session from the real sensors"),
     "emulate": ("dflog.app.commands.emulate", "run device emulators on pseudo-terminals"),
-    "import": ("dflog.app.commands.importer", "convert CARMEN logs or ROS 2 bags to recordings"),
+    "import": ("dflog.app.commands.importer", "convert CARMEN logs, ROS bags or text tables"),
     "build": ("dflog.app.commands.build", "rebuild LGMs, conventional, DF and fused maps"),
     "view": ("dflog.app.commands.view", "scrub through the mapping in Rerun"),
     "metrics": ("dflog.app.commands.metrics", "Table 1 and blueprint metrics over many recordings"),
