@@ -2,6 +2,9 @@
 
 A flag whose dest is a ``BuildConfig`` key defaults to None ("not given"): the build's value is
 then the ``--config BUILD.toml`` file's, else ``BuildConfig``'s default (``config_from_args``).
+So a flag given in other units than its key (degrees for a key in radians) takes another dest
+(``..._deg``) and its command converts it into ``fixed`` keys; a non-None default would always
+override the file.
 """
 
 from __future__ import annotations
