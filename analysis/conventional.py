@@ -1,10 +1,23 @@
-"""The conventional baseline ("Stepan approach", the paper's eq. 1): a labelled RECONSTRUCTION.
+"""The conventional baselines ("Stepan approach", the paper's eq. 1): labelled RECONSTRUCTIONS.
+
+Two readings, named by ``BASELINES`` and always reported side by side (``BuildConfig.
+conventional_baseline`` picks the one a build's ``conventional`` grid holds):
+
+- ``common-threshold`` (the paper's own framing, section 1: "a common thresholding for different
+  sensors"): the one common pair (``t_occ``, ``t_free``) is applied to each LGM exactly as a
+  dedicated filter would be (P > t_occ -> 1, P < t_free -> 0, otherwise unchanged; with
+  ``output = "labels"`` the undecided cells become 0.5), and the two thresholded LGMs go through
+  the same fusion as the DF path (section 5: eq. 1 is applied to the sonar and laser LGMs
+  "before final updating"). ``common_threshold_lgm`` is that thresholding.
+- ``laser-confirmed`` (below, ``conventional_map``): the laser confirms sonar occupancy within a
+  k x k neighbourhood; a strong alternative that is close to the laser map alone.
 
 Eq. 1 is missing from the paper's text and its source (Stepan, Kulich, Preucil, "Robust data
 fusion with occupancy grid", IEEE Trans. SMC C 35(1), 2005) could not be obtained. The paper
 says only that one common threshold serves all sensors, that thresholding removes local
 occlusions, and that an occupied cell of the accurate sensor is combined with a small
-neighbourhood of the corresponding cell of the inaccurate sensor. This module rebuilds it as:
+neighbourhood of the corresponding cell of the inaccurate sensor. The ``laser-confirmed``
+reading rebuilds it as:
 
 1. Threshold each LGM with the one common pair (``t_occ``, ``t_free``): a known cell is
    *occupied* if P > t_occ, *free* if P < t_free, *undecided* otherwise (as are unknown cells).
@@ -32,6 +45,7 @@ from scipy.ndimage import binary_dilation
 from dflog.errors import DflogError
 
 OUTPUTS = ("evidence", "labels")
+BASELINES = ("common-threshold", "laser-confirmed")
 
 
 @dataclass(frozen=True)
@@ -91,3 +105,20 @@ def conventional_map(sonar_prob: np.ndarray, sonar_known: np.ndarray, laser_prob
             count = laser_part.astype(np.int8) + sonar_part.astype(np.int8)
             prob[decided] = total[decided] / count[decided]
     return prob, sonar_known | laser_known
+
+
+def common_threshold_lgm(prob: np.ndarray, known: np.ndarray,
+                         params: ConventionalParams | None = None) -> np.ndarray:
+    """One LGM thresholded with the common pair, the ``common-threshold`` baseline's first step:
+    P > t_occ -> 1, P < t_free -> 0, otherwise unchanged ("evidence") or 0.5 ("labels"); cells
+    never observed are left untouched. The same pair serves every sensor (the paper's eq. 1 as
+    its section 1 frames it)."""
+    params = params or ConventionalParams()
+    prob, known = np.asarray(prob, np.float64), np.asarray(known, bool)
+    if prob.shape != known.shape:
+        raise DflogError(f"common threshold: grid {prob.shape} and known mask {known.shape}, "
+                         "expected one shape")
+    out = prob.copy() if params.output == "evidence" else np.where(known, 0.5, prob)
+    out[known & (prob > params.t_occ)] = 1.0
+    out[known & (prob < params.t_free)] = 0.0
+    return out

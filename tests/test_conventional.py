@@ -70,3 +70,31 @@ def test_bad_parameters_and_shapes() -> None:
     with pytest.raises(DflogError, match="shapes"):
         conventional_map(np.zeros((2, 2)), np.ones((2, 2), bool), np.zeros((2, 3)),
                          np.ones((2, 3), bool), ConventionalParams())
+
+
+def test_common_threshold_uses_one_pair_for_every_sensor_then_the_df_fusion() -> None:
+    from analysis.build.config import BuildConfig, check_config
+    from analysis.build.run import derive_layers
+    from analysis.conventional import common_threshold_lgm
+
+    prob = np.array([0.65, 0.6, 0.55, 0.4, 0.39, 0.9])
+    known = np.array([True, True, True, True, True, False])
+    # > 0.6 -> 1, < 0.4 -> 0, at the thresholds and between them unchanged, unknown untouched.
+    np.testing.assert_array_equal(common_threshold_lgm(prob, known),
+                                  [1.0, 0.6, 0.55, 0.4, 0.0, 0.9])
+    np.testing.assert_array_equal(
+        common_threshold_lgm(prob, known, ConventionalParams(output="labels")),
+        [1.0, 0.5, 0.5, 0.5, 0.0, 0.9])
+    # Sonar [0.7, 0.7, 0.3], laser [0.2, 0.9, 0.5]: thresholded to [1, 1, 0] and [0, 1, 0.5],
+    # then the DF's bayes-trust fusion: 4/53 (sonar 0.8 against laser 0.02), 196/197, and
+    # sonar 0 -> 0.2 with a laser 0.5: 0.2.
+    sonar = (np.array([0.7, 0.7, 0.3]), np.ones(3, bool))
+    laser = (np.array([0.2, 0.9, 0.5]), np.ones(3, bool))
+    config = BuildConfig(fusion="bayes-trust", conventional_baseline="common-threshold")
+    layers = derive_layers(sonar, laser, config, check_config(config),
+                           ("conventional", "common_threshold", "laser_confirmed"))
+    np.testing.assert_allclose(layers["conventional"][0], [4 / 53, 196 / 197, 0.2], atol=1e-12)
+    np.testing.assert_array_equal(layers["common_threshold"][0], layers["conventional"][0])
+    # laser-confirmed: laser free (0.2) wins cell 0, both occupied -> mean 0.8, cell 2: laser
+    # undecided, sonar free -> 0.3.
+    np.testing.assert_allclose(layers["laser_confirmed"][0], [0.2, 0.8, 0.3], atol=1e-12)

@@ -2,7 +2,15 @@
 checked, frozen ``BuildPlan``), ``iter_build`` (the time-stepped run, eq. 2-5 + 8, snapshots of
 the six grids) and ``build_maps`` (to the end, with files)."""
 
-from analysis.build.config import GRID_NAMES, SNAPSHOT_MODES, BuildConfig, check_config
+from analysis.build.config import (
+    BASELINE_GRIDS,
+    DEFAULT_BASELINE,
+    GRID_NAMES,
+    REPORT_GRIDS,
+    SNAPSHOT_MODES,
+    BuildConfig,
+    check_config,
+)
 from analysis.build.plan import BuildPlan, Sensor, plan_build
 from analysis.build.result import BuildResult, build_maps, summary
 from analysis.build.run import (
@@ -15,7 +23,10 @@ from analysis.build.run import (
 )
 
 __all__ = [
+    "BASELINE_GRIDS",
+    "DEFAULT_BASELINE",
     "GRID_NAMES",
+    "REPORT_GRIDS",
     "SCAN_BATCH",
     "SNAPSHOT_MODES",
     "BuildConfig",

@@ -6,13 +6,18 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from analysis.conventional import ConventionalParams
+from analysis.conventional import BASELINES, ConventionalParams
 from analysis.filters import DEFAULT_PRESET, FilterPreset, load_preset
-from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
+from analysis.fusion import DEFAULT_FUSION, FUSION_RULES, LASER_TRUST, SONAR_TRUST
 from dflog.errors import DflogError
 
 GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
 SNAPSHOT_MODES = ("station", "end", "reading")
+DEFAULT_BASELINE = "laser-confirmed"
+# Both baselines, whatever ``conventional_baseline`` says, for the reports that show them side by
+# side (dflog metrics, dflog study): grid name -> baseline.
+BASELINE_GRIDS = {"common_threshold": "common-threshold", "laser_confirmed": "laser-confirmed"}
+REPORT_GRIDS = (*GRID_NAMES, *BASELINE_GRIDS)
 
 
 @dataclass(frozen=True)
@@ -39,6 +44,10 @@ class BuildConfig:
     - ``laser_deskew``: correct each beam for the robot's turn during the sweep.
     - ``pose_topic``: the poses to map with, None = the rig's odometry topic, else /pose (the
       simulator's ground truth /pose/truth separates sensor-model error from odometry error).
+    - ``conventional_baseline``: which reconstruction of eq. 1 the ``conventional`` grid holds,
+      one of ``analysis.conventional.BASELINES`` (both are reported as ``REPORT_GRIDS``).
+    - ``sonar_trust``, ``laser_trust``: (low, high) likelihood bounds of each sensor in the
+      ``bayes-trust`` fusion.
     """
 
     resolution: float = 0.05
@@ -57,6 +66,9 @@ class BuildConfig:
     max_pose_gap: float | None = None
     laser_deskew: bool = True
     pose_topic: str | None = None
+    conventional_baseline: str = DEFAULT_BASELINE
+    sonar_trust: tuple[float, float] = SONAR_TRUST
+    laser_trust: tuple[float, float] = LASER_TRUST
 
     def to_dict(self) -> dict[str, Any]:
         """The configuration as plain JSON-able values."""
@@ -102,4 +114,13 @@ def check_config(config: BuildConfig) -> FilterPreset:
         raise fail("laser_beam_half_angle", half_angle, "radians in (0, pi/2)")
     if not isinstance(config.conventional, ConventionalParams):
         raise fail("conventional", config.conventional, "a ConventionalParams")
+    if config.conventional_baseline not in BASELINES:
+        raise fail("conventional_baseline", config.conventional_baseline,
+                   f"one of {', '.join(BASELINES)}")
+    for key in ("sonar_trust", "laser_trust"):
+        bounds = getattr(config, key)
+        if not (isinstance(bounds, tuple | list) and len(bounds) == 2
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in bounds)
+                and 0.0 < bounds[0] < 0.5 < bounds[1] < 1.0):
+            raise fail(key, bounds, "(low, high) with 0 < low < 0.5 < high < 1")
     return load_preset(config.filter_preset)

@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from analysis.build.config import GRID_NAMES, BuildConfig
+from analysis.build.config import BASELINE_GRIDS, GRID_NAMES, BuildConfig, check_config
 from analysis.build.feeds import LaserFeed, SonarFeed, Update
 from analysis.build.plan import BuildPlan, plan_build
-from analysis.conventional import conventional_map
-from analysis.filters import apply_filter
+from analysis.conventional import common_threshold_lgm, conventional_map
+from analysis.filters import FilterPreset, apply_filter
 from analysis.fusion import fuse
 from analysis.lgm import LogOddsGrid
 from analysis.outputs import ProbabilityGrid
@@ -115,27 +115,24 @@ class MapBuild:
     def __next__(self) -> Snapshot:
         return next(self._snapshots)
 
-    def grids(self) -> dict[str, ProbabilityGrid]:
-        """The grids the recording can give, from the LGMs as they stand now."""
-        frame, config, preset = self.plan.frame, self.plan.config, self.plan.preset
+    def grids(self, names: tuple[str, ...] = GRID_NAMES,
+              config: BuildConfig | None = None) -> dict[str, ProbabilityGrid]:
+        """The grids ``names`` (of ``GRID_NAMES`` and ``BASELINE_GRIDS``) the recording can give,
+        from the LGMs as they stand now. ``config`` derives them with other post-processing keys
+        (filter preset, fusion, baseline, trust) from the same LGMs; keys that shape the LGMs
+        themselves are the plan's whatever ``config`` says."""
+        config, preset = ((self.plan.config, self.plan.preset) if config is None
+                          else (config, check_config(config)))
+        frame = self.plan.frame
         shape = (frame.height, frame.width)
         nothing = (np.full(shape, 0.5), np.zeros(shape, bool))
         sonar = (self.sonar_lgm.probability(), self.sonar_lgm.known()) if self.sonar_lgm \
             else nothing
         laser = (self.laser_lgm.probability(), self.laser_lgm.known()) if self.laser_lgm \
             else nothing
-        df_sonar = apply_filter(sonar[0], preset.sonar, sonar[1])
-        df_laser = apply_filter(laser[0], preset.laser, laser[1])
-        layers = {
-            "sonar": sonar,
-            "laser": laser,
-            "conventional": conventional_map(*sonar, *laser, config.conventional),
-            "df_sonar": (df_sonar, sonar[1]),
-            "df_laser": (df_laser, laser[1]),
-            "fused": fuse(df_sonar, sonar[1], df_laser, laser[1], config.fusion),
-        }
+        layers = derive_layers(sonar, laser, config, preset, names)
         return {name: ProbabilityGrid(*layers[name], frame)
-                for name in GRID_NAMES if name not in self.report.skipped}
+                for name in names if name not in self.report.skipped}
 
     # -- the run -------------------------------------------------------------------------------
 
@@ -210,6 +207,39 @@ class MapBuild:
     def _progress(self, done: int, total: int) -> None:
         if self.progress is not None:
             self.progress(done, total)
+
+
+Layer = tuple[np.ndarray, np.ndarray]
+
+
+def derive_layers(sonar: Layer, laser: Layer, config: BuildConfig, preset: FilterPreset,
+                  names: tuple[str, ...]) -> dict[str, Layer]:
+    """(prob, known) of each grid of ``names`` from the two LGMs (the paper's Figure 3): the
+    dedicated filters (eq. 10, 11) and their fusion, and the baselines (eq. 1 reconstructions,
+    ``analysis.conventional``)."""
+    def fused(sonar_prob: np.ndarray, laser_prob: np.ndarray) -> Layer:
+        return fuse(sonar_prob, sonar[1], laser_prob, laser[1], config.fusion,
+                    sonar_trust=tuple(config.sonar_trust), laser_trust=tuple(config.laser_trust))
+
+    def baseline(which: str) -> Layer:
+        if which == "laser-confirmed":
+            return conventional_map(*sonar, *laser, config.conventional)
+        return fused(common_threshold_lgm(*sonar, config.conventional),
+                     common_threshold_lgm(*laser, config.conventional))
+
+    layers: dict[str, Layer] = {"sonar": sonar, "laser": laser}
+    if {"df_sonar", "df_laser", "fused"} & set(names):
+        df_sonar = apply_filter(sonar[0], preset.sonar, sonar[1])
+        df_laser = apply_filter(laser[0], preset.laser, laser[1])
+        layers.update(df_sonar=(df_sonar, sonar[1]), df_laser=(df_laser, laser[1]),
+                      fused=fused(df_sonar, df_laser))
+    if "conventional" in names:
+        layers["conventional"] = baseline(config.conventional_baseline)
+    for name, which in BASELINE_GRIDS.items():
+        if name in names:
+            layers[name] = (layers["conventional"] if "conventional" in layers
+                            and which == config.conventional_baseline else baseline(which))
+    return layers
 
 
 def iter_build(recording: Recording | str | os.PathLike[str] | BuildPlan,
