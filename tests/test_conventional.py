@@ -88,13 +88,14 @@ def test_common_threshold_uses_one_pair_for_every_sensor_then_the_df_fusion() ->
     # Sonar [0.7, 0.7, 0.3], laser [0.2, 0.9, 0.5]: thresholded to [1, 1, 0] and [0, 1, 0.5],
     # then the DF's bayes-trust fusion: 4/53 (sonar 0.8 against laser 0.02), 196/197, and
     # sonar 0 -> 0.2 with a laser 0.5: 0.2.
-    sonar = (np.array([0.7, 0.7, 0.3]), np.ones(3, bool))
-    laser = (np.array([0.2, 0.9, 0.5]), np.ones(3, bool))
+    sonar = (np.array([[0.7, 0.7, 0.3]]), np.ones((1, 3), bool))
+    laser = (np.array([[0.2, 0.9, 0.5]]), np.ones((1, 3), bool))
     config = BuildConfig(fusion="bayes-trust", conventional_baseline="common-threshold")
     layers = derive_layers(sonar, laser, config, check_config(config),
                            ("conventional", "common_threshold", "laser_confirmed"))
-    np.testing.assert_allclose(layers["conventional"][0], [4 / 53, 196 / 197, 0.2], atol=1e-12)
+    np.testing.assert_allclose(layers["conventional"][0], [[4 / 53, 196 / 197, 0.2]],
+                               atol=1e-12)
     np.testing.assert_array_equal(layers["common_threshold"][0], layers["conventional"][0])
-    # laser-confirmed: laser free (0.2) wins cell 0, both occupied -> mean 0.8, cell 2: laser
-    # undecided, sonar free -> 0.3.
-    np.testing.assert_allclose(layers["laser_confirmed"][0], [0.2, 0.8, 0.3], atol=1e-12)
+    # laser-confirmed (k = 3): sonar 0.7 at cell 0 is confirmed by the laser's occupied cell 1
+    # next to it -> 0.7; both occupied -> mean 0.8; laser undecided, sonar free -> 0.3.
+    np.testing.assert_allclose(layers["laser_confirmed"][0], [[0.7, 0.8, 0.3]], atol=1e-12)
