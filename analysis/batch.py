@@ -23,7 +23,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from analysis.align import blueprint_on
-from analysis.build import GRID_NAMES, BuildConfig, check_config, iter_build
+from analysis.build import BASELINE_GRIDS, REPORT_GRIDS, BuildConfig, check_config, iter_build
 from analysis.metrics import MetricOptions, blueprint_metrics
 from analysis.table1 import (
     CONVENTIONAL_GRID,
@@ -44,7 +44,7 @@ class MetricsJob:
     """Everything a worker needs to evaluate one recording (picklable, small)."""
 
     recording: str
-    grids: tuple[str, ...] = GRID_NAMES
+    grids: tuple[str, ...] = REPORT_GRIDS
     per_step: bool = False
     std_formula: str = "sample"
     # Sample blocks given by the user (blueprint reference cells); None = the blueprint's own.
@@ -168,12 +168,14 @@ def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
     result.problems += [f"grid {name} not built ({skipped[name]})" for name in job.grids
                         if name in skipped]
     scored = replace(job, grids=tuple(name for name in job.grids if name not in skipped))
+    baselines = tuple(name for name in scored.grids if name in BASELINE_GRIDS)
     for snapshot in build:  # the build always ends with a snapshot of its final state
+        # the generator stands at this snapshot, so the LGMs give the baselines of this step
+        grids = {**snapshot.grids, **build.grids(baselines)}
         if job.per_step:
-            result.metrics += evaluate_grids(job.recording, result.environment, snapshot.grids,
+            result.metrics += evaluate_grids(job.recording, result.environment, grids,
                                              blueprint, scored, step=snapshot.step,
                                              truth_by_frame=truths)
-    grids = snapshot.grids
     if not job.per_step:
         result.metrics += evaluate_grids(job.recording, result.environment, grids, blueprint,
                                          scored, truth_by_frame=truths)

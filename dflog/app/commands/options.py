@@ -18,7 +18,8 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from analysis.build import SNAPSHOT_MODES, BuildConfig, check_config
+from analysis.build import DEFAULT_BASELINE, SNAPSHOT_MODES, BuildConfig, check_config
+from analysis.conventional import BASELINES
 from analysis.filters import DEFAULT_PRESET
 from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
 from dflog.errors import DflogError
@@ -26,13 +27,17 @@ from dflog.world.rig import parse_toml, read_text
 
 
 def add_map_options(parser: argparse.ArgumentParser) -> None:
-    """--resolution, --filter-preset and --fusion, and the --config options."""
+    """--resolution, --filter-preset, --fusion and --conventional-baseline, and the --config
+    options."""
     parser.add_argument("--resolution", type=float, metavar="M",
                         help=f"cell size in metres (default {BuildConfig.resolution:g})")
     parser.add_argument("--filter-preset", metavar="paper|paper-as-printed|FILE.toml",
                         help=f"dedicated filter preset (default {DEFAULT_PRESET})")
     parser.add_argument("--fusion", choices=FUSION_RULES,
                         help=f"how the filtered LGMs are fused (default {DEFAULT_FUSION})")
+    parser.add_argument("--conventional-baseline", choices=BASELINES,
+                        help="which eq. 1 reconstruction the conventional grid holds "
+                             f"(default {DEFAULT_BASELINE})")
     add_config_options(parser)
 
 
