@@ -223,6 +223,14 @@ def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None 
     Results are in job order whatever order they finish in, so every way of running gives the
     same tables.
     """
+    return combine(run_jobs(jobs, workers, cluster, evaluate, progress, in_process))
+
+
+def run_jobs(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None = None,
+             evaluate: Evaluator = evaluate_recording, progress: bool = True,
+             in_process: bool | None = None) -> list[RecordingResult]:
+    """The engine of ``run_batch``: every job's result, in job order (``dflog study`` runs its
+    own jobs and evaluator through it)."""
     if workers < 1:
         raise DflogError(f"--workers {workers}: expected at least 1")
     for options in {job.build_options for job in jobs}:
@@ -247,7 +255,7 @@ def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None 
         for index, result in results_iter:
             results[index] = result
             bar.advance(task)
-    return combine(results)
+    return [result for result in results if result is not None]
 
 
 def combine(results: Iterable[RecordingResult | None]) -> BatchResult:

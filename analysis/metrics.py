@@ -40,7 +40,8 @@ METRIC_NAMES: tuple[str, ...] = (
     "precision", "recall", "f1", "iou",
     "chamfer_map_to_blueprint_mean_m", "chamfer_map_to_blueprint_p95_m",
     "chamfer_blueprint_to_map_mean_m", "chamfer_blueprint_to_map_p95_m",
-    "hausdorff_p95_m", "occupied_thickness_ratio", "double_boundary_share", "unknown_fraction",
+    "chamfer_m", "hausdorff_p95_m", "occupied_thickness_ratio", "double_boundary_share",
+    "unknown_fraction",
 )
 
 # For tuning: +1 when larger is better.
@@ -49,7 +50,7 @@ METRIC_SENSE: dict[str, int] = {
     "precision": 1, "recall": 1, "f1": 1, "iou": 1,
     "chamfer_map_to_blueprint_mean_m": -1, "chamfer_map_to_blueprint_p95_m": -1,
     "chamfer_blueprint_to_map_mean_m": -1, "chamfer_blueprint_to_map_p95_m": -1,
-    "hausdorff_p95_m": -1, "occupied_thickness_ratio": 0, "double_boundary_share": -1,
+    "chamfer_m": -1, "hausdorff_p95_m": -1, "occupied_thickness_ratio": 0, "double_boundary_share": -1,
     "unknown_fraction": -1,
 }
 
@@ -129,7 +130,8 @@ def chamfer_distances(prob: np.ndarray, truth: np.ndarray,
 
     map->blueprint: for each map-occupied cell of the evaluation region, the distance to the
     nearest blueprint-occupied cell; blueprint->map the reverse. Mean and 95th percentile of each,
-    and the 95th-percentile Hausdorff distance: the larger of the two percentiles.
+    the symmetric chamfer distance (the mean of the two means) and the 95th-percentile Hausdorff
+    distance: the larger of the two percentiles.
     """
     region = evaluation_region(truth)
     mapped = (prob > OCCUPIED_THRESHOLD) & region
@@ -137,7 +139,7 @@ def chamfer_distances(prob: np.ndarray, truth: np.ndarray,
     nan = float("nan")
     out = dict.fromkeys(("chamfer_map_to_blueprint_mean_m", "chamfer_map_to_blueprint_p95_m",
                          "chamfer_blueprint_to_map_mean_m", "chamfer_blueprint_to_map_p95_m",
-                         "hausdorff_p95_m"), nan)
+                         "chamfer_m", "hausdorff_p95_m"), nan)
     if not mapped.any() or not actual.any():
         return out
     to_truth = _distance_to(actual)[mapped] * resolution
@@ -146,6 +148,8 @@ def chamfer_distances(prob: np.ndarray, truth: np.ndarray,
     out["chamfer_map_to_blueprint_p95_m"] = float(np.percentile(to_truth, 95))
     out["chamfer_blueprint_to_map_mean_m"] = float(to_map.mean())
     out["chamfer_blueprint_to_map_p95_m"] = float(np.percentile(to_map, 95))
+    out["chamfer_m"] = (out["chamfer_map_to_blueprint_mean_m"]
+                        + out["chamfer_blueprint_to_map_mean_m"]) / 2.0
     out["hausdorff_p95_m"] = max(out["chamfer_map_to_blueprint_p95_m"],
                                  out["chamfer_blueprint_to_map_p95_m"])
     return out

@@ -77,6 +77,7 @@ def test_chamfer_and_hausdorff_in_metres() -> None:
     # blueprint->map: rows 0-2 found, row 3 one cell from row 2, row 4 two cells: [0,0,0,.1,.2]
     assert d["chamfer_blueprint_to_map_mean_m"] == pytest.approx(0.06)
     assert d["chamfer_blueprint_to_map_p95_m"] == pytest.approx(0.18)
+    assert d["chamfer_m"] == pytest.approx((0.075 + 0.06) / 2)
     assert d["hausdorff_p95_m"] == pytest.approx(0.255)
 
 

@@ -27,6 +27,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "build": ("dflog.app.commands.build", "rebuild LGMs, conventional, DF and fused maps"),
     "view": ("dflog.app.commands.view", "scrub through the mapping in Rerun"),
     "metrics": ("dflog.app.commands.metrics", "Table 1 and blueprint metrics over many recordings"),
+    "study": ("dflog.app.commands.study",
+              "a declared experiment: configurations x recordings, paired statistics, figures"),
+    "figure": ("dflog.app.commands.figure", "the map panel of one recording as a PNG"),
     "tune": ("dflog.app.commands.tune", "search dedicated-filter presets against blueprints"),
     "bench": ("dflog.app.commands.bench", "speed and memory benchmarks against named baselines"),
 }

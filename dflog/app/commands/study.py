@@ -1,0 +1,159 @@
+"""Run a declared experiment: configurations x recordings x metrics, with paired statistics.
+
+The spec (TOML, layout in analysis/study.py and docs/study.md) names the configurations (sets of
+build keys over a base), the recordings (files, folders, globs, and shipped simulator rooms with
+a list of seeds) and the metrics. Every (configuration, recording) pair is built through the
+batch engine, in parallel or on a Dask cluster; configurations that differ only after the LGMs
+share one build. DIR receives:
+
+  study.md                  one screen: what was compared, the headline table, paired results
+  results.parquet, .csv     one row per configuration x recording x metric
+  blocks.csv, summary.csv, pairs.csv
+  figures/*.png             map panels, the paired differences, Table 1's block means
+  recordings/               the simulated rooms (kept: the same seed gives the same bytes, so a
+                            second run reuses them; delete the folder after changing the
+                            simulator)
+
+A spec with an unknown key, configuration, grid, metric or room is refused before any build.
+
+examples:
+  dflog study recordings/paper-study.toml --out study/
+  dflog study my.toml --out out/ --workers 4
+  dflog study my.toml --out out/ --cluster tcp://scheduler:8786
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import shlex
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from analysis.cluster import check_address
+from analysis.study import (
+    StudyOutcome,
+    StudySpec,
+    load_spec,
+    run_study,
+    study_markdown,
+    study_recordings,
+    write_tables,
+)
+from dflog.errors import DflogError
+from dflog.world.environments import RECORDINGS
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("spec", type=Path, metavar="SPEC.toml", help="the study spec")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR",
+                        help="folder for study.md, results, figures and simulated recordings")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                        help="local worker processes (default: one per core)")
+    parser.add_argument("--cluster", metavar="tcp://HOST:PORT",
+                        help="build on this Dask scheduler instead (needs dflog[cluster]); the "
+                             "rooms are simulated locally into DIR, which the workers must see")
+    parser.add_argument("--no-figures", action="store_true", help="skip figures/")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def simulated_path(out: Path, room: str, seed: int) -> Path:
+    """Where a room's recording of ``seed`` is: the shipped sample for seed 1 (REGENERATE.md:
+    it is exactly that simulation), else DIR/recordings/ROOM-seedN.mcap."""
+    shipped = RECORDINGS / room / f"{room}.mcap"
+    if seed == 1 and shipped.is_file():
+        return shipped
+    return out / "recordings" / f"{room}-seed{seed}.mcap"
+
+
+def _simulate(room: str, path: str, seed: int) -> str:
+    from recorders.sim.session import simulate
+
+    simulate(room, path, seed=seed, stations=True)
+    return path
+
+
+def simulate_rooms(spec: StudySpec, out: Path, workers: int) -> list[str]:
+    """The rooms' recordings, simulated (stop-and-go, the default rig) where missing."""
+    wanted = [(room.name, seed, simulated_path(out, room.name, seed))
+              for room in spec.rooms for seed in room.seeds]
+    missing = [(room, seed, path) for room, seed, path in wanted if not path.is_file()]
+    if missing:
+        (out / "recordings").mkdir(parents=True, exist_ok=True)
+        started = time.perf_counter()
+        if workers == 1 or len(missing) == 1:
+            for room, seed, path in missing:
+                _simulate(room, str(path), seed)
+        else:
+            spawn = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=min(workers, len(missing)),
+                                     mp_context=spawn) as pool:
+                for future in [pool.submit(_simulate, room, str(path), seed)
+                               for room, seed, path in missing]:
+                    future.result()
+        print(f"dflog study: simulated {len(missing)} recording(s) in "
+              f"{time.perf_counter() - started:.1f} s", file=sys.stderr)
+    return [str(path) for _, _, path in wanted]
+
+
+def figure_recordings(spec: StudySpec, rooms: list[str], files: list[str]) -> list[str]:
+    """One recording per room (its first seed), and the first file."""
+    per_room = len(spec.rooms[0].seeds) if spec.rooms else 1
+    return rooms[::per_room] + files[:1]
+
+
+def write_figures(outcome: StudyOutcome, out: Path) -> list[str]:
+    """figures/: a map panel per kept recording, the paired plot, the block means."""
+    from analysis import figures
+
+    folder = out / "figures"
+    written = []
+    for recording, (grids, truth) in outcome.grids.items():
+        name = Path(recording).stem
+        written.append(figures.map_panel(grids, truth, folder / f"maps-{name}.png",
+                                         title=f"{name}: the map of each configuration, "
+                                               "blueprint walls in red"))
+    if outcome.pairs.height:
+        written.append(figures.paired_plot(outcome.pairs, folder / "paired.png"))
+    if outcome.blocks.height:
+        written.append(figures.block_means(outcome.blocks,
+                                           [c.name for c in outcome.spec.configurations],
+                                           folder / "table1-blocks.png"))
+    return [str(path.relative_to(out)) for path in written]
+
+
+def run(args: argparse.Namespace) -> int:
+    spec = load_spec(args.spec)  # every key checked before anything is built or simulated
+    if args.workers < 1:
+        raise DflogError(f"--workers {args.workers}: expected at least 1")
+    if args.cluster is not None:
+        check_address(args.cluster)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise DflogError(f"{args.out}: cannot create the output folder ({error.strerror})") \
+            from None
+    files, problems = study_recordings(spec)
+    for _, message in problems:
+        print(f"dflog study: {message}", file=sys.stderr)
+    started = time.perf_counter()
+    rooms = simulate_rooms(spec, args.out, args.workers)
+    recordings = list(dict.fromkeys(rooms + files))
+    outcome = run_study(spec, recordings, workers=args.workers, cluster=args.cluster,
+                        progress=not args.no_progress,
+                        figure_recordings=[] if args.no_figures
+                        else figure_recordings(spec, rooms, files))
+    for recording, message in outcome.failures:
+        print(f"dflog study: {recording}: {message}", file=sys.stderr)
+    write_tables(outcome, args.out)
+    figures = [] if args.no_figures else write_figures(outcome, args.out)
+    command = f"uv run dflog study {shlex.quote(str(args.spec))} --out {shlex.quote(str(args.out))}"
+    (args.out / "study.md").write_text(study_markdown(outcome, command, figures),
+                                       encoding="utf-8")
+    print(f"{len(spec.configurations)} configuration(s) x {len(outcome.recordings)} "
+          f"recording(s), {outcome.results.height} result rows in "
+          f"{time.perf_counter() - started:.1f} s -> {args.out / 'study.md'}", file=sys.stderr)
+    return 1 if outcome.failures or problems else 0
