@@ -50,7 +50,8 @@ METRIC_SENSE: dict[str, int] = {
     "precision": 1, "recall": 1, "f1": 1, "iou": 1,
     "chamfer_map_to_blueprint_mean_m": -1, "chamfer_map_to_blueprint_p95_m": -1,
     "chamfer_blueprint_to_map_mean_m": -1, "chamfer_blueprint_to_map_p95_m": -1,
-    "chamfer_m": -1, "hausdorff_p95_m": -1, "occupied_thickness_ratio": 0, "double_boundary_share": -1,
+    "chamfer_m": -1, "hausdorff_p95_m": -1, "occupied_thickness_ratio": 0,
+    "double_boundary_share": -1,
     "unknown_fraction": -1,
 }
 
