@@ -1,0 +1,55 @@
+"""Draw the map panel of one recording as a PNG: every grid of the build side by side (the two
+LGMs, both baselines, the dedicated-filtered LGMs and the fused DF map), with the blueprint's
+walls outlined over each when the recording has a blueprint (the paper's Figures 4 and 5).
+
+examples:
+  dflog figure recordings/env1/env1.mcap --out env1.png
+  dflog figure recordings/env1/env1.mcap --out env1.png --fusion bayes-trust
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from analysis.align import blueprint_on
+from analysis.build import BASELINE_GRIDS, GRID_NAMES, BuildConfig, iter_build
+from analysis.outputs import prepare_output_file
+from dflog.app.commands.options import add_map_options
+from dflog.errors import DflogError
+from dflog.recording.reader import open_recording
+
+# The panel's order: what goes in (the LGMs), the two baselines, the DF path.
+PANEL = ("sonar", "laser", *BASELINE_GRIDS, "df_sonar", "df_laser", "fused")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", type=Path, metavar="REC", help="the recording (.mcap)")
+    parser.add_argument("--out", required=True, type=Path, metavar="FIG.png",
+                        help="the PNG to write")
+    add_map_options(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.out.suffix.lower() != ".png":
+        raise DflogError(f"--out {args.out}: expected a .png file")
+    prepare_output_file(args.out)
+    rec = open_recording(args.recording)
+    config = BuildConfig(resolution=args.resolution, filter_preset=args.filter_preset,
+                         fusion=args.fusion, conventional_baseline=args.conventional_baseline,
+                         snapshot="end")
+    build = iter_build(rec, config)
+    for _ in build:  # to the end
+        pass
+    grids = build.grids(tuple(dict.fromkeys((*GRID_NAMES, *BASELINE_GRIDS))))
+    panel = {name: grids[name] for name in PANEL if name in grids}
+    truth = (blueprint_on(rec.blueprint, build.frame) if rec.blueprint is not None
+             else np.full((build.frame.height, build.frame.width), -1, np.int8))
+    from analysis.figures import map_panel
+
+    map_panel(panel, truth, args.out,
+              title=f"{rec.path.name}: fusion {config.fusion}, preset {config.filter_preset}")
+    print(f"{args.out}: {len(panel)} grids of {rec.path.name}")
+    return 0
