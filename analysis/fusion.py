@@ -18,7 +18,8 @@ The paper never states the operator ("as per layer structure", section 8), so fo
   observed it (the laser wherever the laser observed the cell, the sonar only elsewhere).
 
 Cells only one sensor observed take that sensor's value (for ``bayes``, clamped); cells neither
-observed stay 0.5 and unknown. The default rule is chosen by measurement against the blueprints.
+observed stay 0.5 and unknown. The default rule (``bayes-trust``) is chosen by a paired,
+multi-seed measurement against the blueprints (``recordings/paper-study.toml``, docs/study.md).
 """
 
 from __future__ import annotations
@@ -28,7 +29,9 @@ import numpy as np
 from dflog.errors import DflogError
 
 FUSION_RULES = ("bayes", "bayes-trust", "max", "layered")
-DEFAULT_FUSION = "bayes"  # the best mean MATCH over environments #1-#4 (docs/python-api.md)
+# The paired study of recordings/paper-study.toml (docs/study.md): against bayes, +0.41 bits of
+# MATCH and +0.12 F1 on 30 of 30 recordings; layered has the same F1 (-0.002) but 0.46 bits less.
+DEFAULT_FUSION = "bayes-trust"
 FUSION_EPSILON = 1e-3
 SONAR_TRUST = (0.2, 0.8)    # eq. 10 keeps sonar occupancy at 0.8
 LASER_TRUST = (0.02, 0.98)  # eq. 2's max_occupied

@@ -226,9 +226,9 @@ def test_a_laser_only_recording_scores_the_grids_it_has(env1_recording: Path,
     assert scored == {"laser", "conventional", "df_laser", "fused", "common_threshold",
                       "laser_confirmed"}
     match = {row["grid"]: row["value"] for row in result.metrics if row["metric"] == "match_bits"}
-    # the default baseline is laser-confirmed: its grid is the conventional one
-    assert match.pop("laser_confirmed") == match["conventional"]
-    del match["common_threshold"]
+    # the default baseline is common-threshold: its grid is the conventional one
+    assert match.pop("common_threshold") == match["conventional"]
+    del match["laser_confirmed"]
     assert match == pytest.approx(build_maps(laser_only).match, abs=1e-12)
     assert [row["sample"] for row in result.table1] == ["P1", "P2", "P3", "P4"]
 

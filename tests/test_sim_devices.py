@@ -233,3 +233,17 @@ def test_odometry_drift_grows_with_distance_and_turn() -> None:
     assert ends[:, 0].std() == pytest.approx(0.02, rel=0.2)  # 0.02 m per sqrt(m) over 1 m
     assert (ends[:, 2] - 1.0).std() == pytest.approx(0.05, rel=0.2)  # 0.05 rad per sqrt(rad)
     assert abs(ends[:, 0].mean() - 1.0) < 0.005
+
+
+def test_laser_reads_the_folded_path_of_a_mirror_and_sonar_its_surface() -> None:
+    # A mirror 1.1 m ahead of the robot, a wall 2 m behind it, the laser mounted m ahead of the
+    # centre: the beam straight ahead bounces back and reads (1.1 - m) + 3.1 m, the virtual
+    # image of the wall behind the mirror.
+    folded = 1.1 - LASER.mount.x + 3.1
+    scan = laser(wall_at(1.1, "mirror"), wall_at(-2.0)).measure(0.0, 0.0, 0.0)
+    assert abs(scan[FRONT] - 1000 * folded) <= laser_accuracy(folded) * 1000 + 0.5
+    # Nothing behind the robot within range: the folded beam finds nothing (no object).
+    assert laser(wall_at(1.1, "mirror")).measure(0.0, 0.0, 0.0)[FRONT] == NO_OBJECT
+    # The sonar hears the mirror's hard surface like a wall.
+    assert sonar(wall_at(1.2, "mirror")).measure(0.0, 0.0, 0.0) \
+        == round((1.2 - SONAR.mount.x) / 0.0254)

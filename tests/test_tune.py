@@ -55,7 +55,7 @@ def test_scorer_applies_filter_fusion_and_match() -> None:
 
 def test_coordinate_descent_finds_the_perfect_sonar_filter() -> None:
     paper = load_preset("paper")
-    tuned, score = tune_filter([sonar_case("a", 2, 2)], paper, "sonar", Scorer())
+    tuned, score = tune_filter([sonar_case("a", 2, 2)], paper, "sonar", Scorer("match", "bayes"))
     assert score == pytest.approx(PERFECT)
     assert tuned.laser == paper.laser
     case = sonar_case("a", 2, 2)
@@ -68,7 +68,7 @@ def test_laser_tuning_moves_the_laser_bands_only() -> None:
     # Laser 0.7 on walls (below eq. 11's .81), 0.3 on floor (above .26); no sonar evidence.
     case = TuningCase("l", np.full(4, 0.5), np.zeros(4, bool), np.array([0.7, 0.7, 0.3, 0.3]),
                       np.ones(4, bool), np.array([100, 100, 0, 0], np.int8))
-    tuned, score = tune_filter([case], paper, "laser", Scorer(), SearchGrid(edge_step=0.05))
+    tuned, score = tune_filter([case], paper, "laser", Scorer("match", "bayes"), SearchGrid(edge_step=0.05))
     assert score == pytest.approx(PERFECT)
     assert tuned.sonar == paper.sonar
     assert tuned.laser != paper.laser
@@ -78,7 +78,7 @@ def test_leave_one_out_scores_each_recording_it_did_not_tune_on() -> None:
     paper = load_preset("paper")
     counts = {"a": (2, 2), "b": (1, 3), "c": (3, 1)}
     cases = [sonar_case(name, *n) for name, n in counts.items()]
-    report = tune_with_validation(cases, paper, "sonar", Scorer(), name="lab")
+    report = tune_with_validation(cases, paper, "sonar", Scorer("match", "bayes"), name="lab")
     assert [fold.held_out for fold in report.folds] == [("a",), ("b",), ("c",)]
     for fold in report.folds:
         assert fold.tuned == pytest.approx(PERFECT)
@@ -95,7 +95,7 @@ def test_folds_deal_recordings_round_robin_and_refuse_impossible_counts() -> Non
     with pytest.raises(DflogError, match=r"--folds 4: expected 2\.\.3"):
         folds_of(3, 4)
     with pytest.raises(DflogError, match="needs at least 2 recordings"):
-        tune_with_validation([sonar_case("a", 1, 1)], load_preset("paper"), "sonar", Scorer(),
+        tune_with_validation([sonar_case("a", 1, 1)], load_preset("paper"), "sonar", Scorer("match", "bayes"),
                              folds=2)
 
 
@@ -103,7 +103,7 @@ def test_written_preset_loads_back_identically(tmp_path: Path) -> None:
     paper = load_preset("paper")
     (tmp_path / "paper.toml").write_text(preset_toml(paper))
     assert load_preset(str(tmp_path / "paper.toml")) == paper
-    report = tune_with_validation([sonar_case("a", 2, 2)], paper, "sonar", Scorer(),
+    report = tune_with_validation([sonar_case("a", 2, 2)], paper, "sonar", Scorer("match", "bayes"),
                                   name="lab")
     path = tmp_path / "lab.toml"
     path.write_text(preset_toml(report.preset))

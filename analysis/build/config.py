@@ -13,7 +13,10 @@ from dflog.errors import DflogError
 
 GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
 SNAPSHOT_MODES = ("station", "end", "reading")
-DEFAULT_BASELINE = "laser-confirmed"
+# The paper's own framing, through the same pipeline as the DF; with the same fusion it is also
+# the stronger of the two on F1 in the paired study (docs/study.md), so the DF is not measured
+# against a weak baseline.
+DEFAULT_BASELINE = "common-threshold"
 # Both baselines, whatever ``conventional_baseline`` says, for the reports that show them side by
 # side (dflog metrics, dflog study): grid name -> baseline.
 BASELINE_GRIDS = {"common_threshold": "common-threshold", "laser_confirmed": "laser-confirmed"}

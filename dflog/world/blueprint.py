@@ -22,7 +22,7 @@ and the planned stop-and-go stations and drives. TOML layout (lengths metres, an
     [[feature]]
     name = "west, south and east walls"
     kind = "segment"               # a polyline of >= 2 points, or "polygon" (>= 3, filled)
-    material = "wall"              # "wall" | "glass" | "absorbent" | "obstacle"
+    material = "wall"              # "wall" | "glass" | "absorbent" | "obstacle" | "mirror"
     points = [[2.0, 6.0], [0.0, 6.0], [0.0, 0.0]]
 
     [[sample]]                     # a block of cells: rows row..row+rows-1, cols col..col+cols-1
@@ -66,7 +66,7 @@ from dflog.world.rig import TomlChecker, file_degrees, parse_toml, read_text
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 KINDS = ("segment", "polygon")
-MATERIALS = ("wall", "glass", "absorbent", "obstacle")
+MATERIALS = ("wall", "glass", "absorbent", "obstacle", "mirror")
 TRUTHS = ("occupied", "free")
 DEFAULT_SEGMENT_THICKNESS = 0.1
 

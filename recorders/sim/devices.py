@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from dflog.world.se2 import compose, wrap_angle
-from recorders.sim.world import ABSORBENT, GLASS, NO_MATERIAL, World
+from recorders.sim.world import ABSORBENT, GLASS, MIRROR, NO_MATERIAL, World
 
 if TYPE_CHECKING:
     from dflog.world.rig import LaserSpec, Mount, SonarSpec
@@ -69,6 +69,10 @@ class LaserPhysics:
 class SimulatedLaser:
     """A Hokuyo UBG-04LX-F01 scanning the world.
 
+    Glass mostly lets the beam through (``LaserPhysics``); a mirror reflects it specularly once,
+    so the laser reads the length of the folded path: the virtual image of what the mirror
+    faces, behind the mirror (a second mirror on the way is passed through, not bounced off).
+
     Steps first_step..last_step at angle(step) = (step - front_step) * 2 pi / steps_per_turn,
     counter-clockwise from the sensor's x axis.
     """
@@ -95,6 +99,7 @@ class SimulatedLaser:
         reach = spec.max_range * 1.05
         hits = self.world.cast(sx, sy, angles, reach)
         distance, material, incidence = hits.distance, hits.material, hits.incidence
+        segment = hits.segment
         n = len(angles)
 
         on_glass = material == GLASS
@@ -107,6 +112,9 @@ class SimulatedLaser:
             distance[passes] = behind.distance
             material[passes] = behind.material
             incidence[passes] = behind.incidence
+            segment[passes] = behind.segment
+        for i in np.flatnonzero(material == MIRROR):  # one specular bounce (draws nothing)
+            self._bounce(i, sx, sy, angles[i], segment[i], reach, distance, material, incidence)
 
         hit = material != NO_MATERIAL
         accuracy = laser_accuracy(np.where(hit, distance, 0.0))
@@ -130,6 +138,23 @@ class SimulatedLaser:
         stray = rng.random(n) < physics.spurious
         mm[stray] = np.where(rng.random(n)[stray] < 0.5, STRONG_REFLECTOR, UNMEASURABLE)
         return mm
+
+
+    def _bounce(self, i: int, sx: float, sy: float, angle: float, segment: int, reach: float,
+                distance: np.ndarray, material: np.ndarray, incidence: np.ndarray) -> None:
+        """Ray ``i`` hit a mirror: continue it, reflected about the mirror's line, from the hit."""
+        ax, ay, bx, by = self.world.segments[segment]
+        tx, ty = bx - ax, by - ay
+        norm = np.hypot(tx, ty)
+        tx, ty = tx / norm, ty / norm
+        dx, dy = np.cos(angle), np.sin(angle)
+        along = dx * tx + dy * ty
+        reflected = np.arctan2(2.0 * along * ty - dy, 2.0 * along * tx - dx)
+        hx, hy = sx + distance[i] * dx, sy + distance[i] * dy
+        after = self.world.cast(hx, hy, np.array([reflected]), reach - distance[i],
+                                skip=(MIRROR,))
+        distance[i] += after.distance[0]
+        material[i], incidence[i] = after.material[0], after.incidence[0]
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,8 @@ from dflog.errors import DflogError
 from dflog.world.blueprint import MATERIALS
 
 # Material codes: indices into the blueprint's MATERIALS.
-WALL, GLASS, ABSORBENT, OBSTACLE = (MATERIALS.index(name)
-                                    for name in ("wall", "glass", "absorbent", "obstacle"))
+WALL, GLASS, ABSORBENT, OBSTACLE, MIRROR = (
+    MATERIALS.index(name) for name in ("wall", "glass", "absorbent", "obstacle", "mirror"))
 NO_MATERIAL = 255  # the material code of a ray that hit nothing
 
 _MIN_SEGMENT_LENGTH = 1e-9  # metres; shorter edges (repeated points) are dropped

@@ -4,7 +4,7 @@ walls outlined over each when the recording has a blueprint (the paper's Figures
 
 examples:
   dflog figure recordings/env1/env1.mcap --out env1.png
-  dflog figure recordings/env1/env1.mcap --out env1.png --fusion bayes-trust
+  dflog figure recordings/env1/env1.mcap --out env1.png --fusion layered
 """
 
 from __future__ import annotations
