@@ -1,4 +1,4 @@
-"""The four shipped environments: they load, rasterise, and their plans fit their rooms."""
+"""The shipped environments: they load, rasterise, and their plans fit their rooms."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from dflog.errors import DflogError
 from dflog.world.blueprint import FREE, OCCUPIED, Blueprint, load_blueprint, parse_blueprint
 from dflog.world.environments import RECORDINGS, resolve_environment, shipped_environments
 
-ENVIRONMENTS = ["env1", "env2", "env3", "env4"]
+ENVIRONMENTS = ["env1", "env2", "env3", "env4", "env5", "env6"]
 CLEARANCE = 0.4  # metres from any feature, for stations and drives
 
 
@@ -21,7 +21,7 @@ def blueprint(request: pytest.FixtureRequest) -> Blueprint:
     return load_blueprint(resolve_environment(request.param))
 
 
-def test_the_four_environments_ship() -> None:
+def test_the_six_environments_ship() -> None:
     assert shipped_environments() == ENVIRONMENTS
 
 
@@ -31,7 +31,7 @@ def test_resolve_names_and_paths(tmp_path: Path) -> None:
     own.write_text("image: lab.pgm\n")
     assert resolve_environment(own) == own
     with pytest.raises(DflogError, match=r"unknown environment 'env9': expected one of "
-                                         r"env1, env2, env3, env4 or a \.toml/\.yaml"):
+                                         r"env1, env2, env3, env4, env5, env6 or a \.toml/\.yaml"):
         resolve_environment("env9")
     with pytest.raises(DflogError, match=r"gone\.toml: no such blueprint file"):
         resolve_environment(tmp_path / "gone.toml")
@@ -54,6 +54,13 @@ def test_sample_names_follow_the_paper() -> None:
     assert {"G1", "G2", "G4"} <= set(names["env2"])
     assert {"H1", "H2", "H3"} <= set(names["env3"])
     assert names["env4"]
+
+
+def test_the_rooms_where_the_laser_fails_too() -> None:
+    materials = {env: {f.material for f in load_blueprint(resolve_environment(env)).features}
+                 for env in ("env5", "env6")}
+    assert materials["env5"] == {"wall", "glass", "obstacle"}
+    assert materials["env6"] == {"wall", "absorbent", "mirror", "glass", "obstacle"}
 
 
 def test_rasterises_to_a_closed_room(blueprint: Blueprint) -> None:

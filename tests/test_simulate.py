@@ -412,7 +412,7 @@ def test_an_interrupted_simulation_leaves_no_file(room: Path, tmp_path: Path) ->
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("environment", ["env1", "env2", "env3", "env4"])
+@pytest.mark.parametrize("environment", ["env1", "env2", "env3", "env4", "env5", "env6"])
 def test_shipped_recordings_match_their_blueprint_and_rig(environment: str) -> None:
     from dflog.world.blueprint import load_blueprint
     from dflog.world.rig import load_rig
