@@ -68,7 +68,8 @@ def test_laser_tuning_moves_the_laser_bands_only() -> None:
     # Laser 0.7 on walls (below eq. 11's .81), 0.3 on floor (above .26); no sonar evidence.
     case = TuningCase("l", np.full(4, 0.5), np.zeros(4, bool), np.array([0.7, 0.7, 0.3, 0.3]),
                       np.ones(4, bool), np.array([100, 100, 0, 0], np.int8))
-    tuned, score = tune_filter([case], paper, "laser", Scorer("match", "bayes"), SearchGrid(edge_step=0.05))
+    tuned, score = tune_filter([case], paper, "laser", Scorer("match", "bayes"),
+                               SearchGrid(edge_step=0.05))
     assert score == pytest.approx(PERFECT)
     assert tuned.sonar == paper.sonar
     assert tuned.laser != paper.laser
@@ -95,8 +96,8 @@ def test_folds_deal_recordings_round_robin_and_refuse_impossible_counts() -> Non
     with pytest.raises(DflogError, match=r"--folds 4: expected 2\.\.3"):
         folds_of(3, 4)
     with pytest.raises(DflogError, match="needs at least 2 recordings"):
-        tune_with_validation([sonar_case("a", 1, 1)], load_preset("paper"), "sonar", Scorer("match", "bayes"),
-                             folds=2)
+        tune_with_validation([sonar_case("a", 1, 1)], load_preset("paper"), "sonar",
+                             Scorer("match", "bayes"), folds=2)
 
 
 def test_written_preset_loads_back_identically(tmp_path: Path) -> None:

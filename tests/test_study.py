@@ -1,0 +1,151 @@
+"""dflog study: the spec's checks, the paired statistics, and results equal to dflog metrics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from analysis.stats import bootstrap_interval, paired_difference
+from analysis.study import parse_spec, plan_jobs
+from dflog.app.cli import main
+from dflog.errors import DflogError
+
+REPO = Path(__file__).resolve().parents[1]
+ENV1 = REPO / "recordings" / "env1" / "env1.mcap"
+ENV2 = REPO / "recordings" / "env2" / "env2.mcap"
+
+
+def test_bootstrap_interval_of_known_cases() -> None:
+    # Every difference the same: every resample has that mean.
+    assert bootstrap_interval(np.full(7, 0.25)) == (0.25, 0.25)
+    # Two recordings, 0 and 1: a resample's mean is 0, 1/2 or 1 with chances 1/4, 1/2, 1/4, so
+    # the 2.5th percentile is 0 and the 97.5th is 1.
+    assert bootstrap_interval(np.array([0.0, 1.0])) == (0.0, 1.0)
+    # One recording: no spread at all.
+    assert bootstrap_interval(np.array([-3.0])) == (-3.0, -3.0)
+    low, high = bootstrap_interval(np.array([]))
+    assert np.isnan(low) and np.isnan(high)
+
+
+def test_paired_difference_counts_wins_in_the_metrics_sense() -> None:
+    a = np.array([0.1, 0.3, 0.5, np.nan, 0.2])
+    b = np.array([0.2, 0.1, 0.5, 0.4, 0.1])
+    higher = paired_difference(a, b, sense=1)
+    assert (higher.n, higher.a_wins, higher.b_wins, higher.ties, higher.missing) == (4, 2, 1, 1, 1)
+    assert higher.mean == pytest.approx((-0.1 + 0.2 + 0.0 + 0.1) / 4)
+    assert higher.low <= higher.mean <= higher.high
+    lower = paired_difference(a, b, sense=-1)  # e.g. Brier: smaller is better
+    assert (lower.a_wins, lower.b_wins) == (1, 2)
+
+
+SPEC = {
+    "study": {"name": "t", "metrics": ["f1", "match_bits"]},
+    "configuration": [{"name": "df", "fusion": "bayes-trust"},
+                      {"name": "ct", "grid": "conventional",
+                       "conventional_baseline": "common-threshold"}],
+    "recordings": {"rooms": ["env1"], "seeds": [1, 2]},
+    "pair": [{"a": "df", "b": "ct"}],
+}
+
+
+def with_change(path: tuple[object, ...], value: object) -> dict:
+    """SPEC with one value replaced (a deep copy)."""
+    import copy
+
+    spec = copy.deepcopy(SPEC)
+    target = spec
+    for step in path[:-1]:
+        target = target[step]
+    target[path[-1]] = value
+    return spec
+
+
+@pytest.mark.parametrize(("path", "value", "message"), [
+    (("colour",), "red", r"the spec: unknown key 'colour'"),
+    (("configuration", 0, "fusoin"), "max", r"configuration\[0\]: unknown key 'fusoin'"),
+    (("configuration", 0, "fusion"), "mean",
+     r"configuration 'df': build config: fusion 'mean', expected one of"),
+    (("configuration", 1, "grid"), "stepan", r"configuration 'ct' grid: 'stepan', expected"),
+    (("configuration", 1, "conventional"), {"t_occ": 0.6, "k": 3},
+     r"configuration 'ct' conventional: unknown key 'k'"),
+    (("configuration", 0, "snapshot"), "station",
+     r"configuration 'df' snapshot: a study scores"),
+    (("configuration", 1, "name"), "df", r"configuration 'df': named twice"),
+    (("pair", 0, "b"), "laser", r"pair\[0\] b: 'laser', expected a configuration name"),
+    (("study", "metrics"), ["f1", "f2"], r"\[study\] metrics: unknown metric 'f2'"),
+    (("recordings", "rooms"), ["env9"], r"\[recordings\] rooms: unknown room 'env9'"),
+    (("recordings", "seeds"), [1, 1], r"\[recordings\] seeds: \[1, 1\] repeats a seed"),
+    (("base",), {"resolution": -1.0}, r"configuration 'df': build config: resolution -1.0"),
+])
+def test_a_bad_spec_is_refused_naming_the_key(path: tuple[object, ...], value: object,
+                                              message: str) -> None:
+    with pytest.raises(DflogError, match=r"^spec.toml: " + message):
+        parse_spec(with_change(path, value), "spec.toml")
+
+
+def test_the_command_refuses_a_bad_spec_before_anything_is_built(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = tmp_path / "bad.toml"
+    spec.write_text('[[configuration]]\nname = "a"\nfilter_preset = "paper"\nfusoin = "max"\n'
+                    '[recordings]\nrooms = ["env1"]\n')
+    out = tmp_path / "out"
+    assert main(["study", str(spec), "--out", str(out)]) == 2
+    assert "configuration[0]: unknown key 'fusoin'" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_configurations_that_share_their_lgms_share_one_build() -> None:
+    spec = parse_spec({**SPEC, "configuration": [
+        *SPEC["configuration"], {"name": "coarse", "resolution": 0.1}]}, "spec.toml")
+    jobs = plan_jobs(spec, ["a.mcap", "b.mcap"])
+    assert [(job.recording, [v.name for v in job.variants]) for job in jobs] == [
+        ("a.mcap", ["df", "ct"]), ("a.mcap", ["coarse"]),
+        ("b.mcap", ["df", "ct"]), ("b.mcap", ["coarse"])]
+
+
+def test_a_study_gives_what_dflog_metrics_gives_for_the_same_builds(tmp_path: Path) -> None:
+    spec = tmp_path / "two.toml"
+    spec.write_text(f"""
+[study]
+name = "two"
+metrics = ["f1", "iou", "chamfer_m", "brier", "match_bits"]
+[[configuration]]
+name = "df"
+fusion = "bayes-trust"
+[[configuration]]
+name = "ct"
+grid = "conventional"
+conventional_baseline = "common-threshold"
+fusion = "layered"
+[recordings]
+files = ["{ENV1}", "{ENV2}"]
+[[pair]]
+a = "df"
+b = "ct"
+""")
+    out = tmp_path / "study"
+    assert main(["study", str(spec), "--out", str(out), "--workers", "1", "--no-progress",
+                 "--no-figures"]) == 0
+    results = pl.read_parquet(out / "results.parquet")
+    assert results.height == 2 * 2 * 5
+    assert results.equals(pl.read_csv(out / "results.csv", schema=results.schema))
+    for name, grid, flags in (("df", "fused", ["--fusion", "bayes-trust"]),
+                              ("ct", "conventional", ["--fusion", "layered",
+                                                      "--conventional-baseline",
+                                                      "common-threshold"])):
+        metrics_out = tmp_path / f"{name}.parquet"
+        assert main(["metrics", str(ENV1), str(ENV2), "--out", str(metrics_out), "--grids",
+                     grid, "--workers", "1", "--no-progress", *flags]) == 0
+        expected = pl.read_parquet(metrics_out).filter(
+            pl.col("metric").is_in(results["metric"].unique().to_list()))
+        mine = results.filter(pl.col("configuration") == name)
+        key = ["recording", "metric"]
+        joined = mine.join(expected, on=key, suffix="_metrics")
+        assert joined.height == expected.height == 10
+        assert joined["value"].to_list() == joined["value_metrics"].to_list()
+        assert (joined["grid"] == grid).all()
+    text = (out / "study.md").read_text()
+    assert "| df | ct |" in text and "2 configurations x 2 recordings" in text
