@@ -374,11 +374,13 @@ class StudyOutcome:
 
 def run_study(spec: StudySpec, recordings: Sequence[str], workers: int = 1,
               cluster: str | None = None, progress: bool = True,
-              figure_recordings: Sequence[str] = ()) -> StudyOutcome:
-    """Run every job of the study and compute its statistics."""
+              figure_recordings: Sequence[str] = (),
+              in_process: bool | None = None) -> StudyOutcome:
+    """Run every job of the study and compute its statistics (``in_process`` as for
+    ``analysis.batch.run_batch``)."""
     jobs = plan_jobs(spec, recordings, figure_recordings)
     results = run_jobs(jobs, workers=workers, cluster=cluster, evaluate=evaluate_study,
-                       progress=progress)
+                       progress=progress, in_process=in_process)
     return summarise(spec, list(recordings), results)
 
 

@@ -19,6 +19,7 @@ SUITES: dict[str, str] = {
     "build": "dflog.app.bench.build",
     "view": "dflog.app.bench.view",
     "metrics": "dflog.app.bench.metrics",
+    "study": "dflog.app.bench.study",
     "record": "dflog.app.bench.record",
     "import": "dflog.app.bench.importer",
 }
