@@ -494,7 +494,7 @@ def study_markdown(outcome: StudyOutcome, command: str = "",
             cells = []
             for metric in spec.metrics:
                 r = by_metric[metric]
-                cells.append(f"{r['mean']:+.3f} [{r['low']:+.3f}, {r['high']:+.3f}] "
+                cells.append(f"{r['mean']:+.4f} [{r['low']:+.4f}, {r['high']:+.4f}] "
                              f"{r['a_wins']}/{r['b_wins']}/{r['ties']}")
             lines.append(f"| {a} | {b} | " + " | ".join(cells) + " |")
         lines += ["", f"Bootstrap: {spec.resamples} resamples of the recordings, seed "
