@@ -66,8 +66,7 @@ def map_panel(grids: Mapping[str, ProbabilityGrid], truth: np.ndarray, out: Path
         f = grid.frame
         extent = (f.origin_x, f.origin_x + f.width * f.resolution, f.origin_y,
                   f.origin_y + f.height * f.resolution)
-        cmap = plt.get_cmap("gray_r").copy()
-        cmap.set_bad("#c8d0dc")
+        cmap = plt.get_cmap("gray_r").with_extremes(bad="#c8d0dc")  # unknown cells
         ax.imshow(shown, origin="lower", cmap=cmap, vmin=0.0, vmax=1.0, extent=extent,
                   interpolation="nearest")
         if walls.shape == shown.shape and walls.any():
