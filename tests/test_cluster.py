@@ -13,6 +13,7 @@ import pytest
 
 from analysis.batch import MetricsJob, run_batch
 from analysis.cluster import check_address, cluster_results
+from analysis.metrics import METRIC_NAMES
 from dflog.errors import DflogError
 from recorders.sim.session import simulate
 
@@ -41,7 +42,7 @@ def test_local_cluster_equals_the_local_run(recordings: list[str], tmp_path: Pat
             dashboard_address=":0", local_directory=str(tmp_path)) as cluster:
         assert len(cluster.scheduler_info["workers"]) == 2
         remote = run_batch(jobs, cluster=cluster.scheduler_address, progress=False)
-    assert local.metrics.height == 2 * 3 * 16
+    assert local.metrics.height == 2 * 3 * len(METRIC_NAMES)
     assert remote.metrics.equals(local.metrics)
     assert remote.table1.equals(local.table1)
     assert local.table1.height == 8      # env1 P1-P4, env3 H1-H4
