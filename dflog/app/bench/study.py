@@ -32,7 +32,7 @@ def run(quick: bool) -> dict[str, float]:
     if not shipped:
         raise RuntimeError(f"no sample recordings in {RECORDINGS.name}/env*/: the study "
                            "benchmark needs the shipped recordings")
-    recordings = [path for _ in range(1 if quick else 4) for path in shipped]
+    recordings = [path for _ in range(1 if quick else 20) for path in shipped]
     one = _timed(recordings, 1)
     two = _timed(recordings, 2)
     return {
