@@ -305,6 +305,11 @@ def test_dflog_build_writes_every_output_deterministically(tmp_path: Path,
     for grid in grids:
         assert summary["grids"][grid]["match"] is not None
         assert f"{summary['grids'][grid]['match']:.4f}" in printed
+    # both baselines, side by side; conventional is the default one, common-threshold
+    baselines = summary["baseline_match"]
+    assert set(baselines) == {"common_threshold", "laser_confirmed"}
+    assert baselines["common_threshold"] == summary["grids"]["conventional"]["match"]
+    assert f"laser_confirmed {baselines['laser_confirmed']:.4f}" in printed
 
     derived = open_recording(out / "grids.mcap")
     assert {t for t in derived.channels if t.startswith("/grid/")} == {f"/grid/{g}"

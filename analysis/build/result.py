@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.align import check_compatible
-from analysis.build.config import BuildConfig
+from analysis.build.config import BASELINE_GRIDS, BuildConfig
 from analysis.build.run import BuildReport, MapBuild, ProgressCallback, iter_build
 from analysis.match import match_grids
 from analysis.outputs import (
@@ -32,13 +32,15 @@ from dflog.recording.writer import RecordingWriter
 class BuildResult:
     """The final grids, the report, and what was written (``out_dir`` builds only): the number of
     snapshots in ``grids.mcap``, the files, and the MATCH score of each grid when the recording
-    has a blueprint."""
+    has a blueprint; ``baseline_match`` is the MATCH of both baselines (``BASELINE_GRIDS``),
+    whichever the ``conventional`` grid holds, so that every report shows both."""
 
     grids: dict[str, ProbabilityGrid]
     report: BuildReport
     snapshots_written: int = 0
     files: list[Path] = field(default_factory=list)
     match: dict[str, float] = field(default_factory=dict)
+    baseline_match: dict[str, float] = field(default_factory=dict)
 
 
 def build_maps(recording: Recording | str | os.PathLike[str], config: BuildConfig | None = None,
@@ -59,7 +61,8 @@ def build_maps(recording: Recording | str | os.PathLike[str], config: BuildConfi
     if out_dir is None:
         *_, final = build  # the build always ends with a snapshot of its final state
         return BuildResult(final.grids, build.report,
-                           match=match_grids(final.grids, blueprint) if blueprint else {})
+                           match=match_grids(final.grids, blueprint) if blueprint else {},
+                           baseline_match=_baseline_match(build))
     created = not Path(out_dir).exists()
     out = _output_dir(out_dir, rec)
     files = [out / GRIDS_MCAP]
@@ -89,7 +92,7 @@ def _build_into(build: MapBuild, out: Path, files: list[Path]) -> BuildResult:
             written += 1
     grids = snapshot.grids
     match = match_grids(grids, blueprint) if blueprint is not None else {}
-    result = BuildResult(grids, build.report, written, files, match)
+    result = BuildResult(grids, build.report, written, files, match, _baseline_match(build))
     for name, grid in grids.items():
         files += grid_files(out, name)
         write_grid_files(out, name, grid)
@@ -98,14 +101,22 @@ def _build_into(build: MapBuild, out: Path, files: list[Path]) -> BuildResult:
     return result
 
 
+def _baseline_match(build: MapBuild) -> dict[str, float]:
+    """MATCH of both baselines from the finished build's LGMs (empty without a blueprint)."""
+    blueprint = build.recording.blueprint
+    return match_grids(build.grids(tuple(BASELINE_GRIDS)), blueprint) if blueprint else {}
+
+
 def summary(result: BuildResult, config: BuildConfig) -> dict[str, Any]:
-    """What ``summary.json`` holds: configuration, report, and per grid its evidence and MATCH."""
+    """What ``summary.json`` holds: configuration, report, per grid its evidence and MATCH, and
+    the MATCH of both baselines."""
     grids = {name: {"known_cells": int(grid.known.sum()),
                     "mean_known_probability": float(grid.prob[grid.known].mean())
                     if grid.known.any() else float("nan"),
                     "match": result.match.get(name)}
              for name, grid in result.grids.items()}
     return {"config": config.to_dict(), "report": result.report.to_dict(), "grids": grids,
+            "baseline_match": result.baseline_match,
             "snapshots_written": result.snapshots_written}
 
 

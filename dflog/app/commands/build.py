@@ -64,11 +64,11 @@ def run(args: argparse.Namespace) -> int:
         result = build_maps(args.recording, config, args.out, progress)
     finally:
         bar.stop()
-    _print_result(result, args.out, time.perf_counter() - started)
+    _print_result(result, args.out, time.perf_counter() - started, config.conventional_baseline)
     return 0
 
 
-def _print_result(result: BuildResult, out: str, elapsed_s: float) -> None:
+def _print_result(result: BuildResult, out: str, elapsed_s: float, baseline: str) -> None:
     report = result.report
     frame = report.frame
     print(f"{report.source}: {frame.width} x {frame.height} cells at {frame.resolution:g} m, "
@@ -93,4 +93,7 @@ def _print_result(result: BuildResult, out: str, elapsed_s: float) -> None:
         score = result.match.get(name)
         shown = "" if score is None else f"{score:.4f}"
         print(f"  {name:<{width}}  {int(grid.known.sum()):>11}  {shown}")
+    if result.baseline_match:
+        both = ", ".join(f"{name} {score:.4f}" for name, score in result.baseline_match.items())
+        print(f"  MATCH of both baselines (conventional is {baseline}): {both}")
     print(f"  written to {out}")
