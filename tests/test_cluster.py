@@ -65,3 +65,23 @@ def test_scheduler_address_must_be_tcp_host_port(address: str) -> None:
     with pytest.raises(DflogError, match="expected a scheduler address tcp://HOST:PORT"):
         check_address(address)
     assert check_address("tcp://10.0.0.5:8786") == "tcp://10.0.0.5:8786"
+
+
+def test_a_study_on_the_cluster_equals_the_local_study(recordings: list[str],
+                                                        tmp_path: Path) -> None:
+    from analysis.study import parse_spec, run_study
+
+    spec = parse_spec({"study": {"metrics": ["f1", "match_bits"]},
+                       "configuration": [{"name": "df"},
+                                         {"name": "ct", "grid": "common_threshold"}],
+                       "recordings": {"files": recordings[:2]},
+                       "pair": [{"a": "df", "b": "ct"}]}, "spec.toml")
+    local = run_study(spec, recordings, progress=False)
+    with dask.config.set({"distributed.comm.timeouts.connect": "120s"}), distributed.LocalCluster(
+            n_workers=2, processes=True, threads_per_worker=1, scheduler_port=0,
+            dashboard_address=":0", local_directory=str(tmp_path)) as cluster:
+        remote = run_study(spec, recordings, cluster=cluster.scheduler_address, progress=False)
+    assert local.results.height == 2 * 2 * 2  # the broken recording is left out
+    assert remote.results.equals(local.results)
+    assert remote.pairs.equals(local.pairs)
+    assert [recording for recording, _ in remote.failures] == [recordings[2]]
