@@ -1,10 +1,10 @@
-"""Which fusion rule makes the best final map? MATCH of the fused grid against the blueprint,
-for every rule, on the shipped recordings of environments #1-#4.
+"""MATCH of the fused grid against the blueprint, for every fusion rule, on the shipped seed-1
+recordings (one seed, one metric).
 
     uv run python scripts/fusion_study.py [--recordings recordings]
 
-The default rule (analysis.fusion.DEFAULT_FUSION) is the one with the best mean here; the README
-reports this table.
+The default rule (analysis.fusion.DEFAULT_FUSION) is chosen by the paired five-seed study
+instead: ``uv run dflog study recordings/paper-study.toml --out study/`` (docs/study.md).
 """
 
 from __future__ import annotations
