@@ -116,8 +116,10 @@ class StudySpec:
     seed: int = DEFAULT_SEED
 
 
-def load_spec(path: str | Path) -> StudySpec:
-    """Read and check a study spec; DflogError naming the file and the key on bad input."""
+def load_spec(path: str | Path, base: dict[str, Any] | None = None) -> StudySpec:
+    """Read and check a study spec; DflogError naming the file and the key on bad input.
+    ``base``: BuildConfig keyword arguments under the spec's ``[base]`` (which overrides them;
+    ``dflog study --config BUILD.toml``)."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -125,11 +127,14 @@ def load_spec(path: str | Path) -> StudySpec:
         raise DflogError(f"{path}: study spec not found") from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
         raise DflogError(f"{path}: not a readable TOML study spec ({error})") from None
-    return parse_spec(data, str(path), path.parent)
+    return parse_spec(data, str(path), path.parent, base)
 
 
-def parse_spec(data: dict[str, Any], source: str, folder: Path = Path(".")) -> StudySpec:
-    """A checked spec from parsed TOML; ``source`` names the file in errors."""
+def parse_spec(data: dict[str, Any], source: str, folder: Path = Path("."),
+               base: dict[str, Any] | None = None) -> StudySpec:
+    """A checked spec from parsed TOML; ``source`` names the file in errors; ``base`` as for
+    ``load_spec``."""
+    given_base = {k: v for k, v in (base or {}).items() if k not in FIXED_KEYS}
     def fail(where: str, message: str) -> DflogError:
         return DflogError(f"{source}: {where}: {message}")
 
@@ -161,8 +166,8 @@ def parse_spec(data: dict[str, Any], source: str, folder: Path = Path(".")) -> S
         if isinstance(value, bool) or not isinstance(value, int) or value < least:
             raise fail(f"[study] {key}", f"{value!r}, expected an integer >= {least}")
 
-    base = _config_options(check_keys(data.get("base", {}), CONFIG_KEYS, "[base]"),
-                           "[base]", fail)
+    base = {**given_base, **dict(_config_options(
+        check_keys(data.get("base", {}), CONFIG_KEYS, "[base]"), "[base]", fail))}
     tables = data.get("configuration", [])
     if not (isinstance(tables, list) and tables):
         raise fail("[[configuration]]", "expected at least one configuration table")
@@ -181,7 +186,7 @@ def parse_spec(data: dict[str, Any], source: str, folder: Path = Path(".")) -> S
             raise fail(f"{where} grid", f"{grid!r}, expected one of {', '.join(REPORT_GRIDS)}")
         own = _config_options({k: v for k, v in table.items() if k not in ("name", "grid")},
                               where, fail)
-        options = {**dict(base), **dict(own), **FIXED_KEYS}
+        options = {**base, **dict(own), **FIXED_KEYS}
         try:
             check_config(BuildConfig(**options))
         except DflogError as error:

@@ -149,3 +149,16 @@ b = "ct"
         assert (joined["grid"] == grid).all()
     text = (out / "study.md").read_text()
     assert "| df | ct |" in text and "2 configurations x 2 recordings" in text
+
+
+def test_a_build_config_file_is_the_base_under_the_specs_own(tmp_path: Path) -> None:
+    from analysis.study import load_spec
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('[base]\nfusion = "max"\n[[configuration]]\nname = "a"\n'
+                    '[[configuration]]\nname = "b"\nfusion = "layered"\n'
+                    '[recordings]\nrooms = ["env1"]\n')
+    loaded = load_spec(spec, {"resolution": 0.1, "fusion": "bayes", "snapshot": "station"})
+    options = [dict(c.options) for c in loaded.configurations]
+    assert [(o["resolution"], o["fusion"], o["snapshot"]) for o in options] == [
+        (0.1, "max", "end"), (0.1, "layered", "end")]

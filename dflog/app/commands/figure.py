@@ -5,6 +5,7 @@ walls outlined over each when the recording has a blueprint (the paper's Figures
 examples:
   dflog figure recordings/env1/env1.mcap --out env1.png
   dflog figure recordings/env1/env1.mcap --out env1.png --fusion layered
+  dflog figure recordings/env1/env1.mcap --out env1.png --config my-build.toml
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from analysis.align import blueprint_on
-from analysis.build import BASELINE_GRIDS, GRID_NAMES, BuildConfig, iter_build
+from analysis.build import BASELINE_GRIDS, GRID_NAMES, iter_build
 from analysis.outputs import prepare_output_file
-from dflog.app.commands.options import add_map_options
+from dflog.app.commands.options import add_map_options, config_from_args
 from dflog.errors import DflogError
 from dflog.recording.reader import open_recording
 
@@ -37,9 +38,7 @@ def run(args: argparse.Namespace) -> int:
         raise DflogError(f"--out {args.out}: expected a .png file")
     prepare_output_file(args.out)
     rec = open_recording(args.recording)
-    config = BuildConfig(resolution=args.resolution, filter_preset=args.filter_preset,
-                         fusion=args.fusion, conventional_baseline=args.conventional_baseline,
-                         snapshot="end")
+    config = config_from_args(args, snapshot="end")
     build = iter_build(rec, config)
     for _ in build:  # to the end
         pass

@@ -19,7 +19,13 @@ from pathlib import Path
 
 import polars as pl
 
-from analysis.batch import GRID_NAMES, BatchResult, MetricsJob, collect_recordings, run_batch
+from analysis.batch import (
+    REPORT_GRIDS,
+    BatchResult,
+    MetricsJob,
+    collect_recordings,
+    run_batch,
+)
 from analysis.cluster import check_address
 from analysis.outputs import prepare_output_file
 from analysis.table1 import STD_FORMULAS, load_sample_blocks, to_csv, to_markdown
@@ -34,9 +40,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="recordings: .mcap files, directories (searched below) or globs")
     parser.add_argument("--out", required=True, type=Path, metavar="FILE",
                         help="FILE.parquet, FILE.csv (tidy metrics) or FILE.md (both tables)")
-    parser.add_argument("--grids", nargs="+", choices=GRID_NAMES, default=list(GRID_NAMES),
+    parser.add_argument("--grids", nargs="+", choices=REPORT_GRIDS, default=list(REPORT_GRIDS),
                         metavar="GRID",
-                        help=f"grids to score (default all: {' '.join(GRID_NAMES)})")
+                        help=f"grids to score (default all: {' '.join(REPORT_GRIDS)}; "
+                             "conventional is the --conventional-baseline one, the last two "
+                             "are both baselines)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
                         help="local worker processes (default: one per core)")
     parser.add_argument("--cluster", metavar="tcp://HOST:PORT",

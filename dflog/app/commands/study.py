@@ -18,7 +18,7 @@ A spec with an unknown key, configuration, grid, metric or room is refused befor
 
 examples:
   dflog study recordings/paper-study.toml --out study/
-  dflog study my.toml --out out/ --workers 4
+  dflog study my.toml --out out/ --workers 4 --config my-build.toml
   dflog study my.toml --out out/ --cluster tcp://scheduler:8786
 """
 
@@ -43,6 +43,7 @@ from analysis.study import (
     study_recordings,
     write_tables,
 )
+from dflog.app.commands.options import load_build_options
 from dflog.errors import DflogError
 from dflog.world.environments import RECORDINGS
 
@@ -56,6 +57,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cluster", metavar="tcp://HOST:PORT",
                         help="build on this Dask scheduler instead (needs dflog[cluster]); the "
                              "rooms are simulated locally into DIR, which the workers must see")
+    parser.add_argument("--config", type=Path, metavar="BUILD.toml",
+                        help="BuildConfig keys every configuration starts from, under the "
+                             "spec's [base] (docs/build-config.md)")
     parser.add_argument("--no-figures", action="store_true", help="skip figures/")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -126,7 +130,8 @@ def write_figures(outcome: StudyOutcome, out: Path) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    spec = load_spec(args.spec)  # every key checked before anything is built or simulated
+    base = load_build_options(args.config) if args.config else None
+    spec = load_spec(args.spec, base)  # every key checked before anything is built or simulated
     if args.workers < 1:
         raise DflogError(f"--workers {args.workers}: expected at least 1")
     if args.cluster is not None:
