@@ -40,7 +40,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import binary_dilation
 
 from dflog.errors import DflogError
 
@@ -89,6 +88,8 @@ def conventional_map(sonar_prob: np.ndarray, sonar_known: np.ndarray, laser_prob
     laser_undecided = ~laser_occ & ~laser_free
 
     k = params.neighbourhood
+    from scipy.ndimage import binary_dilation  # scipy loads when a map is built
+
     near_laser_occ = binary_dilation(laser_occ, structure=np.ones((k, k), bool))
     sonar_confirmed = sonar_occ & near_laser_occ
     occupied = laser_occ | sonar_confirmed

@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from analysis.match import MATCH_CLAMP, match_bits
 from dflog.errors import DflogError
@@ -122,6 +121,8 @@ def occupancy_confusion(prob: np.ndarray, truth: np.ndarray) -> dict[str, float]
 
 def _distance_to(cells: np.ndarray) -> np.ndarray:
     """Euclidean distance, in cells, from every cell to the nearest cell of ``cells``."""
+    from scipy import ndimage  # scipy loads when a metric is computed
+
     return ndimage.distance_transform_edt(~cells)
 
 
@@ -184,6 +185,8 @@ def double_boundary_share(prob: np.ndarray, truth: np.ndarray, min_cells: float 
     mapped = (prob > OCCUPIED_THRESHOLD) & evaluation_region(truth)
     if not actual.any() or not mapped.any():
         return float("nan")
+    from scipy import ndimage
+
     distance, nearest = ndimage.distance_transform_edt(~actual, return_indices=True)
     candidate = mapped & (distance >= min_cells) & (distance <= max_cells)
     rows, cols = np.nonzero(candidate)

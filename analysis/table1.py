@@ -15,14 +15,17 @@ import math
 import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import polars as pl
 
 from analysis.align import Frame, Placed, map_block
 from dflog.errors import DflogError
 from dflog.world.blueprint import TRUTHS, SampleBlock
 from dflog.world.rig import TomlChecker, parse_toml
+
+if TYPE_CHECKING:
+    import polars as pl
 
 STD_FORMULAS = ("sample", "paper-misprint")
 
@@ -89,6 +92,8 @@ def table1_rows(recording: str, environment: str, conventional: np.ndarray, fuse
 
 def table1_frame(rows: Sequence[dict[str, object]]) -> pl.DataFrame:
     """Table 1 rows as a DataFrame with COLUMNS, in the given order."""
+    import polars as pl  # loads when a table is made, not when the command line parses
+
     schema = {"recording": pl.String, "environment": pl.String, "sample": pl.String,
               "total_cells": pl.Int64, "conventional_mean": pl.Float64,
               "conventional_std": pl.Float64, "df_mean": pl.Float64, "df_std": pl.Float64}
@@ -101,6 +106,8 @@ def _fmt(value: float) -> str:
 
 def _environment_labels(table: pl.DataFrame) -> list[str]:
     """Environment names, qualified by the recording where one environment has several."""
+    import polars as pl
+
     per_env = table.group_by("environment").agg(pl.col("recording").n_unique())
     several = set(per_env.filter(pl.col("recording") > 1)["environment"].to_list())
     return [f"{env} ({rec})" if env in several else env

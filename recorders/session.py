@@ -66,8 +66,9 @@ from recorders.drivers.odometry import (
 from recorders.drivers.scip2 import Scip2Laser
 from recorders.drivers.sink import ERROR_KINDS, RECONNECT_KINDS, RESYNC_KINDS, Driver
 from recorders.emulators.process import EmulatorProcess, uses_emulators
+from recorders.rigs import EMULATED
 
-EMULATED_RIG = Path(__file__).resolve().parent / "rigs" / "emulated.toml"
+EMULATED_RIG = EMULATED
 RESERVE_BYTES = 32 << 20
 STATUS_PERIOD_S = 0.25
 RECORDER = RECORDER_EVENT

@@ -1,45 +1,48 @@
 """Rebuilding the maps of a recording: ``BuildConfig`` (what to build), ``plan_build`` (the
 checked, frozen ``BuildPlan``), ``iter_build`` (the time-stepped run, eq. 2-5 + 8, snapshots of
-the six grids) and ``build_maps`` (to the end, with files)."""
+the six grids) and ``build_maps`` (to the end, with files).
 
-from analysis.build.config import (
-    BASELINE_GRIDS,
-    DEFAULT_BASELINE,
-    GRID_NAMES,
-    REPORT_GRIDS,
-    SNAPSHOT_MODES,
-    BuildConfig,
-    check_config,
-)
-from analysis.build.plan import BuildPlan, Sensor, plan_build
-from analysis.build.result import BuildResult, build_maps, summary
-from analysis.build.run import (
-    SCAN_BATCH,
-    BuildReport,
-    MapBuild,
-    ProgressCallback,
-    Snapshot,
-    iter_build,
-)
+The names are imported on first use, so that ``analysis.build.config`` (what the command line
+needs to parse its options) loads without numba, polars or scipy.
+"""
 
-__all__ = [
-    "BASELINE_GRIDS",
-    "DEFAULT_BASELINE",
-    "GRID_NAMES",
-    "REPORT_GRIDS",
-    "SCAN_BATCH",
-    "SNAPSHOT_MODES",
-    "BuildConfig",
-    "BuildPlan",
-    "BuildReport",
-    "BuildResult",
-    "MapBuild",
-    "ProgressCallback",
-    "Sensor",
-    "Snapshot",
-    "build_maps",
-    "check_config",
-    "iter_build",
-    "plan_build",
-    "summary",
-]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_HOMES = {
+    "BASELINE_GRIDS": "analysis.build.config",
+    "DEFAULT_BASELINE": "analysis.build.config",
+    "GRID_NAMES": "analysis.build.config",
+    "REPORT_GRIDS": "analysis.build.config",
+    "SNAPSHOT_MODES": "analysis.build.config",
+    "BuildConfig": "analysis.build.config",
+    "check_config": "analysis.build.config",
+    "BuildPlan": "analysis.build.plan",
+    "Sensor": "analysis.build.plan",
+    "plan_build": "analysis.build.plan",
+    "BuildResult": "analysis.build.result",
+    "build_maps": "analysis.build.result",
+    "summary": "analysis.build.result",
+    "SCAN_BATCH": "analysis.build.run",
+    "BuildReport": "analysis.build.run",
+    "MapBuild": "analysis.build.run",
+    "ProgressCallback": "analysis.build.run",
+    "Snapshot": "analysis.build.run",
+    "iter_build": "analysis.build.run",
+}
+
+__all__ = sorted(_HOMES)  # each imported on first use by __getattr__
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _HOMES:
+        raise AttributeError(f"module 'analysis.build' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_HOMES[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, BinaryIO
 
 import numpy as np
-import polars as pl
 import zstandard
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
@@ -54,6 +53,8 @@ from dflog.recording.messages import (
 from dflog.recording.schemas import same_type
 
 if TYPE_CHECKING:
+    import polars as pl
+
     from dflog.world.blueprint import Blueprint
     from dflog.world.rig import Rig
 
@@ -191,6 +192,8 @@ class Recording:
 
     def sonar(self, start_ns: int | None = None, end_ns: int | None = None) -> pl.DataFrame:
         """Every sensor_msgs/Range reading (all Range channels), sorted by ``stamp_ns``."""
+        import polars as pl  # loads when a frame is asked for, not with the reader
+
         ids = {c.id: c.topic for c in self._summary.channels.values()
                if same_type(self._schema_name(c.id), Range.TYPE)}
         rows: list[tuple] = []
@@ -210,6 +213,8 @@ class Recording:
     def poses(self, topic: str = POSE, start_ns: int | None = None,
               end_ns: int | None = None) -> pl.DataFrame:
         """Poses on ``topic``: stamp, log time, frame, x, y and yaw ``theta`` (rad)."""
+        import polars as pl  # loads when a frame is asked for, not with the reader
+
         rows: list[tuple] = []
         for log_time, pose in self._decoded(topic, PoseStamped.TYPE, start_ns, end_ns):
             rows.append((pose.stamp_ns, log_time, pose.frame_id, pose.x, pose.y,
@@ -220,6 +225,8 @@ class Recording:
 
     def events(self, start_ns: int | None = None, end_ns: int | None = None) -> pl.DataFrame:
         """The /events log (empty when the recording has none)."""
+        import polars as pl  # loads when a frame is asked for, not with the reader
+
         rows: list[tuple] = []
         if EVENTS in self._topics:
             for log_time, log in self._decoded(EVENTS, Log.TYPE, start_ns, end_ns):

@@ -51,15 +51,12 @@ from __future__ import annotations
 
 import math
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import tomli_w
-from PIL import Image
-from scipy import ndimage
 
 from dflog.errors import DflogError
 from dflog.world.rig import TomlChecker, file_degrees, parse_toml, read_text
@@ -227,6 +224,8 @@ class Blueprint:
         if occupied[row, col]:
             raise DflogError(f"blueprint {self.name!r}: start cell {self.start_cell} is inside "
                              "a feature (expected free floor)")
+        from scipy import ndimage  # scipy loads only when a blueprint is drawn
+
         regions, _ = ndimage.label(~occupied)
         data = np.full(occupied.shape, UNKNOWN, np.int8)
         data[regions == regions[row, col]] = FREE
@@ -600,6 +599,8 @@ def _threshold(keys: dict[str, Any], key: str, default: float, yaml_path: Path) 
 
 def _read_map_image(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """(value float64[H, W] 0..255, opaque bool[H, W]) of a map image, row 0 at the top."""
+    from PIL import Image  # PIL loads only when a map image is read
+
     try:
         with Image.open(path) as image:
             if image.mode == "P":
@@ -621,40 +622,22 @@ def _read_map_image(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return colour.mean(axis=2), opaque
 
 
-_YAML_LINE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\s*:\s*(.*?)\s*$")
-
-
 def _read_map_yaml(path: Path) -> dict[str, Any]:
-    """The flat ``key: value`` YAML map_server uses (numbers, strings, one [list] of numbers)."""
+    """The ``key: value`` mapping of a map_server YAML file."""
+    import yaml  # PyYAML loads only when a map_server file is read
+
     text = read_text(path, "map YAML")
-    keys: dict[str, Any] = {}
-    for number, line in enumerate(text.splitlines(), start=1):
-        content = line.split(" #", 1)[0].strip() if not line.lstrip().startswith("#") else ""
-        if not content:
-            continue
-        match = _YAML_LINE.match(content)
-        if match is None:
-            raise DflogError(f"{path}:{number}: expected 'key: value', got {line.strip()!r}")
-        key, raw = match.groups()
-        try:
-            keys[key] = _yaml_value(raw)
-        except ValueError as error:
-            raise DflogError(f"{path}:{number}: {key}: {error}") from error
+    try:
+        keys = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        # the context mark is where the faulty construct starts, the problem mark where the
+        # parser gave up (often the next line)
+        mark = getattr(error, "context_mark", None) or getattr(error, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
+        problem = getattr(error, "problem", None) or error
+        raise DflogError(f"{where}: not valid YAML ({problem})") from None
+    if keys is None:
+        return {}
+    if not isinstance(keys, dict):
+        raise DflogError(f"{path}: expected 'key: value' lines, got a {type(keys).__name__}")
     return keys
-
-
-def _yaml_value(raw: str) -> Any:
-    if raw.startswith("[") and raw.endswith("]"):
-        items = [item.strip() for item in raw[1:-1].split(",") if item.strip()]
-        try:
-            return [float(item) for item in items]
-        except ValueError:
-            raise ValueError(f"expected a list of numbers, got {raw!r}") from None
-    if len(raw) >= 2 and raw[0] == raw[-1] and raw[0] in "'\"":
-        return raw[1:-1]
-    for parse in (int, float):
-        try:
-            return parse(raw)
-        except ValueError:
-            pass
-    return raw

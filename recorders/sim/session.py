@@ -35,6 +35,7 @@ from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.blueprint import Blueprint, load_blueprint
 from dflog.world.environments import resolve_environment
 from dflog.world.rig import LaserSpec, Rig, firing_spacing, load_rig
+from recorders.rigs import PAPER_ROBOT
 from recorders.sim.devices import (
     METRES_PER_INCH,
     Odometry,
@@ -45,7 +46,7 @@ from recorders.sim.devices import (
 from recorders.sim.motion import Motion, follow_path, stop_and_go
 from recorders.sim.world import World
 
-DEFAULT_RIG = Path(__file__).resolve().parents[1] / "rigs" / "paper-robot.toml"
+DEFAULT_RIG = PAPER_ROBOT
 MAP_FRAME = "map"
 POSE_RATE_HZ = 50.0
 MAX_DURATION_S = 86_400.0

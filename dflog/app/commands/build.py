@@ -15,23 +15,12 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import TYPE_CHECKING
 
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeRemainingColumn,
-)
-
-from analysis.build import BuildResult, build_maps
-from analysis.sync import MAPPED_CODES, REASONS
 from dflog.app.commands.options import add_map_options, config_from_args, snapshot_argument
 
-# the counts of readings that went into the maps (laser scans count as "mapped")
-MAPPED = (*(REASONS[code] for code in MAPPED_CODES), "mapped")
+if TYPE_CHECKING:
+    from analysis.build.result import BuildResult
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -46,6 +35,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TaskID,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    from analysis.build.result import build_maps
+
     config = config_from_args(args)
     console = Console(stderr=True)
     started = time.perf_counter()
@@ -69,6 +70,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _print_result(result: BuildResult, out: str, elapsed_s: float, baseline: str) -> None:
+    from analysis.sync import MAPPED_CODES, REASONS
+
+    # the counts of readings that went into the maps (laser scans count as "mapped")
+    mapped_reasons = (*(REASONS[code] for code in MAPPED_CODES), "mapped")
     report = result.report
     frame = report.frame
     print(f"{report.source}: {frame.width} x {frame.height} cells at {frame.resolution:g} m, "
@@ -77,9 +82,9 @@ def _print_result(result: BuildResult, out: str, elapsed_s: float, baseline: str
     for channel, counts in report.counts.items():
         total = sum(counts.values())
         if total:
-            mapped = sum(n for reason, n in counts.items() if reason in MAPPED)
+            mapped = sum(n for reason, n in counts.items() if reason in mapped_reasons)
             refused = ", ".join(f"{reason} {n}" for reason, n in counts.items()
-                                if n and reason not in MAPPED)
+                                if n and reason not in mapped_reasons)
             print(f"  {channel.replace('_', ' ')}: {mapped} of {total} mapped"
                   + (f" (refused: {refused})" if refused else ""))
     for what, why in report.skipped.items():

@@ -30,7 +30,6 @@ from pathlib import Path
 
 from dflog.errors import DflogError
 from dflog.world.rig import load_rig
-from recorders.emulators.runner import EmulatorSet
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -58,6 +57,8 @@ def _faults(items: list[str]) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from recorders.emulators.runner import EmulatorSet
+
     for option, value in (("--rate-scale", args.rate_scale), ("--duration", args.duration)):
         if value is not None and not 0 < value < math.inf:
             raise DflogError(f"{option} {value}: expected a positive number")

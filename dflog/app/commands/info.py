@@ -83,7 +83,8 @@ def summarise(rec: Recording) -> dict[str, Any]:
         "blueprint": _blueprint_name(rec, problems),
         "session": rec.session,
         "attachments": {name: len(data) for name, data in rec.attachments.items()},
-        "events": dict(Counter(rec.events()["name"].to_list()).most_common()),
+        "events": dict(Counter(log.name for _, _, log in rec.messages([EVENTS])).most_common()
+                       if EVENTS in rec.channels else {}),
         "import": rec.metadata.get(IMPORT_METADATA),
         "problems": problems,
     }

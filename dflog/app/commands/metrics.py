@@ -16,21 +16,17 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import polars as pl
-
-from analysis.batch import (
-    REPORT_GRIDS,
-    BatchResult,
-    MetricsJob,
-    collect_recordings,
-    run_batch,
-)
-from analysis.cluster import check_address
-from analysis.outputs import prepare_output_file
+from analysis.build.config import REPORT_GRIDS
 from analysis.table1 import STD_FORMULAS, load_sample_blocks, to_csv, to_markdown
 from dflog.app.commands.options import add_map_options, build_options
 from dflog.errors import DflogError
+
+if TYPE_CHECKING:
+    import polars as pl
+
+    from analysis.batch import BatchResult
 
 OUTPUT_SUFFIXES = (".parquet", ".csv", ".md")
 
@@ -62,6 +58,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from analysis.batch import MetricsJob, collect_recordings, run_batch
+    from analysis.cluster import check_address
+    from analysis.outputs import prepare_output_file
+
     if args.out.suffix not in OUTPUT_SUFFIXES:
         raise DflogError(f"--out {args.out}: expected a file ending in "
                          f"{', '.join(OUTPUT_SUFFIXES)}")
@@ -115,6 +115,8 @@ def _write_outputs(result: BatchResult, out: Path) -> None:
 
 def metrics_markdown(metrics: pl.DataFrame) -> str:
     """One table per recording: a row per metric, a column per grid (the last step if per-step)."""
+    import polars as pl
+
     if "step" in metrics.columns:
         last = metrics.group_by("recording").agg(pl.col("step").max().alias("last"))
         metrics = metrics.join(last, on="recording").filter(pl.col("step") == pl.col("last"))

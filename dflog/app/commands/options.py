@@ -18,7 +18,7 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from analysis.build import DEFAULT_BASELINE, SNAPSHOT_MODES, BuildConfig, check_config
+from analysis.build.config import DEFAULT_BASELINE, SNAPSHOT_MODES, BuildConfig, check_config
 from analysis.conventional import BASELINES
 from analysis.filters import DEFAULT_PRESET
 from analysis.fusion import DEFAULT_FUSION, FUSION_RULES

@@ -18,8 +18,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from recorders.session import record
-
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", required=True, type=Path, metavar="RIG.toml",
@@ -34,6 +32,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from recorders.session import record
+
     summary = record(args.rig, args.out, duration=args.duration, stations=args.stations)
     print("\n".join(summary.lines()))
     return 0

@@ -10,8 +10,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dflog.recording.recover import recover
-
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("broken", type=Path, metavar="BROKEN",
@@ -21,6 +19,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dflog.recording.recover import recover
+
     report = recover(args.broken, args.out)
     for line in report.lines():
         print(line)

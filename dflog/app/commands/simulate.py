@@ -18,10 +18,7 @@ import argparse
 import time
 from pathlib import Path
 
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
-from recorders.sim.session import DEFAULT_RIG, simulate
+from recorders.rigs import PAPER_ROBOT
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -36,11 +33,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
     mode.add_argument("--stations", action="store_true",
                       help="stop and go through the blueprint's stations")
     parser.add_argument("--rig", type=Path, metavar="RIG.toml",
-                        help=f"rig description (default: {DEFAULT_RIG.parent.name}/"
-                             f"{DEFAULT_RIG.name})")
+                        help=f"rig description (default: {PAPER_ROBOT.parent.name}/"
+                             f"{PAPER_ROBOT.name})")
 
 
 def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    from recorders.sim.session import simulate
+
     console = Console(stderr=True)
     started = time.perf_counter()
     with Progress("[progress.description]{task.description}", BarColumn(),

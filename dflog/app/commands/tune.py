@@ -13,11 +13,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from analysis.batch import collect_recordings
-from analysis.build import BuildConfig, check_config
+from analysis.build.config import BuildConfig, check_config
 from analysis.filters import DEFAULT_PRESET
 from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
-from analysis.outputs import prepare_output_file
 from analysis.tune import (
     SENSORS,
     TUNING_METRICS,
@@ -58,6 +56,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from analysis.batch import collect_recordings
+    from analysis.outputs import prepare_output_file
+
     if args.out.suffix != ".toml":
         raise DflogError(f"--out {args.out}: expected a .toml preset file")
     for name, step in (("--edge-step", args.edge_step), ("--output-step", args.output_step)):

@@ -21,12 +21,10 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-from analysis.build import BuildConfig
-from analysis.view import DEFAULT_PERIOD_S, ViewReport, default_snapshot, spawn_view, write_view
+from analysis.build.config import BuildConfig
+from analysis.view import DEFAULT_PERIOD_S
 from analysis.view.serve import (
     DEFAULT_BIND,
     DEFAULT_GRPC_PORT,
@@ -35,7 +33,9 @@ from analysis.view.serve import (
     start_web_viewer,
 )
 from dflog.app.commands.options import add_map_options, build_options, snapshot_argument
-from dflog.recording.reader import open_recording
+
+if TYPE_CHECKING:
+    from analysis.view.render import ViewReport
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -60,6 +60,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from analysis.view.render import default_snapshot, spawn_view, write_view
+    from dflog.recording.reader import open_recording
+
     rec = open_recording(args.recording)
     options = build_options(args)
     config = BuildConfig(**{"snapshot": default_snapshot(rec), **options})
@@ -84,6 +87,15 @@ def run(args: argparse.Namespace) -> int:
 
 @contextmanager
 def _progress_bar() -> Iterator[Callable[[int, int], None]]:
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
     console = Console(stderr=True)
     with Progress(TextColumn("building the view"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("readings"), TimeRemainingColumn(), console=console,

@@ -1,0 +1,49 @@
+"""The front door: ``dflog COMMAND --help`` parses without loading the heavy modules.
+
+Each command runs in a fresh interpreter, which then reports which heavy top-level modules it
+holds (``sys.modules``, not a clock: timing belongs to ``dflog bench``).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from dflog.app.cli import COMMANDS
+
+HEAVY = ("numba", "rerun", "polars", "scipy", "matplotlib", "PIL", "dask", "mcap_ros2")
+# what a command may parse with but must not run with: the build's plan, feeds and run
+BUILD_MACHINERY = ("analysis.build.plan", "analysis.build.feeds", "analysis.build.run",
+                   "analysis.build.result", "analysis.view.render")
+
+_PROBE = """
+import contextlib, io, json, sys
+from dflog.app.cli import main
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    try:
+        code = main([sys.argv[1], "--help"])
+    except SystemExit as exit:
+        code = exit.code
+print(json.dumps({"code": code, "help": out.getvalue(), "modules": sorted(sys.modules)}))
+"""
+
+
+def help_of(command: str) -> dict:
+    done = subprocess.run([sys.executable, "-c", _PROBE, command], capture_output=True,
+                          text=True, check=True)
+    return json.loads(done.stdout)
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_help_loads_no_heavy_module(command: str) -> None:
+    probe = help_of(command)
+    assert probe["code"] == 0
+    assert probe["help"].startswith(f"usage: dflog {command} ")
+    loaded = {name.split(".")[0] for name in probe["modules"]}
+    assert sorted(loaded.intersection(HEAVY)) == []
+    assert sorted(set(probe["modules"]).intersection(BUILD_MACHINERY)) == []
+
