@@ -3,7 +3,8 @@
 One job per recording: build the maps, put the recording's blueprint on the grid frame, score every
 requested grid and fill the Table 1 rows of its sample blocks. Jobs run in this process, on local
 worker processes (spawned, so they work the same on every platform), or on a Dask cluster
-(``analysis.cluster``). A recording that fails is reported with its error; the others go on.
+(``analysis.cluster``); the job and its result (``analysis.jobs``) are what both share. A
+recording that fails is reported with its error; the others go on.
 """
 
 from __future__ import annotations
@@ -11,9 +12,9 @@ from __future__ import annotations
 import glob
 import multiprocessing
 import traceback
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -23,8 +24,9 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from analysis.align import blueprint_on
-from analysis.build import BASELINE_GRIDS, REPORT_GRIDS, BuildConfig, check_config, iter_build
-from analysis.metrics import MetricOptions, blueprint_metrics
+from analysis.build import BASELINE_GRIDS, BuildConfig, check_config, iter_build
+from analysis.jobs import Evaluator, MetricsJob, RecordingResult
+from analysis.metrics import blueprint_metrics
 from analysis.table1 import (
     CONVENTIONAL_GRID,
     DF_GRID,
@@ -32,38 +34,12 @@ from analysis.table1 import (
     table1_frame,
     table1_rows,
 )
-from dflog.errors import DflogError
+from dflog.errors import DflogError, RecordingError
 from dflog.recording.reader import open_recording
-from dflog.world.blueprint import Blueprint, GridFrame, SampleBlock
+from dflog.world.blueprint import Blueprint, GridFrame
 
 if TYPE_CHECKING:
     from analysis.outputs import ProbabilityGrid
-
-@dataclass(frozen=True)
-class MetricsJob:
-    """Everything a worker needs to evaluate one recording (picklable, small)."""
-
-    recording: str
-    grids: tuple[str, ...] = REPORT_GRIDS
-    per_step: bool = False
-    std_formula: str = "sample"
-    # Sample blocks given by the user (blueprint reference cells); None = the blueprint's own.
-    sample_blocks: tuple[SampleBlock, ...] | None = None
-    build_options: tuple[tuple[str, object], ...] = ()   # BuildConfig keyword arguments
-    options: MetricOptions = field(default_factory=MetricOptions)
-
-
-@dataclass
-class RecordingResult:
-    """The rows one recording contributes, and what went wrong with it."""
-
-    recording: str
-    environment: str = ""
-    metrics: list[dict[str, object]] = field(default_factory=list)
-    table1: list[dict[str, object]] = field(default_factory=list)
-    problems: list[str] = field(default_factory=list)  # the recording's other rows still count
-    failure: str | None = None                          # nothing of the recording counts
-
 
 @dataclass
 class BatchResult:
@@ -73,8 +49,6 @@ class BatchResult:
     table1: pl.DataFrame
     problems: list[tuple[str, str]]   # (recording or input, message)
 
-
-Evaluator = Callable[[MetricsJob], RecordingResult]
 
 
 def collect_recordings(inputs: Sequence[str]) -> tuple[list[str], list[tuple[str, str]]]:
@@ -155,8 +129,8 @@ def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
     recording = open_recording(job.recording)
     blueprint = recording.blueprint
     if blueprint is None:
-        raise DflogError(f"{job.recording}: no blueprint attached (blueprint.toml): expected a "
-                         "recording of a known environment")
+        raise RecordingError(f"{job.recording}: no blueprint attached (blueprint.toml): expected a "
+                             "recording of a known environment")
     result.environment = recording.session.get("environment", Path(job.recording).stem)
     options = dict(job.build_options)
     if not job.per_step:

@@ -12,12 +12,11 @@ from collections.abc import Callable, Iterator, Sequence
 from types import ModuleType
 from typing import TYPE_CHECKING
 
+from analysis.jobs import MetricsJob, RecordingResult
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
     from distributed import Client
-
-    from analysis.batch import MetricsJob, RecordingResult
 
 CONNECT_TIMEOUT_S = 10.0
 _ADDRESS = re.compile(r"^tcp://(?P<host>[^:/\s]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
@@ -63,8 +62,6 @@ def cluster_results(address: str, jobs: Sequence[MetricsJob],
 def _results(distributed: ModuleType, client: Client, jobs: Sequence[MetricsJob],
              evaluate: Callable[[MetricsJob], RecordingResult]
              ) -> Iterator[tuple[int, RecordingResult]]:
-    from analysis.batch import RecordingResult
-
     try:
         futures = client.map(evaluate, list(jobs), pure=False)
         index_of = {future.key: index for index, future in enumerate(futures)}

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 DEFAULT_PRESET = "paper"
@@ -75,14 +75,14 @@ def load_preset(name_or_path: str) -> FilterPreset:
     else:
         path = PRESET_DIR / f"{text}.toml"
         if not path.is_file():
-            raise DflogError(f"filter preset {text!r}: unknown, expected one of "
-                             f"{', '.join(preset_names())} or a .toml file")
+            raise ConfigError(f"filter preset {text!r}: unknown, expected one of "
+                              f"{', '.join(preset_names())} or a .toml file")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise DflogError(f"{path}: filter preset file not found") from None
+        raise ConfigError(f"{path}: filter preset file not found") from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
-        raise DflogError(f"{path}: not a readable TOML filter preset ({error})") from None
+        raise ConfigError(f"{path}: not a readable TOML filter preset ({error})") from None
     return parse_preset(data, str(path), default_name=path.stem)
 
 
@@ -90,13 +90,13 @@ def parse_preset(data: dict, source: str, default_name: str = "custom") -> Filte
     """A preset from parsed TOML ``data``; ``source`` names the file in errors."""
     unknown = sorted(set(data) - _PRESET_KEYS)
     if unknown:
-        raise DflogError(f"{source}: unknown key {unknown[0]!r}, expected "
-                         f"{', '.join(sorted(_PRESET_KEYS))}")
+        raise ConfigError(f"{source}: unknown key {unknown[0]!r}, expected "
+                          f"{', '.join(sorted(_PRESET_KEYS))}")
     name = data.get("name", default_name)
     description = data.get("description", "")
     for key, value in (("name", name), ("description", description)):
         if not isinstance(value, str):
-            raise DflogError(f"{source}: key {key!r} must be a string")
+            raise ConfigError(f"{source}: key {key!r} must be a string")
     return FilterPreset(name, _parse_bands(data, "sonar", source),
                         _parse_bands(data, "laser", source), description)
 
@@ -104,27 +104,27 @@ def parse_preset(data: dict, source: str, default_name: str = "custom") -> Filte
 def _parse_bands(data: dict, sensor: str, source: str) -> tuple[Band, ...]:
     tables = data.get(sensor, [])
     if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
-        raise DflogError(f"{source}: key {sensor!r} must be an array of tables ([[{sensor}]])")
+        raise ConfigError(f"{source}: key {sensor!r} must be an array of tables ([[{sensor}]])")
     bands = []
     for index, table in enumerate(tables):
         where = f"{source}: {sensor}[{index}]"
         unknown = sorted(set(table) - _BAND_KEYS)
         if unknown:
-            raise DflogError(f"{where}: unknown key {unknown[0]!r}, expected lower, upper, output")
+            raise ConfigError(f"{where}: unknown key {unknown[0]!r}, expected lower, upper, output")
         if "output" not in table:
-            raise DflogError(f"{where}: missing key 'output'")
+            raise ConfigError(f"{where}: missing key 'output'")
         values = {}
         for key, default in (("lower", -math.inf), ("upper", math.inf), ("output", None)):
             value = table.get(key, default)
             if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
-                raise DflogError(f"{where}.{key}: {value!r}, expected a number")
+                raise ConfigError(f"{where}.{key}: {value!r}, expected a number")
             values[key] = float(value)
         if not values["lower"] < values["upper"]:
-            raise DflogError(f"{where}.upper: {values['upper']!r} is not above lower "
-                             f"{values['lower']!r}, expected lower < upper")
+            raise ConfigError(f"{where}.upper: {values['upper']!r} is not above lower "
+                              f"{values['lower']!r}, expected lower < upper")
         if not 0.0 <= values["output"] <= 1.0:
-            raise DflogError(f"{where}.output: {values['output']!r}, expected a probability "
-                             "in [0, 1]")
+            raise ConfigError(f"{where}.output: {values['output']!r}, expected a probability "
+                              "in [0, 1]")
         bands.append(Band(values["lower"], values["upper"], values["output"]))
     return tuple(bands)
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 
 FUSION_RULES = ("bayes", "bayes-trust", "max", "layered")
 # The paired study of recordings/paper-study.toml (docs/study.md): against bayes, +0.41 bits of
@@ -44,14 +44,14 @@ def fuse(sonar_prob: np.ndarray, sonar_known: np.ndarray, laser_prob: np.ndarray
     """(prob, known) of the fused map by ``rule`` (one of ``FUSION_RULES``); ``sonar_trust``
     and ``laser_trust`` are the (low, high) likelihood bounds of ``bayes-trust``."""
     if rule not in FUSION_RULES:
-        raise DflogError(f"fusion rule {rule!r}: unknown, expected one of "
-                         f"{', '.join(FUSION_RULES)}")
+        raise ConfigError(f"fusion rule {rule!r}: unknown, expected one of "
+                          f"{', '.join(FUSION_RULES)}")
     if not 0.0 < epsilon < 0.5:
-        raise DflogError(f"fusion epsilon {epsilon!r}: expected 0 < epsilon < 0.5")
+        raise ConfigError(f"fusion epsilon {epsilon!r}: expected 0 < epsilon < 0.5")
     for name, (low, high) in (("sonar_trust", sonar_trust), ("laser_trust", laser_trust)):
         if not 0.0 < low < 0.5 < high < 1.0:
-            raise DflogError(f"fusion {name} {(low, high)!r}: expected (low, high) with "
-                             "0 < low < 0.5 < high < 1")
+            raise ConfigError(f"fusion {name} {(low, high)!r}: expected (low, high) with "
+                              "0 < low < 0.5 < high < 1")
     sonar_prob, laser_prob = np.asarray(sonar_prob, np.float64), np.asarray(laser_prob,
                                                                             np.float64)
     sonar_known, laser_known = np.asarray(sonar_known, bool), np.asarray(laser_known, bool)

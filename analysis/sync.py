@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import polars as pl
 
-from dflog.errors import DflogError
+from dflog.errors import RecordingError
 from dflog.world.se2 import wrap_angles
 
 # Reason codes, one per reading. ECHO and NO_ECHO are mapped; every other code is not.
@@ -67,8 +67,8 @@ class PoseTrack:
         self.invalid_poses = int((~finite).sum())
         stamp_ns, values = stamp_ns[finite], values[finite]
         if stamp_ns.size == 0:
-            raise DflogError("pose track: no valid pose (every pose is missing or NaN); "
-                             "a recording needs poses on /pose to be mapped")
+            raise RecordingError("pose track: no valid pose (every pose is missing or NaN); "
+                                 "a recording needs poses on /pose to be mapped")
         order = np.argsort(stamp_ns, kind="stable")
         stamp_ns, values = stamp_ns[order], values[order]
         last_of_stamp = np.append(stamp_ns[1:] != stamp_ns[:-1], True)

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from analysis.align import Frame, Placed, map_block
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 from dflog.world.blueprint import TRUTHS, SampleBlock
 from dflog.world.rig import TomlChecker, parse_toml
 
@@ -45,8 +45,8 @@ _HEADER = ("Environment", "Sample (position)", "Total cells",
 def check_std_formula(formula: str) -> None:
     """Refuse a standard-deviation formula that is not one of STD_FORMULAS."""
     if formula not in STD_FORMULAS:
-        raise DflogError(f"standard deviation formula {formula!r}: expected one of "
-                         f"{', '.join(STD_FORMULAS)}")
+        raise ConfigError(f"standard deviation formula {formula!r}: expected one of "
+                          f"{', '.join(STD_FORMULAS)}")
 
 
 def standard_deviation(values: np.ndarray, formula: str = "sample") -> float:
@@ -142,7 +142,7 @@ def load_sample_blocks(path: str | os.PathLike[str]) -> list[SampleBlock]:
     try:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as error:
-        raise DflogError(f"{path}: cannot read sample blocks ({error})") from error
+        raise ConfigError(f"{path}: cannot read sample blocks ({error})") from error
     checker = TomlChecker(str(path))
     tables = checker.tables(parse_toml(text, str(path)), "sample")
     if not tables:

@@ -65,7 +65,8 @@ from recorders.drivers.odometry import (
 )
 from recorders.drivers.scip2 import Scip2Laser
 from recorders.drivers.sink import ERROR_KINDS, RECONNECT_KINDS, RESYNC_KINDS, Driver
-from recorders.emulators.process import EmulatorProcess, uses_emulators
+from recorders.emulators.options import uses_emulators
+from recorders.emulators.process import EmulatorProcess
 from recorders.rigs import EMULATED
 
 EMULATED_RIG = EMULATED

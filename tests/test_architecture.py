@@ -114,3 +114,33 @@ def test_the_checker_catches_each_kind_of_upward_import(tmp_path: Path, where: s
     path.parent.mkdir(parents=True)
     path.write_text(source)
     assert offender in violations([path])[where]
+
+
+def mutual_imports(files: list[Path]) -> list[tuple[str, str]]:
+    """Pairs of project modules that import each other (a package and its own submodules
+    aside): one of the two holds a piece that belongs in a third module both can import."""
+    graph = {}
+    for path in files:
+        name = module_name(path)
+        graph[name] = {m for m in imported_modules(path)
+                       if m != name and not m.startswith(name + ".")
+                       and not name.startswith(m + ".")}
+    return sorted({tuple(sorted((a, b))) for a, imports in graph.items() for b in imports
+                   if a in graph.get(b, set())})
+
+
+def test_no_two_modules_import_each_other() -> None:
+    assert mutual_imports(project_files()) == []
+
+
+def test_the_checker_catches_two_modules_importing_each_other(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(f"{__name__}.ROOT", tmp_path)
+    monkeypatch.setattr(f"{__name__}.REPO", tmp_path)
+    (tmp_path / "analysis").mkdir()
+    (tmp_path / "analysis" / "__init__.py").write_text("")
+    (tmp_path / "analysis" / "batch.py").write_text("from analysis.cluster import run\n")
+    (tmp_path / "analysis" / "cluster.py").write_text(
+        "def run():\n    from analysis.batch import job\n")
+    files = sorted((tmp_path / "analysis").glob("*.py"))
+    assert mutual_imports(files) == [("analysis.batch", "analysis.cluster")]

@@ -12,17 +12,16 @@ import pytest
 from analysis import BuildConfig, build_maps, iter_build
 from analysis.batch import (
     BatchResult,
-    MetricsJob,
-    RecordingResult,
     collect_recordings,
     evaluate_grids,
     evaluate_recording,
     run_batch,
 )
+from analysis.jobs import MetricsJob, RecordingResult
 from analysis.lgm import LogOddsGrid
 from analysis.metrics import METRIC_NAMES
 from dflog.app.cli import main
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 from dflog.recording.reader import open_recording
 from dflog.recording.writer import RecordingWriter
 from dflog.world.blueprint import Blueprint, GridFrame, MapGrid, blueprint_from_grid
@@ -89,9 +88,9 @@ def test_a_bad_job_option_stops_the_batch_before_any_job() -> None:
         return fake_evaluate(job)
 
     jobs = [MetricsJob("a.mcap"), MetricsJob("b.mcap", build_options=(("fusion", "mean"),))]
-    with pytest.raises(DflogError, match="build config: fusion 'mean'"):
+    with pytest.raises(ConfigError, match="build config: fusion 'mean'"):
         run_batch(jobs, evaluate=evaluate, progress=False)
-    with pytest.raises(DflogError, match="standard deviation formula 'population'"):
+    with pytest.raises(ConfigError, match="standard deviation formula 'population'"):
         run_batch([MetricsJob("a.mcap", std_formula="population")], evaluate=evaluate,
                   progress=False)
     assert ran == []
@@ -120,26 +119,29 @@ def test_collect_recordings_from_files_directories_and_globs(tmp_path: Path) -> 
         "directories holding them, or globs matching them")
 
 
-@pytest.mark.parametrize(("inputs", "extra", "message"), [
-    ("runs-*.mcap", [], "dflog metrics: error: no recording found (no recording matches "),
-    ("runs-*.mcap", ["--cluster", "127.0.0.1:8786"],
+@pytest.mark.parametrize(("inputs", "extra", "error", "message"), [
+    ("runs-*.mcap", [], DflogError,
+     "dflog metrics: error: no recording found (no recording matches "),
+    ("runs-*.mcap", ["--cluster", "127.0.0.1:8786"], DflogError,
      "dflog metrics: error: --cluster '127.0.0.1:8786': expected a scheduler address "
      "tcp://HOST:PORT"),
     # the same for every recording: refused once, before any is opened (a.mcap is no MCAP)
-    ("a.mcap", ["--resolution", "0"], "dflog metrics: error: build config: resolution 0.0, "
-                                      "expected a positive cell size in metres"),
-    ("a.mcap", ["--filter-preset", "nope"], "dflog metrics: error: filter preset 'nope': "
-                                            "unknown, expected one of"),
+    ("a.mcap", ["--resolution", "0"], ConfigError,
+     "dflog metrics: error: build config: resolution 0.0, expected a positive cell size in "
+     "metres"),
+    ("a.mcap", ["--filter-preset", "nope"], ConfigError,
+     "dflog metrics: error: filter preset 'nope': unknown, expected one of"),
 ])
 def test_metrics_command_refuses_bad_input_in_one_line(tmp_path: Path, inputs: str,
-                                                       extra: list[str], message: str,
+                                                       extra: list[str], error: type,
+                                                       message: str,
                                                        capsys: pytest.CaptureFixture) -> None:
     (tmp_path / "a.mcap").write_bytes(b"")
     out = tmp_path / "t.md"
     assert main(["metrics", str(tmp_path / inputs), "--out", str(out), "--workers", "1",
-                 *extra]) == 2
-    error = capsys.readouterr().err
-    assert error.startswith(message) and error.count("\n") == 1
+                 *extra]) == error.exit_code
+    printed = capsys.readouterr().err
+    assert printed.startswith(message) and printed.count("\n") == 1
     assert not out.exists()
 
 

@@ -11,7 +11,7 @@ import pytest
 import tomli_w
 from PIL import Image
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 from dflog.world.blueprint import (
     FREE,
     OCCUPIED,
@@ -120,7 +120,7 @@ def test_glass_and_absorbent_surfaces_are_boundaries() -> None:
 def test_start_inside_a_feature_is_an_error() -> None:
     document = room_document()
     document["blueprint"]["start_cell"] = [2, 5]
-    with pytest.raises(DflogError, match=r"start cell \(2, 5\) is inside a feature"):
+    with pytest.raises(ConfigError, match=r"start cell \(2, 5\) is inside a feature"):
         parse(document).rasterise()
 
 
@@ -247,14 +247,14 @@ def test_map_server_png_colour_alpha_negate_and_scale(tmp_path: Path) -> None:
 ])
 def test_bad_map_server_files(tmp_path: Path, text: str, message: str) -> None:
     (tmp_path / "bad.yaml").write_text(text)
-    with pytest.raises(DflogError, match=message):
+    with pytest.raises(ConfigError, match=message):
         load_map_server(tmp_path / "bad.yaml")
 
 
 def test_an_unreadable_map_image_is_named(tmp_path: Path) -> None:
     (tmp_path / "cut.pgm").write_bytes(b"P5\n2 2\n255\nab")  # two of four pixels
     (tmp_path / "cut.yaml").write_text("image: cut.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
-    with pytest.raises(DflogError, match=r"cut\.pgm: cannot read map image \(image file is "
+    with pytest.raises(ConfigError, match=r"cut\.pgm: cannot read map image \(image file is "
                                          r"truncated"):
         load_map_server(tmp_path / "cut.yaml")
 
@@ -303,12 +303,12 @@ SAMPLE = {"name": "Q", "row": 0, "col": 0, "rows": 2, "cols": 2, "truth": "free"
      r"raster\.rows\[0\]: unexpected character\(s\) 'x'"),
 ])
 def test_bad_blueprint_names_file_and_key(change: dict[str, Any], message: str) -> None:
-    with pytest.raises(DflogError, match=r"^room\.toml: " + message):
+    with pytest.raises(ConfigError, match=r"^room\.toml: " + message):
         parse(edit(change))
 
 
 def test_toml_syntax_error_and_unreadable_file(tmp_path: Path) -> None:
-    with pytest.raises(DflogError, match=r"x\.toml: TOML syntax error: .*line 4"):
+    with pytest.raises(ConfigError, match=r"x\.toml: TOML syntax error: .*line 4"):
         parse_blueprint('[blueprint]\nname = "a"\nstart_cell = [1,\n[frame]\n', "x.toml")
-    with pytest.raises(DflogError, match=r"nothing\.toml: cannot read blueprint"):
+    with pytest.raises(ConfigError, match=r"nothing\.toml: cannot read blueprint"):
         load_blueprint(tmp_path / "nothing.toml")

@@ -15,7 +15,7 @@ from analysis.conventional import ConventionalParams
 from analysis.lgm import LogOddsGrid
 from analysis.sensor_model import ConeModel, LaserModel
 from dflog.app.cli import main
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError, RecordingError
 from dflog.recording.messages import INFO, LaserScan, PoseStamped, Range, yaw_to_quaternion
 from dflog.recording.reader import open_recording
 from dflog.recording.writer import RecordingWriter
@@ -243,16 +243,16 @@ def test_bad_configurations_are_refused_before_any_work(tmp_path: Path, config: 
 
 
 def test_conventional_thresholds_out_of_order_are_refused() -> None:
-    with pytest.raises(DflogError, match="t_free"):
+    with pytest.raises(ConfigError, match="t_free"):
         BuildConfig(conventional=ConventionalParams(t_occ=0.3, t_free=0.6))
 
 
 def test_recordings_that_cannot_be_mapped(tmp_path: Path) -> None:
     no_poses = write_recording(tmp_path / "a.mcap", [], [sonar(T0, 1.0)])
-    with pytest.raises(DflogError, match="no poses on /pose"):
+    with pytest.raises(RecordingError, match="no poses on /pose"):
         iter_build(no_poses)
     no_ranges = write_recording(tmp_path / "b.mcap", [pose(T0, 0, 0, 0), pose(T0 + S, 0, 0, 0)])
-    with pytest.raises(DflogError, match="no range channel"):
+    with pytest.raises(RecordingError, match="no range channel"):
         iter_build(no_ranges)
 
 
@@ -359,12 +359,14 @@ def test_the_python_api_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
 def test_dflog_build_reports_bad_input_in_one_line(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture) -> None:
-    assert main(["build", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "o")]) == 2
+    assert main(["build", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "o")]) == (
+        RecordingError.exit_code)
     error = capsys.readouterr().err
     assert error.startswith("dflog build: error:") and "missing.mcap" in error
     assert error.count("\n") == 1 and error.endswith("\n")
     rec = station_recording(tmp_path / "r.mcap")
-    assert main(["build", str(rec), "--out", str(tmp_path / "o"), "--filter-preset", "nope"]) == 2
+    assert main(["build", str(rec), "--out", str(tmp_path / "o"), "--filter-preset", "nope"]) == (
+        ConfigError.exit_code)
     error = capsys.readouterr().err
     assert error.startswith("dflog build: error: filter preset 'nope'") and error.count("\n") == 1
     assert not (tmp_path / "o").exists()  # refused before anything is written
@@ -424,7 +426,7 @@ def test_a_bad_scan_part_way_names_itself_and_leaves_no_output(tmp_path: Path) -
                r"angle_min -0\.0245\d+, angle_increment 0\.0 rad: expected finite angles and a "
                r"non-zero beam spacing")
     for out in (tmp_path / "new", mine):
-        with pytest.raises(DflogError, match=message):
+        with pytest.raises(RecordingError, match=message):
             build_maps(rec, BuildConfig(extent=EXTENT), out_dir=out)
     assert not (tmp_path / "new").exists()
     assert [p.name for p in mine.iterdir()] == ["notes.txt"]

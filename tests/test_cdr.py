@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from dflog.errors import DflogError
+from dflog.errors import DflogError, RecordingError
 from dflog.recording import cdr
 from dflog.recording.messages import (
     LaserScan,
@@ -108,14 +108,14 @@ def test_short_type_names_decode():
 
 def test_truncated_message_names_type_and_byte():
     data = cdr.encode(scan(7, beams=10))
-    with pytest.raises(DflogError, match=r"sensor_msgs/msg/LaserScan: malformed CDR at byte"):
+    with pytest.raises(RecordingError, match=r"sensor_msgs/msg/LaserScan: malformed CDR at byte"):
         cdr.decode(LaserScan.TYPE, data[:-12])
 
 
 def test_big_endian_and_unknown_types_are_refused():
-    with pytest.raises(DflogError, match="encapsulation 00 00 00 00"):
+    with pytest.raises(RecordingError, match="encapsulation 00 00 00 00"):
         cdr.decode(Range.TYPE, b"\0\0\0\0" + bytes(40))
-    with pytest.raises(DflogError, match="cannot decode type 'std_msgs/msg/String'"):
+    with pytest.raises(RecordingError, match="cannot decode type 'std_msgs/msg/String'"):
         cdr.decode("std_msgs/msg/String", b"\0\1\0\0")
 
 

@@ -12,7 +12,8 @@ import sys
 
 import pytest
 
-from dflog.app.cli import COMMANDS
+from dflog.app.cli import COMMANDS, main
+from dflog.errors import ConfigError, DeviceError, DflogError, RecordingError
 
 HEAVY = ("numba", "rerun", "polars", "scipy", "matplotlib", "PIL", "dask", "mcap_ros2")
 # what a command may parse with but must not run with: the build's plan, feeds and run
@@ -47,3 +48,12 @@ def test_help_loads_no_heavy_module(command: str) -> None:
     assert sorted(loaded.intersection(HEAVY)) == []
     assert sorted(set(probe["modules"]).intersection(BUILD_MACHINERY)) == []
 
+
+
+def test_the_top_level_help_lists_every_exit_status(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    errors = (DflogError, ConfigError, RecordingError, DeviceError)
+    assert [error.exit_code for error in errors] == [2, 3, 4, 5]
+    for error in errors:
+        assert f"\n  {error.exit_code:<4} " in out and f"({error.__name__})" in out

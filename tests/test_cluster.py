@@ -11,8 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from analysis.batch import MetricsJob, run_batch
+from analysis.batch import run_batch
 from analysis.cluster import check_address, cluster_results
+from analysis.jobs import MetricsJob
 from analysis.metrics import METRIC_NAMES
 from dflog.errors import DflogError
 from recorders.sim.session import simulate

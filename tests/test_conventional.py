@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from analysis.conventional import ConventionalParams, conventional_map
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 
 ALL = np.ones((5, 5), bool)
 
@@ -61,11 +61,11 @@ def test_unknown_cells_and_the_common_threshold() -> None:
 
 
 def test_bad_parameters_and_shapes() -> None:
-    with pytest.raises(DflogError, match="t_free"):
+    with pytest.raises(ConfigError, match="t_free"):
         ConventionalParams(t_occ=0.3, t_free=0.4)
-    with pytest.raises(DflogError, match="odd"):
+    with pytest.raises(ConfigError, match="odd"):
         ConventionalParams(neighbourhood=2)
-    with pytest.raises(DflogError, match="output"):
+    with pytest.raises(ConfigError, match="output"):
         ConventionalParams(output="mean")
     with pytest.raises(DflogError, match="shapes"):
         conventional_map(np.zeros((2, 2)), np.ones((2, 2), bool), np.zeros((2, 3)),

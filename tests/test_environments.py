@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 from dflog.world.blueprint import FREE, OCCUPIED, Blueprint, load_blueprint, parse_blueprint
 from dflog.world.environments import RECORDINGS, resolve_environment, shipped_environments
 
@@ -30,10 +30,10 @@ def test_resolve_names_and_paths(tmp_path: Path) -> None:
     own = tmp_path / "lab.yaml"
     own.write_text("image: lab.pgm\n")
     assert resolve_environment(own) == own
-    with pytest.raises(DflogError, match=r"unknown environment 'env9': expected one of "
+    with pytest.raises(ConfigError, match=r"unknown environment 'env9': expected one of "
                                          r"env1, env2, env3, env4, env5, env6 or a \.toml/\.yaml"):
         resolve_environment("env9")
-    with pytest.raises(DflogError, match=r"gone\.toml: no such blueprint file"):
+    with pytest.raises(ConfigError, match=r"gone\.toml: no such blueprint file"):
         resolve_environment(tmp_path / "gone.toml")
 
 

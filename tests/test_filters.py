@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from analysis.filters import Band, apply_filter, load_preset, preset_names
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 
 TINY = 1e-9
 
@@ -107,15 +107,15 @@ def test_a_user_preset_file_loads_and_applies(tmp_path: Path) -> None:
 def test_bad_preset_names_file_and_key(tmp_path: Path, body: str, message: str) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(body)
-    with pytest.raises(DflogError, match=message) as error:
+    with pytest.raises(ConfigError, match=message) as error:
         load_preset(str(path))
     assert str(path) in str(error.value)
 
 
 def test_missing_preset_and_file() -> None:
-    with pytest.raises(DflogError, match=r"unknown, expected one of.*paper"):
+    with pytest.raises(ConfigError, match=r"unknown, expected one of.*paper"):
         load_preset("papper")
-    with pytest.raises(DflogError, match="not found"):
+    with pytest.raises(ConfigError, match="not found"):
         load_preset("no/such/preset.toml")
     with pytest.raises(DflogError, match="does not match"):
         apply_filter(np.zeros((2, 2)), (), np.zeros(3, bool))

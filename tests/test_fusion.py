@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from analysis.fusion import FUSION_RULES, fuse
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 
 # Cells: both known (3 of them), only sonar, only laser, neither.
 SONAR = np.array([0.8, 0.0, 0.3, 0.7, 0.5, 0.9])
@@ -78,7 +78,7 @@ def test_every_rule_keeps_never_observed_cells_at_half() -> None:
 
 
 def test_bad_rule_and_shapes() -> None:
-    with pytest.raises(DflogError, match="expected one of bayes, bayes-trust, max, layered"):
+    with pytest.raises(ConfigError, match="expected one of bayes, bayes-trust, max, layered"):
         fuse(SONAR, SONAR_KNOWN, LASER, LASER_KNOWN, "mean")
     with pytest.raises(DflogError, match="shapes"):
         fuse(SONAR, SONAR_KNOWN, LASER[:3], LASER_KNOWN[:3], "max")

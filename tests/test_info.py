@@ -12,6 +12,7 @@ from mcap.writer import Writer as McapWriter
 
 from dflog.app.cli import main
 from dflog.app.commands.info import render, summarise
+from dflog.errors import RecordingError
 from dflog.recording import cdr
 from dflog.recording.reader import open_recording
 from dflog.recording.schemas import SCHEMAS
@@ -139,12 +140,12 @@ def test_cli_prints_text_or_json(sample, capsys, tmp_path):
     assert main(["info", "--json", str(path)]) == 0
     assert json.loads(capsys.readouterr().out) == json.loads(
         json.dumps(summarise(open_recording(path))))
-    assert main(["info", str(tmp_path / "missing.mcap")]) == 2
+    assert main(["info", str(tmp_path / "missing.mcap")]) == RecordingError.exit_code
     assert capsys.readouterr().err.strip() == (f"dflog info: error: {tmp_path / 'missing.mcap'}: "
                                                "no such recording")
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(path.read_bytes()[:-100])
-    assert main(["info", str(cut)]) == 2
+    assert main(["info", str(cut)]) == RecordingError.exit_code
     printed = capsys.readouterr()
     assert printed.out == "" and printed.err == (
         f"dflog info: error: {cut}: truncated recording: no MCAP footer at the end (the writer "

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from helpers_devices import wait_until
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DeviceError
 from dflog.world.rig import parse_rig
 from recorders.drivers.maxsonar import (
     DirectRing,
@@ -125,10 +125,10 @@ def test_wiring_of_a_mux_ring():
 def test_wiring_mistakes_name_the_key(kind, ports, channels, message):
     text = ring_toml(kind, ports, channels)
     if kind == "laser":  # parse_rig refuses unknown kinds itself
-        with pytest.raises(DflogError, match=message):
+        with pytest.raises(ConfigError, match=message):
             parse_rig(text)
         return
-    with pytest.raises(DflogError, match=message):
+    with pytest.raises(ConfigError, match=message):
         sonar_wiring(parse_rig(text))
 
 
@@ -136,7 +136,7 @@ def test_mixed_wiring_is_refused():
     rig = parse_rig(ring_toml("mux", ["/dev/m"] * 3, [1, 2, 3]))
     direct = replace(rig.sonars[2], transport={"kind": "maxsonar", "port": "/dev/x"})
     rig = replace(rig, sonars=(*rig.sonars[:2], direct))
-    with pytest.raises(DflogError, match=r"sonar\[2\].transport.kind.*one sequence"):
+    with pytest.raises(ConfigError, match=r"sonar\[2\].transport.kind.*one sequence"):
         sonar_wiring(rig)
 
 
@@ -201,7 +201,7 @@ def test_direct_sensor_that_never_answers_is_named(tmp_path):
         emulator.start()
     rig = parse_rig(ring_toml("maxsonar", [str(ports[n].path) for n in NAMES]))
     try:
-        with pytest.raises(DflogError, match=rf"sonar s3 on {ports['s3'].path}: no R###"):
+        with pytest.raises(DeviceError, match=rf"sonar s3 on {ports['s3'].path}: no R###"):
             open_ring(rig, CollectingSink()).connect()
     finally:
         for emulator in emulators:
@@ -285,7 +285,7 @@ def test_mux_port_with_a_laser_behind_it_is_refused(tmp_path):
     driver.reply_timeout = 0.3
     try:
         # a SCIP device echoes "$I*49" back: that is no SONARMUX identity
-        with pytest.raises(DflogError, match=r"sonar multiplexer on \S+mux: .*expected"):
+        with pytest.raises(DeviceError, match=r"sonar multiplexer on \S+mux: .*expected"):
             driver.connect()
     finally:
         laser.stop()

@@ -12,7 +12,7 @@ import pytest
 import serial
 from helpers_devices import wait_until
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DeviceError
 from dflog.recording.messages import quaternion_to_yaw
 from dflog.world.rig import OdometrySpec
 from dflog.world.se2 import compose
@@ -154,18 +154,18 @@ def test_silent_port_is_refused_with_the_port_name(tmp_path):
     driver = OdometryBoard(spec(), CollectingSink(), str(port.path))
     driver.reply_timeout = 0.2
     try:
-        with pytest.raises(DflogError, match=r"odometry board on \S+odometry: no \$I answer"):
+        with pytest.raises(DeviceError, match=r"odometry board on \S+odometry: no \$I answer"):
             driver.connect()
     finally:
         port.close()
 
 
 def test_bad_transport_values_name_the_key():
-    with pytest.raises(DflogError, match=r"odometry\.transport\.mode"):
+    with pytest.raises(ConfigError, match=r"odometry\.transport\.mode"):
         OdometryBoard(spec(mode="wheels"), CollectingSink(), "/dev/null")
-    with pytest.raises(DflogError, match=r"odometry\.transport\.start"):
+    with pytest.raises(ConfigError, match=r"odometry\.transport\.start"):
         OdometryBoard(spec(start=[1, 2]), CollectingSink(), "/dev/null")
-    with pytest.raises(DflogError, match=r"odometry\.transport\.pose: missing"):
+    with pytest.raises(ConfigError, match=r"odometry\.transport\.pose: missing"):
         FixedPose(OdometrySpec("fixed", "/pose"), CollectingSink())
 
 
@@ -178,10 +178,10 @@ def test_stations_file(tmp_path):
     np.testing.assert_allclose(load_stations(path),
                                [[1.0, 2.0, math.pi / 2], [0.0, 0.5, -math.pi / 4]])
     path.write_text("[[station]]\nx = 1.0\ny = 2.0\n")
-    with pytest.raises(DflogError, match=r"station\[0\].*theta_deg"):
+    with pytest.raises(ConfigError, match=r"station\[0\].*theta_deg"):
         load_stations(path)
     path.write_text("x = 1\n")
-    with pytest.raises(DflogError, match="no \\[\\[station\\]\\]"):
+    with pytest.raises(ConfigError, match="no \\[\\[station\\]\\]"):
         load_stations(path)
 
 

@@ -20,7 +20,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 from dflog.app.cli import main
-from dflog.errors import DflogError
+from dflog.errors import RecordingError
 from dflog.recording import cdr
 from dflog.recording.reader import open_recording
 from dflog.recording.recover import recover
@@ -81,7 +81,7 @@ def test_a_cut_at_any_byte_keeps_exactly_the_complete_chunks(sample, tmp_path):
     for cut in cuts:
         broken.write_bytes(data[:cut])
         if cut < header_end:
-            with pytest.raises(DflogError, match="nothing to recover"):
+            with pytest.raises(RecordingError, match="nothing to recover"):
                 recover(broken, out)
             continue
         report = recover(broken, out)
@@ -206,12 +206,12 @@ def test_cli_prints_what_was_kept_and_lost(sample, tmp_path, capsys):
     assert lines[3].startswith(f"stopped at byte {sorted(chunks)[1]} of {cut} ")
     assert lines[-1] == f"wrote {out}"
     (tmp_path / "text.mcap").write_text("hello")
-    assert main(["recover", str(tmp_path / "text.mcap"), str(out)]) == 2
+    assert main(["recover", str(tmp_path / "text.mcap"), str(out)]) == RecordingError.exit_code
     assert "not an MCAP file: it starts with bytes 68 65 6c 6c 6f" in capsys.readouterr().err
     (tmp_path / "start.mcap").write_bytes(data[:3])
-    assert main(["recover", str(tmp_path / "start.mcap"), str(out)]) == 2
+    assert main(["recover", str(tmp_path / "start.mcap"), str(out)]) == RecordingError.exit_code
     assert "the file ends after 3 bytes, inside the MCAP magic" in capsys.readouterr().err
-    assert main(["recover", str(tmp_path), str(out)]) == 2
+    assert main(["recover", str(tmp_path), str(out)]) == RecordingError.exit_code
     assert "a folder, expected a recording" in capsys.readouterr().err
     assert main(["recover", str(broken), str(broken)]) == 2
     assert "the output must be a new file" in capsys.readouterr().err

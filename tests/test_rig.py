@@ -12,7 +12,7 @@ import tomli_w
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 from dflog.world.rig import (
     LaserSpec,
     Mount,
@@ -101,7 +101,7 @@ def test_sensor_by_frame() -> None:
     sonar = rig.sensor_by_frame("sonar_b")
     assert isinstance(sonar, SonarSpec) and sonar.name == "b"
     assert isinstance(rig.sensor_by_frame("laser"), LaserSpec)
-    with pytest.raises(DflogError, match=r"no sensor has frame 'camera'.*sonar_a, sonar_b, laser"):
+    with pytest.raises(ConfigError, match=r"no sensor has frame 'camera'.*sonar_a, sonar_b, laser"):
         rig.sensor_by_frame("camera")
     assert rig.sonar("a").frame_id == "sonar_a"
 
@@ -124,7 +124,7 @@ def test_odometry_geometry_required_for_wheel_odometry() -> None:
     assert (rig.odometry.wheel_base, rig.odometry.ticks_per_metre) == (0.3, 1000.0)
     assert rig.odometry.transport == {"port": "/dev/ttyUSB0", "baudrate": 57600}
     del document["odometry"]["ticks_per_metre"]
-    with pytest.raises(DflogError, match=r"odometry\.ticks_per_metre: missing key"):
+    with pytest.raises(ConfigError, match=r"odometry\.ticks_per_metre: missing key"):
         parse(document)
 
 
@@ -183,7 +183,7 @@ def mutate(path: tuple[Any, ...], value: Any) -> dict[str, Any]:
 ])
 def test_bad_rig_names_file_and_key(path: tuple[Any, ...], value: Any,
                                     message: str | None) -> None:
-    with pytest.raises(DflogError) as raised:
+    with pytest.raises(ConfigError) as raised:
         parse(mutate(path, value))
     text = str(raised.value)
     assert text.startswith("small.toml: ")
@@ -196,22 +196,22 @@ def test_bad_rig_names_file_and_key(path: tuple[Any, ...], value: Any,
 def test_firing_without_sonars_is_rejected() -> None:
     document = small_rig()
     del document["sonar"]
-    with pytest.raises(DflogError, match=r"sonar_firing: given but the rig has no \[\[sonar\]\]"):
+    with pytest.raises(ConfigError, match=r"sonar_firing: given but the rig has no \[\[sonar\]\]"):
         parse(document)
 
 
 def test_toml_syntax_error_gives_the_line() -> None:
     text = tomli_w.dumps(small_rig()).replace('name = "small"', 'name = "small')
-    with pytest.raises(DflogError, match=r"broken\.toml: TOML syntax error: .*line 2"):
+    with pytest.raises(ConfigError, match=r"broken\.toml: TOML syntax error: .*line 2"):
         parse_rig(text, source="broken.toml")
 
 
 def test_unreadable_rig_file(tmp_path: Path) -> None:
-    with pytest.raises(DflogError, match=r"missing\.toml: cannot read rig file"):
+    with pytest.raises(ConfigError, match=r"missing\.toml: cannot read rig file"):
         load_rig(tmp_path / "missing.toml")
     binary = tmp_path / "binary.toml"
     binary.write_bytes(b"[rig]\nname = \"\xff\"\n")
-    with pytest.raises(DflogError, match=r"binary\.toml: rig file is not UTF-8 text \(byte 14\)"):
+    with pytest.raises(ConfigError, match=r"binary\.toml: rig file is not UTF-8 text \(byte 14\)"):
         load_rig(binary)
 
 

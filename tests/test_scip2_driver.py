@@ -12,7 +12,7 @@ import pytest
 import serial
 from helpers_devices import wait_until
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DeviceError
 from dflog.world.rig import LaserSpec, Mount
 from recorders.drivers.clock import DeviceClock, Unwrapper, median_offset_ns
 from recorders.drivers.scip2 import Scip2Laser
@@ -180,7 +180,7 @@ def test_clock_jump_is_an_event_and_stamps_stay_continuous(tmp_path):
 
 def test_missing_port_is_named(tmp_path):
     driver = Scip2Laser(SPEC, CollectingSink(), str(tmp_path / "ttyACM9"))
-    with pytest.raises(DflogError, match="ttyACM9 does not exist"):
+    with pytest.raises(DeviceError, match="ttyACM9 does not exist"):
         driver.connect()
 
 
@@ -188,7 +188,7 @@ def test_busy_port_is_named(tmp_path):
     port = PtyPort(tmp_path / "laser")
     holder = serial.Serial(str(port.path), exclusive=True)
     try:
-        with pytest.raises(DflogError, match="busy"):
+        with pytest.raises(DeviceError, match="busy"):
             Scip2Laser(SPEC, CollectingSink(), str(port.path)).connect()
     finally:
         holder.close()
@@ -208,7 +208,7 @@ def test_a_device_that_answers_something_else_is_refused(tmp_path):
     thread.start()
     try:
         driver = Scip2Laser(SPEC, CollectingSink(), str(port.path), reply_timeout=0.2)
-        with pytest.raises(DflogError, match=r"no SCIP 2\.0 device answered QT "
+        with pytest.raises(DeviceError, match=r"no SCIP 2\.0 device answered QT "
                            r"\(no answer; expected a Hokuyo URG\)$"):
             driver.connect()
     finally:
@@ -223,7 +223,7 @@ def test_rig_disagreeing_with_pp_is_refused_by_key(tmp_path):
     emulator.start()
     wrong = LaserSpec(**{**SPEC.__dict__, "front_step": 380})
     try:
-        with pytest.raises(DflogError, match=r"laser.front_step = 380 .* AFRT = 384"):
+        with pytest.raises(ConfigError, match=r"laser.front_step = 380 .* AFRT = 384"):
             Scip2Laser(wrong, CollectingSink(), str(port.path)).connect()
     finally:
         emulator.stop()

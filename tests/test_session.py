@@ -16,9 +16,11 @@ import pytest
 import serial
 
 from dflog.app.cli import main as dflog
+from dflog.errors import ConfigError, DeviceError
 from dflog.recording.reader import open_recording
 from dflog.recording.writer import RecordingWriter
 from recorders import session as session_module
+from recorders.emulators import process as emulator_process
 from recorders.emulators.maxsonar import DirectSonarEmulator
 from recorders.emulators.pty import PtyPort
 from recorders.session import EMULATED_RIG, DiskGuard, record
@@ -200,7 +202,8 @@ def test_stations_prompt_drives_the_pose_and_ends_the_session(tmp_path, monkeypa
 
 def test_missing_port_is_one_clear_line(tmp_path, capsys):
     rig = laser_only_rig(tmp_path, "/nonexistent/ttyACM7")
-    assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == 2
+    assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == (
+        DeviceError.exit_code)
     error = capsys.readouterr().err.strip()
     assert error.count("\n") == 0 and "port /nonexistent/ttyACM7 does not exist" in error
     assert not (tmp_path / "x.mcap").exists()
@@ -211,7 +214,8 @@ def test_busy_port_is_one_clear_line(tmp_path, capsys):
     holder = serial.Serial(str(port.path), exclusive=True)
     try:
         rig = laser_only_rig(tmp_path, str(port.path))
-        assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == 2
+        assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == (
+            DeviceError.exit_code)
     finally:
         holder.close()
         port.close()
@@ -224,7 +228,8 @@ def test_a_port_with_another_device_is_one_clear_line(tmp_path, capsys):
     sonar.start()
     try:
         rig = laser_only_rig(tmp_path, str(port.path))
-        assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == 2
+        assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == (
+            DeviceError.exit_code)
     finally:
         sonar.stop()
     error = capsys.readouterr().err
@@ -235,7 +240,8 @@ def test_a_rig_naming_a_sensor_twice_is_one_clear_line(tmp_path, capsys):
     text = EMULATED_RIG.read_text().replace('name = "s2"', 'name = "s1"', 1)
     rig = tmp_path / "twice.toml"
     rig.write_text(text)
-    assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == 2
+    assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == (
+        ConfigError.exit_code)
     error = capsys.readouterr().err.strip()
     assert error.count("\n") == 0 and "sonar[1].name: 's1' is already used by sonar[0]" in error
     assert not (tmp_path / "x.mcap").exists()
@@ -252,7 +258,7 @@ def test_dflog_emulate_prints_the_device_paths(tmp_path, capsys):
 
 def test_dflog_emulate_refuses_an_unknown_fault(tmp_path, capsys):
     assert dflog(["emulate", str(EMULATED_RIG), "--dir", str(tmp_path),
-                  "--fault", "melt_every=5"]) == 2
+                  "--fault", "melt_every=5"]) == ConfigError.exit_code
     assert "emulation.faults.melt_every: unknown fault" in capsys.readouterr().err
 
 
@@ -268,11 +274,18 @@ def test_dflog_emulate_refuses_a_non_positive_option(tmp_path, capsys, option, v
                          [("rate_scale = 1.0", 'rate_scale = "fast"', "emulation.rate_scale"),
                           ("rate_scale = 1.0", "rate_scale = 0", "emulation.rate_scale"),
                           ("seed = 1", 'seed = "x"', "emulation.seed")])
-def test_a_bad_emulation_value_is_refused_by_key(tmp_path, capsys, good, bad, key):
+def test_a_bad_emulation_value_is_refused_by_key(tmp_path, capsys, monkeypatch, good, bad, key):
     text = EMULATED_RIG.read_text()
     assert f"\n{good}\n" in text
     rig = tmp_path / "bad.toml"
     rig.write_text(text.replace(f"\n{good}\n", f"\n{bad}\n", 1))
-    assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == 2
-    assert f"{key}: expected" in capsys.readouterr().err
+
+    def no_child(*args, **kwargs):
+        raise AssertionError(f"an emulator child was started: {args[0]}")
+
+    # refused in this process, before the emulator child (which loads the simulator) starts
+    monkeypatch.setattr(emulator_process.subprocess, "Popen", no_child)
+    assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == (
+        ConfigError.exit_code)
+    assert f"emulated-paper-robot': {key}: expected" in capsys.readouterr().err
     assert not (tmp_path / "x.mcap").exists()

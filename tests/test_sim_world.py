@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 from dflog.world.blueprint import Feature
 from recorders.sim.world import ABSORBENT, GLASS, NO_MATERIAL, WALL, World
 
@@ -107,7 +107,7 @@ def test_matches_a_brute_force_oracle() -> None:
     (Feature("segment", "wall", np.zeros((1, 2)), "w"), "points of shape (1, 2)"),
 ])
 def test_bad_features_are_named(feature: Feature, expected: str) -> None:
-    with pytest.raises(DflogError, match=r"plan: feature 0 \('w'\).*" + expected.replace(
+    with pytest.raises(ConfigError, match=r"plan: feature 0 \('w'\).*" + expected.replace(
             "(", r"\(").replace(")", r"\)")):
         World.from_features([feature], source="plan")
 

@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from dflog.app import cli
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 from dflog.recording.messages import quaternion_to_yaw
 from dflog.recording.reader import open_recording
 from dflog.world.environments import resolve_environment
@@ -176,7 +176,7 @@ def test_no_route_into_a_closed_box() -> None:
 
     box = Feature("polygon", "wall", np.array([[2.0, 2.0], [4.0, 2.0], [4.0, 4.0], [2.0, 4.0]]),
                   "box")
-    with pytest.raises(DflogError, match=r"no route from \(0.00, 0.00\) to \(3.00, 3.00\)"):
+    with pytest.raises(ConfigError, match=r"no route from \(0.00, 0.00\) to \(3.00, 3.00\)"):
         RoutePlanner(World.from_features([box])).route(np.zeros(2), np.array([3.0, 3.0]))
 
 
@@ -373,7 +373,7 @@ def test_a_raster_blueprint_cannot_be_simulated(tmp_path: Path) -> None:
         ['"' + "." * 100 + '"'] * 80) + "]\n"
     path = tmp_path / "raster.toml"
     path.write_text(raster, encoding="utf-8")
-    with pytest.raises(DflogError, match="no vector features"):
+    with pytest.raises(ConfigError, match="no vector features"):
         simulate(path, tmp_path / "x.mcap", seed=1)
 
 
@@ -396,7 +396,7 @@ def test_the_robot_never_stands_in_or_drives_through_a_feature(
     path = tmp_path / "tight.toml"
     path.write_text(ROOM.replace(old, new, 1), encoding="utf-8")
     out = tmp_path / "x.mcap"
-    with pytest.raises(DflogError, match=r"^" + re.escape(str(path)) + ": " + expected):
+    with pytest.raises(ConfigError, match=r"^" + re.escape(str(path)) + ": " + expected):
         simulate(path, out, seed=1, **mode)
     assert not out.exists()
 

@@ -21,7 +21,7 @@ from analysis.sync import (
     classify_ranges,
     scan_yaw_ramp,
 )
-from dflog.errors import DflogError
+from dflog.errors import RecordingError
 
 MS = 1_000_000
 
@@ -87,7 +87,7 @@ def test_single_pose_places_only_its_instant() -> None:
 
 
 def test_no_valid_pose_is_an_error() -> None:
-    with pytest.raises(DflogError, match="no valid pose"):
+    with pytest.raises(RecordingError, match="no valid pose"):
         PoseTrack(np.array([0]), np.array([np.nan]), np.zeros(1), np.zeros(1))
 
 

@@ -17,7 +17,7 @@ from analysis.table1 import (
     to_csv,
     to_markdown,
 )
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 from dflog.world.blueprint import GridFrame, SampleBlock
 
 
@@ -26,7 +26,7 @@ def test_sample_standard_deviation_and_the_paper_misprint() -> None:
     assert standard_deviation(values) == pytest.approx(0.2)
     assert standard_deviation(values, "paper-misprint") == pytest.approx(math.sqrt(0.08) / 2)
     assert math.isnan(standard_deviation(np.array([0.7])))
-    with pytest.raises(DflogError, match="expected one of sample, paper-misprint"):
+    with pytest.raises(ConfigError, match="expected one of sample, paper-misprint"):
         standard_deviation(values, "population")
 
 
@@ -122,6 +122,6 @@ def test_load_sample_blocks_from_toml(tmp_path: Path) -> None:
 def test_bad_sample_files_name_the_file_and_key(tmp_path: Path, text: str, message: str) -> None:
     path = tmp_path / "samples.toml"
     path.write_text(text)
-    with pytest.raises(DflogError, match=message) as caught:
+    with pytest.raises(ConfigError, match=message) as caught:
         load_sample_blocks(path)
     assert str(caught.value).startswith(str(path))

@@ -22,7 +22,7 @@ from analysis.tune import (
     tune_with_validation,
 )
 from dflog.app.cli import main
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 from dflog.recording.reader import open_recording
 from dflog.recording.writer import RecordingWriter
 from recorders.sim.session import simulate
@@ -178,6 +178,6 @@ def test_tune_command_refuses_a_bad_build_option_before_building(
     recording = tmp_path / "a.mcap"
     recording.write_bytes(b"")  # never opened
     assert main(["tune", str(recording), "--sensor", "sonar", "--out", str(tmp_path / "t.toml"),
-                 "--resolution", "-1"]) == 2
+                 "--resolution", "-1"]) == ConfigError.exit_code
     assert capsys.readouterr().err == ("dflog tune: error: build config: resolution -1.0, "
                                        "expected a positive cell size in metres\n")

@@ -43,7 +43,7 @@ from analysis.view.layout import Clock
 from analysis.view.log_grids import UNKNOWN_CLASS, fused_boxes, image_placement
 from analysis.view.serve import check_port_free, start_web_viewer
 from dflog.app.cli import main
-from dflog.errors import DflogError
+from dflog.errors import DflogError, RecordingError
 from dflog.recording.writer import RecordingWriter
 from dflog.world.blueprint import GridFrame, parse_blueprint
 
@@ -369,7 +369,7 @@ def test_dflog_view_writes_beside_the_recording_by_default(
 
 def test_dflog_view_reports_bad_input_in_one_line(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["view", str(tmp_path / "missing.mcap")]) == 2
+    assert main(["view", str(tmp_path / "missing.mcap")]) == RecordingError.exit_code
     error = capsys.readouterr().err.strip()
     assert "missing.mcap" in error and len(error.splitlines()) == 1
     recording = write_fixture(tmp_path / "drive.mcap")
@@ -396,7 +396,7 @@ def test_a_recording_without_poses_is_refused_in_one_line(
     recording = tmp_path / "blind.mcap"
     with RecordingWriter(recording, session={"environment": "test"}) as writer:
         writer.write("/sonar/s1", sonar_message(T0, "sonar_s1", 1.0), T0)
-    assert main(["view", str(recording)]) == 2
+    assert main(["view", str(recording)]) == RecordingError.exit_code
     error = capsys.readouterr().err.strip()
     assert error == ("dflog view: error: blind.mcap: no poses on /pose: expected the robot pose "
                      "(odometry, stations or a corrected track) to map with")

@@ -9,7 +9,7 @@ from typing import Any
 from analysis.conventional import BASELINES, ConventionalParams
 from analysis.filters import DEFAULT_PRESET, FilterPreset, load_preset
 from analysis.fusion import DEFAULT_FUSION, FUSION_RULES, LASER_TRUST, SONAR_TRUST
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 
 GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
 SNAPSHOT_MODES = ("station", "end", "reading")
@@ -81,7 +81,7 @@ class BuildConfig:
 def check_config(config: BuildConfig) -> FilterPreset:
     """Refuse an impossible configuration (DflogError naming the key); returns the preset."""
     def fail(key: str, value: object, expected: str) -> DflogError:
-        return DflogError(f"build config: {key} {value!r}, expected {expected}")
+        return ConfigError(f"build config: {key} {value!r}, expected {expected}")
 
     if not (math.isfinite(config.resolution) and config.resolution > 0):
         raise fail("resolution", config.resolution, "a positive cell size in metres")

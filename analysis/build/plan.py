@@ -16,7 +16,7 @@ from analysis.build.config import BuildConfig, check_config
 from analysis.filters import FilterPreset
 from analysis.sensor_model import ConeModel, LaserModel
 from analysis.sync import PoseTrack
-from dflog.errors import DflogError
+from dflog.errors import DflogError, RecordingError
 from dflog.recording.contract import (
     EVENTS,
     POSE,
@@ -98,14 +98,14 @@ def plan_build(recording: Recording | str | os.PathLike[str],
     channels = rec.channels
     pose_topic = config.pose_topic or (rec.rig.odometry.topic if rec.rig else POSE)
     if pose_topic not in channels or channels[pose_topic].message_count == 0:
-        raise DflogError(f"{source}: no poses on {pose_topic}: expected the robot pose "
-                         "(odometry, stations or a corrected track) to map with")
+        raise RecordingError(f"{source}: no poses on {pose_topic}: expected the robot pose "
+                             "(odometry, stations or a corrected track) to map with")
     has_sonar = any(c.schema_name == RANGE_SCHEMA and c.message_count
                     for c in channels.values())
     laser_topic = _laser_topic(rec)
     if not has_sonar and laser_topic is None:
-        raise DflogError(f"{source}: no range channel: expected sonar readings "
-                         f"({RANGE_SCHEMA}) or laser scans ({SCAN_SCHEMA})")
+        raise RecordingError(f"{source}: no range channel: expected sonar readings "
+                             f"({RANGE_SCHEMA}) or laser scans ({SCAN_SCHEMA})")
     gap_ns = None if config.max_pose_gap is None else int(config.max_pose_gap * 1e9)
     track = PoseTrack.from_frame(rec.poses(pose_topic), gap_ns)
     mounts = _mounts(rec)
@@ -181,7 +181,7 @@ def _sonar_sensors(rec: Recording, table: pl.DataFrame | None,
             model = ConeModel(float(beta), float(max_range), config.sonar_tolerance,
                               config.max_occupied)
         except DflogError as error:
-            raise DflogError(f"{rec.path.name}: sonar frame {frame_id!r}: {error}") from None
+            raise RecordingError(f"{rec.path.name}: sonar frame {frame_id!r}: {error}") from None
         sensors[frame_id] = Sensor(*mounts[frame_id], float(min_range), float(max_range),
                                     model)
     return sensors
@@ -197,8 +197,9 @@ def laser_sensor(rec: Recording, first_scan: LaserScans | None,
              f"{int(first_scan.stamp_ns[0])} ns")
     increment = first_scan.angle_increment
     if not (math.isfinite(first_scan.angle_min) and math.isfinite(increment) and increment):
-        raise DflogError(f"{where}: angle_min {first_scan.angle_min!r}, angle_increment "
-                         f"{increment!r} rad: expected finite angles and a non-zero beam spacing")
+        raise RecordingError(f"{where}: angle_min {first_scan.angle_min!r}, angle_increment "
+                             f"{increment!r} rad: expected finite angles and a non-zero beam "
+                             "spacing")
     spec = rec.rig.laser if rec.rig and rec.rig.laser and (
         rec.rig.laser.frame_id == first_scan.frame_id) else None
     min_range = spec.min_range if spec else first_scan.range_min
@@ -213,7 +214,7 @@ def laser_sensor(rec: Recording, first_scan: LaserScans | None,
                                config.laser_tolerance, config.max_occupied, config.laser_group,
                                on_axis=config.laser_on_axis)
     except DflogError as error:
-        raise DflogError(f"{where}: {error}") from None
+        raise type(error)(f"{where}: {error}") from None
     return Sensor(*mounts[first_scan.frame_id], float(min_range), float(max_range), model)
 
 

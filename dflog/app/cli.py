@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DeviceError, DflogError, RecordingError
 
 # name -> (module, one-line summary). The summary is here, not in the module, so the top-level
 # help needs no imports.
@@ -35,6 +35,18 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# what each exit status means (the error types are dflog.errors')
+_EXIT_STATUS = (
+    (0, "done"),
+    (1, "done, but some inputs had problems (dflog metrics lists them)"),
+    (DflogError.exit_code, "bad input (DflogError), or a wrong command line"),
+    (ConfigError.exit_code, "a rig, blueprint, preset, option or [emulation] fault (ConfigError)"),
+    (RecordingError.exit_code, "a missing, broken or unsuitable recording (RecordingError)"),
+    (DeviceError.exit_code, "a serial port or device fault (DeviceError)"),
+    (130, "interrupted"),
+)
+
+
 def _top_level_help() -> str:
     width = max(len(name) for name in COMMANDS)
     lines = [
@@ -46,7 +58,8 @@ def _top_level_help() -> str:
     ]
     lines += [f"  {name:<{width}}  {summary}" for name, (_, summary) in COMMANDS.items()]
     lines += ["", "Run 'dflog COMMAND --help' for a command's options.",
-              "Start with 'dflog demo'."]
+              "Start with 'dflog demo'.", "", "exit status:"]
+    lines += [f"  {code:<4} {meaning}" for code, meaning in _EXIT_STATUS]
     return "\n".join(lines)
 
 
@@ -75,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(module.run(args) or 0)
     except DflogError as error:
         print(f"dflog {name}: error: {error}", file=sys.stderr)
-        return 2
+        return error.exit_code
     except KeyboardInterrupt:
         print(f"dflog {name}: interrupted", file=sys.stderr)
         return 130

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dflog.errors import DflogError
+from dflog.errors import DflogError, RecordingError
 from dflog.recording.messages import (
     LaserScan,
     Log,
@@ -284,17 +284,17 @@ def decode(schema_name: str, data: bytes | memoryview) -> Message:
     """The message that CDR ``data`` of type ``schema_name`` holds (inverse of ``encode``)."""
     decoder = _DECODERS.get(schema_name)
     if decoder is None:
-        raise DflogError(f"cannot decode type {schema_name!r}: expected one of "
-                         f"{', '.join(sorted(n for n in _DECODERS if '/msg/' in n))}")
+        raise RecordingError(f"cannot decode type {schema_name!r}: expected one of "
+                             f"{', '.join(sorted(n for n in _DECODERS if '/msg/' in n))}")
     if bytes(data[:2]) != ENCAPSULATION[:2]:
-        raise DflogError(f"{schema_name}: CDR encapsulation {bytes(data[:4]).hex(' ')}, expected "
-                         f"{ENCAPSULATION.hex(' ')} (little-endian plain CDR)")
+        raise RecordingError(f"{schema_name}: CDR encapsulation {bytes(data[:4]).hex(' ')}, "
+                             f"expected {ENCAPSULATION.hex(' ')} (little-endian plain CDR)")
     src = _Decoder(data)
     try:
         return decoder(src)
     except (struct.error, ValueError) as error:  # UnicodeDecodeError is a ValueError
-        raise DflogError(f"{schema_name}: malformed CDR at byte {src.pos} of {len(data)}: "
-                         f"{error}") from error
+        raise RecordingError(f"{schema_name}: malformed CDR at byte {src.pos} of {len(data)}: "
+                             f"{error}") from error
 
 
 @dataclass(frozen=True)

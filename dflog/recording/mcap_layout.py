@@ -5,7 +5,7 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
-from dflog.errors import DflogError
+from dflog.errors import RecordingError
 
 MAGIC = b"\x89MCAP0\r\n"  # starts and ends every MCAP file
 RECORD_HEADER = struct.Struct("<BQ")  # every record: opcode, length of what follows
@@ -18,8 +18,8 @@ def check_magic(path: Path, head: bytes) -> None:
     if head == MAGIC:
         return
     if head and MAGIC.startswith(head):
-        raise DflogError(f"{path}: the file ends after {len(head)} bytes, inside the MCAP magic "
-                         "(cut before any record): nothing to read")
-    raise DflogError(f"{path}: not an MCAP file: it starts with bytes "
-                     f"{head.hex(' ') or '(none: empty file)'}, expected the MCAP magic "
-                     f"{MAGIC.hex(' ')}")
+        raise RecordingError(f"{path}: the file ends after {len(head)} bytes, inside the MCAP "
+                             "magic (cut before any record): nothing to read")
+    raise RecordingError(f"{path}: not an MCAP file: it starts with bytes "
+                         f"{head.hex(' ') or '(none: empty file)'}, expected the MCAP magic "
+                         f"{MAGIC.hex(' ')}")

@@ -28,7 +28,7 @@ from mcap.reader import SeekingReader
 from mcap.records import Channel, ChunkIndex
 from mcap.summary import Summary
 
-from dflog.errors import DflogError
+from dflog.errors import DflogError, RecordingError
 from dflog.recording import cdr
 from dflog.recording.contract import (
     BLUEPRINT_ATTACHMENT,
@@ -166,9 +166,9 @@ class Recording:
                                        end_ns=end_ns))
         if len(batches) > 1:
             layouts = {(b.frame_id, b.ranges.shape[1]) for b in batches}
-            raise DflogError(f"{self.path}: {topic} changes layout {len(batches) - 1} times "
-                             f"(frame, beams: {sorted(layouts)}); read it with iter_scans(), "
-                             "which yields one batch per layout")
+            raise RecordingError(f"{self.path}: {topic} changes layout {len(batches) - 1} times "
+                                 f"(frame, beams: {sorted(layouts)}); read it with iter_scans(), "
+                                 "which yields one batch per layout")
         if not batches:
             empty = np.zeros(0, np.int64)
             return LaserScans(empty, empty.copy(), np.zeros((0, 0), np.float32),
@@ -281,7 +281,7 @@ class Recording:
         try:
             return open(self.path, "rb")
         except OSError as error:
-            raise DflogError(f"cannot read recording {self.path}: {error.strerror}") from error
+            raise RecordingError(f"cannot read recording {self.path}: {error.strerror}") from error
 
     def _schema_name(self, channel_id: int) -> str:
         schema = self._summary.schemas.get(self._summary.channels[channel_id].schema_id)
@@ -290,8 +290,8 @@ class Recording:
     def _channel(self, topic: str) -> Channel:
         channel = self._topics.get(topic)
         if channel is None:
-            raise DflogError(f"{self.path}: no channel {topic!r}; it has "
-                             f"{', '.join(sorted(self._topics)) or 'no channels'}")
+            raise RecordingError(f"{self.path}: no channel {topic!r}; it has "
+                                 f"{', '.join(sorted(self._topics)) or 'no channels'}")
         return channel
 
     def _channel_id(self, topic: str, schema_name: str | None) -> int:
@@ -299,11 +299,11 @@ class Recording:
         channel = self._channel(topic)
         found = self._schema_name(channel.id)
         if schema_name is not None and not same_type(found, schema_name):
-            raise DflogError(f"{self.path}: {topic} carries {found or 'no schema'}, "
-                             f"expected {schema_name}")
+            raise RecordingError(f"{self.path}: {topic} carries {found or 'no schema'}, "
+                                 f"expected {schema_name}")
         if not cdr.can_decode(found):
-            raise DflogError(f"{self.path}: {topic} carries {found or 'no schema'}, "
-                             "which dflog cannot decode")
+            raise RecordingError(f"{self.path}: {topic} carries {found or 'no schema'}, "
+                                 "which dflog cannot decode")
         return channel.id
 
     def _channel_info(self, file: BinaryIO, channel_id: int) -> ChannelInfo:
@@ -451,9 +451,9 @@ class _ScanBatcher:
 
 def _read_summary(path: Path) -> Summary:
     if path.is_dir():
-        raise DflogError(f"{path}: a folder, expected a recording (.mcap file)")
+        raise RecordingError(f"{path}: a folder, expected a recording (.mcap file)")
     if not path.is_file():
-        raise DflogError(f"{path}: no such recording")
+        raise RecordingError(f"{path}: no such recording")
     size = path.stat().st_size
     with open(path, "rb") as file:
         check_magic(path, file.read(len(MAGIC)))
@@ -462,23 +462,23 @@ def _read_summary(path: Path) -> Summary:
         tail = file.read()
         recover = f"run `dflog recover {path} FIXED.mcap` to rebuild it"
         if footer_at < len(MAGIC) or tail[-len(MAGIC):] != MAGIC or tail[0] != Opcode.FOOTER:
-            raise DflogError(f"{path}: truncated recording: no MCAP footer at the end (the "
-                             f"writer did not finish, e.g. it crashed); {recover}")
+            raise RecordingError(f"{path}: truncated recording: no MCAP footer at the end (the "
+                                 f"writer did not finish, e.g. it crashed); {recover}")
         _, _, summary_start, _, summary_crc = _FOOTER.unpack_from(tail)
         if summary_start == 0:
-            raise DflogError(f"{path}: the recording has no summary (index); {recover}")
+            raise RecordingError(f"{path}: the recording has no summary (index); {recover}")
         if summary_crc:
             summary = _read_exactly(file, summary_start, footer_at - summary_start, path)
             if zlib.crc32(tail[:_FOOTER.size - 4], zlib.crc32(summary)) != summary_crc:
-                raise DflogError(f"{path}: the summary (index) fails its CRC check; {recover}")
+                raise RecordingError(f"{path}: the summary (index) fails its CRC check; {recover}")
         file.seek(0)
         try:
             result = SeekingReader(file).get_summary()
         except (McapError, ValueError, struct.error) as error:
-            raise DflogError(f"{path}: unreadable summary ({error}); {recover}") from error
+            raise RecordingError(f"{path}: unreadable summary ({error}); {recover}") from error
     if result is None or (not result.chunk_indexes and result.statistics is not None
                           and result.statistics.message_count):
-        raise DflogError(f"{path}: the recording has no chunk index; {recover}")
+        raise RecordingError(f"{path}: the recording has no chunk index; {recover}")
     return result
 
 
@@ -486,8 +486,8 @@ def _read_exactly(file: BinaryIO, offset: int, length: int, path: Path) -> bytes
     file.seek(offset)
     data = file.read(length)
     if len(data) != length:
-        raise DflogError(f"{path}: the index points at bytes {offset}..{offset + length}, past "
-                         "the end of the file")
+        raise RecordingError(f"{path}: the index points at bytes {offset}..{offset + length}, past "
+                             "the end of the file")
     return data
 
 
@@ -500,8 +500,8 @@ def _decompress_chunk(blob: bytes, chunk: ChunkIndex, path: Path,
                       zstd: zstandard.ZstdDecompressor | None = None) -> bytes:
     """The records of the chunk record that starts ``blob``."""
     if blob[0] != Opcode.CHUNK:
-        raise DflogError(f"{path}: the chunk index points at byte {chunk.chunk_start_offset}, "
-                         f"which holds record opcode {blob[0]:#04x}, not a chunk")
+        raise RecordingError(f"{path}: the chunk index points at byte {chunk.chunk_start_offset}, "
+                             f"which holds record opcode {blob[0]:#04x}, not a chunk")
     *_, uncompressed_size, _, name_length = _CHUNK_HEADER.unpack_from(blob, 9)
     at = 9 + _CHUNK_HEADER.size
     compression = bytes(blob[at:at + name_length]).decode("ascii", "replace")
@@ -519,10 +519,10 @@ def _decompress_chunk(blob: bytes, chunk: ChunkIndex, path: Path,
         if compression == "":
             return bytes(data)
     except (zstandard.ZstdError, RuntimeError) as error:
-        raise DflogError(f"{path}: the chunk at byte {chunk.chunk_start_offset} does not "
-                         f"decompress ({error})") from error
-    raise DflogError(f"{path}: the chunk at byte {chunk.chunk_start_offset} uses compression "
-                     f"{compression!r}; expected zstd, lz4 or none")
+        raise RecordingError(f"{path}: the chunk at byte {chunk.chunk_start_offset} does not "
+                             f"decompress ({error})") from error
+    raise RecordingError(f"{path}: the chunk at byte {chunk.chunk_start_offset} uses compression "
+                         f"{compression!r}; expected zstd, lz4 or none")
 
 
 def _chunk_index_entries(chunk: ChunkIndex, channel_id: int, blob: bytes, records: memoryview,
@@ -558,8 +558,8 @@ def _parse_message_index(data: bytes, at: int, path: Path) -> tuple[np.ndarray, 
     if at >= 0 and at + 15 <= len(data) and data[at] == Opcode.MESSAGE_INDEX:
         (byte_count,) = _UINT32.unpack_from(data, at + 11)
     if byte_count < 0 or byte_count % 16 or at + 15 + byte_count > len(data):
-        raise DflogError(f"{path}: a chunk's message index is not a valid MessageIndex record; "
-                         f"run `dflog recover {path} FIXED.mcap` to rebuild the indexes")
+        raise RecordingError(f"{path}: a chunk's message index is not a valid MessageIndex record; "
+                             f"run `dflog recover {path} FIXED.mcap` to rebuild the indexes")
     entries = np.frombuffer(data, "<u8", count=byte_count // 8, offset=at + 15)
     entries = entries.reshape(-1, 2).astype(np.int64)
     return entries[:, 0], entries[:, 1]
@@ -573,8 +573,9 @@ def _walk_messages(records: memoryview, channel_id: int,
         opcode, length = RECORD_HEADER.unpack_from(records, at) if at + 9 <= end else (0, -1)
         short_message = opcode == Opcode.MESSAGE and length < MESSAGE_PREFIX - 9
         if length < 0 or at + 9 + length > end or short_message:
-            raise DflogError(f"{path}: a chunk's record at byte {at} runs past the chunk's end; "
-                             f"run `dflog recover {path} FIXED.mcap` to keep its readable part")
+            raise RecordingError(f"{path}: a chunk's record at byte {at} runs past the chunk's "
+                                 f"end; run `dflog recover {path} FIXED.mcap` to keep its "
+                                 "readable part")
         if opcode == Opcode.MESSAGE and struct.unpack_from("<H", records, at + 9)[0] == channel_id:
             log_times.append(_UINT64.unpack_from(records, at + 15)[0])
             offsets.append(at)
@@ -588,8 +589,8 @@ def _payloads(records: memoryview, offsets: np.ndarray, channel_id: int,
     raw = np.frombuffer(records, np.uint8)
     if len(offsets) and (offsets.min() < 0 or offsets.max() + MESSAGE_PREFIX > len(raw)
                          or (raw[offsets] != Opcode.MESSAGE).any()):
-        raise DflogError(f"{path}: a message index of channel {channel_id} points at bytes "
-                         "that are not message records")
+        raise RecordingError(f"{path}: a message index of channel {channel_id} points at bytes "
+                             "that are not message records")
     unpack = _UINT64.unpack_from
     return [records[at + MESSAGE_PREFIX:at + 9 + unpack(records, at + 1)[0]]
             for at in offsets.tolist()]

@@ -41,7 +41,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
-from dflog.errors import DflogError
+from dflog.errors import DflogError, RecordingError
 from dflog.recording.mcap_layout import MAGIC, RECORD_HEADER, check_magic
 from dflog.recording.writer import CHUNK_BYTES, output_file
 
@@ -126,9 +126,9 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
     """Copy every readable record of ``broken`` into a new indexed recording at ``out``."""
     broken, out = Path(broken), Path(out)
     if broken.is_dir():
-        raise DflogError(f"{broken}: a folder, expected a recording (.mcap file)")
+        raise RecordingError(f"{broken}: a folder, expected a recording (.mcap file)")
     if not broken.is_file():
-        raise DflogError(f"{broken}: no such recording")
+        raise RecordingError(f"{broken}: no such recording")
     if out.exists() and out.resolve() == broken.resolve():
         raise DflogError(f"{out}: the output must be a new file, not the recording to recover")
     report = RecoveryReport(source_bytes=broken.stat().st_size)
@@ -138,8 +138,8 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
         with output_file(out, force=True) as partial:
             copier = _copy_records(source, partial, report)
             if copier is None:
-                raise DflogError(f"{broken}: nothing to recover: no readable MCAP header "
-                                 f"({report.stop_reason})")
+                raise RecordingError(f"{broken}: nothing to recover: no readable MCAP header "
+                                     f"({report.stop_reason})")
             if not report.finished:
                 _copy_cut_chunk(source, report.read_bytes, copier)
             copier.finish()

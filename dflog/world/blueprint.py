@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 from dflog.world.rig import TomlChecker, file_degrees, parse_toml, read_text
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
@@ -222,8 +222,8 @@ class Blueprint:
             _cover(occupied, frame, feature, self.segment_thickness)
         col, row = (int(v) for v in frame.cell_of(*self.start_pose()[:2]))
         if occupied[row, col]:
-            raise DflogError(f"blueprint {self.name!r}: start cell {self.start_cell} is inside "
-                             "a feature (expected free floor)")
+            raise ConfigError(f"blueprint {self.name!r}: start cell {self.start_cell} is inside "
+                              "a feature (expected free floor)")
         from scipy import ndimage  # scipy loads only when a blueprint is drawn
 
         regions, _ = ndimage.label(~occupied)
@@ -238,8 +238,8 @@ class Blueprint:
         Zero inside a footprint. Needs the vector form (a raster blueprint has no features).
         """
         if self.raster is not None:
-            raise DflogError(f"blueprint {self.name!r}: clearance needs vector features, "
-                             "this one is a raster")
+            raise ConfigError(f"blueprint {self.name!r}: clearance needs vector features, "
+                              "this one is a raster")
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
         nearest = np.full(len(xy), np.inf)
         for feature in self.features:
@@ -376,7 +376,7 @@ def blueprint_from_grid(grid: MapGrid, name: str) -> Blueprint:
     grid's centre (a map_server map says nothing of a start)."""
     rows, cols = np.nonzero(grid.data == FREE)
     if len(rows) == 0:
-        raise DflogError(f"blueprint {name!r}: the map has no free cell to start from")
+        raise ConfigError(f"blueprint {name!r}: the map has no free cell to start from")
     height, width = grid.data.shape
     nearest = int(np.argmin((rows - (height - 1) / 2) ** 2 + (cols - (width - 1) / 2) ** 2))
     return Blueprint(name=name, features=[], frame=grid.frame, samples=[],
@@ -549,30 +549,30 @@ def load_map_server(yaml_path: str | os.PathLike[str]) -> MapGrid:
     keys = _read_map_yaml(yaml_path)
     image_name = keys.get("image")
     if not isinstance(image_name, str):
-        raise DflogError(f"{yaml_path}: image: missing or not a file name")
+        raise ConfigError(f"{yaml_path}: image: missing or not a file name")
     resolution = keys.get("resolution")
     if not isinstance(resolution, float | int) or resolution <= 0:
-        raise DflogError(f"{yaml_path}: resolution: expected a number > 0, got {resolution!r}")
+        raise ConfigError(f"{yaml_path}: resolution: expected a number > 0, got {resolution!r}")
     origin = keys.get("origin")
     if not (isinstance(origin, list) and len(origin) == 3
             and all(isinstance(v, float | int) for v in origin)):
-        raise DflogError(f"{yaml_path}: origin: expected [x, y, yaw], got {origin!r}")
+        raise ConfigError(f"{yaml_path}: origin: expected [x, y, yaw], got {origin!r}")
     if origin[2] != 0:
-        raise DflogError(f"{yaml_path}: origin: a rotated map (yaw {origin[2]}) is not supported")
+        raise ConfigError(f"{yaml_path}: origin: a rotated map (yaw {origin[2]}) is not supported")
     mode = keys.get("mode", "trinary")
     if mode not in ("trinary", "scale", "raw"):
-        raise DflogError(f"{yaml_path}: mode: expected trinary, scale or raw, got {mode!r}")
+        raise ConfigError(f"{yaml_path}: mode: expected trinary, scale or raw, got {mode!r}")
     negate = keys.get("negate", 0)
     if negate not in (0, 1):
-        raise DflogError(f"{yaml_path}: negate: expected 0 or 1, got {negate!r}")
+        raise ConfigError(f"{yaml_path}: negate: expected 0 or 1, got {negate!r}")
     occupied_thresh = _threshold(keys, "occupied_thresh", OCCUPIED_THRESH, yaml_path)
     free_thresh = _threshold(keys, "free_thresh", FREE_THRESH, yaml_path)
     if free_thresh >= occupied_thresh:
-        raise DflogError(f"{yaml_path}: free_thresh: {free_thresh} must be below "
-                         f"occupied_thresh {occupied_thresh}")
+        raise ConfigError(f"{yaml_path}: free_thresh: {free_thresh} must be below "
+                          f"occupied_thresh {occupied_thresh}")
     image_path = yaml_path.parent / image_name
     if not image_path.is_file():
-        raise DflogError(f"{yaml_path}: image: no such file {image_path}")
+        raise ConfigError(f"{yaml_path}: image: no such file {image_path}")
     value, opaque = _read_map_image(image_path)
     if mode == "raw":
         data = np.where((value <= 100) & opaque, value, UNKNOWN)
@@ -593,7 +593,7 @@ def load_map_server(yaml_path: str | os.PathLike[str]) -> MapGrid:
 def _threshold(keys: dict[str, Any], key: str, default: float, yaml_path: Path) -> float:
     value = keys.get(key, default)
     if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
-        raise DflogError(f"{yaml_path}: {key}: expected a number in [0, 1], got {value!r}")
+        raise ConfigError(f"{yaml_path}: {key}: expected a number in [0, 1], got {value!r}")
     return float(value)
 
 
@@ -606,13 +606,13 @@ def _read_map_image(path: Path) -> tuple[np.ndarray, np.ndarray]:
             if image.mode == "P":
                 image = image.convert("RGBA")
             if image.mode not in ("1", "L", "LA", "RGB", "RGBA"):
-                raise DflogError(f"{path}: unsupported image mode {image.mode} "
-                                 "(expected 8-bit grey or colour)")
+                raise ConfigError(f"{path}: unsupported image mode {image.mode} "
+                                  "(expected 8-bit grey or colour)")
             pixels = np.asarray(image, dtype=np.float64)
             if image.mode == "1":
                 pixels = pixels * 255.0
     except OSError as error:
-        raise DflogError(f"{path}: cannot read map image ({error})") from error
+        raise ConfigError(f"{path}: cannot read map image ({error})") from error
     if pixels.ndim == 2:
         return pixels, np.ones(pixels.shape, bool)
     channels = pixels.shape[2]
@@ -635,9 +635,9 @@ def _read_map_yaml(path: Path) -> dict[str, Any]:
         mark = getattr(error, "context_mark", None) or getattr(error, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
         problem = getattr(error, "problem", None) or error
-        raise DflogError(f"{where}: not valid YAML ({problem})") from None
+        raise ConfigError(f"{where}: not valid YAML ({problem})") from None
     if keys is None:
         return {}
     if not isinstance(keys, dict):
-        raise DflogError(f"{path}: expected 'key: value' lines, got a {type(keys).__name__}")
+        raise ConfigError(f"{path}: expected 'key: value' lines, got a {type(keys).__name__}")
     return keys

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 
 RECORDINGS = Path(__file__).resolve().parents[2] / "recordings"
 BLUEPRINT_FILE = "blueprint.toml"
@@ -28,7 +28,7 @@ def resolve_environment(name_or_path: str | os.PathLike[str]) -> Path:
     path = Path(name_or_path)
     if path.suffix.lower() in BLUEPRINT_SUFFIXES:
         if not path.is_file():
-            raise DflogError(f"{path}: no such blueprint file")
+            raise ConfigError(f"{path}: no such blueprint file")
         return path
-    raise DflogError(f"unknown environment {text!r}: expected one of "
-                     f"{', '.join(known) or '(none shipped)'} or a .toml/.yaml blueprint path")
+    raise ConfigError(f"unknown environment {text!r}: expected one of "
+                      f"{', '.join(known) or '(none shipped)'} or a .toml/.yaml blueprint path")

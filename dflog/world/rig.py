@@ -52,7 +52,7 @@ seconds. Example (every key shown; ``topic`` and the ``transport`` tables are op
 
     [emulation]                  # optional, passed through untouched
 
-Every missing, unknown, mistyped or impossible key raises :class:`DflogError` naming the source
+Every missing, unknown, mistyped or impossible key raises :class:`ConfigError` naming the source
 and the key path (``sonar[3].beta_deg``, arrays counted from 0).
 """
 
@@ -67,7 +67,7 @@ from typing import Any
 
 import tomli_w
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 
 # The topics a sensor publishes on unless the rig names another; the recording contract
 # (dflog.recording.contract) takes its defaults from here.
@@ -181,20 +181,20 @@ class Rig:
     emulation: dict[str, Any] = field(default_factory=dict)
 
     def sensor_by_frame(self, frame_id: str) -> SonarSpec | LaserSpec:
-        """The sonar or laser whose frame is ``frame_id``; DflogError if the rig has none."""
+        """The sonar or laser whose frame is ``frame_id``; ConfigError if the rig has none."""
         for sensor in self._sensors():
             if sensor.frame_id == frame_id:
                 return sensor
         known = ", ".join(s.frame_id for s in self._sensors()) or "none"
-        raise DflogError(f"rig {self.name!r}: no sensor has frame {frame_id!r} (known: {known})")
+        raise ConfigError(f"rig {self.name!r}: no sensor has frame {frame_id!r} (known: {known})")
 
     def sonar(self, name: str) -> SonarSpec:
-        """The sonar called ``name``; DflogError if the rig has none."""
+        """The sonar called ``name``; ConfigError if the rig has none."""
         for sonar in self.sonars:
             if sonar.name == name:
                 return sonar
         known = ", ".join(s.name for s in self.sonars) or "none"
-        raise DflogError(f"rig {self.name!r}: no sonar named {name!r} (known: {known})")
+        raise ConfigError(f"rig {self.name!r}: no sonar named {name!r} (known: {known})")
 
     def _sensors(self) -> list[SonarSpec | LaserSpec]:
         return [*self.sonars, *([self.laser] if self.laser else [])]
@@ -226,7 +226,7 @@ def firing_spacing(rig: Rig, what: str) -> float:
     """The rig's firing spacing (s) for ``what`` ("the MaxSonar driver", ...), refused by name
     when the rig does not give one."""
     if rig.sonars and rig.firing.spacing <= 0:
-        raise DflogError(f"rig {rig.name!r}: [sonar_firing] spacing_s is not given (0): "
+        raise ConfigError(f"rig {rig.name!r}: [sonar_firing] spacing_s is not given (0): "
                          f"{what} needs the time between two triggers")
     return rig.firing.spacing
 
@@ -239,13 +239,13 @@ def load_rig(path: str | os.PathLike[str]) -> Rig:
 
 def read_text(path: Path, what: str) -> str:
     """The UTF-8 text of the file ``path`` (a ``what``: "rig file", "blueprint", ...); a
-    DflogError names the file when it cannot be read or is not UTF-8."""
+    ConfigError names the file when it cannot be read or is not UTF-8."""
     try:
         return path.read_text(encoding="utf-8")
     except OSError as error:
-        raise DflogError(f"{path}: cannot read {what} ({error.strerror})") from error
+        raise ConfigError(f"{path}: cannot read {what} ({error.strerror})") from error
     except UnicodeDecodeError as error:
-        raise DflogError(f"{path}: {what} is not UTF-8 text (byte {error.start})") from error
+        raise ConfigError(f"{path}: {what} is not UTF-8 text (byte {error.start})") from error
 
 
 def parse_rig(text: str, source: str = "<rig>") -> Rig:
@@ -286,11 +286,11 @@ def _laser_table(laser: LaserSpec) -> dict[str, Any]:
 
 
 def parse_toml(text: str, source: str) -> dict[str, Any]:
-    """TOML text as a dict; a syntax error becomes a DflogError naming ``source`` and the line."""
+    """TOML text as a dict; a syntax error becomes a ConfigError naming ``source`` and the line."""
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
-        raise DflogError(f"{source}: TOML syntax error: {error}") from error
+        raise ConfigError(f"{source}: TOML syntax error: {error}") from error
 
 
 class TomlChecker:
@@ -302,8 +302,8 @@ class TomlChecker:
     def __init__(self, source: str) -> None:
         self.source = source
 
-    def fail(self, key_path: str, problem: str) -> DflogError:
-        return DflogError(f"{self.source}: {key_path}: {problem}")
+    def fail(self, key_path: str, problem: str) -> ConfigError:
+        return ConfigError(f"{self.source}: {key_path}: {problem}")
 
     def table(self, document: dict[str, Any], key: str, path: str) -> dict[str, Any]:
         if key not in document:

@@ -13,7 +13,7 @@ import time
 
 import serial
 
-from dflog.errors import DflogError
+from dflog.errors import DeviceError, DflogError
 from dflog.recording.messages import INFO
 from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns
 from recorders.drivers.serialport import (
@@ -89,8 +89,8 @@ class LineBoard:
         self._framer.reset(drop_first=False)  # a partial first line fails to decode: skipped
         answer = self.ask(encode_sentence("I"), "I")
         if len(answer) < 3 or answer[1] != self.identity_name:
-            raise DflogError(f"{self.what} on {self.port}: identified as {answer!r}, "
-                             f"expected {self.identity_name}")
+            raise DeviceError(f"{self.what} on {self.port}: identified as {answer!r}, "
+                              f"expected {self.identity_name}")
         self.identified = answer
         self.identity = {f"{self.prefix}.port": self.port,
                          f"{self.prefix}.firmware": answer[2]}
@@ -115,9 +115,9 @@ class LineBoard:
                     continue
                 if fields[0] == kind:
                     return fields
-        raise DflogError(f"{self.what} on {self.port}: no ${kind} answer within "
-                         f"{self.reply_timeout} s (heard {heard[-32:]!r}); expected the board "
-                         "of docs/protocols.md")
+        raise DeviceError(f"{self.what} on {self.port}: no ${kind} answer within "
+                          f"{self.reply_timeout} s (heard {heard[-32:]!r}); expected the board "
+                          "of docs/protocols.md")
 
     # -- reading
 

@@ -27,7 +27,7 @@ from typing import Any
 
 import serial
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DeviceError, DflogError
 from dflog.recording.messages import INFO, ULTRASOUND, Range
 from dflog.world.rig import Rig, SonarSpec, firing_spacing
 from recorders.drivers.board import LineBoard
@@ -96,41 +96,41 @@ def sonar_wiring(rig: Rig, aliases: dict[str, str] | None = None) -> SonarWiring
         transport: dict[str, Any] = spec.transport
         kind = transport.get("kind")
         if kind not in ("maxsonar", "mux"):
-            raise DflogError(f"rig {rig.name!r}: {where}.kind: expected \"maxsonar\" (own port) "
-                             f"or \"mux\" (multiplexer board), got {kind!r}")
+            raise ConfigError(f"rig {rig.name!r}: {where}.kind: expected \"maxsonar\" (own port) "
+                              f"or \"mux\" (multiplexer board), got {kind!r}")
         if "port" not in transport:
-            raise DflogError(f"rig {rig.name!r}: {where}.port: missing (the serial port)")
+            raise ConfigError(f"rig {rig.name!r}: {where}.port: missing (the serial port)")
         kinds[spec.name] = kind
         port = aliases.get(transport["port"], transport["port"])
         default = DIRECT_BAUDRATE if kind == "maxsonar" else MUX_BAUDRATE
         baudrates.add(int(transport.get("baudrate", default)))
         first = next(iter(kinds.values()))
         if kind != first:
-            raise DflogError(f"rig {rig.name!r}: {where}.kind: {kind!r}, but sonar[0] is "
-                             f"{first!r}; the ring fires in one sequence, so every sonar is on "
-                             "its own port or every sonar is on the multiplexer")
+            raise ConfigError(f"rig {rig.name!r}: {where}.kind: {kind!r}, but sonar[0] is "
+                              f"{first!r}; the ring fires in one sequence, so every sonar is on "
+                              "its own port or every sonar is on the multiplexer")
         if kind == "maxsonar":
             for other, used in ports.items():
                 if used == port:
-                    raise DflogError(f"rig {rig.name!r}: {where}.port: {port} is already the "
-                                     f"port of sonar {other!r}")
+                    raise ConfigError(f"rig {rig.name!r}: {where}.port: {port} is already the "
+                                      f"port of sonar {other!r}")
             ports[spec.name] = port
             continue
         if ports and port not in ports.values():
-            raise DflogError(f"rig {rig.name!r}: {where}.port: {port}, but the multiplexer is "
-                             f"on {next(iter(ports.values()))}; one board serves the ring")
+            raise ConfigError(f"rig {rig.name!r}: {where}.port: {port}, but the multiplexer is "
+                              f"on {next(iter(ports.values()))}; one board serves the ring")
         ports[spec.name] = port
         channel = transport.get("channel")
         if isinstance(channel, bool) or not isinstance(channel, int) or channel < 0:
-            raise DflogError(f"rig {rig.name!r}: {where}.channel: expected the board input "
-                             f"number (an integer >= 0), got {channel!r}")
+            raise ConfigError(f"rig {rig.name!r}: {where}.channel: expected the board input "
+                              f"number (an integer >= 0), got {channel!r}")
         if channel in channels:
-            raise DflogError(f"rig {rig.name!r}: {where}.channel: {channel} is already the "
-                             f"input of sonar {channels[channel]!r}")
+            raise ConfigError(f"rig {rig.name!r}: {where}.channel: {channel} is already the "
+                              f"input of sonar {channels[channel]!r}")
         channels[channel] = spec.name
     if len(baudrates) > 1:
-        raise DflogError(f"rig {rig.name!r}: sonar transports give different baudrates "
-                         f"{sorted(baudrates)}; expected one")
+        raise ConfigError(f"rig {rig.name!r}: sonar transports give different baudrates "
+                          f"{sorted(baudrates)}; expected one")
     kind = next(iter(kinds.values()), "maxsonar")
     return SonarWiring(kind, ports, baudrates.pop() if baudrates else DIRECT_BAUDRATE, channels)
 
@@ -198,9 +198,9 @@ class DirectRing:
                 except LineFormatError:
                     break
                 return
-        raise DflogError(f"sonar {name} on {port}: no R###<CR> reading within "
-                         f"{self.reply_timeout} s of a trigger (got {received[:24]!r}); expected "
-                         "an LV-MaxSonar-EZ1 with its RX on the adapter's TX")
+        raise DeviceError(f"sonar {name} on {port}: no R###<CR> reading within "
+                          f"{self.reply_timeout} s of a trigger (got {received[:24]!r}); expected "
+                          "an LV-MaxSonar-EZ1 with its RX on the adapter's TX")
 
     def close(self) -> None:
         for name, reader in self._readers.items():
@@ -346,8 +346,8 @@ class MuxRing(LineBoard):
         spacing_ms = round(self.spacing * 1000)
         answer = self.ask(encode_sentence("C", spacing_ms, *self.sequence), "C")
         if answer[1:] != ["OK"]:
-            raise DflogError(f"sonar multiplexer on {self.port}: refused the firing sequence "
-                             f"{self.sequence} at {spacing_ms} ms: {','.join(answer)}")
+            raise DeviceError(f"sonar multiplexer on {self.port}: refused the firing sequence "
+                              f"{self.sequence} at {spacing_ms} ms: {','.join(answer)}")
 
     def latency_ns(self) -> int:
         line_s = 24 * 10 / self.baudrate  # one $R sentence

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DeviceError
 from dflog.recording.contract import STATION_EVENT, station_begin, station_end
 from dflog.recording.messages import INFO, PoseStamped, yaw_to_quaternion
 from dflog.world.rig import OdometrySpec
@@ -53,7 +53,7 @@ def pose_from_degrees(value: Any, where: str) -> Pose:
     """``[x, y, theta_deg]`` from a rig or stations file; DflogError naming ``where``."""
     if (not isinstance(value, list) or len(value) != 3
             or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)):
-        raise DflogError(f"{where}: expected [x, y, theta_deg] (metres, degrees), got {value!r}")
+        raise ConfigError(f"{where}: expected [x, y, theta_deg] (metres, degrees), got {value!r}")
     return float(value[0]), float(value[1]), math.radians(float(value[2]))
 
 
@@ -104,16 +104,16 @@ class OdometryBoard(LineBoard):
         self.spec = spec
         self.mode = transport.get("mode", "pose")
         if self.mode not in BOARD_MODES:
-            raise DflogError(f"odometry.transport.mode: expected \"pose\" or \"ticks\", got "
-                             f"{self.mode!r}")
+            raise ConfigError(f"odometry.transport.mode: expected \"pose\" or \"ticks\", got "
+                              f"{self.mode!r}")
         self.rate_hz = float(transport.get("rate_hz", 50.0))
         if not 0 < self.rate_hz <= 1000:
-            raise DflogError(f"odometry.transport.rate_hz: expected 0 < rate <= 1000, got "
-                             f"{self.rate_hz!r}")
+            raise ConfigError(f"odometry.transport.rate_hz: expected 0 < rate <= 1000, got "
+                              f"{self.rate_hz!r}")
         self.start = pose_from_degrees(transport.get("start", [0.0, 0.0, 0.0]),
                                        "odometry.transport.start")
         if self.mode == "ticks" and (spec.wheel_base is None or spec.ticks_per_metre is None):
-            raise DflogError("odometry: ticks mode needs wheel_base and ticks_per_metre")
+            raise ConfigError("odometry: ticks mode needs wheel_base and ticks_per_metre")
         self._wheels: DiffDrive | None = None
         # (board ms, map pose, host arrival ns) of the last pose
         self._last: tuple[int, Pose, int] | None = None
@@ -123,8 +123,8 @@ class OdometryBoard(LineBoard):
         period_ms = round(1000.0 / self.rate_hz)
         answer = self.ask(encode_sentence("M", BOARD_MODES[self.mode], period_ms), "M")
         if answer[1:] != ["OK"]:
-            raise DflogError(f"odometry board on {self.port}: refused mode {self.mode} every "
-                             f"{period_ms} ms: {','.join(answer)}")
+            raise DeviceError(f"odometry board on {self.port}: refused mode {self.mode} every "
+                              f"{period_ms} ms: {','.join(answer)}")
         self.identity["odometry.mode"] = self.mode
         self._rebase = self._last is not None  # connected again: check for a board restart
         if self.mode == "ticks":  # counting resumes from the last pose, whatever the counters
@@ -181,8 +181,8 @@ class FixedPose:
 
     def __init__(self, spec: OdometrySpec, sink: Sink) -> None:
         if "pose" not in spec.transport:
-            raise DflogError('odometry.transport.pose: missing (source "fixed" needs '
-                             "[x, y, theta_deg])")
+            raise ConfigError('odometry.transport.pose: missing (source "fixed" needs '
+                              "[x, y, theta_deg])")
         self.pose = pose_from_degrees(spec.transport["pose"], "odometry.transport.pose")
         self.rate_hz = float(spec.transport.get("rate_hz", STATION_POSE_RATE_HZ))
         self.topic = spec.topic
@@ -210,17 +210,17 @@ def load_stations(path: str | os.PathLike[str]) -> np.ndarray:
     try:
         document = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as error:
-        raise DflogError(f"{path}: cannot read the stations file ({error.strerror})") from None
+        raise ConfigError(f"{path}: cannot read the stations file ({error.strerror})") from None
     except tomllib.TOMLDecodeError as error:
-        raise DflogError(f"{path}: not TOML ({error})") from None
+        raise ConfigError(f"{path}: not TOML ({error})") from None
     tables = document.get("station")
     if not isinstance(tables, list) or not tables:
-        raise DflogError(f"{path}: no [[station]] tables (expected x, y, theta_deg each)")
+        raise ConfigError(f"{path}: no [[station]] tables (expected x, y, theta_deg each)")
     stations = []
     for index, table in enumerate(tables):
         where = f"{path}: station[{index}]"
         if not isinstance(table, dict):
-            raise DflogError(f"{where}: expected a table with x, y, theta_deg")
+            raise ConfigError(f"{where}: expected a table with x, y, theta_deg")
         stations.append(pose_from_degrees([table.get(k) for k in ("x", "y", "theta_deg")],
                                           f"{where} (x, y, theta_deg)"))
     return np.array(stations, np.float64)

@@ -16,7 +16,7 @@ import time
 
 import serial
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DeviceError, DflogError
 from dflog.recording.messages import INFO, WARN, LaserScan
 from dflog.world.rig import LaserSpec
 from recorders.drivers.clock import DeviceClock, Unwrapper, host_time_ns, median_offset_ns
@@ -109,8 +109,8 @@ class Scip2Laser:
         self.clock = DeviceClock(self._synchronise_clock())
         laser_on = self.command(b"BM")
         if laser_on.status not in (b"00", b"02"):
-            raise DflogError(f"laser {self.source} on {self.port}: BM (laser on) answered status "
-                             f"{laser_on.status.decode(errors='replace')} (01 = laser fault)")
+            raise DeviceError(f"laser {self.source} on {self.port}: BM (laser on) answered status "
+                              f"{laser_on.status.decode(errors='replace')} (01 = laser fault)")
         self._start_stream()
 
     def _enter_scip2(self) -> None:
@@ -132,8 +132,8 @@ class Scip2Laser:
             else:
                 answer = (f"last answer {(reply.echo + b' ' + reply.status)!r}" if reply
                           else "no answer")
-                raise DflogError(f"laser {self.source} on {self.port}: no SCIP 2.0 device "
-                                 f"answered QT ({answer}; expected a Hokuyo URG)")
+                raise DeviceError(f"laser {self.source} on {self.port}: no SCIP 2.0 device "
+                                  f"answered QT ({answer}; expected a Hokuyo URG)")
 
     def _drain_for(self, request: bytes) -> Reply | None:
         """Send ``request`` and read (and drop) whatever streams until its reply, or None."""
@@ -159,12 +159,12 @@ class Scip2Laser:
     def _info(self, name: str) -> dict[str, str]:
         reply = self.command(name.encode())
         if reply.status != b"00":
-            raise DflogError(f"laser {self.source} on {self.port}: {name} answered status "
-                             f"{reply.status.decode(errors='replace')}, expected 00")
+            raise DeviceError(f"laser {self.source} on {self.port}: {name} answered status "
+                              f"{reply.status.decode(errors='replace')}, expected 00")
         try:
             return parse_info(reply.lines, f"{name} reply")
         except ScipFormatError as error:
-            raise DflogError(f"laser {self.source} on {self.port}: {error}") from None
+            raise DeviceError(f"laser {self.source} on {self.port}: {error}") from None
 
     def _check_rig(self, geometry: DeviceParameters) -> None:
         spec = self.spec
@@ -172,10 +172,10 @@ class Scip2Laser:
                 ("steps_per_turn", spec.steps_per_turn, geometry.steps_per_turn, "ARES"),
                 ("front_step", spec.front_step, geometry.front_step, "AFRT")):
             if rig_value != device_value:
-                raise DflogError(f"rig laser.{key} = {rig_value} but the laser on {self.port} "
-                                 f"reports {pp_key} = {device_value}")
+                raise ConfigError(f"rig laser.{key} = {rig_value} but the laser on {self.port} "
+                                  f"reports {pp_key} = {device_value}")
         if spec.first_step < geometry.first_step or spec.last_step > geometry.last_step:
-            raise DflogError(
+            raise ConfigError(
                 f"rig laser steps {spec.first_step}..{spec.last_step} lie outside the laser's "
                 f"measured steps {geometry.first_step}..{geometry.last_step} (PP AMIN/AMAX) "
                 f"on {self.port}")
@@ -184,8 +184,8 @@ class Scip2Laser:
         """TM0; TM1 repeated, offset = host midpoint - device time, median; TM2."""
         reply = self.command(b"TM0")
         if reply.status not in (b"00", b"02"):
-            raise DflogError(f"laser {self.source} on {self.port}: TM0 answered status "
-                             f"{reply.status.decode(errors='replace')}")
+            raise DeviceError(f"laser {self.source} on {self.port}: TM0 answered status "
+                              f"{reply.status.decode(errors='replace')}")
         samples: list[tuple[int, int, int]] = []
         for _ in range(self.sync_samples):
             before = host_time_ns()
@@ -201,15 +201,15 @@ class Scip2Laser:
             samples.append((before, self._stamps.unwrap(device_ms) * 1_000_000, after))
         self.command(b"TM2")
         if not samples:
-            raise DflogError(f"laser {self.source} on {self.port}: no valid TM1 time reply")
+            raise DeviceError(f"laser {self.source} on {self.port}: no valid TM1 time reply")
         return median_offset_ns(samples)
 
     def _start_stream(self) -> None:
         reply = self.command(self._request.line())
         if reply.status != b"00":
-            raise DflogError(f"laser {self.source} on {self.port}: "
-                             f"{self._request.line().decode()} answered status "
-                             f"{reply.status.decode(errors='replace')}, expected 00")
+            raise DeviceError(f"laser {self.source} on {self.port}: "
+                              f"{self._request.line().decode()} answered status "
+                              f"{reply.status.decode(errors='replace')}, expected 00")
 
     # -- reading
 

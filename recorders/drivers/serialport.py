@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import serial
 
-from dflog.errors import DflogError
+from dflog.errors import DeviceError, DflogError
 
 READ_TIMEOUT_S = 0.05
 STOP_DRAIN_S = 0.3  # after a stop, how long a driver goes on reading what is in flight
@@ -26,7 +26,7 @@ STOP_DRAIN_S = 0.3  # after a stop, how long a driver goes on reading what is in
 def open_port(path: str, baudrate: int, what: str) -> serial.Serial:
     """Open ``path`` exclusively (8N1, no flow control); DflogError naming the port otherwise."""
     if not os.path.exists(path):
-        raise DflogError(f"{what}: port {path} does not exist (is the device plugged in?)")
+        raise DeviceError(f"{what}: port {path} does not exist (is the device plugged in?)")
     try:
         return serial.Serial(path, baudrate, timeout=READ_TIMEOUT_S, write_timeout=1.0,
                              exclusive=True)
@@ -34,11 +34,11 @@ def open_port(path: str, baudrate: int, what: str) -> serial.Serial:
         cause = error.args[0] if error.args else None
         text = str(error)
         if cause == errno.EAGAIN or "exclusively lock" in text:
-            raise DflogError(f"{what}: port {path} is busy (another program holds it)") from None
+            raise DeviceError(f"{what}: port {path} is busy (another program holds it)") from None
         if cause == errno.EACCES or "Permission denied" in text:
-            raise DflogError(f"{what}: no permission to open {path} (is the user in the "
-                             "dialout group?)") from None
-        raise DflogError(f"{what}: cannot open port {path}: {text}") from None
+            raise DeviceError(f"{what}: no permission to open {path} (is the user in the "
+                              "dialout group?)") from None
+        raise DeviceError(f"{what}: cannot open port {path}: {text}") from None
 
 
 def bring_up_or_close(what: str, path: str, bring_up: Callable[[], None],
@@ -51,7 +51,7 @@ def bring_up_or_close(what: str, path: str, bring_up: Callable[[], None],
         close()
         if isinstance(error, DflogError):
             raise
-        raise DflogError(f"{what} on {path}: {error}") from None
+        raise DeviceError(f"{what} on {path}: {error}") from None
 
 
 class PortReader:

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 from recorders.emulators.pty import PtyPort
 
 # bytes garbage is drawn from: no line ends and no frame starts, so garbage damages nothing but
@@ -46,12 +46,12 @@ class FaultPlan:
         values: dict[str, Any] = {}
         for key, value in table.items():
             if key not in known:
-                raise DflogError(f"{where}.{key}: unknown fault (known: {', '.join(known)})")
+                raise ConfigError(f"{where}.{key}: unknown fault (known: {', '.join(known)})")
             if isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
-                raise DflogError(f"{where}.{key}: expected a number >= 0, got {value!r}")
+                raise ConfigError(f"{where}.{key}: expected a number >= 0, got {value!r}")
             if known[key] == "int":
                 if not float(value).is_integer():
-                    raise DflogError(f"{where}.{key}: expected a whole number, got {value!r}")
+                    raise ConfigError(f"{where}.{key}: expected a whole number, got {value!r}")
                 value = int(value)
             values[key] = value
         return cls(**values)
@@ -90,7 +90,7 @@ class EmulatedDevice:
     def __init__(self, port: PtyPort, *, rate_scale: float = 1.0,
                  faults: FaultPlan | None = None, seed: int = 0) -> None:
         if rate_scale <= 0:
-            raise DflogError(f"rate_scale {rate_scale}: expected a positive factor")
+            raise ConfigError(f"rate_scale {rate_scale}: expected a positive factor")
         self.port = port
         self.rate_scale = rate_scale
         self.faults = faults or FaultPlan()

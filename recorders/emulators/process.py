@@ -16,24 +16,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dflog.errors import DflogError
-from dflog.world.rig import Rig
+from dflog.errors import ConfigError, DeviceError, DflogError, RecordingError
+from dflog.world.rig import load_rig
+from recorders.emulators.options import emulation_options
 
-EMULATOR_PORT = "emulator:"
-
-
-def emulated_name(port: Any) -> str | None:
-    """``"laser"`` for a transport port ``"emulator:laser"``, None for a real port."""
-    if isinstance(port, str) and port.startswith(EMULATOR_PORT):
-        return port[len(EMULATOR_PORT):]
-    return None
-
-
-def uses_emulators(rig: Rig) -> bool:
-    """Whether any of the rig's transports names an emulated port."""
-    transports = [*(s.transport for s in rig.sonars), rig.odometry.transport,
-                  *([rig.laser.transport] if rig.laser else [])]
-    return any(emulated_name(t.get("port")) for t in transports)
+# the child names its error's type; the parent raises the same type
+_ERRORS = {error.__name__: error for error in (ConfigError, DeviceError, RecordingError)}
 
 
 @dataclass(frozen=True)
@@ -51,6 +39,8 @@ class EmulatorProcess:
 
     def __init__(self, rig_path: Path, directory: Path | None = None,
                  rate_scale: float | None = None) -> None:
+        # refuse a bad [emulation] table here, at once, not seconds later from the child
+        emulation_options(load_rig(rig_path))
         command = [sys.executable, "-m", "recorders.emulators.runner", str(rig_path)]
         if directory is not None:
             command += ["--dir", str(directory)]
@@ -61,7 +51,7 @@ class EmulatorProcess:
         answer = self._answer()
         if "error" in answer:
             self._process.wait()
-            raise DflogError(answer["error"])
+            raise _ERRORS.get(answer.get("type"), DflogError)(answer["error"])
         self.ports: dict[str, str] = answer["ports"]
         self.blueprint = BlueprintText(answer["blueprint"])
         self.metadata: dict[str, str] = answer["metadata"]

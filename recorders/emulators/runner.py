@@ -43,51 +43,24 @@ from recorders.drivers.maxsonar import sonar_wiring
 from recorders.emulators.device import EmulatedDevice, FaultPlan
 from recorders.emulators.maxsonar import DirectSonarEmulator, MuxSonarEmulator
 from recorders.emulators.odometry import OdometryBoardEmulator
-from recorders.emulators.process import EMULATOR_PORT, emulated_name
+from recorders.emulators.options import EMULATOR_PORT, emulated_name, emulation_options
 from recorders.emulators.pty import PtyPort
 from recorders.emulators.scip2 import Scip2Emulator
 from recorders.sim.devices import Odometry, SimulatedLaser, SimulatedSonar
 from recorders.sim.motion import Motion, follow_path, stop_and_go
 from recorders.sim.world import World
 
-EMULATION_KEYS = {"environment", "trajectory", "seed", "rate_scale", "duration_s", "laser",
-                  "faults"}
-LASER_KEYS = {"start_mode", "clock_start_ms", "clock_drift_ppm"}
 TRAJECTORY_HOURS = 1.0  # a continuous drive goes back and forth along the path this long
-
-
-def _options(rig: Rig) -> dict[str, Any]:
-    options = dict(rig.emulation)
-    unknown = set(options) - EMULATION_KEYS
-    if unknown:
-        raise DflogError(f"rig {rig.name!r}: emulation.{sorted(unknown)[0]}: unknown key "
-                         f"(known: {', '.join(sorted(EMULATION_KEYS))})")
-    laser = options.get("laser", {})
-    if set(laser) - LASER_KEYS:
-        raise DflogError(f"rig {rig.name!r}: emulation.laser.{sorted(set(laser) - LASER_KEYS)[0]}"
-                         f": unknown key (known: {', '.join(sorted(LASER_KEYS))})")
-    rate_scale = options.get("rate_scale", 1.0)
-    if isinstance(rate_scale, bool) or not isinstance(rate_scale, int | float) \
-            or not 0 < rate_scale < math.inf:
-        raise DflogError(f"rig {rig.name!r}: emulation.rate_scale: expected a positive factor "
-                         f"(10 = ten times the real rates), got {rate_scale!r}")
-    seed = options.get("seed", 1)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise DflogError(f"rig {rig.name!r}: emulation.seed: expected an integer, got {seed!r}")
-    if options.get("trajectory", "path") not in ("path", "stations"):
-        raise DflogError(f"rig {rig.name!r}: emulation.trajectory: expected \"path\" or "
-                         f"\"stations\", got {options['trajectory']!r}")
-    return options
 
 
 def emulation_blueprint(rig: Rig) -> Blueprint:
     """The blueprint of the environment the rig's emulators see."""
-    return load_blueprint(resolve_environment(_options(rig).get("environment", "env1")))
+    return load_blueprint(resolve_environment(emulation_options(rig).get("environment", "env1")))
 
 
 def emulation_metadata(rig: Rig, blueprint: Blueprint) -> dict[str, str]:
     """Session metadata describing the emulated world (str -> str)."""
-    options = _options(rig)
+    options = emulation_options(rig)
     return {"environment": blueprint.name,
             "emulation.trajectory": str(options.get("trajectory", "path")),
             "emulation.seed": str(options.get("seed", 1)),
@@ -101,7 +74,7 @@ class EmulatorSet:
                  rate_scale: float | None = None,
                  faults: dict[str, float] | None = None) -> None:
         """``rate_scale`` and ``faults`` (FaultPlan keys) override the rig's [emulation]."""
-        options = _options(rig)
+        options = emulation_options(rig)
         if rate_scale is not None and not 0 < rate_scale < math.inf:
             raise DflogError(f"rate scale {rate_scale}: expected a positive factor "
                              "(10 = ten times the real rates)")
@@ -222,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         emulators = EmulatorSet(load_rig(args.rig), args.dir, args.rate_scale)
     except DflogError as error:
-        print(json.dumps({"error": str(error)}), flush=True)
+        print(json.dumps({"error": str(error), "type": type(error).__name__}), flush=True)
         return 2
     ports = emulators.start()
     print(json.dumps({"ports": ports, "blueprint": emulators.blueprint.to_toml(),

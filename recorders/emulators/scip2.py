@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 from dflog.world.rig import LaserSpec
 from recorders.drivers.clock import host_time_ns
 from recorders.emulators.device import DeviceTimer, EmulatedDevice
@@ -49,8 +49,8 @@ class Scip2Emulator(EmulatedDevice):
                  clock_drift_ppm: float = 0.0, serial_number: str = "EMU00001",
                  **options) -> None:
         if start_mode not in START_MODES:
-            raise DflogError(f"laser start_mode {start_mode!r}: expected one of "
-                             f"{', '.join(START_MODES)}")
+            raise ConfigError(f"laser start_mode {start_mode!r}: expected one of "
+                              f"{', '.join(START_MODES)}")
         super().__init__(port, **options)
         self.spec = spec
         self.measure = measure

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dflog.errors import DflogError
+from dflog.errors import DeviceError
 
 TERMINATOR = b"\n\n"
 DATA_LINE_CHARS = 64
@@ -310,12 +310,12 @@ class DeviceParameters:
     def from_pp(cls, pp: dict[str, str], port: str) -> DeviceParameters:
         missing = [key for key in PP_KEYS if key not in pp]
         if missing:
-            raise DflogError(f"laser on {port}: the PP reply lacks {', '.join(missing)} "
-                             f"(expected all of {', '.join(PP_KEYS)})")
+            raise DeviceError(f"laser on {port}: the PP reply lacks {', '.join(missing)} "
+                              f"(expected all of {', '.join(PP_KEYS)})")
         try:
             numbers = {key: int(pp[key]) for key in PP_KEYS[1:]}
         except ValueError as error:
-            raise DflogError(f"laser on {port}: PP holds a non-integer value ({error})") from None
+            raise DeviceError(f"laser on {port}: PP holds a non-integer value ({error})") from None
         return cls(pp["MODL"], numbers["DMIN"], numbers["DMAX"], numbers["ARES"],
                    numbers["AMIN"], numbers["AMAX"], numbers["AFRT"], numbers["SCAN"])
 

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 from dflog.world.se2 import wrap_angle, wrap_angles
 from recorders.sim.world import World
 
@@ -143,9 +143,9 @@ class RoutePlanner:
         graph = self._graph(free, height, width)
         distances, previous = dijkstra(graph, indices=first, return_predecessors=True)
         if not np.isfinite(distances[last]):
-            raise DflogError(f"no route from ({start[0]:.2f}, {start[1]:.2f}) to "
-                             f"({goal[0]:.2f}, {goal[1]:.2f}) that keeps {floor:.2f} m from "
-                             "every feature: move the station or widen the passage")
+            raise ConfigError(f"no route from ({start[0]:.2f}, {start[1]:.2f}) to "
+                              f"({goal[0]:.2f}, {goal[1]:.2f}) that keeps {floor:.2f} m from "
+                              "every feature: move the station or widen the passage")
         cells = [last]
         while cells[-1] != first:
             cells.append(int(previous[cells[-1]]))
@@ -211,7 +211,7 @@ def stop_and_go(start: Pose, stations: np.ndarray, rng: np.random.Generator, *,
     """
     stations = np.asarray(stations, np.float64).reshape(-1, 3)
     if len(stations) == 0:
-        raise DflogError("stop-and-go run: the blueprint plans no stations")
+        raise ConfigError("stop-and-go run: the blueprint plans no stations")
     planner = RoutePlanner(world) if world is not None else None
     driver = _Driver(start, speed, turn_rate)
     stops = []

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from dflog import __version__
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 from dflog.recording import contract
 from dflog.recording.messages import (
     INFO,
@@ -112,10 +112,10 @@ def check_room(blueprint: Blueprint, source: Path, radius: float, stations: bool
         if clearance[worst] < radius:
             x, y = points[worst]
             what = "stands" if len(points) == 1 else "passes"
-            raise DflogError(f"{source}: {key}: the robot {what} at ({x:.2f}, {y:.2f}), "
-                             f"{clearance[worst]:.2f} m from the nearest feature; its sensors "
-                             f"reach {radius:.2f} m from its centre (expected free floor that "
-                             "far round it)")
+            raise ConfigError(f"{source}: {key}: the robot {what} at ({x:.2f}, {y:.2f}), "
+                              f"{clearance[worst]:.2f} m from the nearest feature; its sensors "
+                              f"reach {radius:.2f} m from its centre (expected free floor that "
+                              "far round it)")
 
 
 def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *, seed: int,
@@ -142,8 +142,8 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
     blueprint_path = resolve_environment(environment)
     blueprint = load_blueprint(blueprint_path)
     if not blueprint.features:
-        raise DflogError(f"blueprint {blueprint.name!r} has no vector features (a raster map): "
-                         "the simulator needs walls to cast rays against")
+        raise ConfigError(f"blueprint {blueprint.name!r} has no vector features (a raster map): "
+                          "the simulator needs walls to cast rays against")
     rig_path = Path(rig) if rig is not None else DEFAULT_RIG
     rig_spec = load_rig(rig_path)
     world = World.from_blueprint(blueprint)
@@ -153,8 +153,8 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
 
     start = blueprint.start_pose()
     if not stations and not blueprint.paths and len(blueprint.stations) == 0:
-        raise DflogError(f"blueprint {blueprint.name!r} has neither a [[path]] nor "
-                         "[[station]]s to drive through")
+        raise ConfigError(f"blueprint {blueprint.name!r} has neither a [[path]] nor "
+                          "[[station]]s to drive through")
     check_room(blueprint, blueprint_path, robot_radius(rig_spec), stations)
     if stations:
         motion = stop_and_go(start, blueprint.stations, motion_rng, world=world,

@@ -16,7 +16,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 from dflog.world.blueprint import MATERIALS
 
 # Material codes: indices into the blueprint's MATERIALS.
@@ -111,15 +111,15 @@ class World:
         for number, feature in enumerate(features):
             label = f"{source}: feature {number} ({feature.name!r})"
             if feature.material not in MATERIALS:
-                raise DflogError(f"{label}: material {feature.material!r}, "
-                                 f"expected one of {', '.join(MATERIALS)}")
+                raise ConfigError(f"{label}: material {feature.material!r}, "
+                                  f"expected one of {', '.join(MATERIALS)}")
             points = np.asarray(feature.points, dtype=np.float64)
             if points.ndim != 2 or points.shape[1] != 2 or len(points) < 2:
-                raise DflogError(f"{label}: points of shape {points.shape}, expected (k >= 2, 2)")
+                raise ConfigError(f"{label}: points of shape {points.shape}, expected (k >= 2, 2)")
             if feature.kind == "polygon":
                 points = np.vstack([points, points[:1]])
             elif feature.kind != "segment":
-                raise DflogError(f"{label}: kind {feature.kind!r}, expected segment or polygon")
+                raise ConfigError(f"{label}: kind {feature.kind!r}, expected segment or polygon")
             edges = np.hstack([points[:-1], points[1:]])
             edges = edges[np.hypot(edges[:, 2] - edges[:, 0], edges[:, 3] - edges[:, 1])
                           > _MIN_SEGMENT_LENGTH]

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import time
 
-from analysis.batch import MetricsJob, run_batch
+from analysis.batch import run_batch
+from analysis.jobs import MetricsJob
 from dflog.world.environments import RECORDINGS
 
 

@@ -57,13 +57,17 @@ def _faults(items: list[str]) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from recorders.emulators.runner import EmulatorSet
-
     for option, value in (("--rate-scale", args.rate_scale), ("--duration", args.duration)):
         if value is not None and not 0 < value < math.inf:
             raise DflogError(f"{option} {value}: expected a positive number")
-    emulators = EmulatorSet(load_rig(args.rig), args.dir, args.rate_scale,
-                            _faults(args.fault))
+    from recorders.emulators.options import emulation_options
+
+    rig = load_rig(args.rig)
+    faults = _faults(args.fault)
+    emulation_options(rig)  # a bad [emulation] table is refused before the simulator loads
+    from recorders.emulators.runner import EmulatorSet
+
+    emulators = EmulatorSet(rig, args.dir, args.rate_scale, faults)
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:

@@ -58,8 +58,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.batch import MetricsJob, collect_recordings, run_batch
+    from analysis.batch import collect_recordings, run_batch
     from analysis.cluster import check_address
+    from analysis.jobs import MetricsJob
     from analysis.outputs import prepare_output_file
 
     if args.out.suffix not in OUTPUT_SUFFIXES:
