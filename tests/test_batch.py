@@ -25,7 +25,6 @@ from dflog.errors import ConfigError, DflogError
 from dflog.recording.reader import open_recording
 from dflog.recording.writer import RecordingWriter
 from dflog.world.blueprint import Blueprint, GridFrame, MapGrid, blueprint_from_grid
-from recorders.sim.session import simulate
 
 
 def fake_evaluate(job: MetricsJob) -> RecordingResult:
@@ -66,6 +65,7 @@ def _same(left: BatchResult, right: BatchResult) -> bool:
             and left.problems == right.problems)
 
 
+@pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_two_spawned_workers_give_the_same_tables_in_job_order() -> None:
     jobs = _jobs(["bbb", "a", "bad", "cc", "odd"])
     alone = run_batch(jobs, workers=1, evaluate=fake_evaluate, progress=False)
@@ -172,10 +172,8 @@ def test_evaluate_grids_aligns_the_blueprint_and_scores_each_grid() -> None:
 
 
 @pytest.fixture(scope="module")
-def env1_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("env1") / "env1.mcap"
-    simulate("env1", path, seed=3, duration=2.0)
-    return path
+def env1_recording(simulated) -> Path:
+    return simulated("env1", 3, duration=2.0)
 
 
 def test_metrics_command_writes_both_tables_to_markdown(env1_recording: Path,

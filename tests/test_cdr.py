@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers_format import (
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from support.format import (
     canonical,
     from_ros,
     oracle_decoder,
@@ -12,9 +15,6 @@ from helpers_format import (
     scan,
     to_ros,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
 
 from dflog.errors import DflogError, RecordingError
 from dflog.recording import cdr

@@ -16,24 +16,21 @@ from analysis.cluster import check_address, cluster_results
 from analysis.jobs import MetricsJob
 from analysis.metrics import METRIC_NAMES
 from dflog.errors import DflogError
-from recorders.sim.session import simulate
 
 distributed = pytest.importorskip("distributed")
 dask = pytest.importorskip("dask")
 
 
 @pytest.fixture(scope="module")
-def recordings(tmp_path_factory: pytest.TempPathFactory) -> list[str]:
+def recordings(simulated, tmp_path_factory: pytest.TempPathFactory) -> list[str]:
     folder = tmp_path_factory.mktemp("cluster")
-    paths = []
-    for seed, environment in enumerate(("env1", "env3"), start=1):
-        path = folder / f"{environment}.mcap"
-        simulate(environment, path, seed=seed, duration=2.0)
-        paths.append(str(path))
+    paths = [str(simulated(environment, seed, duration=2.0))
+             for seed, environment in enumerate(("env1", "env3"), start=1)]
     (folder / "broken.mcap").write_bytes(b"not an mcap file")
     return [*paths, str(folder / "broken.mcap")]
 
 
+@pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_local_cluster_equals_the_local_run(recordings: list[str], tmp_path: Path) -> None:
     jobs = [MetricsJob(path, grids=("laser", "fused", "conventional")) for path in recordings]
     local = run_batch(jobs, workers=1, progress=False)

@@ -7,11 +7,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from dflog.recording.reader import open_recording
 from dflog.world.blueprint import load_map_server
 
 
+@pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_demo_records_builds_views_and_says_what_next(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     done = subprocess.run([sys.executable, "-m", "dflog.app.cli", "demo", "--out", str(out)],

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers_format import NS, T0, scan, sonar, write_sample
 from mcap.writer import Writer as McapWriter
+from support.format import NS, T0, scan, sonar, write_sample
 
 from dflog.app.cli import main
 from dflog.app.commands.info import render, summarise

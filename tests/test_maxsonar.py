@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from helpers_devices import wait_until
+from support.devices import wait_until
 
 from dflog.errors import ConfigError, DeviceError
 from dflog.world.rig import parse_rig

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers_format import NS, T0, scan, sonar, write_sample
 from mcap.data_stream import ReadDataStream
 from mcap.reader import SeekingReader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
+from support.format import NS, T0, scan, sonar, write_sample
 
 from dflog.app.cli import main
 from dflog.errors import RecordingError
@@ -69,6 +69,7 @@ def expected_after_cut(chunks: dict[int, list], cut: int) -> list[MessageKey]:
     return [m for end, messages in sorted(chunks.items()) if end <= cut for m in messages]
 
 
+@pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_a_cut_at_any_byte_keeps_exactly_the_complete_chunks(sample, tmp_path):
     data, records, chunks = sample
     boundaries = {edge for _, start, end in records for edge in (start, start + 1, end - 1)}
@@ -236,6 +237,7 @@ with RecordingWriter(sys.argv[1], session={"test": "kill"}, live=True) as writer
 """
 
 
+@pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_everything_logged_a_second_before_a_kill_survives_it(tmp_path):
     rec, side, out = tmp_path / "live.mcap", tmp_path / "written.txt", tmp_path / "out.mcap"
     writer = subprocess.Popen([sys.executable, "-c", WRITER_SCRIPT, str(rec), str(side)])

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import serial
-from helpers_devices import wait_until
+from support.devices import wait_until
 
 from dflog.errors import ConfigError, DeviceError
 from dflog.world.rig import LaserSpec, Mount

@@ -73,6 +73,7 @@ def emitted_counts(path: Path) -> dict[str, int]:
     return counts
 
 
+@pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_dflog_record_of_the_emulated_rig_has_every_channel(tmp_path):
     out = tmp_path / "emulated.mcap"
     done = subprocess.run([sys.executable, "-m", "dflog.app.cli", "record", "--rig",
@@ -99,6 +100,7 @@ def test_dflog_record_of_the_emulated_rig_has_every_channel(tmp_path):
     assert "sent SCIP2.0" in " ".join(driver_events(out))  # it powered up in SCIP 1.1
 
 
+@pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_faults_and_unplugs_are_events_and_gaps_not_crashes(tmp_path):
     rig = emulated_rig(tmp_path, flip_every=23, garbage_every=31, cut_every=37,
                        unplug_every_s=1.2, unplug_for_s=0.3, clock_jump_every_s=0.8)
@@ -222,6 +224,7 @@ def test_busy_port_is_one_clear_line(tmp_path, capsys):
     assert f"port {port.path} is busy" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_a_port_with_another_device_is_one_clear_line(tmp_path, capsys):
     port = PtyPort(tmp_path / "sonar")
     sonar = DirectSonarEmulator(port, "s1", lambda t: 40)

@@ -25,7 +25,6 @@ from dflog.app.cli import main
 from dflog.errors import ConfigError, DflogError
 from dflog.recording.reader import open_recording
 from dflog.recording.writer import RecordingWriter
-from recorders.sim.session import simulate
 
 PERFECT = 1.0 + math.log2(0.999)   # MATCH of a certain, right cell (the clamp)
 
@@ -114,12 +113,10 @@ def test_written_preset_loads_back_identically(tmp_path: Path) -> None:
                                    report.preset.sonar[0].output)
 
 
-def test_tune_command_on_simulated_recordings(tmp_path: Path,
+def test_tune_command_on_simulated_recordings(tmp_path: Path, simulated,
                                              capsys: pytest.CaptureFixture[str]) -> None:
-    recordings = []
-    for seed, environment in enumerate(("env1", "env4"), start=1):
-        recordings.append(str(tmp_path / f"{environment}.mcap"))
-        simulate(environment, recordings[-1], seed=seed, duration=2.0)
+    recordings = [str(simulated(environment, seed, duration=2.0))
+                  for seed, environment in enumerate(("env1", "env4"), start=1)]
     out = tmp_path / "lab-laser.toml"
     status = main(["tune", *recordings, "--sensor", "laser", "--out", str(out),
                    "--edge-step", "0.1", "--output-step", "0.25"])
@@ -139,9 +136,8 @@ def test_tune_command_on_simulated_recordings(tmp_path: Path,
 
 
 def test_a_case_scores_as_the_build_scores_its_fused_map_even_without_sonar(
-        tmp_path: Path) -> None:
-    full = tmp_path / "env1.mcap"
-    simulate("env1", full, seed=2, duration=2.0)
+        tmp_path: Path, simulated) -> None:
+    full = simulated("env1", 2, duration=2.0)
     laser_only = tmp_path / "laser-only.mcap"
     rec = open_recording(full)
     with RecordingWriter(laser_only, session=rec.session, rig_text=rec.rig.to_toml(),

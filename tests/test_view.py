@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun.blueprint as rrb
-from view_fixtures import (
+from support.view import (
     BETA,
     BLUEPRINT,
     DRIVER_EVENT,
@@ -406,14 +406,9 @@ def test_a_recording_without_poses_is_refused_in_one_line(
 # -- serving ------------------------------------------------------------------------------------
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
-def test_the_web_viewer_serves_on_loopback_and_stops(fixture_view: tuple[Path, Path]) -> None:
-    web, grpc = free_port(), free_port()
+def test_the_web_viewer_serves_on_loopback_and_stops(fixture_view: tuple[Path, Path],
+                                                     free_ports) -> None:
+    web, grpc = (reservation.release() for reservation in free_ports(2))
     viewer = start_web_viewer(fixture_view[1], web_port=web, grpc_port=grpc)
     try:
         assert viewer.url.startswith(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F"

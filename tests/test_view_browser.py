@@ -5,14 +5,14 @@ test-artifacts/view.png)."""
 from __future__ import annotations
 
 import io
-import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from components import require
+import pytest
 from PIL import Image
+from support.components import require
 
 from analysis.view import write_view
 from analysis.view.serve import start_web_viewer
@@ -90,20 +90,16 @@ def content_problem(pixels: np.ndarray, kind: str) -> str | None:
     return None if light > 0.005 else f"text share {light:.4f}"
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
-def test_every_panel_of_the_web_viewer_shows_content(tmp_path: Path) -> None:
+@pytest.mark.slow  # measured over 3 s (pytest --durations)
+def test_every_panel_of_the_web_viewer_shows_content(tmp_path: Path, free_ports) -> None:
     require(CHROMIUM.exists(), "needs Debian's chromium at /usr/bin/chromium "
             "(apt-get install chromium)")
     from playwright.sync_api import sync_playwright
 
     rrd = tmp_path / "env1.rrd"
     write_view(SAMPLE, rrd)
-    viewer = start_web_viewer(rrd, web_port=free_port(), grpc_port=free_port())
+    web, grpc = free_ports(2)
+    viewer = start_web_viewer(rrd, web_port=web.release(), grpc_port=grpc.release())
     problems: dict[str, str | None] = {}
     crashes: list[str] = []
     try:

@@ -9,7 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers_format import (
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, IndexType
+from mcap.writer import Writer as McapWriter
+from mcap_ros2.decoder import DecoderFactory
+from support.format import (
     NS,
     RIG_TEXT,
     SCAN_NS,
@@ -20,10 +24,6 @@ from helpers_format import (
     sonar,
     write_sample,
 )
-from mcap.reader import make_reader
-from mcap.writer import CompressionType, IndexType
-from mcap.writer import Writer as McapWriter
-from mcap_ros2.decoder import DecoderFactory
 
 import dflog.recording.reader
 from dflog.errors import DflogError, RecordingError

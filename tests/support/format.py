@@ -28,7 +28,7 @@ from dflog.recording.writer import RecordingWriter
 from dflog.world.blueprint import load_blueprint
 
 NS = 1_000_000_000
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 RIG_TEXT = (REPO / "recorders" / "rigs" / "paper-robot.toml").read_text(encoding="utf-8")
 T0 = 1_700_000_000 * NS
 SCAN_NS = 28_000_000
