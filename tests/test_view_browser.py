@@ -15,6 +15,7 @@ from PIL import Image
 from support.components import require
 
 from analysis.view import write_view
+from analysis.view.layout import MAP_ROW_SHARE, PLOT_ROW_SHARE
 from analysis.view.serve import start_web_viewer
 
 REPO = Path(__file__).resolve().parents[1]
@@ -25,10 +26,10 @@ CHROMIUM_FLAGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
                   "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist",
                   "--disable-background-networking", "--disable-component-update",
                   "--disable-sync", "--no-first-run"]
-WIDTH, HEIGHT = 1920, 1080
-# The viewer's top bar and time panel; between them the layout's rows share 3 : 3 : 2.
+WIDTH, HEIGHT = 1600, 1000  # a laptop's browser window, where every panel must be readable
+# The viewer's top bar and time panel; between them the layout's rows (maps, maps, plots).
 TOP_BAR, TIME_PANEL = 36, 36
-ROW_SHARES = (3.0, 3.0, 2.0)
+ROW_SHARES = (MAP_ROW_SHARE, MAP_ROW_SHARE, PLOT_ROW_SHARE)
 RENDER_DEADLINE_S = 150.0  # SwiftShader renders the first frames slowly on a shared core
 
 

@@ -63,6 +63,20 @@ GRID_TITLES = {
     "df_laser": "DF laser",
     "fused": "Fused DF map",
 }
+# The plots' legends lie over the plot: their names are short, so a legend stays small.
+LEGEND_NAMES = {
+    "sonar": "sonar LGM",
+    "laser": "laser LGM",
+    "conventional": "conventional",
+    "df_sonar": "DF sonar",
+    "df_laser": "DF laser",
+    "fused": "fused DF",
+}
+TABLE1_LABELS = {"conventional": "conv", "df": "DF"}  # "P1 conv", "P1 DF"
+# Two rows of maps and one of plots share the height equally: at 1600 x 1000 a plot row of
+# 2/8 left the legends (7 sonars, 8 Table 1 series) cut off and covering half of each plot.
+MAP_ROW_SHARE = PLOT_ROW_SHARE = 1.0
+
 # Row 1 is the paper's Figure 5 (a)-(d): reference, conventional, DF, 3D; row 2 its inputs.
 TOP_ROW = ("conventional", "fused")
 BOTTOM_ROW = ("sonar", "laser", "df_sonar", "df_laser")
@@ -185,6 +199,15 @@ def _fused_3d_view(frame: GridFrame) -> rrb.Spatial3DView:
                              background=[24, 24, 28])
 
 
+def _log_columns() -> rrb.TextLogColumns:
+    """The step (a station number or a reading count) rather than the full date and time,
+    which a quarter of the width cuts to "20..."; level and text."""
+    return rrb.TextLogColumns(
+        timeline_columns=[rrb.encodings.TimelineColumn(STEP),
+                          rrb.encodings.TimelineColumn(TIME, visible=False)],
+        text_log_columns=["loglevel", "body"])
+
+
 def default_layout(contents: Contents) -> rrb.Blueprint:
     """The comparison first: the paper's Figure 5 panels on top (blueprint, conventional, fused
     DF, fused in 3D), the LGMs and their filtered forms below, then the time series and events.
@@ -201,24 +224,28 @@ def default_layout(contents: Contents) -> rrb.Blueprint:
     plots: list[rrb.View] = []
     if contents.sonars:
         plots.append(rrb.TimeSeriesView(name="Sonar ranges (m)", origin=SONAR_RANGES,
-                                        axis_x=_whole_recording()))
+                                        axis_x=_whole_recording(),
+                                        plot_legend=rrb.PlotLegend("LeftTop")))
     if contents.has_blueprint:
         plots.append(rrb.TimeSeriesView(name="MATCH (bits per cell) as the map grows",
-                                        origin=MATCH, axis_x=_whole_recording()))
+                                        origin=MATCH, axis_x=_whole_recording(),
+                                        plot_legend=rrb.PlotLegend("RightBottom")))
     if contents.has_table1:
+        # block means are probabilities: the full [0, 1] axis leaves room for the legend
         plots.append(rrb.TimeSeriesView(name="Table 1 block means: conventional vs DF",
-                                        origin=TABLE1, axis_x=_whole_recording()))
+                                        origin=TABLE1, axis_x=_whole_recording(),
+                                        axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
+                                        plot_legend=rrb.PlotLegend("RightBottom")))
     if contents.has_log:
         plots.append(rrb.TextLogView(name="Events and notes", origin="/log",
-                                     columns=rrb.TextLogColumns(
-                                         text_log_columns=["loglevel", "body"])))
+                                     columns=_log_columns()))
 
     rows: list[rrb.Container] = [rrb.Horizontal(*top)] if top else []
     if bottom:
         rows.append(rrb.Horizontal(*bottom))
     if plots:
         rows.append(rrb.Horizontal(*plots))
-    shares = [3.0] * (len(rows) - bool(plots)) + ([2.0] if plots else [])
+    shares = [MAP_ROW_SHARE] * (len(rows) - bool(plots)) + [PLOT_ROW_SHARE] * bool(plots)
     return rrb.Blueprint(
         rrb.Vertical(*rows, row_shares=shares, name="dflog view"),
         rrb.BlueprintPanel(state="collapsed"),

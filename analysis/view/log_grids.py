@@ -23,7 +23,8 @@ from analysis.view.layout import (
     BLUEPRINT_WALLS,
     FUSED_3D_BLUEPRINT,
     FUSED_3D_CELLS,
-    GRID_TITLES,
+    LEGEND_NAMES,
+    TABLE1_LABELS,
     WORLD,
     Clock,
     map_blueprint,
@@ -224,7 +225,7 @@ class MetricSeries:
         indexes = clock.columns(np.array(self.stamps, np.int64))
         for name, values in self.match.items():
             path = match_series(name)
-            stream.log(path, rr.SeriesLines(names=GRID_TITLES[name],
+            stream.log(path, rr.SeriesLines(names=LEGEND_NAMES[name],
                                             colors=SERIES_COLOURS[name]), static=True)
             stream.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
         if self.table1_problem is not None:
@@ -233,8 +234,8 @@ class MetricSeries:
         for (block, which), values in self.table1.items():
             path = table1_series(block, which)
             hue = BLOCK_PALETTE[blocks.index(block) % len(BLOCK_PALETTE)]
-            label, colour = (("conventional", tuple(c // 2 for c in hue))
-                             if which == "conventional" else ("DF", hue))
-            stream.log(path, rr.SeriesLines(names=f"{block} {label}", colors=colour),
+            colour = tuple(c // 2 for c in hue) if which == "conventional" else hue
+            stream.log(path, rr.SeriesLines(names=f"{block} {TABLE1_LABELS[which]}",
+                                            colors=colour),
                        static=True)
             stream.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=values))

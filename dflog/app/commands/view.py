@@ -108,7 +108,9 @@ def _serve(rrd: Path, args: argparse.Namespace) -> int:
     viewer = start_web_viewer(rrd, args.bind, args.port, args.grpc_port)
     # The viewer runs in a session of its own: a SIGTERM to this process must stop it too.
     previous = signal.signal(signal.SIGTERM, _interrupt)
-    print(f"serving the web viewer at {viewer.url}  (Ctrl-C stops it)", flush=True)
+    print(f"serving the web viewer at {viewer.url}  (Ctrl-C stops it)\n"
+          "  without a GPU the browser draws with software rendering: the viewer can take a "
+          "minute\n  to show the recording (Rerun's welcome page until then)", flush=True)
     try:
         return viewer.wait()
     except KeyboardInterrupt:
