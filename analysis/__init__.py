@@ -11,8 +11,7 @@ The names are imported on first use, so that ``import analysis.<module>`` stays 
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from analysis.lazy import lazy_exports
 
 _HOMES = {
     "GRID_NAMES": "analysis.build",
@@ -33,13 +32,4 @@ __all__ = [  # each imported on first use by __getattr__
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _HOMES:
-        raise AttributeError(f"module 'analysis' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_HOMES[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__getattr__, __dir__ = lazy_exports(__name__, _HOMES)

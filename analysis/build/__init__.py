@@ -8,8 +8,7 @@ needs to parse its options) loads without numba, polars or scipy.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from analysis.lazy import lazy_exports
 
 _HOMES = {
     "BASELINE_GRIDS": "analysis.build.config",
@@ -36,13 +35,4 @@ _HOMES = {
 __all__ = sorted(_HOMES)  # each imported on first use by __getattr__
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _HOMES:
-        raise AttributeError(f"module 'analysis.build' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_HOMES[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__getattr__, __dir__ = lazy_exports(__name__, _HOMES)

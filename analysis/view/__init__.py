@@ -12,8 +12,7 @@ line can read ``DEFAULT_PERIOD_S`` and ``analysis.view.serve`` without loading R
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from analysis.lazy import lazy_exports
 
 DEFAULT_PERIOD_S = 2.0  # snapshot period (s of recording time) of a continuous drive
 
@@ -23,13 +22,4 @@ _HOMES = {name: "analysis.view.render" for name in (
 __all__ = ["DEFAULT_PERIOD_S", *sorted(_HOMES)]  # all but the first imported on first use
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _HOMES:
-        raise AttributeError(f"module 'analysis.view' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_HOMES[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__getattr__, __dir__ = lazy_exports(__name__, _HOMES)
