@@ -18,12 +18,15 @@ Choices (docs/python-api.md repeats them):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import polars as pl
 
 from dflog.errors import RecordingError
 from dflog.world.se2 import wrap_angles
+
+if TYPE_CHECKING:
+    import polars as pl
 
 # Reason codes, one per reading. ECHO and NO_ECHO are mapped; every other code is not.
 ECHO, NO_ECHO, INVALID, TOO_CLOSE, BEFORE_TRACK, AFTER_TRACK, IN_GAP, UNKNOWN_FRAME = range(8)

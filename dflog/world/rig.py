@@ -227,7 +227,7 @@ def firing_spacing(rig: Rig, what: str) -> float:
     when the rig does not give one."""
     if rig.sonars and rig.firing.spacing <= 0:
         raise ConfigError(f"rig {rig.name!r}: [sonar_firing] spacing_s is not given (0): "
-                         f"{what} needs the time between two triggers")
+                          f"{what} needs the time between two triggers")
     return rig.firing.spacing
 
 

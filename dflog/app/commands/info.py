@@ -29,7 +29,7 @@ import numpy as np
 from analysis.sync import ECHO, INVALID, NO_ECHO, REASONS, TOO_CLOSE, classify_ranges
 from dflog.errors import DflogError
 from dflog.recording.contract import EVENTS, IMPORT_METADATA
-from dflog.recording.messages import LaserScan, PoseStamped
+from dflog.recording.messages import LaserScan, PoseStamped, Range
 from dflog.recording.reader import Recording, open_recording
 from dflog.recording.schemas import same_type
 
@@ -115,13 +115,15 @@ def _range_fractions(codes: np.ndarray) -> dict[str, float]:
 
 
 def _sonar_summary(rec: Recording) -> dict[str, Any] | None:
-    readings = rec.sonar()
-    if readings.height == 0:
+    # messages() rather than the polars frame of rec.sonar(): info stays free of polars
+    topics = [topic for topic, info in rec.channels.items()
+              if same_type(info.schema_name, Range.TYPE) and info.message_count]
+    if not topics:
         return None
-    codes = classify_ranges(readings["range_m"].to_numpy(), readings["min_range"].to_numpy(),
-                            readings["max_range"].to_numpy())
-    return {"readings": readings.height, "channels": readings["topic"].n_unique(),
-            **_range_fractions(codes)}
+    ranges = np.array([(r.range, r.min_range, r.max_range)
+                       for _, _, r in rec.messages(topics)], np.float32).reshape(-1, 3)
+    codes = classify_ranges(ranges[:, 0], ranges[:, 1], ranges[:, 2])
+    return {"readings": len(ranges), "channels": len(topics), **_range_fractions(codes)}
 
 
 def _poses_summary(rec: Recording, channels: list[dict[str, Any]]) -> dict[str, Any]:
@@ -129,7 +131,7 @@ def _poses_summary(rec: Recording, channels: list[dict[str, Any]]) -> dict[str, 
     topics = {}
     for channel in channels:
         if same_type(channel["type"], PoseStamped.TYPE) and channel["messages"]:
-            frames = sorted(set(rec.poses(channel["topic"])["frame_id"].to_list()))
+            frames = sorted({pose.frame_id for _, _, pose in rec.messages([channel["topic"]])})
             topics[channel["topic"]] = {"messages": channel["messages"], "frames": frames}
     try:
         source = rec.rig.odometry.source if rec.rig is not None else None

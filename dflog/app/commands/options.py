@@ -22,7 +22,7 @@ from analysis.build.config import DEFAULT_BASELINE, SNAPSHOT_MODES, BuildConfig,
 from analysis.conventional import BASELINES
 from analysis.filters import DEFAULT_PRESET
 from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 from dflog.world.rig import parse_toml, read_text
 
 
@@ -102,7 +102,7 @@ def load_build_options(path: str | os.PathLike[str]) -> dict[str, Any]:
     try:
         check_config(BuildConfig(**values))
     except DflogError as error:
-        raise DflogError(f"{source}: {error}") from None
+        raise ConfigError(f"{source}: {error}") from None
     return values
 
 
@@ -113,38 +113,38 @@ def _dataclass_values(cls: type, table: dict[str, Any], source: str, prefix: str
     values: dict[str, Any] = {}
     for key, value in table.items():
         if key not in names:
-            raise DflogError(f"{source}: {prefix}{key}: unknown key (expected one of: "
-                             f"{', '.join(names)})")
+            raise ConfigError(f"{source}: {prefix}{key}: unknown key (expected one of: "
+                              f"{', '.join(names)})")
         values[key] = _typed(hints[key], value, source, f"{prefix}{key}")
     return values
 
 
 def _typed(hint: Any, value: Any, source: str, where: str) -> Any:
-    """``value`` (parsed TOML) as the type ``hint`` names; DflogError naming ``where``."""
+    """``value`` (parsed TOML) as the type ``hint`` names; ConfigError naming ``where``."""
     origin, arguments = typing.get_origin(hint), typing.get_args(hint)
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, dict):
-            raise DflogError(f"{source}: {where}: expected a table, got {value!r}")
+            raise ConfigError(f"{source}: {where}: expected a table, got {value!r}")
         fields = _dataclass_values(hint, value, source, f"{where}.")
         try:
             return hint(**fields)
         except DflogError as error:
-            raise DflogError(f"{source}: {where}: {error}") from None
+            raise ConfigError(f"{source}: {where}: {error}") from None
     if origin in (types.UnionType, typing.Union):
         for option in (a for a in arguments if a is not type(None)):
             try:
                 return _typed(option, value, source, where)
             except DflogError:
                 continue
-        raise DflogError(f"{source}: {where}: expected {_describe(hint)}, got {value!r}")
+        raise ConfigError(f"{source}: {where}: expected {_describe(hint)}, got {value!r}")
     if origin is typing.Literal:
         if value not in arguments:
-            raise DflogError(f"{source}: {where}: expected one of "
-                             f"{', '.join(map(repr, arguments))}, got {value!r}")
+            raise ConfigError(f"{source}: {where}: expected one of "
+                              f"{', '.join(map(repr, arguments))}, got {value!r}")
         return value
     if origin is tuple:
         if not isinstance(value, list) or len(value) != len(arguments):
-            raise DflogError(f"{source}: {where}: expected {_describe(hint)}, got {value!r}")
+            raise ConfigError(f"{source}: {where}: expected {_describe(hint)}, got {value!r}")
         return tuple(_typed(a, v, source, f"{where}[{i}]")
                      for i, (a, v) in enumerate(zip(arguments, value, strict=True)))
     expected = _describe(hint)
@@ -155,7 +155,7 @@ def _typed(hint: Any, value: Any, source: str, where: str) -> Any:
     if hint is float and isinstance(value, int | float) and not isinstance(value, bool) \
             and math.isfinite(value):
         return float(value)
-    raise DflogError(f"{source}: {where}: expected {expected}, got {value!r}")
+    raise ConfigError(f"{source}: {where}: expected {expected}, got {value!r}")
 
 
 def _describe(hint: Any) -> str:
