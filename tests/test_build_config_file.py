@@ -13,7 +13,7 @@ from analysis.conventional import ConventionalParams
 from dflog.app.cli import main
 from dflog.app.commands import build, metrics, tune, view
 from dflog.app.commands.options import build_options, load_build_config
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 from recorders.importers.table import import_table
 
 REPO = Path(__file__).resolve().parents[1]
@@ -109,7 +109,7 @@ def test_flags_override_the_file_on_every_command(tmp_path: Path) -> None:
 ])
 def test_bad_keys_are_refused_by_name(tmp_path: Path, text: str, message: str) -> None:
     path = write(tmp_path, text)
-    with pytest.raises(DflogError, match=rf"^{path}: .*{message}" if "syntax" in message
+    with pytest.raises(ConfigError, match=rf"^{path}: .*{message}" if "syntax" in message
                        else rf"^{path}: {message}"):
         load_build_config(path)
 
@@ -117,7 +117,8 @@ def test_bad_keys_are_refused_by_name(tmp_path: Path, text: str, message: str) -
 def test_a_bad_file_is_one_line_on_the_command_line(tmp_path: Path,
                                                     capsys: pytest.CaptureFixture) -> None:
     path = write(tmp_path, "resolution = -1")
-    assert main(["build", "x.mcap", "--config", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert main(["build", "x.mcap", "--config", str(path), "--out", str(tmp_path / "o")]) == (
+        ConfigError.exit_code)
     assert capsys.readouterr().err.strip() == (
         f"dflog build: error: {path}: build config: resolution -1.0, expected a positive "
         f"cell size in metres")
