@@ -15,12 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.align import blueprint_on
-from analysis.build import BASELINE_GRIDS, GRID_NAMES, iter_build
-from analysis.outputs import prepare_output_file
+from analysis.build.config import BASELINE_GRIDS, GRID_NAMES
 from dflog.app.commands.options import add_map_options, config_from_args
 from dflog.errors import DflogError
-from dflog.recording.reader import open_recording
 
 # The panel's order: what goes in (the LGMs), the two baselines, the DF path.
 PANEL = ("sonar", "laser", *BASELINE_GRIDS, "df_sonar", "df_laser", "fused")
@@ -34,6 +31,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from analysis.align import blueprint_on
+    from analysis.build.run import iter_build
+    from analysis.figures import map_panel
+    from analysis.outputs import prepare_output_file
+    from dflog.recording.reader import open_recording
+
     if args.out.suffix.lower() != ".png":
         raise DflogError(f"--out {args.out}: expected a .png file")
     prepare_output_file(args.out)
@@ -46,8 +49,6 @@ def run(args: argparse.Namespace) -> int:
     panel = {name: grids[name] for name in PANEL if name in grids}
     truth = (blueprint_on(rec.blueprint, build.frame) if rec.blueprint is not None
              else np.full((build.frame.height, build.frame.width), -1, np.int8))
-    from analysis.figures import map_panel
-
     map_panel(panel, truth, args.out,
               title=f"{rec.path.name}: fusion {config.fusion}, preset {config.filter_preset}")
     print(f"{args.out}: {len(panel)} grids of {rec.path.name}")

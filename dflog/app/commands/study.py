@@ -32,20 +32,14 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from analysis.cluster import check_address
-from analysis.study import (
-    StudyOutcome,
-    StudySpec,
-    load_spec,
-    run_study,
-    study_markdown,
-    study_recordings,
-    write_tables,
-)
 from dflog.app.commands.options import load_build_options
 from dflog.errors import DflogError
 from dflog.world.environments import RECORDINGS
+
+if TYPE_CHECKING:
+    from analysis.study import StudyOutcome, StudySpec
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -130,6 +124,9 @@ def write_figures(outcome: StudyOutcome, out: Path) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from analysis.cluster import check_address
+    from analysis.study import load_spec, run_study, study_markdown, study_recordings, write_tables
+
     base = load_build_options(args.config) if args.config else None
     spec = load_spec(args.spec, base)  # every key checked before anything is built or simulated
     if args.workers < 1:
