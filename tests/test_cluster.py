@@ -65,6 +65,7 @@ def test_scheduler_address_must_be_tcp_host_port(address: str) -> None:
     assert check_address("tcp://10.0.0.5:8786") == "tcp://10.0.0.5:8786"
 
 
+@pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_a_study_on_the_cluster_equals_the_local_study(recordings: list[str],
                                                         tmp_path: Path) -> None:
     from analysis.study import parse_spec, run_study
