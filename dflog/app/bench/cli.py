@@ -2,7 +2,9 @@
 
 Each figure is the wall time of a new interpreter running the command (``python -m
 dflog.app.cli``, what the ``dflog`` script runs), the best of a few runs, which damps noise from
-other processes. Baseline: the same interpreter starting and doing nothing, in the same run.
+other processes. Baselines, in the same run: the same interpreter starting and doing nothing
+(``cli_python_startup_seconds``), and importing numpy, the one heavy module a ``--help`` may
+load (``cli_numpy_import_seconds``): on a loaded machine both grow with every other figure.
 Targets (issue 14): the slowest ``--help`` under 0.5 s, ``info`` on a shipped recording under
 1 s, on a quiet 2-core machine.
 """
@@ -37,6 +39,7 @@ def run(quick: bool) -> dict[str, float]:
     helps = {name: _best_time([*cli, name, "--help"], repeats) for name in COMMANDS}
     return {
         "cli_python_startup_seconds": _best_time([sys.executable, "-c", "pass"], repeats),
+        "cli_numpy_import_seconds": _best_time([sys.executable, "-c", "import numpy"], repeats),
         "cli_help_seconds_max": max(helps.values()),
         "cli_info_seconds": _best_time([*cli, "info", str(INFO_RECORDING)], repeats),
     }
