@@ -57,3 +57,27 @@ def test_the_top_level_help_lists_every_exit_status(capsys: pytest.CaptureFixtur
     assert [error.exit_code for error in errors] == [2, 3, 4, 5]
     for error in errors:
         assert f"\n  {error.exit_code:<4} " in out and f"({error.__name__})" in out
+
+
+def test_the_cli_benchmark_times_every_help_and_info_as_fresh_processes(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from dflog.app.bench import cli as bench
+
+    timed: list[list[str]] = []
+
+    def fake_time(argv: list[str], repeats: int) -> float:
+        timed.append(argv)
+        return float(len(timed))  # the n-th process measured takes n seconds
+
+    monkeypatch.setattr(bench, "_best_time", fake_time)
+    figures = bench.run(quick=True)
+    helps = [argv[3] for argv in timed if argv[-1] == "--help"]
+    assert helps == list(COMMANDS)
+    assert all(argv[:3] == [sys.executable, "-m", "dflog.app.cli"] for argv in timed
+               if argv[-1] == "--help")
+    assert timed[-1][3:] == ["info", str(bench.INFO_RECORDING)]
+    # the helps are the first processes timed, so the slowest is the last of them
+    assert figures == {"cli_python_startup_seconds": len(COMMANDS) + 1.0,
+                       "cli_numpy_import_seconds": len(COMMANDS) + 2.0,
+                       "cli_help_seconds_max": float(len(COMMANDS)),
+                       "cli_info_seconds": len(COMMANDS) + 3.0}
