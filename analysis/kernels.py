@@ -67,12 +67,16 @@ def _atan2_abs(y: float, x: float) -> float:
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _odds(r: float, abs_alpha: float, s: float, big_r: float, half_over_r: float, beta: float,
-          half_over_beta: float, tol: float, max_occ: float, eps: float) -> float:
+          half_over_beta: float, tol: float, max_occ: float, eps: float,
+          floor: bool) -> float:
     """P / (1 - P) of P(s|Occupied) of a touched cell (eq. 2-5), P clamped to [eps, 1 - eps];
-    ``half_over_r`` = 1 / 2R, ``half_over_beta`` = 1 / 2 beta, s = inf for a no echo."""
+    ``half_over_r`` = 1 / 2R, ``half_over_beta`` = 1 / 2 beta, s = inf for a no echo.
+    ``floor``: Region II never gives occupied evidence (P(s|Occupied) <= 0.5)."""
     belief = (big_r - r) * half_over_r + (beta - abs_alpha) * half_over_beta
     # Region I (eq. 2) at the reading, Region II (eq. 4-5) before it.
-    p = belief * max_occ if abs(r - s) <= tol else 1.0 - belief
+    region_one = abs(r - s) <= tol
+    p = belief * max_occ if region_one else 1.0 - belief
+    p = min(p, 0.5) if floor and not region_one else p
     p = min(max(p, eps), 1.0 - eps)
     return p / (1.0 - p)
 
@@ -199,12 +203,18 @@ def _polar(dx: float, dy: float, cos_yaw: float, sin_yaw: float) -> tuple[float,
 def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                 res: float, x: float, y: float, yaw: float, s: float, beta: float,
                 big_r: float, tol: float, max_occ: float, eps: float, clamp_lo: float,
-                clamp_hi: float) -> int:
-    """Add one sonar reading to the log-odds grid (eq. 8); returns the number of cells touched."""
+                clamp_hi: float, no_echo_reach: float, floor: bool) -> int:
+    """Add one sonar reading to the log-odds grid (eq. 8); returns the number of cells touched.
+
+    A no echo (s >= R) clears the cone up to ``no_echo_reach`` (0: touches nothing) with free
+    evidence only; ``floor`` keeps the echoes' Region II free too."""
     if not s >= 0.0:  # NaN, -inf or negative: invalid
         return 0
     no_echo = s >= big_r
-    reach = big_r if no_echo else min(s + tol, big_r)
+    reach = min(no_echo_reach, big_r) if no_echo else min(s + tol, big_r)
+    if not reach > 0.0:
+        return 0
+    floor = floor or no_echo
     c0, c1, r0, r1 = cone_window(origin_x, origin_y, res, logodds.shape[1], logodds.shape[0],
                                  x, y, yaw, reach, beta)
     if c0 > c1 or r0 > r1:
@@ -234,7 +244,7 @@ def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         abs_alpha = abs(theta)
         inside = (abs_alpha <= beta) & (r <= reach)
         odds_i = _odds(r, abs_alpha, echo, big_r, half_over_r, beta, half_over_beta, tol,
-                       max_occ, eps)
+                       max_occ, eps, floor)
         touched[i] = 1.0 if inside else 0.0
         odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
     log_in_place(odds, mantissa)
@@ -301,13 +311,17 @@ def _scan_segments(c0: int, c1: int, r0: int, r1: int, origin_x: float, origin_y
 def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                 res: float, x: float, y: float, yaw: float, angles: np.ndarray,
                 ranges: np.ndarray, beta: float, big_r: float, tol: float, max_occ: float,
-                eps: float, clamp_lo: float, clamp_hi: float, on_axis: bool) -> int:
+                eps: float, clamp_lo: float, clamp_hi: float, on_axis: bool,
+                no_return_reach: float, neighbours: bool, axis_halfwidth: float) -> int:
     """Add one laser scan (beam angles in the sensor frame, within [-pi, pi]) to the log-odds
-    grid (eq. 8): each cell gets the update of its nearest beam; NaN beams update nothing and
-    +inf or >= R clears up to R. ``on_axis``: score each cell with the angular term of a cell on
-    its beam's optic axis (alpha = 0) rather than its own alpha. Returns the number of cells
-    touched, or (changing nothing) -1 when the angles are not strictly ascending, -2 when they
-    leave [-pi, pi].
+    grid (eq. 8): each cell gets the update of its nearest beam; NaN beams update nothing. A beam
+    with no return (+inf or >= R) clears up to ``no_return_reach`` (0: touches nothing) with free
+    evidence only, and with ``neighbours`` only when both neighbouring beams had no return
+    either. ``on_axis``: score each cell with the angular term of a cell on its beam's optic axis
+    (alpha = 0) rather than its own alpha. ``axis_halfwidth`` (m, inf = the whole wedge): a beam
+    touches only the cells whose centre lies within that distance of its axis. Returns the number
+    of cells touched, or (changing nothing) -1 when the angles are not strictly ascending, -2
+    when they leave [-pi, pi].
 
     The nearest beam is argmin_k |alpha - angle_k|, ties to the lower index; when the angles are
     evenly spaced (to 1e-12 rad) it is found by rounding (alpha - angle_0) / spacing."""
@@ -335,8 +349,13 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     for k in range(n):
         s = ranges[k]
         echo[k] = math.inf if s >= big_r else s
-        reach[k] = -1.0 if not s >= 0.0 else (big_r if s >= big_r else min(s + tol, big_r))
-        if reach[k] < 0.0:
+        reach[k] = -1.0 if not s >= 0.0 else (min(no_return_reach, big_r) if s >= big_r
+                                              else min(s + tol, big_r))
+        if s >= big_r and neighbours and ((k > 0 and not ranges[k - 1] >= big_r)
+                                          or (k + 1 < n and not ranges[k + 1] >= big_r)):
+            reach[k] = -1.0
+        if not reach[k] > 0.0:
+            reach[k] = -1.0
             continue
         max_reach = max(max_reach, reach[k])
         px = x + reach[k] * math.cos(yaw + angles[k])
@@ -371,9 +390,11 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     for i in range(at):
         r, theta, k = dxs[i], dys[i], beam[i]
         abs_alpha = abs(theta - angles[k])
-        inside = (abs_alpha <= beta) & (r <= reach[k])
+        # distance of the centre from the axis: r sin(alpha), alpha < beta < pi/2
+        inside = ((abs_alpha <= beta) & (r <= reach[k])
+                  & (r * math.sin(abs_alpha) <= axis_halfwidth))
         odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
-                       half_over_beta, tol, max_occ, eps)
+                       half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
         touched[i] = 1.0 if inside else 0.0
         odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
     log_in_place(odds, mantissa)

@@ -66,7 +66,8 @@ class LogOddsGrid:
         f = self.frame
         args = (f.origin_x, f.origin_y, f.resolution, float(x), float(y), float(yaw),
                 float(range_m), model.beta, model.max_range, model.tolerance,
-                model.max_occupied, model.epsilon, *self._clamp_logodds)
+                model.max_occupied, model.epsilon, *self._clamp_logodds,
+                float(model.no_echo_reach), model.region_two == "floor")
         kernels.cone_update(self.logodds, self.updates, *args)
 
     def update_scan(self, x: float, y: float, yaw: float, angles: np.ndarray,
@@ -75,10 +76,10 @@ class LogOddsGrid:
         per beam (eq. 2-5, ``LaserModel``) and eq. 8.
 
         ``angles`` (rad, sensor frame, within [-pi, pi], in any order) and ``ranges`` (m) per
-        beam; NaN (or -inf) beams update nothing, +inf (no return) clears up to the model's
-        max_range. After grouping (``model.group``), every cell gets the update of its nearest
-        kept beam. Beams either side of the +-pi seam are not neighbours: a full-turn scanner
-        leaves a sliver there.
+        beam; NaN (or -inf) beams update nothing, +inf is a beam with no return. After grouping
+        (``model.group``), every cell gets the update of its nearest kept beam; the model's
+        no-return policy and axis half-width apply. Beams either side of the +-pi seam are not
+        neighbours: a full-turn scanner leaves a sliver there.
         """
         _check_pose(x, y, yaw)
         angles = np.asarray(angles, np.float64)
@@ -92,7 +93,9 @@ class LogOddsGrid:
         f = self.frame
         args = (f.origin_x, f.origin_y, f.resolution, float(x), float(y), float(yaw), angles,
                 ranges, model.beam_half_angle, model.max_range, model.tolerance,
-                model.max_occupied, model.epsilon, *self._clamp_logodds, model.on_axis)
+                model.max_occupied, model.epsilon, *self._clamp_logodds, model.on_axis,
+                float(model.no_return_reach), model.no_return_neighbours,
+                float(model.axis_halfwidth))
         status = kernels.scan_update(self.logodds, self.updates, *args)
         if status == -1:  # not ascending
             order = np.argsort(angles, kind="stable")

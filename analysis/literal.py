@@ -18,13 +18,16 @@ def literal_cone_update(prob: list[list[float]], frame: GridFrame, x: float, y: 
 
     ``window`` = (col_first, col_last, row_first, row_last) limits the cells visited (default:
     all). A cell is in the cone when |alpha| <= beta and r <= min(s + tolerance, R), alpha being
-    the bearing of its centre from the sensor axis (0 for a centre at the sensor itself).
+    the bearing of its centre from the sensor axis (0 for a centre at the sensor itself); a no
+    echo reaches ``model.no_echo_reach`` instead, and its Region II (every Region II under
+    ``region_two = "floor"``) has P(s|O) <= 0.5.
     """
     beta, big_r, tol = model.beta, model.max_range, model.tolerance
     if not s >= 0.0:
         return
     no_echo = s >= big_r
-    reach = big_r if no_echo else min(s + tol, big_r)
+    reach = min(model.no_echo_reach, big_r) if no_echo else min(s + tol, big_r)
+    floor = no_echo or model.region_two == "floor"  # Region II gives free evidence only
     c0, c1, r0, r1 = window or (0, frame.width - 1, 0, frame.height - 1)
     for row in range(r0, r1 + 1):
         cy = frame.origin_y + (row + 0.5) * frame.resolution
@@ -42,6 +45,7 @@ def literal_cone_update(prob: list[list[float]], frame: GridFrame, x: float, y: 
                 p_occ = belief * model.max_occupied  # eq. 2 (Region I)
             else:
                 p_occ = 1.0 - belief  # eq. 4 with eq. 5 (Region II)
+                p_occ = min(p_occ, 0.5) if floor else p_occ
             p_occ = min(max(p_occ, model.epsilon), 1.0 - model.epsilon)
             old = prob[row][col]
             prob[row][col] = p_occ * old / (p_occ * old + (1.0 - p_occ) * (1.0 - old))  # eq. 8

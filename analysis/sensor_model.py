@@ -8,7 +8,14 @@ axis. A reading touches the cells inside the cone, |alpha| <= beta and r <= min(
   P(s|O) = ((R - r)/R + (beta - |alpha|)/beta) / 2 * max_occupied.
 - Region II, between the sensor and the reading, r < s - tolerance (eq. 4, 5):
   P(s|E) = ((R - r)/R + (beta - |alpha|)/beta) / 2, P(s|O) = 1 - P(s|E).
-- A reading at or beyond R is a *no echo*: Region II runs up to R and nothing is marked occupied.
+- A reading at or beyond R is a *no echo*. The paper says nothing of it; it never adds occupied
+  evidence: it clears its cone (the laser: its beam) up to ``no_echo_reach`` with free evidence
+  only, P(s|O) = min(1 - belief, 0.5), and 0 touches nothing (the named policies of
+  ``analysis.no_return``).
+- ``region_two``: ``murphy`` is eq. 4-5 as printed, under which a Region II cell near the cone's
+  edge, |alpha| > beta (1 - r/R), gets P(s|E) < 0.5, i.e. *occupied* evidence from a reading
+  that passed it; ``floor`` caps P(s|O) at 0.5 in Region II, so that space a reading passed
+  through only ever gets free evidence.
 - A NaN (or negative, or -inf) reading is invalid and touches nothing.
 
 This module holds the models' parameters; ``analysis.kernels`` evaluates the model cell by cell,
@@ -33,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from dflog.errors import DflogError
 
@@ -51,20 +59,35 @@ def _check(name: str, beta: float, max_range: float, tolerance: float, max_occup
         raise DflogError(f"{name}: epsilon {epsilon!r}, expected in (0, 0.5)")
 
 
+REGION_TWO = ("murphy", "floor")
+
+
+def _check_reach(name: str, reach: float) -> None:
+    if not reach >= 0.0:
+        raise DflogError(f"{name}: no-echo reach {reach!r} m, expected >= 0 (inf: up to R)")
+
+
 @dataclass(frozen=True)
 class ConeModel:
     """Murphy's sonar cone: half-angle ``beta`` (rad), maximum range R and Region I half-width
-    ``tolerance`` (m)."""
+    ``tolerance`` (m); a no echo clears up to ``no_echo_reach`` (m, free evidence only);
+    ``region_two`` is one of ``REGION_TWO``."""
 
     beta: float
     max_range: float
     tolerance: float
     max_occupied: float = 0.98
     epsilon: float = 1e-3
+    no_echo_reach: float = math.inf
+    region_two: str = "murphy"
 
     def __post_init__(self) -> None:
         _check("sonar cone model", self.beta, self.max_range, self.tolerance, self.max_occupied,
                self.epsilon)
+        _check_reach("sonar cone model", self.no_echo_reach)
+        if self.region_two not in REGION_TWO:
+            raise DflogError(f"sonar cone model: region_two {self.region_two!r}, expected one "
+                             f"of {', '.join(REGION_TWO)}")
 
 
 @dataclass(frozen=True)
@@ -83,18 +106,26 @@ class LaserModel:
     group: int = 1
     epsilon: float = 1e-3
     on_axis: bool = True  # angular term of a cell on the optic axis (see the module docstring)
+    no_return_reach: float = math.inf  # a beam with no return clears up to here (free only)
+    no_return_neighbours: bool = False  # ... and only when both neighbours had no return
+    axis_halfwidth: float = math.inf  # m: cells farther from the beam's axis are not touched
 
     def __post_init__(self) -> None:
         _check("laser beam model", self.beam_half_angle, self.max_range, self.tolerance,
                self.max_occupied, self.epsilon)
+        _check_reach("laser beam model", self.no_return_reach)
+        if not self.axis_halfwidth > 0.0:
+            raise DflogError(f"laser beam model: axis_halfwidth {self.axis_halfwidth!r} m, "
+                             "expected > 0 (inf: the whole wedge)")
         if not (isinstance(self.group, int) and self.group >= 1):
             raise DflogError(f"laser beam model: group {self.group!r}, expected an integer >= 1")
 
     @classmethod
     def for_scan(cls, angle_increment: float, max_range: float, tolerance: float,
                  group: int = 1, max_occupied: float = 0.98,
-                 epsilon: float = 1e-3, on_axis: bool = True) -> LaserModel:
-        """The model whose beams tile the scan: half-angle = half the spacing of the kept beams."""
+                 epsilon: float = 1e-3, on_axis: bool = True, **policy: Any) -> LaserModel:
+        """The model whose beams tile the scan: half-angle = half the spacing of the kept beams;
+        ``policy``: the no-return and axis fields."""
         return cls(abs(angle_increment) * group / 2.0, max_range, tolerance, max_occupied, group,
-                   epsilon, on_axis)
+                   epsilon, on_axis, **policy)
 

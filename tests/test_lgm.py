@@ -80,8 +80,11 @@ def test_sonar_lgm_equals_literal_eq8_on_random_readings() -> None:
     assert np.abs(grid.logodds).max() < 30  # far from saturating the literal's probabilities
     assert grid.known().sum() > 300
     np.testing.assert_allclose(grid.probability(), expected, rtol=0, atol=1e-9)
-    # The same cells were touched (every touch moves a probability: no likelihood is 0.5 here).
-    assert (grid.known() == (touched > 0)).all()
+    # The same cells were touched: every touch moves a probability except a no echo's floored
+    # Region II (P(s|O) = 0.5), so every moved cell is known and no known cell is left unmoved
+    # outside a no echo's cone.
+    assert (grid.known() >= (touched > 0)).all()
+    assert (grid.known() & (touched == 0)).sum() < (grid.known().sum() // 10)
 
 
 def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: float,
@@ -103,11 +106,17 @@ def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: 
             if not s >= 0 or alpha > beta:
                 continue
             no_echo = s >= big_r
-            if r > (big_r if no_echo else min(s + tol, big_r)):
+            if r > (min(model.no_return_reach, big_r) if no_echo else min(s + tol, big_r)):
+                continue
+            if r * math.sin(alpha) > model.axis_halfwidth:
+                continue
+            if no_echo and model.no_return_neighbours and any(
+                    0 <= i < len(ranges) and not ranges[i] >= big_r for i in (k - 1, k + 1)):
                 continue
             angular = 1.0 if model.on_axis else (beta - alpha) / beta
             belief = ((big_r - r) / big_r + angular) / 2
             p = belief * model.max_occupied if not no_echo and abs(r - s) <= tol else 1 - belief
+            p = min(p, 0.5) if no_echo else p
             p = min(max(p, model.epsilon), 1 - model.epsilon)
             prob[row][col] = eq8(prob[row][col], p)
 

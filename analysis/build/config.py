@@ -9,6 +9,7 @@ from typing import Any
 from analysis.conventional import BASELINES, ConventionalParams
 from analysis.filters import DEFAULT_PRESET, FilterPreset, load_preset
 from analysis.fusion import DEFAULT_FUSION, FUSION_RULES, LASER_TRUST, SONAR_TRUST
+from analysis.sensor_model import REGION_TWO
 from dflog.errors import DflogError
 
 GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
@@ -21,6 +22,51 @@ DEFAULT_BASELINE = "common-threshold"
 # side (dflog metrics, dflog study): grid name -> baseline.
 BASELINE_GRIDS = {"common_threshold": "common-threshold", "laser_confirmed": "laser-confirmed"}
 REPORT_GRIDS = (*GRID_NAMES, *BASELINE_GRIDS)
+LASER_FOOTPRINTS = ("axis", "wedge")
+# Region I half-widths of the sensors themselves (m): the MaxSonar's 1-inch steps and the
+# echo's spread over a 0.1 m band; the Hokuyo UBG-04LX's +-1% of the range beyond 1 m (3 cm at
+# a typical 3 m). The build never uses less than half a cell's diagonal (``region_one``).
+SONAR_TOLERANCE_M = 0.1
+LASER_TOLERANCE_M = 0.03
+# The grid covers the mapped end points with this many cells to spare (``extent`` rule).
+EXTENT_MARGIN_CELLS = 2
+
+
+@dataclass(frozen=True)
+class NoReturnPolicy:
+    """What a reading with no echo does: clear (free evidence only) up to ``reach`` metres
+    (inf: the sensor's maximum range, 0: touch nothing), for ``neighbours`` only when both
+    neighbouring laser beams had no return either. Never occupied evidence."""
+
+    reach: float
+    neighbours: bool = False
+
+
+def parse_no_return(text: str, key: str, laser: bool) -> NoReturnPolicy:
+    """``ignore``, ``clear:D`` or (laser only) ``clear-if-neighbours:D``, D in metres or ``R``
+    (the sensor's maximum range); DflogError naming ``key`` otherwise."""
+    kinds = ("clear", "clear-if-neighbours") if laser else ("clear",)
+    expected = ("ignore, " + ", ".join(f"{k}:D" for k in kinds)
+                + " (D in metres > 0, or R for the maximum range)")
+    if text == "ignore":
+        return NoReturnPolicy(0.0)
+    kind, _, distance = str(text).partition(":")
+    try:
+        reach = math.inf if distance == "R" else float(distance)
+    except ValueError:
+        reach = math.nan
+    if kind not in kinds or not (reach > 0):
+        raise DflogError(f"build config: {key} {text!r}, expected {expected}")
+    return NoReturnPolicy(reach, kind == "clear-if-neighbours")
+
+
+def region_one(tolerance: float | None, physical: float, resolution: float) -> float:
+    """The Region I half-width (m) a build uses: ``tolerance`` when given, else the sensor's
+    own value or half a cell's diagonal, whichever is larger: the cell holding the end point
+    then always gets Region I, wherever in the cell the end point falls."""
+    if tolerance is not None:
+        return tolerance
+    return max(physical, resolution * math.sqrt(0.5))
 
 
 @dataclass(frozen=True)
@@ -28,12 +74,27 @@ class BuildConfig:
     """How to rebuild the maps.
 
     - ``resolution``: cell size (m). The grid frame is the blueprint's (resampled to this cell
-      size) when the recording has one, else the pose track's bounding box grown by the longest
-      sensor range; ``extent`` = (x_min, y_min, x_max, y_max) in metres overrides both.
+      size) when the recording has one, else the bounding box of the poses and of the end points
+      of every mapped reading (``EXTENT_MARGIN_CELLS`` to spare, origin on the resolution);
+      ``extent`` = (x_min, y_min, x_max, y_max) in metres overrides both.
     - ``filter_preset``: dedicated filter preset name or .toml path (eq. 10, 11).
     - ``fusion``: how the filtered LGMs are fused, one of ``analysis.fusion.FUSION_RULES``.
     - ``conventional``: parameters of the reconstructed thresholding baseline (eq. 1).
-    - ``sonar_tolerance``, ``laser_tolerance``: Region I half-width (m) of eq. 2-5.
+    - ``sonar_tolerance``, ``laser_tolerance``: Region I half-width (m) of eq. 2-5; None = the
+      sensor's own (``SONAR_TOLERANCE_M``, ``LASER_TOLERANCE_M``) or half a cell's diagonal,
+      whichever is larger (``region_one``).
+    - ``sonar_no_echo``, ``laser_no_return``: what a reading without an echo does
+      (``parse_no_return``): ``ignore`` (the default for both, chosen in docs/real-data.md),
+      ``clear:D``, for the laser also ``clear-if-neighbours:D``. Never occupied evidence.
+    - ``sonar_region_two``: ``floor`` (default: a reading never gives occupied evidence to the
+      space it passed through) or ``murphy`` (eq. 4-5 as printed), see analysis.sensor_model.
+    - ``sonar_beam_half_angle`` (rad): overrides the rig's cone half-angle beta, None = the
+      rig's (or the readings' field_of_view / 2).
+    - ``laser_footprint``: ``axis`` (default: a beam touches the cells whose centre lies within
+      half a cell of its optic axis, the cells the axis crosses) or ``wedge`` (every cell nearer
+      that beam than any other, up to half the beam spacing either side).
+    - ``readings_per_pose``: at most this many readings per sensor are mapped while the robot
+      stands at one pose (None: all); the paper has one observation per sensor per position.
     - ``laser_group``: beam decimation of the paper's footnote 1; ``laser_beam_half_angle``
       (rad): the beam cone, None = half the spacing of the kept beams; ``laser_on_axis``:
       score the laser's cells as elements of the optic axis (True, see analysis.sensor_model)
@@ -57,8 +118,14 @@ class BuildConfig:
     filter_preset: str = DEFAULT_PRESET
     fusion: str = DEFAULT_FUSION
     conventional: ConventionalParams = field(default_factory=ConventionalParams)
-    sonar_tolerance: float = 0.1
-    laser_tolerance: float = 0.05
+    sonar_tolerance: float | None = None
+    laser_tolerance: float | None = None
+    sonar_no_echo: str = "ignore"
+    laser_no_return: str = "ignore"
+    sonar_region_two: str = "floor"
+    sonar_beam_half_angle: float | None = None
+    laser_footprint: str = "axis"
+    readings_per_pose: int | None = None
     laser_group: int = 1
     laser_beam_half_angle: float | None = None
     laser_on_axis: bool = True
@@ -105,8 +172,21 @@ def check_config(config: BuildConfig) -> FilterPreset:
         raise fail("clamp", config.clamp, "(p_min, p_max) with 0 < p_min < 0.5 < p_max < 1")
     for key in ("sonar_tolerance", "laser_tolerance"):
         value = getattr(config, key)
-        if not (math.isfinite(value) and value >= 0):
-            raise fail(key, value, "a tolerance >= 0 in metres")
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise fail(key, value, "a tolerance >= 0 in metres, or None")
+    parse_no_return(config.sonar_no_echo, "sonar_no_echo", laser=False)
+    parse_no_return(config.laser_no_return, "laser_no_return", laser=True)
+    if config.sonar_region_two not in REGION_TWO:
+        raise fail("sonar_region_two", config.sonar_region_two, f"one of {', '.join(REGION_TWO)}")
+    if config.laser_footprint not in LASER_FOOTPRINTS:
+        raise fail("laser_footprint", config.laser_footprint,
+                   f"one of {', '.join(LASER_FOOTPRINTS)}")
+    beta = config.sonar_beam_half_angle
+    if beta is not None and not 0.0 < beta < math.pi / 2:
+        raise fail("sonar_beam_half_angle", beta, "radians in (0, pi/2)")
+    cap = config.readings_per_pose
+    if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
+        raise fail("readings_per_pose", cap, "an integer >= 1, or None")
     if not 0.0 < config.max_occupied <= 1.0:
         raise fail("max_occupied", config.max_occupied, "a probability in (0, 1]")
     if isinstance(config.laser_group, bool) or not (isinstance(config.laser_group, int)
@@ -127,3 +207,12 @@ def check_config(config: BuildConfig) -> FilterPreset:
                 and 0.0 < bounds[0] < 0.5 < bounds[1] < 1.0):
             raise fail(key, bounds, "(low, high) with 0 < low < 0.5 < high < 1")
     return load_preset(config.filter_preset)
+
+
+# The defaults before the real-data study (docs/real-data.md), kept by name. One difference is
+# unavoidable: a no echo no longer gets Murphy's Region II (occupied evidence near R).
+RECIPES: dict[str, BuildConfig] = {
+    "paper-v1": BuildConfig(sonar_tolerance=0.1, laser_tolerance=0.05, sonar_no_echo="clear:R",
+                            laser_no_return="clear:R", sonar_region_two="murphy",
+                            laser_footprint="wedge"),
+}

@@ -31,6 +31,28 @@ from dflog.world.se2 import compose_arrays, wrap_angles
 Update = Callable[[], None]
 
 
+class PoseCap:
+    """``readings_per_pose``: at most ``cap`` readings of a sensor are mapped while the robot
+    stays at one pose (the same x, y, theta as that sensor's previous mapped reading); ``capped``
+    counts the readings left out."""
+
+    def __init__(self, cap: int | None) -> None:
+        self.cap, self.capped = cap, 0
+        self._last: dict[int, tuple[float, float, float]] = {}
+        self._count: dict[int, int] = {}
+
+    def admit(self, sensor: int, pose: tuple[float, float, float]) -> bool:
+        """Whether the next reading of ``sensor`` at ``pose`` is mapped."""
+        if self.cap is None:
+            return True
+        count = self._count.get(sensor, 0) + 1 if self._last.get(sensor) == pose else 1
+        if count > self.cap:
+            self.capped += 1
+            return False
+        self._last[sensor], self._count[sensor] = pose, count
+        return True
+
+
 class SonarFeed:
     """The sonar readings, placed all at once (the table is small), handed out in stamp order;
     ``counts`` (reason -> readings) is filled on construction."""
@@ -60,6 +82,11 @@ class SonarFeed:
         tally = np.bincount(codes, minlength=len(REASONS))
         counts.update(zip(REASONS, map(int, tally), strict=True))
         self.mapped = np.isin(codes, MAPPED_CODES)
+        self.cap = PoseCap(plan.config.readings_per_pose)
+        if self.cap.cap is not None:
+            for row in np.flatnonzero(self.mapped):
+                pose = (float(placed.x[row]), float(placed.y[row]), float(placed.theta[row]))
+                self.mapped[row] = self.cap.admit(int(self.which[row]), pose)
 
     def until(self, stop: int) -> Iterator[tuple[int, Callable[[], None]]]:
         """The mapped readings of the rows before ``stop`` not handed out yet."""
@@ -82,6 +109,7 @@ class LaserFeed:
         self.deskew = plan.config.laser_deskew
         self.scan_counts, self.beam_counts = scan_counts, beam_counts
         self._sensors: dict[tuple[str, float, float, float], Sensor | None] = {}
+        self.cap = PoseCap(plan.config.readings_per_pose)
 
     def _sensor(self, scans: LaserScans) -> Sensor | None:
         """The laser of this batch's layout (the reader starts a new batch when it changes)."""
@@ -100,6 +128,11 @@ class LaserFeed:
         status = placed.status if s is not None else np.full(n, UNKNOWN_FRAME)
         self.placed = status == PLACED
         refused = np.bincount(status[~self.placed], minlength=len(REASONS))
+        if self.cap.cap is not None:  # a scan beyond the cap is placed but not mapped
+            for j in np.argsort(scans.stamp_ns, kind="stable"):
+                if self.placed[j]:
+                    self.placed[j] = self.cap.admit(0, (float(placed.x[j]), float(placed.y[j]),
+                                                        float(placed.theta[j])))
         for code in np.flatnonzero(refused):
             self.scan_counts[REASONS[code]] += int(refused[code])
             self.beam_counts[REASONS[code]] += int(refused[code]) * beams

@@ -8,14 +8,24 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
 import polars as pl
 
-from analysis.build.config import BuildConfig, check_config
+from analysis.build.config import (
+    EXTENT_MARGIN_CELLS,
+    LASER_TOLERANCE_M,
+    SONAR_TOLERANCE_M,
+    BuildConfig,
+    check_config,
+    parse_no_return,
+    region_one,
+)
 from analysis.filters import FilterPreset
 from analysis.sensor_model import ConeModel, LaserModel
-from analysis.sync import PoseTrack
+from analysis.sync import ECHO, NO_ECHO, PLACED, PoseTrack, classify_ranges
 from dflog.errors import DflogError
 from dflog.recording.contract import (
     EVENTS,
@@ -30,12 +40,16 @@ from dflog.recording.contract import (
 from dflog.recording.messages import quaternion_to_yaw
 from dflog.recording.reader import LaserScans, Recording, open_recording
 from dflog.world.blueprint import GridFrame
+from dflog.world.se2 import compose_arrays
+
+SCAN_BATCH = 2048
 
 # Peak memory of a build per grid cell: two LGMs (log-odds float64 + update count int32), the six
 # snapshot grids (float64 + bool) and the temporaries of filtering and fusion.
 BYTES_PER_CELL = 128
 
 Mount = tuple[float, float, float]
+Bounds = tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -114,7 +128,8 @@ def plan_build(recording: Recording | str | os.PathLike[str],
     first_scan = (next(iter(rec.iter_scans(batch=1, topic=laser_topic)), None)
                   if laser_topic else None)
     laser = laser_sensor(rec, first_scan, mounts, config)
-    frame = _grid_frame(rec, track, [*sonars.values(), laser], config)
+    frame = _grid_frame(rec, track, config, lambda: _mapped_bounds(
+        rec, track, mounts, sonar_table, sonars, laser_topic, config))
     _check_memory(frame, source)
     skipped: dict[str, str] = {}
     if not has_sonar:
@@ -174,12 +189,18 @@ def _sonar_sensors(rec: Recording, table: pl.DataFrame | None,
         if frame_id not in mounts:
             continue
         spec = specs.get(frame_id)
-        beta = spec.beta if spec else row["field_of_view"] / 2.0
+        beta = config.sonar_beam_half_angle or (spec.beta if spec
+                                                else row["field_of_view"] / 2.0)
         min_range = spec.min_range if spec else row["min_range"]
         max_range = spec.max_range if spec else row["max_range"]
         try:
-            model = ConeModel(float(beta), float(max_range), config.sonar_tolerance,
-                              config.max_occupied)
+            model = ConeModel(float(beta), float(max_range),
+                              region_one(config.sonar_tolerance, SONAR_TOLERANCE_M,
+                                         config.resolution),
+                              config.max_occupied,
+                              no_echo_reach=parse_no_return(config.sonar_no_echo,
+                                                            "sonar_no_echo", laser=False).reach,
+                              region_two=config.sonar_region_two)
         except DflogError as error:
             raise DflogError(f"{rec.path.name}: sonar frame {frame_id!r}: {error}") from None
         sensors[frame_id] = Sensor(*mounts[frame_id], float(min_range), float(max_range),
@@ -203,35 +224,91 @@ def laser_sensor(rec: Recording, first_scan: LaserScans | None,
         rec.rig.laser.frame_id == first_scan.frame_id) else None
     min_range = spec.min_range if spec else first_scan.range_min
     max_range = spec.max_range if spec else first_scan.range_max
+    policy = parse_no_return(config.laser_no_return, "laser_no_return", laser=True)
+    tolerance = region_one(config.laser_tolerance, LASER_TOLERANCE_M, config.resolution)
+    extras = {"on_axis": config.laser_on_axis, "no_return_reach": policy.reach,
+              "no_return_neighbours": policy.neighbours,
+              "axis_halfwidth": (config.resolution / 2.0 if config.laser_footprint == "axis"
+                                 else math.inf)}
     try:
         if config.laser_beam_half_angle is None:
-            model = LaserModel.for_scan(increment, float(max_range), config.laser_tolerance,
-                                        config.laser_group, config.max_occupied,
-                                        on_axis=config.laser_on_axis)
+            model = LaserModel.for_scan(increment, float(max_range), tolerance,
+                                        config.laser_group, config.max_occupied, **extras)
         else:
-            model = LaserModel(config.laser_beam_half_angle, float(max_range),
-                               config.laser_tolerance, config.max_occupied, config.laser_group,
-                               on_axis=config.laser_on_axis)
+            model = LaserModel(config.laser_beam_half_angle, float(max_range), tolerance,
+                               config.max_occupied, config.laser_group, **extras)
     except DflogError as error:
         raise DflogError(f"{where}: {error}") from None
     return Sensor(*mounts[first_scan.frame_id], float(min_range), float(max_range), model)
 
 
-def _grid_frame(rec: Recording, track: PoseTrack, sensors: list[Sensor | None],
-                config: BuildConfig) -> GridFrame:
-    """The extent if given, else the blueprint's frame at the build's resolution, else the pose
-    track's bounding box grown by the farthest a sensor reaches (origin on the resolution)."""
+def _grid_frame(rec: Recording, track: PoseTrack, config: BuildConfig,
+                mapped_bounds: Callable[[], Bounds]) -> GridFrame:
+    """The extent if given, else the blueprint's frame at the build's resolution, else the
+    bounding box of the poses and of what the readings map (``mapped_bounds``), with
+    ``EXTENT_MARGIN_CELLS`` to spare and the origin on the resolution."""
     res = config.resolution
     if config.extent is not None:
         return _frame_around(*config.extent, res)
     if rec.blueprint is not None:
         return rec.blueprint.frame.at_resolution(res)
-    reach = max((math.hypot(s.mount_x, s.mount_y) + s.max_range for s in sensors if s),
-                default=0.0)
-    x_min, x_max = track.x.min() - reach, track.x.max() + reach
-    y_min, y_max = track.y.min() - reach, track.y.max() + reach
+    x_min, y_min, x_max, y_max = mapped_bounds()
+    margin = EXTENT_MARGIN_CELLS * res
+    x_min, x_max = min(x_min, track.x.min()) - margin, max(x_max, track.x.max()) + margin
+    y_min, y_max = min(y_min, track.y.min()) - margin, max(y_max, track.y.max()) + margin
     return _frame_around(math.floor(x_min / res) * res, math.floor(y_min / res) * res,
                          x_max, y_max, res)
+
+
+def _reach(ranges: np.ndarray, sensor: Sensor, reach_no_echo: float) -> np.ndarray:
+    """How far each reading maps (m): an echo to s + tolerance, a no echo as its policy says,
+    anything refused (invalid, too close) 0."""
+    codes = classify_ranges(ranges, sensor.min_range, sensor.max_range)
+    tolerance = sensor.model.tolerance
+    return np.where(codes == ECHO, np.minimum(ranges + tolerance, sensor.max_range),
+                    np.where(codes == NO_ECHO, min(reach_no_echo, sensor.max_range), 0.0))
+
+
+def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
+                   sonar_table: pl.DataFrame | None, sonars: dict[str, Sensor],
+                   laser_topic: str | None, config: BuildConfig) -> Bounds:
+    """(x_min, y_min, x_max, y_max) of the end points of every mapped laser beam and of the
+    disc each mapped sonar reading reaches, placed at their stamps (the laser's mid-sweep
+    turn moves an end point by well under the margin)."""
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    if laser_topic is not None:
+        for scans in rec.iter_scans(batch=SCAN_BATCH, topic=laser_topic):
+            sensor = laser_sensor(rec, scans, mounts, config)
+            placed = track.interpolate(scans.stamp_ns)
+            keep = placed.status == PLACED
+            if sensor is None or not keep.any():
+                continue
+            x, y, yaw = compose_arrays(placed.x[keep], placed.y[keep], placed.theta[keep],
+                                       sensor.mount_x, sensor.mount_y, sensor.mount_yaw)
+            reach = _reach(scans.ranges[keep].astype(np.float64), sensor,
+                           sensor.model.no_return_reach)
+            heading = yaw[:, None] + scans.angles()[None, :]
+            xs += [x, (x[:, None] + reach * np.cos(heading)).ravel()]
+            ys += [y, (y[:, None] + reach * np.sin(heading)).ravel()]
+    if sonar_table is not None and sonars:
+        frames = sonar_table["frame_id"].to_numpy().astype(str)
+        stamps = sonar_table["stamp_ns"].to_numpy()
+        ranges = sonar_table["range_m"].to_numpy().astype(np.float64)
+        for frame_id, sensor in sonars.items():
+            rows = frames == frame_id
+            placed = track.interpolate(stamps[rows])
+            keep = placed.status == PLACED
+            x, y, _ = compose_arrays(placed.x[keep], placed.y[keep], placed.theta[keep],
+                                     sensor.mount_x, sensor.mount_y, sensor.mount_yaw)
+            reach = _reach(ranges[rows][keep], sensor, sensor.model.no_echo_reach)
+            xs += [x - reach, x + reach]
+            ys += [y - reach, y + reach]
+    x_all = np.concatenate(xs) if xs else np.empty(0)
+    y_all = np.concatenate(ys) if ys else np.empty(0)
+    if x_all.size == 0:
+        return (math.inf, math.inf, -math.inf, -math.inf)
+    return (float(x_all.min()), float(y_all.min()), float(x_all.max()), float(y_all.max()))
 
 
 def _frame_around(x_min: float, y_min: float, x_max: float, y_max: float,

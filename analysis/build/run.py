@@ -19,7 +19,7 @@ import numpy as np
 
 from analysis.build.config import BASELINE_GRIDS, GRID_NAMES, BuildConfig, check_config
 from analysis.build.feeds import LaserFeed, SonarFeed, Update
-from analysis.build.plan import BuildPlan, plan_build
+from analysis.build.plan import SCAN_BATCH, BuildPlan, plan_build
 from analysis.conventional import common_threshold_lgm, conventional_map
 from analysis.filters import FilterPreset, apply_filter
 from analysis.fusion import fuse
@@ -29,7 +29,6 @@ from analysis.sync import AFTER_TRACK, BEFORE_TRACK, IN_GAP, REASONS, UNKNOWN_FR
 from dflog.recording.reader import Recording
 from dflog.world.blueprint import GridFrame
 
-SCAN_BATCH = 2048
 SCAN_COUNT_KEYS = ("mapped", *(REASONS[code] for code in (BEFORE_TRACK, AFTER_TRACK, IN_GAP,
                                                           UNKNOWN_FRAME)))
 
@@ -203,6 +202,12 @@ class MapBuild:
         if sonar is not None:
             yield from sonar.until(sonar.stamp_ns.size)
         self._progress(scan_total + sonar_total, scan_total + sonar_total)
+        cap = plan.config.readings_per_pose
+        if cap is not None:
+            self.report.notes.append(
+                f"readings_per_pose {cap}: {sonar.cap.capped if sonar else 0} sonar readings "
+                f"and {laser.cap.capped if plan.laser_topic else 0} laser scans beyond it at "
+                "one pose were not mapped")
 
     def _progress(self, done: int, total: int) -> None:
         if self.progress is not None:

@@ -24,7 +24,10 @@ Choices, each reported in the import's notes:
   median laser-in-robot pose of the ROBOTLASER lines.
 - Ranges at or beyond the maximum (``robot_front_laser_max``, the ROBOTLASER field, or
   ``DEFAULT_MAX_RANGE_M``) are no-returns (+inf, REP 117); zero or negative ranges are invalid
-  (NaN).
+  (NaN). Without a logged maximum, a laser whose largest reading recurs (``SCALE_TOP_REPEATS``
+  times or more) reports its no-returns as the top of its scale (a SICK's codes sit within
+  ``SCALE_TOP_SHARE`` of it: 81.83-81.91 m, 32.759-32.767 m): readings that high are
+  no-returns too, whatever the default says.
 - Times. Timestamps (the ipc timestamp, seconds) are kept when they never go backwards and are
   never missing. Otherwise the line order rules: a missing (zero) or backward timestamp is placed
   ``SYNTHETIC_STEP_NS`` after the previous line, and after a jump back of more than
@@ -44,7 +47,7 @@ import gzip
 import math
 import os
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -69,6 +72,8 @@ from recorders.importers import ImportSummary
 DEFAULT_MAX_RANGE_M = 50.0  # SICK logs: 50 m or more (81.83 in Intel's) means no return
 DEFAULT_FOV_DEG = 180.0
 SYNTHETIC_STEP_NS = 1_000_000
+SCALE_TOP_SHARE = 1e-3
+SCALE_TOP_REPEATS = 10
 CLOCK_RESTART_NS = 60_000_000_000
 # Fewer distinct stamps than this share of the lines (406 scans, 2 stamps in a log written with
 # "%g"): the stamps cannot order the lines, which then set the times alone.
@@ -503,6 +508,8 @@ def _resolve_lasers(log: CarmenLog) -> list[_Laser]:
             kind = old_kind
             mount = param_mount(log.params, laser)
             geometry = laser_geometry(log.params, laser, lines[0].ranges.size, log.summary)
+            if f"robot_{laser}_laser_max" not in log.params:
+                geometry = _scale_top(geometry, lines, log)
             for line in lines:
                 line.robot_pose = remove_mount(line.laser_pose, mount)
         else:
@@ -516,6 +523,20 @@ def _resolve_lasers(log: CarmenLog) -> list[_Laser]:
                                  f"the first line has {beams}")
         lasers.append(_Laser(kind, kept, geometry, mount, topic, frame))
     return lasers
+
+
+def _scale_top(geometry: BeamLayout, lines: list[LaserLine], log: CarmenLog) -> BeamLayout:
+    """The geometry with its no-return limit lowered to the top of the laser's scale, when the
+    log's largest reading recurs (see the module docstring)."""
+    top = max(float(line.ranges.max()) for line in lines if line.ranges.size)
+    repeats = sum(int(np.sum(line.ranges == top)) for line in lines)
+    limit = top * (1.0 - SCALE_TOP_SHARE)
+    if repeats < SCALE_TOP_REPEATS or limit >= geometry.max_range:
+        return geometry
+    log.summary.notes.append(
+        f"laser: the largest reading, {top:g} m, recurs {repeats} times: the top of the "
+        f"laser's scale, so readings from {limit:g} m are no-returns")
+    return replace(geometry, max_range=limit)
 
 
 def _drop_odd_sonar_lines(log: CarmenLog) -> None:
