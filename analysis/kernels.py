@@ -399,3 +399,118 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
     log_in_place(odds, mantissa)
     return _apply_logodds(logodds, updates, cells, odds, touched, clamp_lo, clamp_hi)
+
+
+@njit(cache=True, error_model="numpy")
+def _axis_pack(mark: np.ndarray, stamp: int, cells: np.ndarray, dxs: np.ndarray,
+               dys: np.ndarray, origin_x: float, origin_y: float, res: float, x: float,
+               y: float, heading: float, length: float, halfwidth: float, at: int) -> int:
+    """Append to ``cells``/``dxs``/``dys`` from ``at`` every cell whose centre lies within
+    ``halfwidth`` of the segment of ``length`` from (x, y) along ``heading`` (a superset: the
+    columns, or rows, it spans with two cells to spare, the cells of each within ``halfwidth``
+    of the line), skipping cells already marked with ``stamp``; returns the new count."""
+    height, width = mark.shape
+    flat = mark.reshape(-1)
+    c, s = math.cos(heading), math.sin(heading)
+    x_major = abs(c) >= abs(s)
+    # along: the axis stepped cell by cell; across: the other one
+    a0, a1 = (x, x + length * c) if x_major else (y, y + length * s)
+    along_origin, across_origin = (origin_x, origin_y) if x_major else (origin_y, origin_x)
+    along_n, across_n = (width, height) if x_major else (height, width)
+    slope = s / c if x_major else c / s
+    start = y if x_major else x
+    base = x if x_major else y
+    half = halfwidth / (abs(c) if x_major else abs(s))
+    first = max(math.floor((min(a0, a1) - along_origin) / res) - 2, 0)
+    last = min(math.floor((max(a0, a1) - along_origin) / res) + 2, along_n - 1)
+    for i in range(first, last + 1):
+        centre = along_origin + (i + 0.5) * res
+        line = start + (centre - base) * slope
+        lo = max(math.ceil((line - half - across_origin) / res - 0.5), 0)
+        hi = min(math.floor((line + half - across_origin) / res - 0.5), across_n - 1)
+        for j in range(lo, hi + 1):
+            cell = j * width + i if x_major else i * width + j
+            if flat[cell] == stamp:
+                continue
+            flat[cell] = stamp
+            other = across_origin + (j + 0.5) * res
+            cells[at] = cell
+            dxs[at] = (centre if x_major else other) - x
+            dys[at] = (other if x_major else centre) - y
+            at += 1
+    return at
+
+
+@njit(cache=True, error_model="numpy")
+def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray, stamp: int,
+                     fbuf: np.ndarray, ibuf: np.ndarray, need: np.ndarray, origin_x: float,
+                     origin_y: float, res: float, x: float, y: float, yaw: float,
+                     angles: np.ndarray, ranges: np.ndarray, beta: float, big_r: float,
+                     tol: float, max_occ: float, eps: float, clamp_lo: float, clamp_hi: float,
+                     on_axis: bool, no_return_reach: float, neighbours: bool,
+                     axis_halfwidth: float) -> int:
+    """``scan_update`` for a finite ``axis_halfwidth``: the same cells and likelihoods, found
+    by walking each beam's axis instead of testing every cell of the scan's window, in the
+    caller's buffers (``mark``: int64 like the grid, ``fbuf`` float64 [5, N], ``ibuf`` int64
+    [2, N]): nothing is allocated per scan but the per-beam arrays. Returns what
+    ``scan_update`` returns, or -3 (changing nothing) with ``need[0]`` = the N required."""
+    n = angles.shape[0]
+    if n == 0:
+        return 0
+    first_angle = angles[0]
+    step = (angles[n - 1] - first_angle) / (n - 1) if n > 1 else 1.0
+    per_step = 1.0 / step
+    uniform = True
+    for k in range(n):
+        if k > 0 and not angles[k] > angles[k - 1]:
+            return -1
+        uniform &= abs(angles[k] - (first_angle + k * step)) <= 1e-12
+    if not (first_angle >= -math.pi and angles[n - 1] <= math.pi):
+        return -2
+    reach = np.empty(n)
+    echo = np.empty(n)
+    bound = 0
+    for k in range(n):
+        s = ranges[k]
+        echo[k] = math.inf if s >= big_r else s
+        reach[k] = -1.0 if not s >= 0.0 else (min(no_return_reach, big_r) if s >= big_r
+                                              else min(s + tol, big_r))
+        if s >= big_r and neighbours and ((k > 0 and not ranges[k - 1] >= big_r)
+                                          or (k + 1 < n and not ranges[k + 1] >= big_r)):
+            reach[k] = -1.0
+        if not reach[k] > 0.0:
+            reach[k] = -1.0
+            continue
+        # columns spanned (+ 5 to spare) times the cells of each within the half-width
+        bound += (int(reach[k] / res) + 6) * (int(2.0 * axis_halfwidth * 1.4143 / res) + 2)
+    if bound > fbuf.shape[1]:
+        need[0] = bound
+        return -3
+    cells, beam = ibuf[0], ibuf[1]
+    dxs, dys, odds, touched, mantissa = fbuf[0], fbuf[1], fbuf[2], fbuf[3], fbuf[4]
+    at = 0
+    for k in range(n):
+        if reach[k] > 0.0:
+            at = _axis_pack(mark, stamp, cells, dxs, dys, origin_x, origin_y, res, x, y,
+                            yaw + angles[k], reach[k], axis_halfwidth, at)
+    cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
+    half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
+    for i in range(at):
+        r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
+        dxs[i], dys[i] = r, theta
+        beam[i] = int(min(max((theta - first_angle) * per_step, 0.0), n - 1.0) + 0.5)
+    if not uniform:
+        for i in range(at):
+            beam[i] = _nearest_beam(dys[i], beam[i], angles)
+    for i in range(at):
+        r, theta, k = dxs[i], dys[i], beam[i]
+        abs_alpha = abs(theta - angles[k])
+        inside = ((abs_alpha <= beta) & (r <= reach[k])
+                  & (r * math.sin(abs_alpha) <= axis_halfwidth))
+        odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
+                       half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
+        touched[i] = 1.0 if inside else 0.0
+        odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
+    log_in_place(odds[:at], mantissa[:at])
+    return _apply_logodds(logodds, updates, cells[:at], odds[:at], touched[:at], clamp_lo,
+                          clamp_hi)

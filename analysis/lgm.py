@@ -58,6 +58,13 @@ class LogOddsGrid:
                                                                              logit(clamp[1]))
         self.logodds = np.zeros((frame.height, frame.width), np.float64)
         self.updates = np.zeros((frame.height, frame.width), np.int32)
+        # Buffers of the beam-axis scan kernel, made on its first scan and grown when a scan
+        # needs more: no scan allocates its cell arrays (``kernels.axis_scan_update``).
+        self._mark: np.ndarray | None = None
+        self._stamp = 0
+        self._fbuf = np.empty((5, 0))
+        self._ibuf = np.empty((2, 0), np.int64)
+        self._need = np.zeros(1, np.int64)
 
     def update_cone(self, x: float, y: float, yaw: float, range_m: float,
                     model: ConeModel) -> None:
@@ -96,17 +103,33 @@ class LogOddsGrid:
                 model.max_occupied, model.epsilon, *self._clamp_logodds, model.on_axis,
                 float(model.no_return_reach), model.no_return_neighbours,
                 float(model.axis_halfwidth))
-        status = kernels.scan_update(self.logodds, self.updates, *args)
+        status = self._scan(args, math.isfinite(model.axis_halfwidth))
         if status == -1:  # not ascending
             order = np.argsort(angles, kind="stable")
             if not np.all(np.diff(angles[order]) > 0.0):
                 raise DflogError("laser scan: repeated or NaN beam angles, expected distinct "
                                  "angles")
             args = (*args[:6], angles[order], ranges[order], *args[8:])
-            status = kernels.scan_update(self.logodds, self.updates, *args)
+            status = self._scan(args, math.isfinite(model.axis_halfwidth))
         if status == -2:
             raise DflogError(f"laser scan: beam angles from {angles.min():.6g} to "
                              f"{angles.max():.6g} rad, expected within [-pi, pi]")
+
+    def _scan(self, args: tuple, on_axes: bool) -> int:
+        """One scan through the window kernel, or the beam-axis kernel in this grid's buffers."""
+        if not on_axes:
+            return kernels.scan_update(self.logodds, self.updates, *args)
+        if self._mark is None:
+            self._mark = np.zeros(self.logodds.shape, np.int64)
+        self._stamp += 1
+        while True:
+            status = kernels.axis_scan_update(self.logodds, self.updates, self._mark,
+                                              self._stamp, self._fbuf, self._ibuf, self._need,
+                                              *args)
+            if status != -3:
+                return status
+            size = int(self._need[0]) * 2
+            self._fbuf, self._ibuf = np.empty((5, size)), np.empty((2, size), np.int64)
 
     def probability(self) -> np.ndarray:
         """P(occupied) per cell, float64 [H, W]; 0.5 where never updated."""

@@ -129,13 +129,22 @@ def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: 
     (1, 61, 0.0, False),  # the literal cone: each cell scored with its own alpha
     (1, 61, 0.3, False),
 ])
+@pytest.mark.parametrize(("axis", "no_return", "neighbours"), [
+    (math.inf, math.inf, False),  # the whole wedge, no returns cleared to R
+    (0.05, math.inf, False),      # the optic-axis footprint: the beam-walking kernel
+    (0.05, 1.2, True),            # ... with clear-if-neighbours:1.2
+    (math.inf, 0.0, False),       # no returns ignored
+])
 def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int, beams: int, jitter: float,
-                                                    on_axis: bool) -> None:
+                                                    on_axis: bool, axis: float,
+                                                    no_return: float, neighbours: bool) -> None:
     rng = np.random.default_rng(11 + group + beams)
     step = math.radians(4.0)
     angles = (np.arange(beams) - (beams - 1) / 2) * step
     angles += rng.uniform(-jitter, jitter, beams) * step
-    model = LaserModel.for_scan(step, 2.5, 0.1, group=group, on_axis=on_axis)
+    model = LaserModel.for_scan(step, 2.5, 0.1, group=group, on_axis=on_axis,
+                                axis_halfwidth=axis, no_return_reach=no_return,
+                                no_return_neighbours=neighbours)
     grid = LogOddsGrid(FRAME)
     literal = [[0.5] * FRAME.width for _ in range(FRAME.height)]
     for _ in range(6):
@@ -146,7 +155,7 @@ def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int, beams: int, jitte
         ranges[rng.random(angles.size) < 0.05] = 3.0  # beyond max_range: no echo
         grid.update_scan(x, y, yaw, angles, ranges, model)
         literal_scan_update(literal, FRAME, x, y, yaw, angles.tolist(), ranges.tolist(), model)
-    assert grid.known().sum() > 200
+    assert grid.known().sum() > (200 if math.isinf(axis) else 80)
     np.testing.assert_allclose(grid.probability(), np.array(literal), rtol=0, atol=1e-9)
 
 

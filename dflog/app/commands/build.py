@@ -14,6 +14,7 @@ the blueprint's known cells of 1 + log2 of the probability the map gives to the 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 from rich.console import Console
@@ -26,7 +27,8 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from analysis.build import BuildResult, build_maps
+from analysis.build import BuildConfig, BuildResult, build_maps
+from analysis.sensor_model import REGION_TWO
 from analysis.sync import MAPPED_CODES, REASONS
 from dflog.app.commands.options import add_map_options, config_from_args, snapshot_argument
 
@@ -43,10 +45,45 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="when grids.mcap gets a snapshot: at the end of each station "
                              "(default), only at the end, every SECONDS of recording time, or "
                              "after every reading")
+    real = parser.add_argument_group("real-data options (docs/real-data.md)")
+    real.add_argument("--extent", type=extent_argument, metavar="X0,Y0,X1,Y1",
+                      help="the grid's extent in metres (default: the blueprint's, else the "
+                           "poses and the mapped end points)")
+    real.add_argument("--laser-no-return", metavar="ignore|clear:D|clear-if-neighbours:D",
+                      help="what a laser beam with no return does: nothing, clear up to D m "
+                           "(R: the maximum range), or clear only when both neighbouring beams "
+                           f"had no return either (default {BuildConfig.laser_no_return})")
+    real.add_argument("--sonar-no-echo", metavar="ignore|clear:D",
+                      help="what a sonar reading without echo does (default "
+                           f"{BuildConfig.sonar_no_echo}); never occupied evidence")
+    real.add_argument("--sonar-region-two", choices=REGION_TWO,
+                      help="Region II of the sonar cone: murphy (eq. 4-5 as printed) or floor "
+                           f"(never occupied evidence) (default {BuildConfig.sonar_region_two})")
+    real.add_argument("--sonar-beam-half-angle", type=float, metavar="DEG",
+                      dest="sonar_beam_half_angle_deg",
+                      help="the sonar cone's half-angle beta in degrees (default: the rig's)")
+    real.add_argument("--readings-per-pose", type=int, metavar="N",
+                      help="map at most N readings per sensor while the robot stands at one "
+                           "pose (default: all)")
+
+
+def extent_argument(text: str) -> tuple[float, float, float, float]:
+    """argparse type of --extent: four finite numbers x0,y0,x1,y1 with x0 < x1 and y0 < y1."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if not (len(values) == 4 and all(math.isfinite(v) for v in values)
+            and values[0] < values[2] and values[1] < values[3]):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected X0,Y0,X1,Y1 in metres with X0 < X1 and Y0 < Y1")
+    return values  # type: ignore[return-value]
 
 
 def run(args: argparse.Namespace) -> int:
-    config = config_from_args(args)
+    beta_deg = args.sonar_beam_half_angle_deg
+    fixed = {} if beta_deg is None else {"sonar_beam_half_angle": math.radians(beta_deg)}
+    config = config_from_args(args, **fixed)
     console = Console(stderr=True)
     started = time.perf_counter()
     bar = Progress(TextColumn("building"), BarColumn(), MofNCompleteColumn(),
