@@ -84,7 +84,8 @@ def test_laser_ignore_touches_nothing_and_neighbours_guard_the_clearing() -> Non
     # all three without a return: the middle one clears (its neighbours too)
     alone = LogOddsGrid(FRAME)
     alone.update_scan(*SENSOR, angles, np.full(3, math.inf), beam(5.0, True))
-    assert alone.known()[10, :50].all() and not alone.known()[10, 51:].any() and (alone.logodds <= 0).all()
+    assert alone.known()[10, :50].all() and not alone.known()[10, 51:].any()
+    assert (alone.logodds <= 0).all()
 
 
 def test_floor_keeps_region_two_free_and_murphy_marks_the_cone_edge() -> None:
