@@ -21,7 +21,7 @@ from scipy import ndimage
 
 from analysis.match import MATCH_CLAMP, match_bits
 from dflog.errors import DflogError
-from dflog.world.blueprint import FREE, OCCUPIED
+from dflog.world.blueprint import FREE, OCCUPIED, GridFrame
 
 OCCUPIED_THRESHOLD = 0.5
 
@@ -232,3 +232,17 @@ def blueprint_metrics(prob: np.ndarray, known: np.ndarray, truth: np.ndarray, re
         prob, truth, options.double_boundary_min_cells, options.double_boundary_max_cells)
     values["unknown_fraction"] = unknown_fraction(known, truth)
     return {name: values[name] for name in METRIC_NAMES}
+
+
+def path_corridor_share(prob: np.ndarray, truth: np.ndarray, frame: GridFrame, xs: np.ndarray,
+                        ys: np.ndarray, radius_m: float = 0.5) -> float:
+    """Share of the cells within ``radius_m`` of the driven path (x, y samples, map frame) that
+    the blueprint calls free and the map calls occupied (P > 0.5): free by construction, since
+    the robot drove there. NaN when no such cell lies on the grid."""
+    cols = np.floor((np.asarray(xs) - frame.origin_x) / frame.resolution).astype(np.int64)
+    rows = np.floor((np.asarray(ys) - frame.origin_y) / frame.resolution).astype(np.int64)
+    on = (cols >= 0) & (cols < frame.width) & (rows >= 0) & (rows < frame.height)
+    path = np.zeros(truth.shape, bool)
+    path[rows[on], cols[on]] = True
+    near = (_distance_to(path) * frame.resolution <= radius_m) & (truth == FREE)
+    return _ratio(float(np.sum(prob[near] > OCCUPIED_THRESHOLD)), float(near.sum()))
