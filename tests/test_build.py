@@ -112,7 +112,8 @@ def test_sonar_reading_is_placed_at_the_interpolated_pose(tmp_path: Path) -> Non
                           [sonar(T0 + S // 2, 1.0)])
     result = build_maps(rec, BuildConfig(extent=EXTENT, snapshot="end"))
     oracle = LogOddsGrid(GridFrame(-1.0, -1.0, 0.05, 80, 80))
-    oracle.update_cone(0.570711, 0.070711, math.pi / 4, 1.0, ConeModel(BETA, SONAR_MAX, 0.1))
+    oracle.update_cone(0.570711, 0.070711, math.pi / 4, 1.0,
+                       ConeModel(BETA, SONAR_MAX, 0.1, region_two="floor"))  # the defaults
     grid = result.grids["sonar"]
     assert grid.known.sum() > 100
     np.testing.assert_array_equal(grid.known, oracle.known())
@@ -157,7 +158,9 @@ def test_laser_scan_is_deskewed_by_the_turn_during_its_sweep(tmp_path: Path) -> 
                           [scan(T0 + S // 2, ranges, time_increment=0.001)])
     # the message carries angle_min and angle_increment as float32
     increment = float(np.float32(LASER_INCREMENT))
-    model = LaserModel.for_scan(increment, 5.6, 0.05)
+    # the defaults: Region I half a cell's diagonal, no returns ignored, the optic-axis cells
+    model = LaserModel.for_scan(increment, 5.6, 0.05 * math.sqrt(0.5), no_return_reach=0.0,
+                                axis_halfwidth=0.025)
     base = float(np.float32(-4 * LASER_INCREMENT)) + np.arange(9) * increment
     sent = np.array(ranges, np.float32).astype(np.float64)
     sent[5] = np.nan  # too close: refused, must touch nothing
@@ -256,14 +259,19 @@ def test_recordings_that_cannot_be_mapped(tmp_path: Path) -> None:
         iter_build(no_ranges)
 
 
-def test_grid_frame_without_blueprint_covers_the_track_and_the_longest_range(
+def test_grid_frame_without_blueprint_covers_the_track_and_what_the_readings_map(
         tmp_path: Path) -> None:
     rec = write_recording(tmp_path / "r.mcap", [pose(T0, 0, 0, 0), pose(T0 + S, 1.0, 0, 0)],
-                          [sonar(T0, 1.0)])
+                          [sonar(T0, 1.0), sonar(T0 + S // 2, 7.0)])
     frame = iter_build(rec).frame
-    # reach = |mount| 0.1 + max range 6.4516; x from -6.5516 (origin floored to -6.6) to 7.5516
-    assert (frame.origin_x, frame.origin_y) == pytest.approx((-6.6, -6.6))
-    assert (frame.width, frame.height) == (284, 264)
+    # the sonar 0.1 m ahead reads 1 m: its disc of 1 + 0.1 (tolerance) around (0.1, 0) spans
+    # x -1.0..1.2, y -1.1..1.1; the no echo at 0.5 s is ignored; the track x 0..1; 2 cells
+    # (0.1 m) to spare: x -1.1..1.3, y -1.2..1.2
+    assert (frame.origin_x, frame.origin_y) == pytest.approx((-1.1, -1.2))
+    assert (frame.width, frame.height) == (48, 48)
+    # clearing the no echo up to R = 6.4516 from (0.6, 0) widens it to x 7.0516
+    frame = iter_build(rec, BuildConfig(sonar_no_echo="clear:R")).frame
+    assert frame.origin_x + frame.width * 0.05 == pytest.approx(7.2, abs=0.05)
 
 
 def test_grid_frame_is_the_blueprint_frame_at_the_build_resolution(tmp_path: Path) -> None:
@@ -400,7 +408,7 @@ def test_without_a_rig_mounts_come_from_tf_static_and_cones_from_the_readings(
     beta = float(np.float32(2 * BETA)) / 2
     oracle = LogOddsGrid(GridFrame(-1.0, -1.0, 0.05, 80, 80))
     oracle.update_cone(0.570711, 0.070711, math.pi / 4, 1.0,
-                       ConeModel(beta, float(np.float32(SONAR_MAX)), 0.1))
+                       ConeModel(beta, float(np.float32(SONAR_MAX)), 0.1, region_two="floor"))
     np.testing.assert_array_equal(result.grids["sonar"].known, oracle.known())
     np.testing.assert_allclose(result.grids["sonar"].prob, oracle.probability(), atol=1e-5)
     # without /tf_static nothing mounts the sonar: counted, noted, not mapped

@@ -256,8 +256,9 @@ def _grid_frame(rec: Recording, track: PoseTrack, config: BuildConfig,
     margin = EXTENT_MARGIN_CELLS * res
     x_min, x_max = min(x_min, track.x.min()) - margin, max(x_max, track.x.max()) + margin
     y_min, y_max = min(y_min, track.y.min()) - margin, max(y_max, track.y.max()) + margin
-    return _frame_around(math.floor(x_min / res) * res, math.floor(y_min / res) * res,
-                         x_max, y_max, res)
+    # the origin on the resolution; 1e-9 keeps a bound already on it from rounding down a cell
+    return _frame_around(math.floor(x_min / res + 1e-9) * res,
+                         math.floor(y_min / res + 1e-9) * res, x_max, y_max, res)
 
 
 def _reach(ranges: np.ndarray, sensor: Sensor, reach_no_echo: float) -> np.ndarray:
