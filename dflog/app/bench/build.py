@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.build import BuildConfig, MapBuild, build_maps
+from analysis.build import BuildConfig, MapBuild, build_maps, iter_build
 
 MEGABYTE = 1024 * 1024
 LONG_EXTENT = (0.0, 0.0, 40.0, 40.0)
@@ -99,7 +99,7 @@ def _measure(path: str, config: dict, out_dir: str, kernels_only: bool) -> dict[
     config_object = BuildConfig(**config)
     _warm_up_kernels()
     if kernels_only:
-        elapsed, cpu = _kernel_seconds(MapBuild(path, config_object))
+        elapsed, cpu = _kernel_seconds(iter_build(path, config_object))
     else:
         started, cpu_started = time.perf_counter(), time.process_time()
         build_maps(path, config_object, out_dir)
@@ -116,8 +116,9 @@ def _warm_up_kernels() -> None:
 
     grid = LogOddsGrid(GridFrame(0.0, 0.0, 0.05, 20, 20))
     grid.update_cone(0.5, 0.5, 0.0, 0.3, ConeModel(0.2, 1.0, 0.05))
-    grid.update_scan(0.5, 0.5, 0.0, np.array([-0.1, 0.0, 0.1]), np.array([0.3, 0.3, 0.3]),
-                     LaserModel(0.05, 1.0, 0.05))
+    for axis in (math.inf, 0.025):  # the wedge and the optic-axis kernels
+        grid.update_scan(0.5, 0.5, 0.0, np.array([-0.1, 0.0, 0.1]), np.array([0.3, 0.3, 0.3]),
+                         LaserModel(0.05, 1.0, 0.05, axis_halfwidth=axis))
 
 
 def _kernel_seconds(build: MapBuild) -> tuple[float, float]:

@@ -22,6 +22,7 @@ SUITES: dict[str, str] = {
     "study": "dflog.app.bench.study",
     "record": "dflog.app.bench.record",
     "import": "dflog.app.bench.importer",
+    "carmen": "dflog.app.bench.carmen",
 }
 
 
