@@ -380,19 +380,20 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     # The polar coordinates overwrite (dx, dy); the loop vectorises, while the beam look-ups
     # (gathers) get a loop of their own.
     beam = np.empty(at, np.int64)
+    axis_x, axis_y = _beam_axes(angles, yaw)
+    # r and the bearing go to odds and touched until the last loop overwrites them
     for i in range(at):
         r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
-        dxs[i], dys[i] = r, theta
+        odds[i], touched[i] = r, theta
         beam[i] = int(min(max((theta - first_angle) * per_step, 0.0), n - 1.0) + 0.5)
     if not uniform:
         for i in range(at):
-            beam[i] = _nearest_beam(dys[i], beam[i], angles)
+            beam[i] = _nearest_beam(touched[i], beam[i], angles)
     for i in range(at):
-        r, theta, k = dxs[i], dys[i], beam[i]
+        r, theta, k = odds[i], touched[i], beam[i]
         abs_alpha = abs(theta - angles[k])
-        # distance of the centre from the axis: r sin(alpha), alpha < beta < pi/2
-        inside = ((abs_alpha <= beta) & (r <= reach[k])
-                  & (r * math.sin(abs_alpha) <= axis_halfwidth))
+        off_axis = abs(dys[i] * axis_x[k] - dxs[i] * axis_y[k])  # = r sin |alpha|
+        inside = (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth)
         odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
                        half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
         touched[i] = 1.0 if inside else 0.0
@@ -495,18 +496,20 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
                             yaw + angles[k], reach[k], axis_halfwidth, at)
     cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
     half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
+    axis_x, axis_y = _beam_axes(angles, yaw)
+    # r and the bearing go to odds and touched until the last loop overwrites them
     for i in range(at):
         r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
-        dxs[i], dys[i] = r, theta
+        odds[i], touched[i] = r, theta
         beam[i] = int(min(max((theta - first_angle) * per_step, 0.0), n - 1.0) + 0.5)
     if not uniform:
         for i in range(at):
-            beam[i] = _nearest_beam(dys[i], beam[i], angles)
+            beam[i] = _nearest_beam(touched[i], beam[i], angles)
     for i in range(at):
-        r, theta, k = dxs[i], dys[i], beam[i]
+        r, theta, k = odds[i], touched[i], beam[i]
         abs_alpha = abs(theta - angles[k])
-        inside = ((abs_alpha <= beta) & (r <= reach[k])
-                  & (r * math.sin(abs_alpha) <= axis_halfwidth))
+        off_axis = abs(dys[i] * axis_x[k] - dxs[i] * axis_y[k])  # = r sin |alpha|
+        inside = (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth)
         odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
                        half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
         touched[i] = 1.0 if inside else 0.0
@@ -514,3 +517,13 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
     log_in_place(odds[:at], mantissa[:at])
     return _apply_logodds(logodds, updates, cells[:at], odds[:at], touched[:at], clamp_lo,
                           clamp_hi)
+
+
+@njit(cache=True, error_model="numpy")
+def _beam_axes(angles: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors of the beams' axes in the map frame."""
+    n = angles.shape[0]
+    axis_x, axis_y = np.empty(n), np.empty(n)
+    for k in range(n):
+        axis_x[k], axis_y[k] = math.cos(yaw + angles[k]), math.sin(yaw + angles[k])
+    return axis_x, axis_y

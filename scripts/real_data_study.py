@@ -113,8 +113,8 @@ def carmen_study(out: Path, folder: Path) -> None:
 
 
 def sonar_study(folder: Path, duration: float) -> None:
-    print(f"\n| options | env | corridor occupied | F1 sonar | F1 laser | F1 fused | "
-          f"MATCH sonar | MATCH fused |")
+    print("\n| options | env | corridor occupied | F1 sonar | F1 laser | F1 fused | "
+          "MATCH sonar | MATCH fused |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for env in ("env1", "env2", "env3", "env4"):
         path = folder / f"{env}-drive.mcap"
