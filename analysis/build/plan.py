@@ -44,9 +44,10 @@ from dflog.world.se2 import compose_arrays
 
 SCAN_BATCH = 2048
 
-# Peak memory of a build per grid cell: two LGMs (log-odds float64 + update count int32), the six
-# snapshot grids (float64 + bool) and the temporaries of filtering and fusion.
-BYTES_PER_CELL = 128
+# Peak memory of a build per grid cell: two LGMs (log-odds float64 + update count int32), the
+# laser kernel's int64 marks, the six snapshot grids (float64 + bool) and the temporaries of
+# filtering and fusion.
+BYTES_PER_CELL = 136
 
 Mount = tuple[float, float, float]
 Bounds = tuple[float, float, float, float]
