@@ -117,3 +117,13 @@ def test_region_one_is_half_a_cell_diagonal_at_least() -> None:
     assert region_one(None, 0.03, 0.02) == 0.03
     assert region_one(None, 0.1, 0.2) == pytest.approx(0.2 * math.sqrt(0.5))
     assert region_one(0.01, 0.1, 0.2) == 0.01  # an explicit tolerance stands
+
+
+def test_the_paper_v1_recipe_file_is_the_named_recipe() -> None:
+    from pathlib import Path
+
+    from analysis.build.config import RECIPES
+    from dflog.app.commands.options import load_build_config
+
+    path = Path(__file__).resolve().parent.parent / "analysis/build/recipes/paper-v1.toml"
+    assert load_build_config(path) == RECIPES["paper-v1"]
