@@ -42,6 +42,7 @@ _ATAN_P = (-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792
 _ATAN_Q = (2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
            4.853903996359136964868e2, 1.945506571482613964425e2)
 _MOREBITS = 6.123233995736765886130e-17
+AXIS_COST_PER_WINDOW_CELL = 10.0  # measured: ~35 ns per axis candidate, ~3.5 ns per window cell
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -449,12 +450,14 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
                      angles: np.ndarray, ranges: np.ndarray, beta: float, big_r: float,
                      tol: float, max_occ: float, eps: float, clamp_lo: float, clamp_hi: float,
                      on_axis: bool, no_return_reach: float, neighbours: bool,
-                     axis_halfwidth: float) -> int:
+                     axis_halfwidth: float, axis_cost: float) -> int:
     """``scan_update`` for a finite ``axis_halfwidth``: the same cells and likelihoods, found
     by walking each beam's axis instead of testing every cell of the scan's window, in the
     caller's buffers (``mark``: int64 like the grid, ``fbuf`` float64 [5, N], ``ibuf`` int64
     [2, N]): nothing is allocated per scan but the per-beam arrays. Returns what
-    ``scan_update`` returns, or -3 (changing nothing) with ``need[0]`` = the N required."""
+    ``scan_update`` returns, or (changing nothing) -3 with ``need[0]`` = the N required, -4 when
+    the scan's window holds fewer than ``axis_cost`` cells per cell the axes would visit (the
+    window is then the cheaper walk, and ``scan_update`` gives the same result)."""
     n = angles.shape[0]
     if n == 0:
         return 0
@@ -484,6 +487,22 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
             continue
         # columns spanned (+ 5 to spare) times the cells of each within the half-width
         bound += (int(reach[k] / res) + 6) * (int(2.0 * axis_halfwidth * 1.4143 / res) + 2)
+    # Walking the axes costs some 10 times a window cell: a dense short-range scan (a 683-beam
+    # Hokuyo) is cheaper over its window, a sparse long-range one (180 beams down a corridor) on
+    # its axes. Both give the same cells and values.
+    x_lo = x_hi = x
+    y_lo = y_hi = y
+    max_reach = 0.0
+    for k in range(n):
+        if reach[k] > 0.0:
+            max_reach = max(max_reach, reach[k])
+            px = x + reach[k] * math.cos(yaw + angles[k])
+            py = y + reach[k] * math.sin(yaw + angles[k])
+            x_lo, x_hi, y_lo, y_hi = min(x_lo, px), max(x_hi, px), min(y_lo, py), max(y_hi, py)
+    slack = 2.0 * (max_reach * beta + res)
+    window = ((x_hi - x_lo + slack) / res) * ((y_hi - y_lo + slack) / res)
+    if window < axis_cost * bound:
+        return -4
     if bound > fbuf.shape[1]:
         need[0] = bound
         return -3

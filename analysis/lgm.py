@@ -65,6 +65,8 @@ class LogOddsGrid:
         self._fbuf = np.empty((5, 0))
         self._ibuf = np.empty((2, 0), np.int64)
         self._need = np.zeros(1, np.int64)
+        # window cells one axis cell costs; 0 always walks the axes, inf never (tests)
+        self.axis_cost = kernels.AXIS_COST_PER_WINDOW_CELL
 
     def update_cone(self, x: float, y: float, yaw: float, range_m: float,
                     model: ConeModel) -> None:
@@ -125,7 +127,9 @@ class LogOddsGrid:
         while True:
             status = kernels.axis_scan_update(self.logodds, self.updates, self._mark,
                                               self._stamp, self._fbuf, self._ibuf, self._need,
-                                              *args)
+                                              *args, self.axis_cost)
+            if status == -4:  # the window is cheaper for this scan
+                return kernels.scan_update(self.logodds, self.updates, *args)
             if status != -3:
                 return status
             size = int(self._need[0]) * 2

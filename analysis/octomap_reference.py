@@ -79,14 +79,14 @@ def point_clouds(scans: list[FlaserScan]) -> list[tuple[np.ndarray, np.ndarray]]
 def octomap_occupied(clouds: list[tuple[np.ndarray, np.ndarray]],
                      resolution: float = 0.05) -> tuple[np.ndarray, float]:
     """Occupied cell centres [N, 2] (m) of the z = 0 layer of an OcTree built from ``clouds``,
-    and the seconds ``insertPointCloud`` took over all of them."""
+    and the CPU seconds ``insertPointCloud`` took over all of them."""
     import octomap
 
     tree = octomap.OcTree(resolution)
-    started = time.perf_counter()
+    started = time.process_time()
     for points, origin in clouds:
         tree.insertPointCloud(points, origin, maxrange=MAX_RANGE_M)
-    seconds = time.perf_counter() - started
+    seconds = time.process_time() - started
     cells = set()
     for leaf in tree.begin_leafs():
         if not tree.isNodeOccupied(leaf):

@@ -129,15 +129,17 @@ def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: 
     (1, 61, 0.0, False),  # the literal cone: each cell scored with its own alpha
     (1, 61, 0.3, False),
 ])
-@pytest.mark.parametrize(("axis", "no_return", "neighbours"), [
-    (math.inf, math.inf, False),  # the whole wedge, no returns cleared to R
-    (0.05, math.inf, False),      # the optic-axis footprint: the beam-walking kernel
-    (0.05, 1.2, True),            # ... with clear-if-neighbours:1.2
-    (math.inf, 0.0, False),       # no returns ignored
+@pytest.mark.parametrize(("axis", "no_return", "neighbours", "axis_cost"), [
+    (math.inf, math.inf, False, 10.0),  # the whole wedge, no returns cleared to R
+    (0.05, math.inf, False, 0.0),       # the optic-axis footprint, walking the axes
+    (0.05, math.inf, False, math.inf),  # ... over the window
+    (0.05, 1.2, True, 0.0),             # ... with clear-if-neighbours:1.2
+    (math.inf, 0.0, False, 10.0),       # no returns ignored
 ])
 def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int, beams: int, jitter: float,
                                                     on_axis: bool, axis: float,
-                                                    no_return: float, neighbours: bool) -> None:
+                                                    no_return: float, neighbours: bool,
+                                                    axis_cost: float) -> None:
     rng = np.random.default_rng(11 + group + beams)
     step = math.radians(4.0)
     angles = (np.arange(beams) - (beams - 1) / 2) * step
@@ -146,6 +148,7 @@ def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int, beams: int, jitte
                                 axis_halfwidth=axis, no_return_reach=no_return,
                                 no_return_neighbours=neighbours)
     grid = LogOddsGrid(FRAME)
+    grid.axis_cost = axis_cost
     literal = [[0.5] * FRAME.width for _ in range(FRAME.height)]
     for _ in range(6):
         x, y, yaw = rng.uniform(-0.5, 2.3), rng.uniform(0.0, 2.0), rng.uniform(-math.pi, math.pi)

@@ -8,8 +8,10 @@
 - ``carmen_build_ratio_vs_octomap``: OctoMap's time over dflog's (the bar: >= 5).
 
 Both run side by side in one fresh process pinned to one CPU, one thread each (OctoMap's OpenMP
-too), the faster of three turns each, taken in alternation; numba's kernels are compiled
-beforehand. ``--quick`` takes one turn each.
+too), the faster of three turns each, taken in alternation, in CPU time (which other processes
+on a shared machine do not inflate); OctoMap's is its insertions alone, dflog's the whole build
+(reading, grids and files included). numba's kernels are compiled beforehand. ``--quick`` takes one
+turn each.
 """
 
 from __future__ import annotations
@@ -40,9 +42,9 @@ def _measure(log: str, folder: str, turns: int) -> dict[str, float]:
     build_maps(recording, BuildConfig(snapshot="end"))  # kernels compiled or loaded from cache
     best = {"build": float("inf"), "octomap": float("inf")}
     for turn in range(turns):
-        started = time.perf_counter()
+        started = time.process_time()
         build_maps(recording, BuildConfig(), Path(folder) / f"out{turn}")
-        best["build"] = min(best["build"], time.perf_counter() - started)
+        best["build"] = min(best["build"], time.process_time() - started)
         best["octomap"] = min(best["octomap"], octomap_occupied(clouds, 0.05)[1])
     return best
 
