@@ -42,7 +42,9 @@ _ATAN_P = (-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792
 _ATAN_Q = (2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
            4.853903996359136964868e2, 1.945506571482613964425e2)
 _MOREBITS = 6.123233995736765886130e-17
-AXIS_COST_PER_WINDOW_CELL = 10.0  # measured: ~35 ns per axis candidate, ~3.5 ns per window cell
+# Window cells per cell of the axis walk's bound at break-even (the bound overestimates the cells
+# the walk visits several times over): measured on the Intel log and a simulated Hokuyo drive.
+AXIS_COST_PER_WINDOW_CELL = 0.3
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -487,9 +489,9 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
             continue
         # columns spanned (+ 5 to spare) times the cells of each within the half-width
         bound += (int(reach[k] / res) + 6) * (int(2.0 * axis_halfwidth * 1.4143 / res) + 2)
-    # Walking the axes costs some 10 times a window cell: a dense short-range scan (a 683-beam
-    # Hokuyo) is cheaper over its window, a sparse long-range one (180 beams down a corridor) on
-    # its axes. Both give the same cells and values.
+    # A dense short-range scan (a 683-beam Hokuyo) is cheaper over its window, a sparse
+    # long-range one (180 beams down a corridor) on its axes: ``axis_cost`` window cells per
+    # cell of the bound decide. Both walks give the same cells and values.
     x_lo = x_hi = x
     y_lo = y_hi = y
     max_reach = 0.0
