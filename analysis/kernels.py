@@ -42,6 +42,9 @@ _ATAN_P = (-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792
 _ATAN_Q = (2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
            4.853903996359136964868e2, 1.945506571482613964425e2)
 _MOREBITS = 6.123233995736765886130e-17
+# Window cells per cell of the axis walk's bound at break-even (the bound overestimates the cells
+# the walk visits several times over): measured on the Intel log and a simulated Hokuyo drive.
+AXIS_COST_PER_WINDOW_CELL = 0.3
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -67,12 +70,16 @@ def _atan2_abs(y: float, x: float) -> float:
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _odds(r: float, abs_alpha: float, s: float, big_r: float, half_over_r: float, beta: float,
-          half_over_beta: float, tol: float, max_occ: float, eps: float) -> float:
+          half_over_beta: float, tol: float, max_occ: float, eps: float,
+          floor: bool) -> float:
     """P / (1 - P) of P(s|Occupied) of a touched cell (eq. 2-5), P clamped to [eps, 1 - eps];
-    ``half_over_r`` = 1 / 2R, ``half_over_beta`` = 1 / 2 beta, s = inf for a no echo."""
+    ``half_over_r`` = 1 / 2R, ``half_over_beta`` = 1 / 2 beta, s = inf for a no echo.
+    ``floor``: Region II never gives occupied evidence (P(s|Occupied) <= 0.5)."""
     belief = (big_r - r) * half_over_r + (beta - abs_alpha) * half_over_beta
     # Region I (eq. 2) at the reading, Region II (eq. 4-5) before it.
-    p = belief * max_occ if abs(r - s) <= tol else 1.0 - belief
+    region_one = abs(r - s) <= tol
+    p = belief * max_occ if region_one else 1.0 - belief
+    p = min(p, 0.5) if floor and not region_one else p
     p = min(max(p, eps), 1.0 - eps)
     return p / (1.0 - p)
 
@@ -199,12 +206,18 @@ def _polar(dx: float, dy: float, cos_yaw: float, sin_yaw: float) -> tuple[float,
 def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                 res: float, x: float, y: float, yaw: float, s: float, beta: float,
                 big_r: float, tol: float, max_occ: float, eps: float, clamp_lo: float,
-                clamp_hi: float) -> int:
-    """Add one sonar reading to the log-odds grid (eq. 8); returns the number of cells touched."""
+                clamp_hi: float, no_echo_reach: float, floor: bool) -> int:
+    """Add one sonar reading to the log-odds grid (eq. 8); returns the number of cells touched.
+
+    A no echo (s >= R) clears the cone up to ``no_echo_reach`` (0: touches nothing) with free
+    evidence only; ``floor`` keeps the echoes' Region II free too."""
     if not s >= 0.0:  # NaN, -inf or negative: invalid
         return 0
     no_echo = s >= big_r
-    reach = big_r if no_echo else min(s + tol, big_r)
+    reach = min(no_echo_reach, big_r) if no_echo else min(s + tol, big_r)
+    if not reach > 0.0:
+        return 0
+    floor = floor or no_echo
     c0, c1, r0, r1 = cone_window(origin_x, origin_y, res, logodds.shape[1], logodds.shape[0],
                                  x, y, yaw, reach, beta)
     if c0 > c1 or r0 > r1:
@@ -234,7 +247,7 @@ def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         abs_alpha = abs(theta)
         inside = (abs_alpha <= beta) & (r <= reach)
         odds_i = _odds(r, abs_alpha, echo, big_r, half_over_r, beta, half_over_beta, tol,
-                       max_occ, eps)
+                       max_occ, eps, floor)
         touched[i] = 1.0 if inside else 0.0
         odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
     log_in_place(odds, mantissa)
@@ -301,13 +314,17 @@ def _scan_segments(c0: int, c1: int, r0: int, r1: int, origin_x: float, origin_y
 def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                 res: float, x: float, y: float, yaw: float, angles: np.ndarray,
                 ranges: np.ndarray, beta: float, big_r: float, tol: float, max_occ: float,
-                eps: float, clamp_lo: float, clamp_hi: float, on_axis: bool) -> int:
+                eps: float, clamp_lo: float, clamp_hi: float, on_axis: bool,
+                no_return_reach: float, neighbours: bool, axis_halfwidth: float) -> int:
     """Add one laser scan (beam angles in the sensor frame, within [-pi, pi]) to the log-odds
-    grid (eq. 8): each cell gets the update of its nearest beam; NaN beams update nothing and
-    +inf or >= R clears up to R. ``on_axis``: score each cell with the angular term of a cell on
-    its beam's optic axis (alpha = 0) rather than its own alpha. Returns the number of cells
-    touched, or (changing nothing) -1 when the angles are not strictly ascending, -2 when they
-    leave [-pi, pi].
+    grid (eq. 8): each cell gets the update of its nearest beam; NaN beams update nothing. A beam
+    with no return (+inf or >= R) clears up to ``no_return_reach`` (0: touches nothing) with free
+    evidence only, and with ``neighbours`` only when both neighbouring beams had no return
+    either. ``on_axis``: score each cell with the angular term of a cell on its beam's optic axis
+    (alpha = 0) rather than its own alpha. ``axis_halfwidth`` (m, inf = the whole wedge): a beam
+    touches only the cells whose centre lies within that distance of its axis. Returns the number
+    of cells touched, or (changing nothing) -1 when the angles are not strictly ascending, -2
+    when they leave [-pi, pi].
 
     The nearest beam is argmin_k |alpha - angle_k|, ties to the lower index; when the angles are
     evenly spaced (to 1e-12 rad) it is found by rounding (alpha - angle_0) / spacing."""
@@ -335,8 +352,13 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     for k in range(n):
         s = ranges[k]
         echo[k] = math.inf if s >= big_r else s
-        reach[k] = -1.0 if not s >= 0.0 else (big_r if s >= big_r else min(s + tol, big_r))
-        if reach[k] < 0.0:
+        reach[k] = -1.0 if not s >= 0.0 else (min(no_return_reach, big_r) if s >= big_r
+                                              else min(s + tol, big_r))
+        if s >= big_r and neighbours and ((k > 0 and not ranges[k - 1] >= big_r)
+                                          or (k + 1 < n and not ranges[k + 1] >= big_r)):
+            reach[k] = -1.0
+        if not reach[k] > 0.0:
+            reach[k] = -1.0
             continue
         max_reach = max(max_reach, reach[k])
         px = x + reach[k] * math.cos(yaw + angles[k])
@@ -361,20 +383,168 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     # The polar coordinates overwrite (dx, dy); the loop vectorises, while the beam look-ups
     # (gathers) get a loop of their own.
     beam = np.empty(at, np.int64)
+    axis_x, axis_y = _beam_axes(angles, yaw)
+    # r and the bearing go to odds and touched until the last loop overwrites them
     for i in range(at):
         r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
-        dxs[i], dys[i] = r, theta
+        odds[i], touched[i] = r, theta
         beam[i] = int(min(max((theta - first_angle) * per_step, 0.0), n - 1.0) + 0.5)
     if not uniform:
         for i in range(at):
-            beam[i] = _nearest_beam(dys[i], beam[i], angles)
+            beam[i] = _nearest_beam(touched[i], beam[i], angles)
     for i in range(at):
-        r, theta, k = dxs[i], dys[i], beam[i]
+        r, theta, k = odds[i], touched[i], beam[i]
         abs_alpha = abs(theta - angles[k])
-        inside = (abs_alpha <= beta) & (r <= reach[k])
+        off_axis = abs(dys[i] * axis_x[k] - dxs[i] * axis_y[k])  # = r sin |alpha|
+        inside = (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth)
         odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
-                       half_over_beta, tol, max_occ, eps)
+                       half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
         touched[i] = 1.0 if inside else 0.0
         odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
     log_in_place(odds, mantissa)
     return _apply_logodds(logodds, updates, cells, odds, touched, clamp_lo, clamp_hi)
+
+
+@njit(cache=True, error_model="numpy")
+def _axis_pack(mark: np.ndarray, stamp: int, cells: np.ndarray, dxs: np.ndarray,
+               dys: np.ndarray, origin_x: float, origin_y: float, res: float, x: float,
+               y: float, heading: float, length: float, halfwidth: float, at: int) -> int:
+    """Append to ``cells``/``dxs``/``dys`` from ``at`` every cell whose centre lies within
+    ``halfwidth`` of the segment of ``length`` from (x, y) along ``heading`` (a superset: the
+    columns, or rows, it spans with two cells to spare, the cells of each within ``halfwidth``
+    of the line), skipping cells already marked with ``stamp``; returns the new count."""
+    height, width = mark.shape
+    flat = mark.reshape(-1)
+    c, s = math.cos(heading), math.sin(heading)
+    x_major = abs(c) >= abs(s)
+    # along: the axis stepped cell by cell; across: the other one
+    a0, a1 = (x, x + length * c) if x_major else (y, y + length * s)
+    along_origin, across_origin = (origin_x, origin_y) if x_major else (origin_y, origin_x)
+    along_n, across_n = (width, height) if x_major else (height, width)
+    slope = s / c if x_major else c / s
+    start = y if x_major else x
+    base = x if x_major else y
+    half = halfwidth / (abs(c) if x_major else abs(s))
+    first = max(math.floor((min(a0, a1) - along_origin) / res) - 2, 0)
+    last = min(math.floor((max(a0, a1) - along_origin) / res) + 2, along_n - 1)
+    for i in range(first, last + 1):
+        centre = along_origin + (i + 0.5) * res
+        line = start + (centre - base) * slope
+        lo = max(math.ceil((line - half - across_origin) / res - 0.5), 0)
+        hi = min(math.floor((line + half - across_origin) / res - 0.5), across_n - 1)
+        for j in range(lo, hi + 1):
+            cell = j * width + i if x_major else i * width + j
+            if flat[cell] == stamp:
+                continue
+            flat[cell] = stamp
+            other = across_origin + (j + 0.5) * res
+            cells[at] = cell
+            dxs[at] = (centre if x_major else other) - x
+            dys[at] = (other if x_major else centre) - y
+            at += 1
+    return at
+
+
+@njit(cache=True, error_model="numpy")
+def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray, stamp: int,
+                     fbuf: np.ndarray, ibuf: np.ndarray, need: np.ndarray, origin_x: float,
+                     origin_y: float, res: float, x: float, y: float, yaw: float,
+                     angles: np.ndarray, ranges: np.ndarray, beta: float, big_r: float,
+                     tol: float, max_occ: float, eps: float, clamp_lo: float, clamp_hi: float,
+                     on_axis: bool, no_return_reach: float, neighbours: bool,
+                     axis_halfwidth: float, axis_cost: float) -> int:
+    """``scan_update`` for a finite ``axis_halfwidth``: the same cells and likelihoods, found
+    by walking each beam's axis instead of testing every cell of the scan's window, in the
+    caller's buffers (``mark``: int64 like the grid, ``fbuf`` float64 [5, N], ``ibuf`` int64
+    [2, N]): nothing is allocated per scan but the per-beam arrays. Returns what
+    ``scan_update`` returns, or (changing nothing) -3 with ``need[0]`` = the N required, -4 when
+    the scan's window holds fewer than ``axis_cost`` cells per cell the axes would visit (the
+    window is then the cheaper walk, and ``scan_update`` gives the same result)."""
+    n = angles.shape[0]
+    if n == 0:
+        return 0
+    first_angle = angles[0]
+    step = (angles[n - 1] - first_angle) / (n - 1) if n > 1 else 1.0
+    per_step = 1.0 / step
+    uniform = True
+    for k in range(n):
+        if k > 0 and not angles[k] > angles[k - 1]:
+            return -1
+        uniform &= abs(angles[k] - (first_angle + k * step)) <= 1e-12
+    if not (first_angle >= -math.pi and angles[n - 1] <= math.pi):
+        return -2
+    reach = np.empty(n)
+    echo = np.empty(n)
+    bound = 0
+    for k in range(n):
+        s = ranges[k]
+        echo[k] = math.inf if s >= big_r else s
+        reach[k] = -1.0 if not s >= 0.0 else (min(no_return_reach, big_r) if s >= big_r
+                                              else min(s + tol, big_r))
+        if s >= big_r and neighbours and ((k > 0 and not ranges[k - 1] >= big_r)
+                                          or (k + 1 < n and not ranges[k + 1] >= big_r)):
+            reach[k] = -1.0
+        if not reach[k] > 0.0:
+            reach[k] = -1.0
+            continue
+        # columns spanned (+ 5 to spare) times the cells of each within the half-width
+        bound += (int(reach[k] / res) + 6) * (int(2.0 * axis_halfwidth * 1.4143 / res) + 2)
+    # A dense short-range scan (a 683-beam Hokuyo) is cheaper over its window, a sparse
+    # long-range one (180 beams down a corridor) on its axes: ``axis_cost`` window cells per
+    # cell of the bound decide. Both walks give the same cells and values.
+    x_lo = x_hi = x
+    y_lo = y_hi = y
+    max_reach = 0.0
+    for k in range(n):
+        if reach[k] > 0.0:
+            max_reach = max(max_reach, reach[k])
+            px = x + reach[k] * math.cos(yaw + angles[k])
+            py = y + reach[k] * math.sin(yaw + angles[k])
+            x_lo, x_hi, y_lo, y_hi = min(x_lo, px), max(x_hi, px), min(y_lo, py), max(y_hi, py)
+    slack = 2.0 * (max_reach * beta + res)
+    window = ((x_hi - x_lo + slack) / res) * ((y_hi - y_lo + slack) / res)
+    if window < axis_cost * bound:
+        return -4
+    if bound > fbuf.shape[1]:
+        need[0] = bound
+        return -3
+    cells, beam = ibuf[0], ibuf[1]
+    dxs, dys, odds, touched, mantissa = fbuf[0], fbuf[1], fbuf[2], fbuf[3], fbuf[4]
+    at = 0
+    for k in range(n):
+        if reach[k] > 0.0:
+            at = _axis_pack(mark, stamp, cells, dxs, dys, origin_x, origin_y, res, x, y,
+                            yaw + angles[k], reach[k], axis_halfwidth, at)
+    cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
+    half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
+    axis_x, axis_y = _beam_axes(angles, yaw)
+    # r and the bearing go to odds and touched until the last loop overwrites them
+    for i in range(at):
+        r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
+        odds[i], touched[i] = r, theta
+        beam[i] = int(min(max((theta - first_angle) * per_step, 0.0), n - 1.0) + 0.5)
+    if not uniform:
+        for i in range(at):
+            beam[i] = _nearest_beam(touched[i], beam[i], angles)
+    for i in range(at):
+        r, theta, k = odds[i], touched[i], beam[i]
+        abs_alpha = abs(theta - angles[k])
+        off_axis = abs(dys[i] * axis_x[k] - dxs[i] * axis_y[k])  # = r sin |alpha|
+        inside = (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth)
+        odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
+                       half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
+        touched[i] = 1.0 if inside else 0.0
+        odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
+    log_in_place(odds[:at], mantissa[:at])
+    return _apply_logodds(logodds, updates, cells[:at], odds[:at], touched[:at], clamp_lo,
+                          clamp_hi)
+
+
+@njit(cache=True, error_model="numpy")
+def _beam_axes(angles: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors of the beams' axes in the map frame."""
+    n = angles.shape[0]
+    axis_x, axis_y = np.empty(n), np.empty(n)
+    for k in range(n):
+        axis_x[k], axis_y[k] = math.cos(yaw + angles[k]), math.sin(yaw + angles[k])
+    return axis_x, axis_y

@@ -58,6 +58,15 @@ class LogOddsGrid:
                                                                              logit(clamp[1]))
         self.logodds = np.zeros((frame.height, frame.width), np.float64)
         self.updates = np.zeros((frame.height, frame.width), np.int32)
+        # Buffers of the beam-axis scan kernel, made on its first scan and grown when a scan
+        # needs more: no scan allocates its cell arrays (``kernels.axis_scan_update``).
+        self._mark: np.ndarray | None = None
+        self._stamp = 0
+        self._fbuf = np.empty((5, 0))
+        self._ibuf = np.empty((2, 0), np.int64)
+        self._need = np.zeros(1, np.int64)
+        # window cells one axis cell costs; 0 always walks the axes, inf never (tests)
+        self.axis_cost = kernels.AXIS_COST_PER_WINDOW_CELL
 
     def update_cone(self, x: float, y: float, yaw: float, range_m: float,
                     model: ConeModel) -> None:
@@ -66,7 +75,8 @@ class LogOddsGrid:
         f = self.frame
         args = (f.origin_x, f.origin_y, f.resolution, float(x), float(y), float(yaw),
                 float(range_m), model.beta, model.max_range, model.tolerance,
-                model.max_occupied, model.epsilon, *self._clamp_logodds)
+                model.max_occupied, model.epsilon, *self._clamp_logodds,
+                float(model.no_echo_reach), model.region_two == "floor")
         kernels.cone_update(self.logodds, self.updates, *args)
 
     def update_scan(self, x: float, y: float, yaw: float, angles: np.ndarray,
@@ -75,10 +85,10 @@ class LogOddsGrid:
         per beam (eq. 2-5, ``LaserModel``) and eq. 8.
 
         ``angles`` (rad, sensor frame, within [-pi, pi], in any order) and ``ranges`` (m) per
-        beam; NaN (or -inf) beams update nothing, +inf (no return) clears up to the model's
-        max_range. After grouping (``model.group``), every cell gets the update of its nearest
-        kept beam. Beams either side of the +-pi seam are not neighbours: a full-turn scanner
-        leaves a sliver there.
+        beam; NaN (or -inf) beams update nothing, +inf is a beam with no return. After grouping
+        (``model.group``), every cell gets the update of its nearest kept beam; the model's
+        no-return policy and axis half-width apply. Beams either side of the +-pi seam are not
+        neighbours: a full-turn scanner leaves a sliver there.
         """
         _check_pose(x, y, yaw)
         angles = np.asarray(angles, np.float64)
@@ -92,18 +102,38 @@ class LogOddsGrid:
         f = self.frame
         args = (f.origin_x, f.origin_y, f.resolution, float(x), float(y), float(yaw), angles,
                 ranges, model.beam_half_angle, model.max_range, model.tolerance,
-                model.max_occupied, model.epsilon, *self._clamp_logodds, model.on_axis)
-        status = kernels.scan_update(self.logodds, self.updates, *args)
+                model.max_occupied, model.epsilon, *self._clamp_logodds, model.on_axis,
+                float(model.no_return_reach), model.no_return_neighbours,
+                float(model.axis_halfwidth))
+        status = self._scan(args, math.isfinite(model.axis_halfwidth))
         if status == -1:  # not ascending
             order = np.argsort(angles, kind="stable")
             if not np.all(np.diff(angles[order]) > 0.0):
                 raise DflogError("laser scan: repeated or NaN beam angles, expected distinct "
                                  "angles")
             args = (*args[:6], angles[order], ranges[order], *args[8:])
-            status = kernels.scan_update(self.logodds, self.updates, *args)
+            status = self._scan(args, math.isfinite(model.axis_halfwidth))
         if status == -2:
             raise DflogError(f"laser scan: beam angles from {angles.min():.6g} to "
                              f"{angles.max():.6g} rad, expected within [-pi, pi]")
+
+    def _scan(self, args: tuple, on_axes: bool) -> int:
+        """One scan through the window kernel, or the beam-axis kernel in this grid's buffers."""
+        if not on_axes:
+            return kernels.scan_update(self.logodds, self.updates, *args)
+        if self._mark is None:
+            self._mark = np.zeros(self.logodds.shape, np.int64)
+        self._stamp += 1
+        while True:
+            status = kernels.axis_scan_update(self.logodds, self.updates, self._mark,
+                                              self._stamp, self._fbuf, self._ibuf, self._need,
+                                              *args, self.axis_cost)
+            if status == -4:  # the window is cheaper for this scan
+                return kernels.scan_update(self.logodds, self.updates, *args)
+            if status != -3:
+                return status
+            size = int(self._need[0]) * 2
+            self._fbuf, self._ibuf = np.empty((5, size)), np.empty((2, size), np.int64)
 
     def probability(self) -> np.ndarray:
         """P(occupied) per cell, float64 [H, W]; 0.5 where never updated."""

@@ -80,8 +80,11 @@ def test_sonar_lgm_equals_literal_eq8_on_random_readings() -> None:
     assert np.abs(grid.logodds).max() < 30  # far from saturating the literal's probabilities
     assert grid.known().sum() > 300
     np.testing.assert_allclose(grid.probability(), expected, rtol=0, atol=1e-9)
-    # The same cells were touched (every touch moves a probability: no likelihood is 0.5 here).
-    assert (grid.known() == (touched > 0)).all()
+    # The same cells were touched: every touch moves a probability except a no echo's floored
+    # Region II (P(s|O) = 0.5), so every moved cell is known and no known cell is left unmoved
+    # outside a no echo's cone.
+    assert (grid.known() >= (touched > 0)).all()
+    assert (grid.known() & (touched == 0)).sum() < (grid.known().sum() // 10)
 
 
 def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: float,
@@ -103,11 +106,17 @@ def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: 
             if not s >= 0 or alpha > beta:
                 continue
             no_echo = s >= big_r
-            if r > (big_r if no_echo else min(s + tol, big_r)):
+            if r > (min(model.no_return_reach, big_r) if no_echo else min(s + tol, big_r)):
+                continue
+            if r * math.sin(alpha) > model.axis_halfwidth:
+                continue
+            if no_echo and model.no_return_neighbours and any(
+                    0 <= i < len(ranges) and not ranges[i] >= big_r for i in (k - 1, k + 1)):
                 continue
             angular = 1.0 if model.on_axis else (beta - alpha) / beta
             belief = ((big_r - r) / big_r + angular) / 2
             p = belief * model.max_occupied if not no_echo and abs(r - s) <= tol else 1 - belief
+            p = min(p, 0.5) if no_echo else p
             p = min(max(p, model.epsilon), 1 - model.epsilon)
             prob[row][col] = eq8(prob[row][col], p)
 
@@ -120,14 +129,26 @@ def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: 
     (1, 61, 0.0, False),  # the literal cone: each cell scored with its own alpha
     (1, 61, 0.3, False),
 ])
+@pytest.mark.parametrize(("axis", "no_return", "neighbours", "axis_cost"), [
+    (math.inf, math.inf, False, 10.0),  # the whole wedge, no returns cleared to R
+    (0.05, math.inf, False, 0.0),       # the optic-axis footprint, walking the axes
+    (0.05, math.inf, False, math.inf),  # ... over the window
+    (0.05, 1.2, True, 0.0),             # ... with clear-if-neighbours:1.2
+    (math.inf, 0.0, False, 10.0),       # no returns ignored
+])
 def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int, beams: int, jitter: float,
-                                                    on_axis: bool) -> None:
+                                                    on_axis: bool, axis: float,
+                                                    no_return: float, neighbours: bool,
+                                                    axis_cost: float) -> None:
     rng = np.random.default_rng(11 + group + beams)
     step = math.radians(4.0)
     angles = (np.arange(beams) - (beams - 1) / 2) * step
     angles += rng.uniform(-jitter, jitter, beams) * step
-    model = LaserModel.for_scan(step, 2.5, 0.1, group=group, on_axis=on_axis)
+    model = LaserModel.for_scan(step, 2.5, 0.1, group=group, on_axis=on_axis,
+                                axis_halfwidth=axis, no_return_reach=no_return,
+                                no_return_neighbours=neighbours)
     grid = LogOddsGrid(FRAME)
+    grid.axis_cost = axis_cost
     literal = [[0.5] * FRAME.width for _ in range(FRAME.height)]
     for _ in range(6):
         x, y, yaw = rng.uniform(-0.5, 2.3), rng.uniform(0.0, 2.0), rng.uniform(-math.pi, math.pi)
@@ -137,7 +158,7 @@ def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int, beams: int, jitte
         ranges[rng.random(angles.size) < 0.05] = 3.0  # beyond max_range: no echo
         grid.update_scan(x, y, yaw, angles, ranges, model)
         literal_scan_update(literal, FRAME, x, y, yaw, angles.tolist(), ranges.tolist(), model)
-    assert grid.known().sum() > 200
+    assert grid.known().sum() > (200 if math.isinf(axis) else 80)
     np.testing.assert_allclose(grid.probability(), np.array(literal), rtol=0, atol=1e-9)
 
 
