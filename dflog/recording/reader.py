@@ -124,7 +124,7 @@ class Recording:
         """Metadata records by name (``dflog.rig``, ``dflog.session``, ...)."""
         with self._open() as file:
             return {record.name: record.metadata
-                    for record in SeekingReader(file).iter_metadata()}
+                    for record in _summarised_reader(file, self._summary).iter_metadata()}
 
     @property
     def session(self) -> dict[str, str]:
@@ -136,7 +136,7 @@ class Recording:
         """Attachment contents by name (``rig.toml``, ``blueprint.toml``, ...)."""
         with self._open() as file:
             return {record.name: record.data
-                    for record in SeekingReader(file).iter_attachments()}
+                    for record in _summarised_reader(file, self._summary).iter_attachments()}
 
     @functools.cached_property
     def rig(self) -> Rig | None:
@@ -447,6 +447,15 @@ class _ScanBatcher:
         return LaserScans(stamps[:n], log_times[:n], ranges[:n], layout.angle_min,
                           layout.angle_increment, layout.time_increment, layout.scan_time,
                           layout.range_min, layout.range_max, layout.frame_id)
+
+
+def _summarised_reader(file: BinaryIO, summary: Summary) -> SeekingReader:
+    """A reader that knows the summary already read: mcap's reader parses the whole summary
+    again for every metadata or attachment lookup, which for a long recording (thousands of
+    chunk indexes) costs more than the lookup."""
+    reader = SeekingReader(file)
+    reader._summary = summary  # mcap's own cache of get_summary()
+    return reader
 
 
 def _read_summary(path: Path) -> Summary:
