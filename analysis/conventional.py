@@ -37,36 +37,10 @@ reading rebuilds it as:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from dflog.errors import ConfigError, DflogError
-
-OUTPUTS = ("evidence", "labels")
-BASELINES = ("common-threshold", "laser-confirmed")
-
-
-@dataclass(frozen=True)
-class ConventionalParams:
-    """The common thresholds, the confirmation neighbourhood (cells, odd) and the output kind."""
-
-    t_occ: float = 0.6
-    t_free: float = 0.4
-    neighbourhood: int = 3
-    output: str = "evidence"
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.t_free <= self.t_occ <= 1.0:
-            raise ConfigError(f"conventional approach: thresholds t_free={self.t_free!r}, "
-                              f"t_occ={self.t_occ!r}, expected 0 <= t_free <= t_occ <= 1")
-        if not (isinstance(self.neighbourhood, int) and self.neighbourhood >= 1
-                and self.neighbourhood % 2 == 1):
-            raise ConfigError(f"conventional approach: neighbourhood {self.neighbourhood!r}, "
-                              "expected an odd number of cells >= 1")
-        if self.output not in OUTPUTS:
-            raise ConfigError(f"conventional approach: output {self.output!r}, expected one of "
-                              f"{', '.join(OUTPUTS)}")
+from analysis.readings import ConventionalParams
+from dflog.errors import DflogError
 
 
 def conventional_map(sonar_prob: np.ndarray, sonar_known: np.ndarray, laser_prob: np.ndarray,

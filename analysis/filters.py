@@ -31,7 +31,6 @@ import numpy as np
 from dflog.errors import ConfigError, DflogError
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
-DEFAULT_PRESET = "paper"
 _BAND_KEYS = {"lower", "upper", "output"}
 _PRESET_KEYS = {"name", "description", "sonar", "laser"}
 

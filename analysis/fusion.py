@@ -26,15 +26,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from analysis.readings import FUSION_RULES, LASER_TRUST, SONAR_TRUST
 from dflog.errors import ConfigError, DflogError
 
-FUSION_RULES = ("bayes", "bayes-trust", "max", "layered")
-# The paired study of recordings/paper-study.toml (docs/study.md): against bayes, +0.41 bits of
-# MATCH and +0.12 F1 on 30 of 30 recordings; layered has the same F1 (-0.002) but 0.46 bits less.
-DEFAULT_FUSION = "bayes-trust"
 FUSION_EPSILON = 1e-3
-SONAR_TRUST = (0.2, 0.8)    # eq. 10 keeps sonar occupancy at 0.8
-LASER_TRUST = (0.02, 0.98)  # eq. 2's max_occupied
 
 
 def fuse(sonar_prob: np.ndarray, sonar_known: np.ndarray, laser_prob: np.ndarray,

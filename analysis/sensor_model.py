@@ -42,6 +42,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from analysis.readings import REGION_TWO
 from dflog.errors import DflogError
 
 
@@ -59,7 +60,6 @@ def _check(name: str, beta: float, max_range: float, tolerance: float, max_occup
         raise DflogError(f"{name}: epsilon {epsilon!r}, expected in (0, 0.5)")
 
 
-REGION_TWO = ("murphy", "floor")
 
 
 def _check_reach(name: str, reach: float) -> None:

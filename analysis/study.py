@@ -59,9 +59,9 @@ from analysis.batch import (
     run_jobs,
 )
 from analysis.build import REPORT_GRIDS, BuildConfig, check_config, iter_build
-from analysis.conventional import ConventionalParams
 from analysis.metrics import METRIC_NAMES, METRIC_SENSE
 from analysis.outputs import ProbabilityGrid
+from analysis.readings import ConventionalParams
 from analysis.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, paired_difference
 from dflog.errors import DflogError
 from dflog.recording.reader import open_recording

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from analysis.align import Frame, Placed, map_block
+from analysis.readings import STD_FORMULAS
 from dflog.errors import ConfigError
 from dflog.world.blueprint import TRUTHS, SampleBlock
 from dflog.world.rig import TomlChecker, parse_toml
@@ -27,7 +28,6 @@ from dflog.world.rig import TomlChecker, parse_toml
 if TYPE_CHECKING:
     import polars as pl
 
-STD_FORMULAS = ("sample", "paper-misprint")
 
 # The two maps Table 1 compares, by their names in build_maps' result.grids.
 CONVENTIONAL_GRID = "conventional"

@@ -24,15 +24,21 @@ import tomli_w
 
 from analysis.align import blueprint_on
 from analysis.filters import Band, FilterPreset, apply_filter
-from analysis.fusion import DEFAULT_FUSION, fuse
+from analysis.fusion import fuse
 from analysis.match import match_bits
 from analysis.metrics import brier_score, evaluation_region, roc_auc
+from analysis.readings import (
+    DEFAULT_FUSION,
+    SEARCH_EDGE_STEP,
+    SEARCH_OUTPUT_STEP,
+    SENSORS,
+    TUNING_METRIC_NAMES,
+)
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
     from analysis.outputs import ProbabilityGrid
 
-SENSORS = ("sonar", "laser")
 
 
 def _neg_brier(prob: np.ndarray, truth: np.ndarray) -> float:
@@ -45,14 +51,15 @@ TUNING_METRICS: dict[str, Callable[[np.ndarray, np.ndarray], float]] = {
     "neg_brier": _neg_brier,
     "roc_auc": roc_auc,
 }
+assert tuple(TUNING_METRICS) == TUNING_METRIC_NAMES
 
 
 @dataclass(frozen=True)
 class SearchGrid:
     """Candidate values: band edges and outputs on regular steps in [0, 1]; descent rounds."""
 
-    edge_step: float = 0.02
-    output_step: float = 0.05
+    edge_step: float = SEARCH_EDGE_STEP
+    output_step: float = SEARCH_OUTPUT_STEP
     max_rounds: int = 4
 
     def edges(self) -> np.ndarray:

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from analysis import BuildConfig, build_maps, iter_build
-from analysis.conventional import ConventionalParams
 from analysis.lgm import LogOddsGrid
+from analysis.readings import ConventionalParams
 from analysis.sensor_model import ConeModel, LaserModel
 from dflog.app.cli import main
 from dflog.errors import ConfigError, DflogError, RecordingError

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from analysis.build import BuildConfig, build_maps
-from analysis.conventional import ConventionalParams
+from analysis.readings import ConventionalParams
 from dflog.app.cli import main
 from dflog.app.commands import build, metrics, tune, view
 from dflog.app.commands.options import build_options, load_build_config

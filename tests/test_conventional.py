@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.conventional import ConventionalParams, conventional_map
+from analysis.conventional import conventional_map
+from analysis.readings import ConventionalParams
 from dflog.errors import ConfigError, DflogError
 
 ALL = np.ones((5, 5), bool)

@@ -102,6 +102,15 @@ def test_poses_events_transforms_and_grid(sample):
         "/grid/sonar", T0 + 3 * 10**9, 3, [-1, 0, 100, 50, 0, -1])
 
 
+def test_frame_ids_read_from_the_headers_alone(sample):
+    path, _ = sample
+    rec = open_recording(path)
+    assert rec.frame_ids("/pose") == {"map"}
+    assert rec.frame_ids("/scan") == {msg.frame_id for _, _, msg in rec.messages(["/scan"])}
+    assert rec.frame_ids("/grid/sonar") == {grid.frame_id for _, _, grid in
+                                            rec.messages(["/grid/sonar"])}
+
+
 def test_messages_yield_everything_in_log_time_order(sample):
     path, written = sample
     read = list(open_recording(path).messages())

@@ -4,13 +4,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from analysis.conventional import BASELINES, ConventionalParams
-from analysis.filters import DEFAULT_PRESET, FilterPreset, load_preset
-from analysis.fusion import DEFAULT_FUSION, FUSION_RULES, LASER_TRUST, SONAR_TRUST
-from analysis.sensor_model import REGION_TWO
+from analysis.readings import (
+    BASELINES,
+    DEFAULT_FUSION,
+    DEFAULT_PRESET,
+    FUSION_RULES,
+    LASER_TRUST,
+    REGION_TWO,
+    SONAR_TRUST,
+    ConventionalParams,
+)
 from dflog.errors import ConfigError, DflogError
+
+if TYPE_CHECKING:
+    from analysis.filters import FilterPreset
 
 GRID_NAMES = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
 SNAPSHOT_MODES = ("station", "end", "reading")
@@ -206,6 +215,8 @@ def check_config(config: BuildConfig) -> FilterPreset:
                 and all(isinstance(v, int | float) and not isinstance(v, bool) for v in bounds)
                 and 0.0 < bounds[0] < 0.5 < bounds[1] < 1.0):
             raise fail(key, bounds, "(low, high) with 0 < low < 0.5 < high < 1")
+    from analysis.filters import load_preset
+
     return load_preset(config.filter_preset)
 
 

@@ -297,6 +297,21 @@ def decode(schema_name: str, data: bytes | memoryview) -> Message:
                              f"{error}") from error
 
 
+def header_frame_id(schema_name: str, data: bytes | memoryview) -> str:
+    """The ``header.frame_id`` of a message whose first field is a std_msgs/Header (Range,
+    LaserScan, PoseStamped, ...), read without decoding the rest."""
+    if bytes(data[:2]) != ENCAPSULATION[:2]:
+        raise RecordingError(f"{schema_name}: CDR encapsulation {bytes(data[:4]).hex(' ')}, "
+                             f"expected {ENCAPSULATION.hex(' ')} (little-endian plain CDR)")
+    src = _Decoder(data)
+    try:
+        src.time()
+        return src.string()
+    except (struct.error, ValueError) as error:
+        raise RecordingError(f"{schema_name}: malformed CDR header at byte {src.pos} of "
+                             f"{len(data)}: {error}") from error
+
+
 @dataclass(frozen=True)
 class ScanLayout:
     """Where the ranges sit in LaserScans that share frame, scan parameters and beam count.

@@ -27,6 +27,7 @@ GRID_PREFIX = "/grid/"
 
 RANGE_SCHEMA = "sensor_msgs/msg/Range"
 SCAN_SCHEMA = "sensor_msgs/msg/LaserScan"
+POSE_SCHEMA = "geometry_msgs/msg/PoseStamped"
 
 RIG_METADATA = "dflog.rig"          # {"toml": the rig file's text}
 SESSION_METADATA = "dflog.session"  # str -> str: environment, seed, source, ...

@@ -267,6 +267,15 @@ class Recording:
         while pending:
             yield self._decode_pending(heapq.heappop(pending))
 
+    def frame_ids(self, topic: str) -> set[str]:
+        """The header frame ids of the messages on ``topic`` (a type that starts with a
+        std_msgs/Header), read from the headers alone."""
+        channel_id = self._channel(topic).id
+        schema_name = self._schema_name(channel_id)
+        return {cdr.header_frame_id(schema_name, data)
+                for _, selected in self._chunk_messages([channel_id], None, None)
+                for _, messages in selected.values() for data in messages}
+
     def log_times(self, topic: str) -> np.ndarray:
         """Log times (int64 ns) of every message on ``topic``, in file order, from the indexes."""
         channel_id = self._channel(topic).id

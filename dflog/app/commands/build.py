@@ -19,7 +19,7 @@ import time
 from typing import TYPE_CHECKING
 
 from analysis.build.config import BuildConfig
-from analysis.sensor_model import REGION_TWO
+from analysis.readings import REGION_TWO
 from dflog.app.commands.options import add_map_options, config_from_args, snapshot_argument
 
 if TYPE_CHECKING:

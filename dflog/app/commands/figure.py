@@ -13,8 +13,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from analysis.build.config import BASELINE_GRIDS, GRID_NAMES
 from dflog.app.commands.options import add_map_options, config_from_args
 from dflog.errors import DflogError
@@ -31,6 +29,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from analysis.align import blueprint_on
     from analysis.build.run import iter_build
     from analysis.figures import map_panel

@@ -22,16 +22,22 @@ import textwrap
 from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from analysis.sync import ECHO, INVALID, NO_ECHO, REASONS, TOO_CLOSE, classify_ranges
 from dflog.errors import DflogError
-from dflog.recording.contract import EVENTS, IMPORT_METADATA
-from dflog.recording.messages import LaserScan, PoseStamped, Range
-from dflog.recording.reader import Recording, open_recording
+from dflog.recording.contract import (
+    EVENTS,
+    IMPORT_METADATA,
+    POSE_SCHEMA,
+    RANGE_SCHEMA,
+    SCAN_SCHEMA,
+)
 from dflog.recording.schemas import same_type
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from dflog.recording.reader import Recording
 
 GAP_FACTOR = 2.0  # a gap is longer than this many nominal periods
 UNMAPPABLE_SCAN_FRACTION = 0.5  # more invalid or too-close laser steps than this is a problem
@@ -51,6 +57,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dflog.recording.reader import open_recording
+
     summary = summarise(open_recording(args.recording))
     print(json.dumps(summary, indent=2) if args.json else render(summary))
     return 0
@@ -108,6 +116,10 @@ def _stopped_channels(channels: list[dict[str, Any]], start_ns: int, end_ns: int
 
 def _range_fractions(codes: np.ndarray) -> dict[str, float]:
     """Share of each range class (the build's names) among ``codes``."""
+    import numpy as np
+
+    from analysis.sync import ECHO, INVALID, NO_ECHO, TOO_CLOSE
+
     total = max(codes.size, 1)
     return {name: float(np.sum(codes == code)) / total
             for code, name in ((ECHO, "echo"), (NO_ECHO, "no_echo"), (TOO_CLOSE, "too_close"),
@@ -115,9 +127,13 @@ def _range_fractions(codes: np.ndarray) -> dict[str, float]:
 
 
 def _sonar_summary(rec: Recording) -> dict[str, Any] | None:
+    import numpy as np
+
+    from analysis.sync import classify_ranges
+
     # messages() rather than the polars frame of rec.sonar(): info stays free of polars
     topics = [topic for topic, info in rec.channels.items()
-              if same_type(info.schema_name, Range.TYPE) and info.message_count]
+              if same_type(info.schema_name, RANGE_SCHEMA) and info.message_count]
     if not topics:
         return None
     ranges = np.array([(r.range, r.min_range, r.max_range)
@@ -130,8 +146,8 @@ def _poses_summary(rec: Recording, channels: list[dict[str, Any]]) -> dict[str, 
     """Each pose channel with its frames, and where the poses come from."""
     topics = {}
     for channel in channels:
-        if same_type(channel["type"], PoseStamped.TYPE) and channel["messages"]:
-            frames = sorted({pose.frame_id for _, _, pose in rec.messages([channel["topic"]])})
+        if same_type(channel["type"], POSE_SCHEMA) and channel["messages"]:
+            frames = sorted(rec.frame_ids(channel["topic"]))
             topics[channel["topic"]] = {"messages": channel["messages"], "frames": frames}
     try:
         source = rec.rig.odometry.source if rec.rig is not None else None
@@ -141,6 +157,8 @@ def _poses_summary(rec: Recording, channels: list[dict[str, Any]]) -> dict[str, 
 
 
 def _channel_summary(rec: Recording, topic: str, problems: list[str]) -> dict[str, Any]:
+    import numpy as np
+
     info = rec.channels[topic]
     summary: dict[str, Any] = {
         "topic": topic, "type": info.schema_name, "messages": info.message_count,
@@ -164,13 +182,17 @@ def _channel_summary(rec: Recording, topic: str, problems: list[str]) -> dict[st
         longest = sorted(gaps, key=lambda i: -periods[i])[:5]
         summary["longest_gaps"] = [{"after_ns": int(times[i]), "length_s": periods[i] / _NS}
                                    for i in longest]
-    if same_type(info.schema_name, LaserScan.TYPE):
+    if same_type(info.schema_name, SCAN_SCHEMA):
         _scan_checks(rec, topic, summary, problems)
     return summary
 
 
 def _scan_checks(rec: Recording, topic: str, summary: dict[str, Any],
                  problems: list[str]) -> None:
+    import numpy as np
+
+    from analysis.sync import INVALID, NO_ECHO, REASONS, TOO_CLOSE, classify_ranges
+
     counts = np.zeros(len(REASONS), dtype=np.int64)
     skews = []
     beams: set[int] = set()

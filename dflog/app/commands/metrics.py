@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from analysis.build.config import REPORT_GRIDS
-from analysis.table1 import STD_FORMULAS, load_sample_blocks, to_csv, to_markdown
+from analysis.readings import STD_FORMULAS
 from dflog.app.commands.options import add_map_options, build_options
 from dflog.errors import DflogError
 
@@ -62,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     from analysis.cluster import check_address
     from analysis.jobs import MetricsJob
     from analysis.outputs import prepare_output_file
+    from analysis.table1 import load_sample_blocks, to_markdown
 
     if args.out.suffix not in OUTPUT_SUFFIXES:
         raise DflogError(f"--out {args.out}: expected a file ending in "
@@ -100,6 +101,8 @@ def write_outputs(result: BatchResult, out: Path) -> None:
 
 
 def _write_outputs(result: BatchResult, out: Path) -> None:
+    from analysis.table1 import to_csv, to_markdown
+
     if out.suffix == ".md":
         out.write_text("# Table 1\n\n" + to_markdown(result.table1)
                        + "\n# Blueprint metrics\n\n" + metrics_markdown(result.metrics),

@@ -19,9 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.build.config import DEFAULT_BASELINE, SNAPSHOT_MODES, BuildConfig, check_config
-from analysis.conventional import BASELINES
-from analysis.filters import DEFAULT_PRESET
-from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
+from analysis.readings import BASELINES, DEFAULT_FUSION, DEFAULT_PRESET, FUSION_RULES
 from dflog.errors import ConfigError, DflogError
 from dflog.world.rig import parse_toml, read_text
 

@@ -14,17 +14,14 @@ import sys
 from pathlib import Path
 
 from analysis.build.config import BuildConfig, check_config
-from analysis.filters import DEFAULT_PRESET
-from analysis.fusion import DEFAULT_FUSION, FUSION_RULES
-from analysis.tune import (
+from analysis.readings import (
+    DEFAULT_FUSION,
+    DEFAULT_PRESET,
+    FUSION_RULES,
+    SEARCH_EDGE_STEP,
+    SEARCH_OUTPUT_STEP,
     SENSORS,
-    TUNING_METRICS,
-    Scorer,
-    SearchGrid,
-    check_folds,
-    load_case,
-    preset_toml,
-    tune_with_validation,
+    TUNING_METRIC_NAMES,
 )
 from dflog.app.commands.options import add_config_options, build_options
 from dflog.errors import DflogError
@@ -35,7 +32,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="recordings with blueprints: .mcap files, directories or globs")
     parser.add_argument("--sensor", required=True, choices=SENSORS,
                         help="whose dedicated filter to tune")
-    parser.add_argument("--metric", choices=sorted(TUNING_METRICS), default="match",
+    parser.add_argument("--metric", choices=sorted(TUNING_METRIC_NAMES), default="match",
                         help="score of the fused map to maximise (default match)")
     parser.add_argument("--out", required=True, type=Path, metavar="PRESET.toml",
                         help="where to write the tuned preset")
@@ -48,16 +45,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"fusion rule of the scored map (default {DEFAULT_FUSION})")
     parser.add_argument("--resolution", type=float, metavar="M",
                         help="grid cell size in metres (default: the build's)")
-    parser.add_argument("--edge-step", type=float, default=SearchGrid.edge_step,
-                        help=f"band edge search step (default {SearchGrid.edge_step:g})")
-    parser.add_argument("--output-step", type=float, default=SearchGrid.output_step,
-                        help=f"band output search step (default {SearchGrid.output_step:g})")
+    parser.add_argument("--edge-step", type=float, default=SEARCH_EDGE_STEP,
+                        help=f"band edge search step (default {SEARCH_EDGE_STEP:g})")
+    parser.add_argument("--output-step", type=float, default=SEARCH_OUTPUT_STEP,
+                        help=f"band output search step (default {SEARCH_OUTPUT_STEP:g})")
     add_config_options(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from analysis.batch import collect_recordings
     from analysis.outputs import prepare_output_file
+    from analysis.tune import (
+        Scorer,
+        SearchGrid,
+        check_folds,
+        load_case,
+        preset_toml,
+        tune_with_validation,
+    )
 
     if args.out.suffix != ".toml":
         raise DflogError(f"--out {args.out}: expected a .toml preset file")
