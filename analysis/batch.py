@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import glob
 import multiprocessing
+import os
+import signal
 import traceback
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -48,6 +50,7 @@ class BatchResult:
     metrics: pl.DataFrame
     table1: pl.DataFrame
     problems: list[tuple[str, str]]   # (recording or input, message)
+    succeeded: int = 0                # recordings measured (those without a failure)
 
 
 
@@ -171,15 +174,29 @@ def _local_results(jobs: Sequence[MetricsJob], evaluate: Evaluator, workers: int
             yield index, evaluate(job)
         return
     spawn = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=spawn,
+                             initializer=_quiet_on_interrupt) as pool:
         futures = {pool.submit(evaluate, job): index for index, job in enumerate(jobs)}
-        for future in as_completed(futures):
-            index = futures[future]
-            try:
-                yield index, future.result()
-            except Exception as error:  # the worker died or the result did not pickle
-                yield index, RecordingResult(jobs[index].recording,
-                                             failure=f"{type(error).__name__}: {error}")
+        try:
+            for future in as_completed(futures):
+                index = futures[future]
+                try:
+                    yield index, future.result()
+                except Exception as error:  # the worker died or the result did not pickle
+                    yield index, RecordingResult(jobs[index].recording,
+                                                 failure=f"{type(error).__name__}: {error}")
+        except BaseException:  # Ctrl-C, SIGTERM: do not wait for the running builds
+            for process in list(getattr(pool, "_processes", {}).values()):
+                process.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+def _quiet_on_interrupt() -> None:
+    """In a worker: Ctrl-C (sent to the whole process group) or SIGTERM ends it at once and
+    silently; the parent reports the interruption once."""
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, lambda *_, code=128 + number: os._exit(code))
 
 
 def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None = None,
@@ -237,16 +254,19 @@ def combine(results: Iterable[RecordingResult | None]) -> BatchResult:
     metric_rows: list[dict[str, object]] = []
     table_rows: list[dict[str, object]] = []
     problems: list[tuple[str, str]] = []
+    succeeded = 0
     for result in results:
         if result is None:
             continue
         if result.failure is not None:
             problems.append((result.recording, result.failure))
             continue
+        succeeded += 1
         metric_rows += result.metrics
         table_rows += result.table1
         problems += [(result.recording, message) for message in result.problems]
-    return BatchResult(metrics_frame(metric_rows), table1_frame(table_rows), problems)
+    return BatchResult(metrics_frame(metric_rows), table1_frame(table_rows), problems,
+                       succeeded)
 
 
 def metrics_frame(rows: Sequence[dict[str, object]]) -> pl.DataFrame:

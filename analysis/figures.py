@@ -17,6 +17,7 @@ import numpy as np
 
 from analysis.metrics import METRIC_SENSE
 from dflog.errors import DflogError
+from dflog.recording.writer import output_file
 from dflog.world.blueprint import OCCUPIED
 
 if TYPE_CHECKING:
@@ -37,9 +38,13 @@ def _pyplot() -> Any:
 
 
 def _save(figure: Any, out: Path) -> Path:
+    """Write ``figure`` to ``out`` (it appears only when complete; the caller has checked that
+    ``out`` may be replaced)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        figure.savefig(out, dpi=DPI, bbox_inches="tight", metadata={"Software": None})
+        with output_file(out, force=True) as partial:
+            figure.savefig(partial, format=out.suffix.lstrip(".").lower() or "png", dpi=DPI,
+                           bbox_inches="tight", metadata={"Software": None})
     except OSError as error:
         raise DflogError(f"{out}: cannot write the figure ({error.strerror})") from None
     finally:

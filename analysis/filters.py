@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from dflog.errors import ConfigError, DflogError
+from dflog.world.files import read_text
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 DEFAULT_PRESET = "paper"
@@ -77,11 +78,11 @@ def load_preset(name_or_path: str) -> FilterPreset:
         if not path.is_file():
             raise ConfigError(f"filter preset {text!r}: unknown, expected one of "
                               f"{', '.join(preset_names())} or a .toml file")
+    if not path.exists():
+        raise ConfigError(f"{path}: filter preset file not found")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: filter preset file not found") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        data = tomllib.loads(read_text(path, "filter preset"))
+    except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not a readable TOML filter preset ({error})") from None
     return parse_preset(data, str(path), default_name=path.stem)
 

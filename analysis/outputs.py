@@ -18,10 +18,11 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.recording.contract import grid_topic
 from dflog.recording.messages import OccupancyGrid
-from dflog.recording.writer import RecordingWriter
+from dflog.recording.writer import RecordingWriter, check_output
 from dflog.world.blueprint import UNKNOWN, GridFrame, MapGrid, save_map_server
 
 GRIDS_MCAP = "grids.mcap"
+GRID_SUFFIXES = (".yaml", ".pgm", ".prob.npy", ".known.npy")  # the files of one grid
 SUMMARY_JSON = "summary.json"
 MAP_FRAME = "map"
 
@@ -55,9 +56,10 @@ class ProbabilityGrid:
                              data=self.occupancy().reshape(-1))
 
 
-def prepare_output_file(path: Path) -> None:
-    """Create the folder of ``path`` and check that the file can be written there, so that work
-    that ends in writing it is refused before it starts."""
+def prepare_output_file(path: Path, force: bool) -> None:
+    """Create the folder of ``path`` and check that the file can be written there (and that an
+    existing one may be replaced: ``force``), so that work that ends in writing it is refused
+    before it starts."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -67,12 +69,13 @@ def prepare_output_file(path: Path) -> None:
         raise DflogError(f"{path}: a directory, expected a file to write")
     if not os.access(path.parent, os.W_OK):
         raise DflogError(f"{path}: its folder {path.parent} is not writable")
+    check_output(path, force)
 
 
 def grid_files(out_dir: Path, name: str) -> list[Path]:
     """The files of grid ``name`` in ``out_dir``: ``<name>.yaml`` + ``.pgm`` (map_server),
     ``<name>.prob.npy`` (float32 probabilities) and ``<name>.known.npy`` (bool mask)."""
-    return [out_dir / f"{name}{suffix}" for suffix in (".yaml", ".pgm", ".prob.npy", ".known.npy")]
+    return [out_dir / f"{name}{suffix}" for suffix in GRID_SUFFIXES]
 
 
 def write_grid_files(out_dir: Path, name: str, grid: ProbabilityGrid) -> list[Path]:

@@ -22,6 +22,7 @@ import numpy as np
 from analysis.align import Frame, Placed, map_block
 from dflog.errors import ConfigError
 from dflog.world.blueprint import TRUTHS, SampleBlock
+from dflog.world.files import read_text
 from dflog.world.rig import TomlChecker, parse_toml
 
 if TYPE_CHECKING:
@@ -139,10 +140,7 @@ def load_sample_blocks(path: str | os.PathLike[str]) -> list[SampleBlock]:
     Each table: ``name``, ``row``, ``col``, ``rows``, ``cols`` (blueprint reference cells, row 0
     at the blueprint origin) and ``truth`` ("occupied" or "free").
     """
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError(f"{path}: cannot read sample blocks ({error})") from error
+    text = read_text(Path(path), "sample blocks file")
     checker = TomlChecker(str(path))
     tables = checker.tables(parse_toml(text, str(path)), "sample")
     if not tables:

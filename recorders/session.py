@@ -24,6 +24,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import errno
+import math
 import os
 import queue
 import signal
@@ -52,7 +53,8 @@ from dflog.recording.messages import (
     TransformStamped,
     yaw_to_quaternion,
 )
-from dflog.recording.writer import RecordingWriter
+from dflog.recording.writer import RecordingWriter, output_file
+from dflog.world.files import read_text
 from dflog.world.rig import Rig, load_rig
 from recorders.drivers.clock import host_time_ns
 from recorders.drivers.maxsonar import open_ring
@@ -323,6 +325,7 @@ class SessionSummary:
     size_bytes: int
     emulator_stats: dict[str, dict[str, int]] = field(default_factory=dict)
     cpu_s: float = 0.0  # process CPU time while recording
+    signal: int | None = None  # the signal that stopped the session (Ctrl-C: SIGINT), if one
 
     def lines(self) -> list[str]:
         lines = [f"recorded {self.path} ({self.size_bytes / 1e6:.2f} MB, "
@@ -372,10 +375,11 @@ class Stopper:
     def __init__(self) -> None:
         self.event = threading.Event()
         self.reason = ""
+        self.signal: int | None = None
 
-    def __call__(self, why: str) -> None:
+    def __call__(self, why: str, signal_number: int | None = None) -> None:
         if not self.reason:
-            self.reason = why
+            self.reason, self.signal = why, signal_number
         self.event.set()
 
 
@@ -383,25 +387,32 @@ def record(rig_path: str | os.PathLike[str], out: str | os.PathLike[str], *,
            duration: float | None = None,
            stations: str | os.PathLike[str] | None = None, console: Console | None = None,
            show_status: bool = True, emulators_in_process: bool = False,
-           reserve_bytes: int = RESERVE_BYTES) -> SessionSummary:
-    """Record a session from the rig's devices into ``out`` (see the module docstring)."""
+           reserve_bytes: int = RESERVE_BYTES, force: bool = False) -> SessionSummary:
+    """Record a session from the rig's devices into ``out`` (see the module docstring).
+
+    The session is written to ``OUT.<id>.partial`` beside ``out`` and renamed to ``out`` when
+    the file is finished; a crash leaves the partial file for ``dflog recover``. An existing
+    ``out`` is replaced only with ``force``.
+    """
     rig_path, out = Path(rig_path), Path(out)
-    if duration is not None and duration <= 0:
-        raise DflogError(f"--duration {duration}: expected a positive number of seconds")
+    if duration is not None and not 0 < duration < math.inf:
+        raise DflogError(f"--duration {duration}: expected a positive, finite number of seconds")
     rig = load_rig(rig_path)
-    rig_text = rig_path.read_text(encoding="utf-8")
+    rig_text = read_text(rig_path, "rig")
     console = console or Console(stderr=True)
     stopper = Stopper()
-    with _signals(stopper):
+    with _signals(stopper), output_file(out, force, live=True) as partial:
         emulators = _Emulators(rig, rig_path, emulators_in_process) if uses_emulators(rig) \
             else None
         try:
-            return _record(rig, rig_text, rig_path, out, duration,
-                           Path(stations) if stations else None, console, show_status,
-                           emulators, reserve_bytes, stopper)
+            summary = _record(rig, rig_text, rig_path, partial, duration,
+                              Path(stations) if stations else None, console, show_status,
+                              emulators, reserve_bytes, stopper)
         finally:
             if emulators is not None:
                 emulators.stop()
+    summary.path = out
+    return summary
 
 
 def _record(rig: Rig, rig_text: str, rig_path: Path, out: Path, duration: float | None,
@@ -452,13 +463,13 @@ def _record(rig: Rig, rig_text: str, rig_path: Path, out: Path, duration: float 
         writer.close()
     except (OSError, DflogError) as error:
         raise DflogError(f"{out}: {stopper.reason}; the file could not be finished ({error}): "
-                         f"free some space and run `dflog recover {out} FIXED.mcap`") from None
+                         f"free some space and run `dflog recover {out} REC.mcap`") from None
     finally:
         guard.close()
     written = {topic: count for topic, count in writer_thread.written.items()
                if topic != EVENTS}
     return SessionSummary(out, elapsed, stopper.reason, written, sink.counts()[1],
-                          out.stat().st_size, emulator_stats, cpu_s)
+                          out.stat().st_size, emulator_stats, cpu_s, stopper.signal)
 
 
 def _session(rig: Rig, rig_path: Path, stations: Path | None, emulators: _Emulators | None,
@@ -482,7 +493,11 @@ def _stop_devices(devices: list[Device], stop: threading.Event, sink: SessionSin
     driver reads what is still in flight before it returns."""
     emulator_stats: dict[str, dict[str, int]] = {}
     if emulators is not None:
-        emulator_stats = emulators.pause()
+        try:
+            emulator_stats = emulators.pause()
+        except (DflogError, OSError) as error:  # they were stopped from outside: finish anyway
+            sink.log(RECORDER, f"the emulators stopped before the session ({error})", WARN)
+    if emulator_stats:
         sink.log(RECORDER, "emulators emitted: " + "; ".join(
             f"{name} " + " ".join(f"{key}={value}" for key, value in sorted(stats.items()))
             for name, stats in sorted(emulator_stats.items())))
@@ -519,7 +534,7 @@ def _signals(stopper: Stopper):
         yield
         return
     handlers = {signal.SIGINT: "stopped by Ctrl-C", signal.SIGTERM: "stopped by SIGTERM"}
-    previous = {number: signal.signal(number, lambda *_, why=why: stopper(why))
+    previous = {number: signal.signal(number, lambda *_, why=why, n=number: stopper(why, n))
                 for number, why in handlers.items()}
     try:
         yield
@@ -528,7 +543,7 @@ def _signals(stopper: Stopper):
             signal.signal(number, handler)
 
 
-def record_emulated(out: str | os.PathLike[str], duration: float) -> Path:
+def record_emulated(out: str | os.PathLike[str], duration: float, force: bool = False) -> Path:
     """Record ``duration`` seconds of the emulated rig (``recorders/rigs/emulated.toml``)."""
-    summary = record(EMULATED_RIG, out, duration=duration, show_status=False)
+    summary = record(EMULATED_RIG, out, duration=duration, show_status=False, force=force)
     return summary.path

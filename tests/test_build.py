@@ -427,17 +427,33 @@ def test_a_bad_scan_part_way_names_itself_and_leaves_no_output(tmp_path: Path) -
     rec = write_recording(tmp_path / "r.mcap", turning_poses(),
                           [scan(T0 + 2 * S // 10, [1.0] * 9), bad],
                           stations=[(T0 + 4 * S // 10, "end 0")])
-    mine = tmp_path / "kept"
-    mine.mkdir()
-    (mine / "notes.txt").write_text("mine")
+    good = write_recording(tmp_path / "good.mcap", turning_poses(),
+                           [scan(T0 + 2 * S // 10, [1.0] * 9)],
+                           stations=[(T0 + 4 * S // 10, "end 0")])
+    earlier = tmp_path / "earlier"
+    build_maps(good, BuildConfig(extent=EXTENT), out_dir=earlier)
+    before = {p.name: p.read_bytes() for p in earlier.iterdir()}
     message = (r"r\.mcap: laser scans of frame 'laser' from stamp 1700000000600000000 ns: "
                r"angle_min -0\.0245\d+, angle_increment 0\.0 rad: expected finite angles and a "
                r"non-zero beam spacing")
-    for out in (tmp_path / "new", mine):
+    for out in (tmp_path / "new", earlier):
         with pytest.raises(RecordingError, match=message):
-            build_maps(rec, BuildConfig(extent=EXTENT), out_dir=out)
+            build_maps(rec, BuildConfig(extent=EXTENT), out_dir=out, force=True)
     assert not (tmp_path / "new").exists()
+    assert {p.name: p.read_bytes() for p in earlier.iterdir()} == before  # as it was
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["earlier", "good.mcap", "r.mcap"]
+    mine = tmp_path / "kept"  # a folder with other files: the build would replace it whole
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    with pytest.raises(DflogError, match=r"kept: holds files a build does not write "
+                                         r"\(notes\.txt\); a build replaces its whole folder"):
+        build_maps(good, BuildConfig(extent=EXTENT), out_dir=mine, force=True)
     assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+    with pytest.raises(DflogError, match=r"earlier: the output exists; pass --force"):
+        build_maps(good, BuildConfig(extent=EXTENT), out_dir=earlier)
+    build_maps(good, BuildConfig(extent=EXTENT, resolution=0.1), out_dir=earlier, force=True)
+    assert {p.name: p.read_bytes() for p in earlier.iterdir()} != before  # replaced whole
+    assert set(before) == {p.name for p in earlier.iterdir()}
 
 
 def test_an_extent_off_the_blueprint_is_refused_before_writing(tmp_path: Path) -> None:

@@ -238,10 +238,16 @@ def test_mux_configures_the_firing_and_maps_the_board_clock(tmp_path):
     got = readings(sink)
     assert {name: rng for name, rng, _ in got} == {n: inches_of(n) * 0.0254 for n in NAMES}
     assert [CHANNELS[name] for name, _, _ in got[:3]] in ([2, 4, 7], [4, 7, 2], [7, 2, 4])
-    # the board clock wrapped (uint32 ms) and its mapping lands on the trigger times
-    fired = np.array([host for _, host in emulator.fired])
-    errors = [np.abs(fired - stamp).min() for _, _, stamp in got]
-    assert max(errors) < 5e6  # documented latency vs. a pty that has no baud delay: ~2 ms
+    # The board clock wrapped (uint32 ms) and its mapping lands on the trigger times: a stamp
+    # is the board time plus the lowest lateness seen so far minus the documented latency, so
+    # it lies between the trigger (less that latency and the 1 ms tick) and the reading's own
+    # arrival less that latency, however slow the machine was (no fixed bound on the delay).
+    latency, tick = driver.latency_ns(), 1_000_000
+    fired = [(channel, host) for channel, host in emulator.fired]
+    for (topic, _, arrival), (name, _, stamp) in zip(sink.messages, got, strict=True):
+        trigger = max(host for channel, host in fired
+                      if channel == CHANNELS[name] and host <= arrival)
+        assert -latency - tick <= stamp - trigger <= arrival - trigger - latency + tick, topic
 
 
 @pytest.mark.parametrize(("fault", "kind"), [("flip", "checksum"), ("garbage", "resync"),

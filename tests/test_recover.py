@@ -83,9 +83,9 @@ def test_a_cut_at_any_byte_keeps_exactly_the_complete_chunks(sample, tmp_path):
         broken.write_bytes(data[:cut])
         if cut < header_end:
             with pytest.raises(RecordingError, match="nothing to recover"):
-                recover(broken, out)
+                recover(broken, out, force=True)
             continue
-        report = recover(broken, out)
+        report = recover(broken, out, force=True)
         assert sorted(messages_of(out)) == sorted(expected_after_cut(chunks, cut)), cut
         assert report.messages == len(expected_after_cut(chunks, cut))
         assert report.partial_chunk_messages == 0  # the sample's chunks are single zstd blocks
@@ -102,7 +102,7 @@ def test_garbage_after_the_cut_changes_nothing(sample, tmp_path):
     for cut in (chunk_ends[1], chunk_ends[2] - 1000, records[-3][1]):
         for _ in range(5):
             broken.write_bytes(data[:cut] + rng.bytes(int(rng.integers(1, 3000))))
-            recover(broken, out)
+            recover(broken, out, force=True)
             assert sorted(messages_of(out)) == sorted(expected_after_cut(chunks, cut))
 
 
@@ -114,7 +114,7 @@ def test_a_spoiled_chunk_is_dropped_and_the_rest_kept(sample, tmp_path):
     spoiled[end - 50] ^= 0xFF  # inside the compressed records
     broken, out = tmp_path / "broken.mcap", tmp_path / "out.mcap"
     broken.write_bytes(bytes(spoiled))
-    report = recover(broken, out)
+    report = recover(broken, out, force=True)
     assert report.lost_chunks and f"byte {start}" in report.lost_chunks[0]
     kept = [m for chunk_end, messages in chunks.items() if chunk_end != end for m in messages]
     assert sorted(messages_of(out)) == sorted(kept)
@@ -128,7 +128,7 @@ def test_an_attachment_failing_its_crc_is_dropped(sample, tmp_path):
     spoiled[end - 10] ^= 0x01
     broken, out = tmp_path / "broken.mcap", tmp_path / "out.mcap"
     broken.write_bytes(bytes(spoiled))
-    report = recover(broken, out)
+    report = recover(broken, out, force=True)
     assert report.lost_attachments == ["rig.toml (fails its CRC check)"]
     assert list(open_recording(out).attachments) == ["blueprint.toml"]
 
@@ -169,7 +169,7 @@ def test_complete_records_of_a_cut_uncompressed_chunk_are_kept(tmp_path):
     broken, out = tmp_path / "broken.mcap", tmp_path / "out.mcap"
     for cut in range(first_message, chunk_end, 37):
         broken.write_bytes(data[:cut])
-        report = recover(broken, out)
+        report = recover(broken, out, force=True)
         complete = (cut - first_message) // record_size
         assert [m[2] for m in messages_of(out)] == payloads[:complete]
         assert report.partial_chunk_messages == complete and report.chunks == 0
@@ -185,7 +185,7 @@ def test_whole_zstd_blocks_of_a_cut_chunk_are_kept(tmp_path):
     chunk_end = next(e for op, _, e in top_level_records(data) if op == 0x06)
     broken, out = tmp_path / "broken.mcap", tmp_path / "out.mcap"
     broken.write_bytes(data[:chunk_end - 20])
-    report = recover(broken, out)
+    report = recover(broken, out, force=True)
     kept = [m[2] for m in messages_of(out)]
     # zstd blocks hold at most 128 KiB: at least the first block's 46 scans of 2.8 kB decode
     assert 46 <= len(kept) < 100 == len(scans)

@@ -122,7 +122,8 @@ def test_signals_stop_with_a_valid_file(tmp_path, signal_number, reason):
     out = tmp_path / "stopped.mcap"
 
     def send_when_recording() -> None:
-        while not (out.exists() and out.stat().st_size > 0):
+        # the session writes OUT.<id>.partial until it is finished
+        while not any(p.stat().st_size for p in tmp_path.glob("stopped.mcap.*.partial")):
             time.sleep(0.01)
         os.kill(os.getpid(), signal_number)
 
@@ -130,7 +131,7 @@ def test_signals_stop_with_a_valid_file(tmp_path, signal_number, reason):
     summary = record(EMULATED_RIG, out, duration=60.0, show_status=False,
                      emulators_in_process=True)
     assert summary.stop_reason == reason
-    assert summary.duration_s < 30
+    assert summary.signal == signal_number
     assert any(reason in text for text in recorder_events(out))
     assert "/tf_static" in open_recording(out).channels
 

@@ -94,7 +94,7 @@ def content_problem(pixels: np.ndarray, kind: str) -> str | None:
 @pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_every_panel_of_the_web_viewer_shows_content(tmp_path: Path, free_ports) -> None:
     require(CHROMIUM.exists(), "needs Debian's chromium at /usr/bin/chromium "
-            "(apt-get install chromium)")
+            "(apt-get install chromium)", "DFLOG_REQUIRE_BROWSER")
     from playwright.sync_api import sync_playwright
 
     rrd = tmp_path / "env1.rrd"
@@ -108,6 +108,9 @@ def test_every_panel_of_the_web_viewer_shows_content(tmp_path: Path, free_ports)
             browser = playwright.chromium.launch(executable_path=str(CHROMIUM),
                                                  args=CHROMIUM_FLAGS)
             page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
+            # every wait (the page load, each screenshot) may take as long as the deadline,
+            # not Playwright's 30 s default
+            page.set_default_timeout(RENDER_DEADLINE_S * 1000)
             page.on("pageerror", lambda error: crashes.append(str(error)))
             page.on("console", lambda message: crashes.append(message.text)
                     if "panicked" in message.text else None)
@@ -115,7 +118,8 @@ def test_every_panel_of_the_web_viewer_shows_content(tmp_path: Path, free_ports)
             deadline = time.monotonic() + RENDER_DEADLINE_S
             while True:
                 page.wait_for_timeout(3000)
-                png = page.screenshot()
+                left_s = max(deadline - time.monotonic(), 30.0)
+                png = page.screenshot(timeout=left_s * 1000)
                 shot = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
                 problems = {p.name: content_problem(panel_pixels(shot, p), p.kind)
                             for p in PANELS}

@@ -299,8 +299,10 @@ def test_a_spoiled_message_index_is_refused_in_one_line(tmp_path, sample):
     path, _ = sample
     spoiled = tmp_path / "spoiled.mcap"
     _spoil_scan_index(path, spoiled, 1, 23, (2**40).to_bytes(8, "little"))  # first of several
-    with pytest.raises(RecordingError, match=r"a message index of channel .* points at bytes that "
-                                         "are not message records"):
+    with pytest.raises(RecordingError, match=r"corrupt chunk at byte \d+ \(log times "
+                                             r"\d+\.\.\d+ ns, 1\.010\.\.1\.990 s into the "
+                                             r"recording\): a message index of channel \d+ "
+                                             r"points at bytes that are not message records"):
         open_recording(spoiled).scans()
     _spoil_scan_index(path, spoiled, 1, 11, (2**31).to_bytes(4, "little"))
     with pytest.raises(RecordingError, match=r"MessageIndex record; run `dflog recover"):
@@ -346,8 +348,13 @@ def test_a_chunk_without_indexes_whose_records_overrun_it_is_refused(tmp_path):
     assert data[last_message] == 0x05
     data[last_message + 1:last_message + 9] = (len(payload) + 23).to_bytes(8, "little")
     path.write_bytes(bytes(data))
-    with pytest.raises(RecordingError, match=r"unindexed\.mcap: a chunk's record at byte \d+ runs "
-                                         r"past the chunk's end"):
+    with pytest.raises(RecordingError, match=r"corrupt chunk at byte 33 .* fails its CRC check"):
+        open_recording(path)
+    data[33 + 33:33 + 37] = bytes(4)  # no chunk CRC (it is optional): the walk finds the overrun
+    path.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match=r"unindexed\.mcap: corrupt chunk at byte 33 .*: a "
+                                             r"chunk's record at byte \d+ runs past the chunk's "
+                                             "end"):
         open_recording(path).sonar()
 
 

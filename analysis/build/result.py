@@ -15,6 +15,7 @@ from analysis.build.config import BASELINE_GRIDS, BuildConfig
 from analysis.build.run import BuildReport, MapBuild, ProgressCallback, iter_build
 from analysis.match import match_grids
 from analysis.outputs import (
+    GRID_SUFFIXES,
     GRIDS_MCAP,
     SUMMARY_JSON,
     ProbabilityGrid,
@@ -25,7 +26,7 @@ from analysis.outputs import (
 )
 from dflog.errors import DflogError
 from dflog.recording.reader import Recording
-from dflog.recording.writer import RecordingWriter
+from dflog.recording.writer import RecordingWriter, output_folder
 
 
 @dataclass
@@ -45,13 +46,15 @@ class BuildResult:
 
 def build_maps(recording: Recording | str | os.PathLike[str], config: BuildConfig | None = None,
                out_dir: str | os.PathLike[str] | None = None,
-               progress: ProgressCallback | None = None) -> BuildResult:
+               progress: ProgressCallback | None = None, force: bool = False) -> BuildResult:
     """Build every grid of a recording to its end (see ``iter_build``).
 
     With ``out_dir``, also write each final grid as map_server YAML + PGM and as .npy
     (probabilities and known mask), every snapshot to ``out_dir/grids.mcap`` and a summary JSON;
-    the same input gives the same bytes. A build that fails or is interrupted part-way removes
-    what it had written.
+    the same input gives the same bytes. The files are written into a new folder beside
+    ``out_dir`` that replaces it only when the build is complete, so a build that fails or is
+    interrupted leaves no output and an earlier build as it was. An earlier build in
+    ``out_dir`` is replaced only with ``force``; a folder holding other files is refused.
     """
     build = iter_build(recording, config, progress)
     rec, blueprint = build.recording, build.recording.blueprint
@@ -63,17 +66,11 @@ def build_maps(recording: Recording | str | os.PathLike[str], config: BuildConfi
         return BuildResult(final.grids, build.report,
                            match=match_grids(final.grids, blueprint) if blueprint else {},
                            baseline_match=_baseline_match(build))
-    created = not Path(out_dir).exists()
     out = _output_dir(out_dir, rec)
-    files = [out / GRIDS_MCAP]
-    try:
-        return _build_into(build, out, files)
-    except BaseException:  # a refused reading, a full disk, Ctrl-C: leave no half-written output
-        for path in files:
-            path.unlink(missing_ok=True)
-        if created and not any(out.iterdir()):
-            out.rmdir()
-        raise
+    with output_folder(out, force) as partial:
+        result = _build_into(build, partial, [partial / GRIDS_MCAP])
+    result.files = [out / path.name for path in result.files]
+    return result
 
 
 def _build_into(build: MapBuild, out: Path, files: list[Path]) -> BuildResult:
@@ -121,14 +118,31 @@ def summary(result: BuildResult, config: BuildConfig) -> dict[str, Any]:
 
 
 def _output_dir(out_dir: str | os.PathLike[str], rec: Recording) -> Path:
+    """``out_dir``, its parents created, once it is known to hold nothing but a build's files
+    (the whole folder is replaced)."""
     out = Path(out_dir)
     if rec.path.resolve() == (out / GRIDS_MCAP).resolve():
         raise DflogError(f"{out}: the output directory holds the source recording as "
                          f"{GRIDS_MCAP}: expected another directory (the source is never "
                          "overwritten)")
+    if out.is_dir():
+        foreign = sorted(path.name for path in out.iterdir() if not _built(path))
+        if foreign:
+            shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more"
+                                               if len(foreign) > 5 else "")
+            raise DflogError(f"{out}: holds files a build does not write ({shown}); a build "
+                             "replaces its whole folder: expected a new folder, an empty one or "
+                             "an earlier build's")
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise DflogError(f"{out}: cannot create the output directory ({error.strerror})") \
             from error
     return out
+
+
+def _built(path: Path) -> bool:
+    """Whether ``path`` is a file a build writes (``grid_files`` of some grid, grids.mcap,
+    summary.json)."""
+    return path.is_file() and (path.name in (GRIDS_MCAP, SUMMARY_JSON)
+                               or path.name.endswith(GRID_SUFFIXES))

@@ -23,6 +23,7 @@ from analysis.view.serve import listening, rerun_executable
 from dflog.errors import DflogError
 from dflog.recording.contract import EVENTS, STATION_EVENT, parse_station
 from dflog.recording.reader import Recording, open_recording
+from dflog.recording.writer import check_output, output_file
 from dflog.world.blueprint import GridFrame
 
 APP_ID = "dflog"
@@ -189,21 +190,26 @@ def _rrd_path(out: str | os.PathLike[str], source: Path | None) -> Path:
     if not out.parent.is_dir():
         raise DflogError(f"{out}: folder {out.parent} does not exist: expected an existing "
                          "folder for the .rrd")
+    if out.is_dir():
+        raise DflogError(f"{out}: a folder, expected an .rrd file name")
     return out
 
 
 def write_view(recording: Recording | str | os.PathLike[str], out: str | os.PathLike[str],
                config: BuildConfig | None = None,
-               progress: ProgressCallback | None = None) -> ViewReport:
-    """The view of ``recording`` as an .rrd file with its default layout."""
+               progress: ProgressCallback | None = None, force: bool = False) -> ViewReport:
+    """The view of ``recording`` as an .rrd file with its default layout; the file appears
+    only when it is complete, and replaces an existing one only with ``force``."""
     plan = ViewPlan(recording, config, progress)
     path = _rrd_path(out, getattr(plan.build.recording, "path", None))
-    stream = rr.RecordingStream(APP_ID, recording_id=plan.recording_id())
-    stream.save(path, default_blueprint=plan.layout())
-    try:
-        report = plan.log(stream)
-    finally:
-        stream.disconnect()
+    check_output(path, force)  # before the build, not after it
+    with output_file(path, force) as partial:
+        stream = rr.RecordingStream(APP_ID, recording_id=plan.recording_id())
+        stream.save(partial, default_blueprint=plan.layout())
+        try:
+            report = plan.log(stream)
+        finally:
+            stream.disconnect()
     return replace(report, out=path)
 
 

@@ -3,15 +3,34 @@
 Each sub-command lives in its own module exposing ``configure(parser)`` (add the arguments)
 and ``run(args) -> int``. Modules are imported only when their command runs, so ``dflog --help``
 and quick commands stay fast and a heavy dependency of one command never slows another.
+
+Ctrl-C and SIGTERM stop any command, from start-up on, with one line on stderr and exit status
+130 or 143 (128 + the signal), no traceback; commands that must finish a file on either signal
+(``record``) handle them themselves while they run.
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
 import sys
 
-from dflog.errors import ConfigError, DeviceError, DflogError, RecordingError
+
+def _quiet_interrupt(kind: type[BaseException], value: BaseException, traceback: object) -> None:
+    """A Ctrl-C that arrives while this module is still loading (before ``main`` can catch it)
+    ends with one line; Python then exits as interrupted (status 130)."""
+    if issubclass(kind, KeyboardInterrupt):
+        print("dflog: interrupted", file=sys.stderr)
+    else:
+        sys.__excepthook__(kind, value, traceback)  # type: ignore[arg-type]
+
+
+sys.excepthook = _quiet_interrupt
+
+import argparse  # noqa: E402 - after the hook, which covers their loading time
+import importlib  # noqa: E402
+import signal  # noqa: E402
+import threading  # noqa: E402
+
+from dflog.errors import ConfigError, DeviceError, DflogError, RecordingError  # noqa: E402
 
 # name -> (module, one-line summary). The summary is here, not in the module, so the top-level
 # help needs no imports.
@@ -63,8 +82,33 @@ def _top_level_help() -> str:
     return "\n".join(lines)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is like Ctrl-C is, so cleanups run alike."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    prog = f"dflog {argv[0]}" if argv else "dflog"
+    previous = (signal.signal(signal.SIGTERM, _terminate)
+                if threading.current_thread() is threading.main_thread() else None)
+    try:
+        return _main(argv)
+    except Terminated:
+        print(f"{prog}: stopped by SIGTERM", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: list[str]) -> int:
     if not argv or argv[0] in {"-h", "--help", "help"}:
         print(_top_level_help())
         return 0
@@ -89,9 +133,6 @@ def main(argv: list[str] | None = None) -> int:
     except DflogError as error:
         print(f"dflog {name}: error: {error}", file=sys.stderr)
         return error.exit_code
-    except KeyboardInterrupt:
-        print(f"dflog {name}: interrupted", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":

@@ -6,6 +6,13 @@ messages are decoded. Chunks are parsed here rather than through ``mcap``'s per-
 objects, which cost more than decoding a scan's ranges with numpy.
 
 Time ranges select by ``log_time``: ``start_ns <= log_time < end_ns``.
+
+Integrity: opening checks the whole file once. The summary CRC always; then the data section
+CRC over every byte before the summary when the file has one (dflog's writer computes it; one
+pass at about 2 GB/s), else every chunk against its CRC and each message index entry against
+the record it points at (channel and log time). A flipped byte is an error (``RecordingError``
+naming the corrupt chunk's offset and time range), never a wrong value; queries then trust the
+file as it was opened.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import os
 import struct
 import zlib
 from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, BinaryIO
@@ -51,6 +59,7 @@ from dflog.recording.messages import (
     quaternion_to_yaw,
 )
 from dflog.recording.schemas import same_type
+from dflog.world.files import check_regular
 
 if TYPE_CHECKING:
     import polars as pl
@@ -62,6 +71,19 @@ _FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary start, offse
 _CHUNK_HEADER = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _UINT64 = struct.Struct("<Q")
 _UINT32 = struct.Struct("<I")
+_DATA_END = struct.Struct("<BQI")  # opcode, record length, data section crc
+
+
+class CorruptRecordingError(RecordingError):
+    """Bytes of a recording that are not what was written (a CRC or an index disagrees)."""
+
+
+class CorruptChunkError(CorruptRecordingError):
+    """A chunk whose bytes are not what was written: where it lies and what it spanned."""
+
+    def __init__(self, message: str, offset: int, start_ns: int, end_ns: int) -> None:
+        super().__init__(message)
+        self.offset, self.start_ns, self.end_ns = offset, start_ns, end_ns
 
 
 @dataclass(frozen=True)
@@ -98,20 +120,40 @@ class LaserScans:
         return self.angle_min + np.arange(self.ranges.shape[1]) * self.angle_increment
 
 
-def open_recording(path: str | os.PathLike[str]) -> Recording:
-    """Open a recording for reading (DflogError for a missing, non-MCAP or truncated file)."""
-    return Recording(Path(path))
+def open_recording(path: str | os.PathLike[str], strict: bool = True) -> Recording:
+    """Open a recording for reading (DflogError for a missing, non-MCAP or truncated file).
+
+    ``strict``: a corrupt recording is a RecordingError naming its first corrupt chunk;
+    otherwise (``dflog info``) what is corrupt is listed in ``problems`` and the queries read
+    only the intact chunks.
+    """
+    return Recording(Path(path), strict)
 
 
 class Recording:
     """A finished recording. Each query opens the file afresh, so nothing needs closing."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, strict: bool = True) -> None:
         self.path = path
-        self._summary = _read_summary(path)
+        self._summary, summary_start = _read_summary(path)
         self._topics = {channel.topic: channel for channel in self._summary.channels.values()}
         # chunks in file order; for one channel that is log-time order (the writer ensures it)
         self._chunks = sorted(self._summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        # what is corrupt in the file, one line each (a non-strict open goes on regardless)
+        sound = _data_section_sound(path, summary_start)
+        corrupt = self.corrupt_chunks() if sound is not True else []
+        if sound is False and not corrupt:
+            corrupt = [CorruptRecordingError(
+                f"{path}: the data section fails its CRC check outside the chunks (metadata, an "
+                f"attachment or a message index changed); run `dflog recover {path} FIXED.mcap` "
+                "to keep the intact records")]
+        self.problems: list[str] = [str(error) for error in corrupt]
+        if strict and corrupt:
+            if len(corrupt) > 1:
+                corrupt[0].add_note(f"{len(corrupt) - 1} more chunks are corrupt")
+            raise corrupt[0]
+        bad = {error.offset for error in corrupt if isinstance(error, CorruptChunkError)}
+        self._chunks = [c for c in self._chunks if c.chunk_start_offset not in bad]
         with self._open() as file:
             self.channels: dict[str, ChannelInfo] = {
                 channel.topic: self._channel_info(file, channel.id)
@@ -122,7 +164,7 @@ class Recording:
     @functools.cached_property
     def metadata(self) -> dict[str, dict[str, str]]:
         """Metadata records by name (``dflog.rig``, ``dflog.session``, ...)."""
-        with self._open() as file:
+        with self._open() as file, self._records_read("metadata"):
             return {record.name: record.metadata
                     for record in _summarised_reader(file, self._summary).iter_metadata()}
 
@@ -134,7 +176,7 @@ class Recording:
     @functools.cached_property
     def attachments(self) -> dict[str, bytes]:
         """Attachment contents by name (``rig.toml``, ``blueprint.toml``, ...)."""
-        with self._open() as file:
+        with self._open() as file, self._records_read("attachments"):
             return {record.name: record.data
                     for record in _summarised_reader(file, self._summary).iter_attachments()}
 
@@ -154,8 +196,9 @@ class Recording:
         data = self.attachments.get(BLUEPRINT_ATTACHMENT)
         if data is None:
             return None
-        return parse_blueprint(data.decode("utf-8"),
-                               source=f"{self.path} ({BLUEPRINT_ATTACHMENT})")
+        with self._records_read(f"{BLUEPRINT_ATTACHMENT} attachment"):
+            text = data.decode("utf-8")
+        return parse_blueprint(text, source=f"{self.path} ({BLUEPRINT_ATTACHMENT})")
 
     # --- columnar queries ---------------------------------------------------------------
 
@@ -275,6 +318,30 @@ class Recording:
                      for chunk in self._chunks if _may_hold(chunk, channel_id)]
         return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
+    def corrupt_chunks(self) -> list[RecordingError]:
+        """Every chunk that fails its CRC, does not decompress or whose message indexes do not
+        match its records, one error each (empty for a sound file). Reads the whole file."""
+        found = []
+        zstd = zstandard.ZstdDecompressor()
+        with self._open() as file:
+            for chunk in self._chunks:
+                try:
+                    with self._in_chunk(chunk):
+                        blob = _read_exactly(file, chunk.chunk_start_offset,
+                                             chunk.chunk_length + chunk.message_index_length,
+                                             self.path)
+                        records = memoryview(self._records(blob, chunk, zstd, check=True))
+                        if not chunk.message_index_offsets:
+                            _walk_messages(records, -1, self.path)  # the records' framing
+                        for channel_id in chunk.message_index_offsets:
+                            log_times, offsets = _chunk_index_entries(chunk, channel_id, blob,
+                                                                      records, self.path)
+                            self._payloads(chunk, records, log_times, offsets, channel_id,
+                                           check=True)
+                except RecordingError as error:
+                    found.append(error)
+        return found
+
     # --- internals ----------------------------------------------------------------------
 
     def _open(self) -> BinaryIO:
@@ -346,14 +413,15 @@ class Recording:
         for chunk, blob, records in self._loaded(wanted):
             selected = {}
             for channel_id in channel_ids:
-                log_times, offsets = _chunk_index_entries(chunk, channel_id, blob, records,
-                                                          self.path)
+                with self._in_chunk(chunk):
+                    log_times, offsets = _chunk_index_entries(chunk, channel_id, blob, records,
+                                                              self.path)
                 if chunk.message_start_time < low or chunk.message_end_time >= high:
                     keep = (log_times >= low) & (log_times < high)
                     log_times, offsets = log_times[keep], offsets[keep]
                 if len(log_times):
-                    selected[channel_id] = (log_times,
-                                            _payloads(records, offsets, channel_id, self.path))
+                    selected[channel_id] = (log_times, self._payloads(chunk, records, log_times,
+                                                                      offsets, channel_id))
             yield chunk, selected
 
     def _loaded(self, chunks: list[ChunkIndex]) -> Iterator[tuple[ChunkIndex, bytes, memoryview]]:
@@ -363,7 +431,73 @@ class Recording:
             for chunk in chunks:
                 blob = _read_exactly(file, chunk.chunk_start_offset,
                                      chunk.chunk_length + chunk.message_index_length, self.path)
-                yield chunk, blob, memoryview(_decompress_chunk(blob, chunk, self.path, zstd))
+                yield chunk, blob, memoryview(self._records(blob, chunk, zstd))
+
+    def _records(self, blob: bytes, chunk: ChunkIndex, zstd: zstandard.ZstdDecompressor,
+                 check: bool = False) -> bytes:
+        """The decompressed records of the chunk starting ``blob`` (``check``: against its
+        CRC)."""
+        try:
+            records = _decompress_chunk(blob, chunk, self.path, zstd)
+        except DflogError as error:
+            raise self._bad_chunk(chunk, str(error).removeprefix(f"{self.path}: ")) from None
+        (crc,) = _UINT32.unpack_from(blob, 9 + 24)
+        if check and crc and zlib.crc32(records) != crc:
+            raise self._bad_chunk(chunk, "fails its CRC check (its bytes changed after it was "
+                                         "written)")
+        return records
+
+    @contextmanager
+    def _records_read(self, what: str) -> Iterator[None]:
+        """mcap's errors reading file-level records as one RecordingError (a corrupt file that
+        was opened with ``strict=False``)."""
+        try:
+            yield
+        # a corrupt record length can ask for more memory than there is
+        except (McapError, ValueError, EOFError, struct.error, OverflowError,
+                MemoryError) as error:
+            raise RecordingError(f"{self.path}: unreadable {what} ({error}); run `dflog recover "
+                                 f"{self.path} FIXED.mcap` to keep the intact records") from None
+
+    @contextmanager
+    def _in_chunk(self, chunk: ChunkIndex) -> Iterator[None]:
+        """Name the chunk (offset, time range) in a RecordingError raised about its records."""
+        try:
+            yield
+        except RecordingError as error:
+            if isinstance(error, CorruptChunkError):
+                raise
+            what = str(error).removeprefix(f"{self.path}: ").split("; run `dflog recover")[0]
+            raise self._bad_chunk(chunk, what) from None
+
+    def _bad_chunk(self, chunk: ChunkIndex, what: str) -> RecordingError:
+        """The error for a corrupt chunk: file, byte offset, log-time range, what is wrong."""
+        first = min(c.message_start_time for c in self._chunks)
+        start, end = chunk.message_start_time, chunk.message_end_time
+        return CorruptChunkError(
+            f"{self.path}: corrupt chunk at byte {chunk.chunk_start_offset} (log times "
+            f"{start}..{end} ns, {(start - first) / 1e9:.3f}..{(end - first) / 1e9:.3f} s "
+            f"into the recording): {what}; run `dflog recover {self.path} FIXED.mcap` to keep "
+            "every intact chunk", chunk.chunk_start_offset, start, end)
+
+    def _payloads(self, chunk: ChunkIndex, records: memoryview, log_times: np.ndarray,
+                  offsets: np.ndarray, channel_id: int, check: bool = False) -> list[memoryview]:
+        """The CDR payload of each message record at ``offsets`` (views, not copies); ``check``:
+        each record's opcode, channel and log time against its index entry."""
+        raw = np.frombuffer(records, np.uint8)
+        if len(offsets) and (offsets.min() < 0 or offsets.max() + MESSAGE_PREFIX > len(raw)
+                             or (raw[offsets] != Opcode.MESSAGE).any()):
+            raise self._bad_chunk(chunk, f"a message index of channel {channel_id} points at "
+                                         "bytes that are not message records")
+        if len(offsets) and check:
+            channels = raw[offsets[:, None] + np.arange(9, 11)].view("<u2")[:, 0]
+            times = raw[offsets[:, None] + np.arange(15, 23)].view("<u8")[:, 0]
+            if (channels != channel_id).any() or (times.astype(np.int64) != log_times).any():
+                raise self._bad_chunk(chunk, f"a message index of channel {channel_id} does not "
+                                             "match the message records it points at")
+        unpack = _UINT64.unpack_from
+        return [records[at + MESSAGE_PREFIX:at + 9 + unpack(records, at + 1)[0]]
+                for at in offsets.tolist()]
 
     def _decoded(self, topic: str, schema_name: str, start_ns: int | None,
                  end_ns: int | None) -> Iterator[tuple[int, Message]]:
@@ -458,11 +592,9 @@ def _summarised_reader(file: BinaryIO, summary: Summary) -> SeekingReader:
     return reader
 
 
-def _read_summary(path: Path) -> Summary:
-    if path.is_dir():
-        raise RecordingError(f"{path}: a folder, expected a recording (.mcap file)")
-    if not path.is_file():
-        raise RecordingError(f"{path}: no such recording")
+def _read_summary(path: Path) -> tuple[Summary, int]:
+    """The summary and the byte at which the summary section starts."""
+    _check_recording(path)
     size = path.stat().st_size
     with open(path, "rb") as file:
         check_magic(path, file.read(len(MAGIC)))
@@ -479,7 +611,8 @@ def _read_summary(path: Path) -> Summary:
         if summary_crc:
             summary = _read_exactly(file, summary_start, footer_at - summary_start, path)
             if zlib.crc32(tail[:_FOOTER.size - 4], zlib.crc32(summary)) != summary_crc:
-                raise RecordingError(f"{path}: the summary (index) fails its CRC check; {recover}")
+                raise RecordingError(f"{path}: the summary (index) fails its CRC check; "
+                                     f"{recover}")
         file.seek(0)
         try:
             result = SeekingReader(file).get_summary()
@@ -488,7 +621,45 @@ def _read_summary(path: Path) -> Summary:
     if result is None or (not result.chunk_indexes and result.statistics is not None
                           and result.statistics.message_count):
         raise RecordingError(f"{path}: the recording has no chunk index; {recover}")
-    return result
+    return result, summary_start
+
+
+def data_section_sound(path: Path) -> bool | None:
+    """Whether a finished recording's data section matches its CRC (None: it has none)."""
+    return _data_section_sound(path, _read_summary(path)[1])
+
+
+def read_summary(path: Path) -> Summary:
+    """The summary of a finished recording, checked against its CRC (RecordingError when it
+    has none or it fails)."""
+    return _read_summary(path)[0]
+
+
+def _check_recording(path: Path) -> None:
+    """Refuse anything but a regular file, by name (a FIFO would block the reader forever)."""
+    if path.is_dir():
+        raise RecordingError(f"{path}: a folder, expected a recording (.mcap file)")
+    if not path.exists():
+        raise RecordingError(f"{path}: no such recording")
+    check_regular(path, "recording (.mcap file)", RecordingError)
+
+
+def _data_section_sound(path: Path, summary_start: int) -> bool | None:
+    """Whether the data section matches the CRC of the DataEnd record just before the summary;
+    None when it has none (zero: the writer did not compute it)."""
+    data_end = summary_start - _DATA_END.size
+    if data_end < len(MAGIC):
+        return None
+    with open(path, "rb") as file:
+        opcode, length, stored = _DATA_END.unpack(
+            _read_exactly(file, data_end, _DATA_END.size, path))
+        if opcode != Opcode.DATA_END or length != 4 or not stored:
+            return None
+        file.seek(0)
+        crc, left = 0, data_end
+        while left > 0 and (piece := file.read(min(left, 1 << 20))):
+            crc, left = zlib.crc32(piece, crc), left - len(piece)
+    return crc == stored
 
 
 def _read_exactly(file: BinaryIO, offset: int, length: int, path: Path) -> bytes:
@@ -496,7 +667,7 @@ def _read_exactly(file: BinaryIO, offset: int, length: int, path: Path) -> bytes
     data = file.read(length)
     if len(data) != length:
         raise RecordingError(f"{path}: the index points at bytes {offset}..{offset + length}, past "
-                             "the end of the file")
+                         "the end of the file")
     return data
 
 
@@ -507,15 +678,22 @@ def _may_hold(chunk: ChunkIndex, channel_id: int) -> bool:
 
 def _decompress_chunk(blob: bytes, chunk: ChunkIndex, path: Path,
                       zstd: zstandard.ZstdDecompressor | None = None) -> bytes:
-    """The records of the chunk record that starts ``blob``."""
-    if blob[0] != Opcode.CHUNK:
-        raise RecordingError(f"{path}: the chunk index points at byte {chunk.chunk_start_offset}, "
-                             f"which holds record opcode {blob[0]:#04x}, not a chunk")
-    *_, uncompressed_size, _, name_length = _CHUNK_HEADER.unpack_from(blob, 9)
+    """The records of the chunk record that starts ``blob``, once its header agrees with its
+    index entry (the summary, which has a CRC of its own)."""
     at = 9 + _CHUNK_HEADER.size
+    if len(blob) < at or blob[0] != Opcode.CHUNK:
+        raise RecordingError(f"{path}: the chunk index points at byte {chunk.chunk_start_offset}, "
+                             f"which holds no chunk record")
+    start, end, uncompressed_size, _, name_length = _CHUNK_HEADER.unpack_from(blob, 9)
     compression = bytes(blob[at:at + name_length]).decode("ascii", "replace")
     at += name_length
-    (data_length,) = _UINT64.unpack_from(blob, at)
+    data_length = _UINT64.unpack_from(blob, at)[0] if at + 8 <= len(blob) else -1
+    if ((start, end, uncompressed_size, compression, data_length)
+            != (chunk.message_start_time, chunk.message_end_time, chunk.uncompressed_size,
+                chunk.compression, chunk.compressed_size)
+            or at + 8 + data_length > len(blob)):
+        raise RecordingError(f"{path}: the chunk record at byte {chunk.chunk_start_offset} does "
+                             "not match its index entry (times, sizes or compression)")
     data = memoryview(blob)[at + 8:at + 8 + data_length]
     try:
         if compression == "zstd":
@@ -591,15 +769,3 @@ def _walk_messages(records: memoryview, channel_id: int,
         at += 9 + length
     return np.array(log_times, np.int64), np.array(offsets, np.int64)
 
-
-def _payloads(records: memoryview, offsets: np.ndarray, channel_id: int,
-              path: Path) -> list[memoryview]:
-    """The CDR payload of each message record at ``offsets`` (views, not copies)."""
-    raw = np.frombuffer(records, np.uint8)
-    if len(offsets) and (offsets.min() < 0 or offsets.max() + MESSAGE_PREFIX > len(raw)
-                         or (raw[offsets] != Opcode.MESSAGE).any()):
-        raise RecordingError(f"{path}: a message index of channel {channel_id} points at bytes "
-                             "that are not message records")
-    unpack = _UINT64.unpack_from
-    return [records[at + MESSAGE_PREFIX:at + 9 + unpack(records, at + 1)[0]]
-            for at in offsets.tolist()]

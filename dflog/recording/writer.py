@@ -7,19 +7,33 @@ thread also closes the open chunk whenever the last sync is ``SYNC_PERIOD_S`` ol
 so a crash or power cut loses well under a second. With ``live=False`` the wall clock is never
 read: the same input gives the same bytes, and nothing is fsync'ed (a simulator or importer can
 simply run again).
+
+With ``record_blocks`` (by default when live) each chunk is a zstd frame with a block per
+record (``compress_record_blocks``), so a chunk cut by a crash still decompresses up to its last
+complete message (``dflog recover``); that costs about 9% in size and 20-30% in decompression
+time over zstd's one block per 128 KiB, which the other writers (that can simply run again)
+keep. Every file carries CRCs of each
+chunk, of the summary and of the whole data section, which the reader checks.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import fcntl
 import os
+import secrets
+import shutil
 import threading
 import time
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+import mcap.writer
+import zstandard
 from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as McapWriter
@@ -35,7 +49,7 @@ from dflog.recording.contract import (
     SESSION_METADATA,
     TF_STATIC,
 )
-from dflog.recording.mcap_layout import MESSAGE_PREFIX
+from dflog.recording.mcap_layout import MESSAGE_PREFIX, RECORD_HEADER
 from dflog.recording.messages import Log, Message
 from dflog.recording.schemas import SCHEMAS
 from dflog.recording.transforms import static_transforms
@@ -44,6 +58,8 @@ from dflog.world.rig import Rig
 CHUNK_LOG_SPAN_NS = 1_000_000_000
 CHUNK_BYTES = 4 * 1024 * 1024
 SYNC_PERIOD_S = 0.5  # live: wall time between syncs while messages are pending
+_libc_name = ctypes.util.find_library("c")
+_libc = ctypes.CDLL(_libc_name, use_errno=True) if _libc_name else None
 
 TOML_MEDIA_TYPE = "application/toml"
 
@@ -62,6 +78,47 @@ def _offered_qos(durability: int) -> str:
 
 _QOS_VOLATILE = _offered_qos(2)
 _QOS_TRANSIENT_LOCAL = _offered_qos(1)
+
+
+def compress_record_blocks(records: bytes) -> bytes:
+    """One zstd frame holding ``records`` (a chunk's records) with a block boundary after each
+    record: a decoder given a cut frame yields every record whose blocks are complete, where
+    one block per chunk would yield nothing."""
+    compressor = zstandard.ZstdCompressor(write_content_size=True).compressobj(size=len(records))
+    view, out, at = memoryview(records), [], 0
+    while at + RECORD_HEADER.size <= len(view):
+        end = min(at + RECORD_HEADER.size + RECORD_HEADER.unpack_from(view, at)[1], len(view))
+        out += (compressor.compress(view[at:end]),
+                compressor.flush(zstandard.COMPRESSOBJ_FLUSH_BLOCK))
+        at = end
+    out += (compressor.compress(view[at:]), compressor.flush())
+    return b"".join(out)
+
+
+_blocks = threading.local()  # per_record: this thread is closing a live writer's chunk
+
+
+class _ChunkZstd:
+    """What ``mcap.writer`` calls on its ``zstandard`` module to compress a chunk: a block per
+    record while a live writer closes a chunk in this thread, else zstd's one-shot frame."""
+
+    @staticmethod
+    def compress(records: bytes) -> bytes:
+        if getattr(_blocks, "per_record", False):
+            return compress_record_blocks(records)
+        return zstandard.compress(records)
+
+
+mcap.writer.zstandard = _ChunkZstd  # type: ignore[assignment]
+
+
+@contextmanager
+def _record_blocks(on: bool) -> Iterator[None]:
+    _blocks.per_record = on
+    try:
+        yield
+    finally:
+        _blocks.per_record = False
 
 
 class HasToml(Protocol):
@@ -83,12 +140,14 @@ class RecordingWriter:
 
     def __init__(self, path: str | os.PathLike[str], session: Mapping[str, str] | None = None,
                  rig_text: str | None = None, blueprint: HasToml | None = None,
-                 live: bool = False, rig: Rig | None = None) -> None:
+                 live: bool = False, rig: Rig | None = None,
+                 record_blocks: bool | None = None) -> None:
         """``rig`` is stored (as ``rig_text`` would be, unless that is given too) and its mounts
         are written on ``/tf_static`` right before the first message, unless that first
         message is a ``/tf_static`` of the caller's own."""
         self.path = Path(path)
         self._live = live
+        self._record_blocks = live if record_blocks is None else record_blocks
         self._rig = rig
         if rig is not None and rig_text is None:
             rig_text = rig.to_toml()
@@ -98,7 +157,8 @@ class RecordingWriter:
         except OSError as error:
             raise DflogError(f"cannot create recording {self.path}: {error.strerror}") from error
         # Chunks are closed here (by log-time span and size), never by mcap's own size limit.
-        self._mcap = McapWriter(self._file, chunk_size=2**62, compression=CompressionType.ZSTD)
+        self._mcap = McapWriter(self._file, chunk_size=2**62, compression=CompressionType.ZSTD,
+                                 enable_data_crcs=True)
         self._mcap.start(profile=Profile.ROS2,
                          library=f"dflog/{__version__} {LIBRARY_IDENTIFIER}")
         self._schemas: dict[str, int] = {}
@@ -190,7 +250,8 @@ class RecordingWriter:
             self._stop_syncing.set()
             self._syncer.join()
         try:
-            self._mcap.finish()
+            with _record_blocks(self._record_blocks):
+                self._mcap.finish()
             self._file.flush()
             if self._live:
                 os.fsync(self._file.fileno())
@@ -222,7 +283,8 @@ class RecordingWriter:
         return channel
 
     def _close_chunk(self) -> None:
-        self._mcap.flush()
+        with _record_blocks(self._record_blocks):
+            self._mcap.flush()
         self._chunk_bytes = 0
         if self._live:
             os.fsync(self._file.fileno())
@@ -247,22 +309,129 @@ def _string_map(values: Mapping[str, str], what: str) -> dict[str, str]:
     return dict(values)
 
 
-@contextmanager
-def output_file(path: Path, force: bool) -> Iterator[Path]:
-    """A temporary path beside ``path`` that becomes ``path`` only when the block succeeds, so
-    a failed or interrupted run never leaves a half-written file under the requested name.
-
-    An existing ``path`` is replaced only with ``force``.
-    """
-    if path.is_dir():
+def check_output(path: Path, force: bool, what: str = "file") -> None:
+    """Refuse an output that cannot or must not be written: a folder where a file is expected
+    (or a file where a folder is), a missing parent folder, an existing output without
+    ``force``."""
+    if what == "file" and path.is_dir():
         raise DflogError(f"{path}: the output is a folder, expected a file name")
-    if path.exists() and not force:
-        raise DflogError(f"{path}: the output exists; pass --force to replace it")
+    if what == "folder" and path.exists() and not path.is_dir():
+        raise DflogError(f"{path}: the output is a file, expected a folder")
     if not path.parent.is_dir():
         raise DflogError(f"{path}: the output's folder {path.parent} does not exist")
-    partial = path.with_name(path.name + ".partial")
+    if path.exists() and not force and not (what == "folder" and not any(path.iterdir())):
+        raise DflogError(f"{path}: the output exists; pass --force to replace it")
+
+
+@contextmanager
+def output_lock(path: Path) -> Iterator[None]:
+    """Hold ``path`` for one run: a second run writing the same output is refused while the
+    first holds it. The lock is an flock on ``.NAME.lock`` beside ``path`` (released by the
+    kernel if the process dies; the file is removed when the run ends)."""
+    lock_path = path.with_name(f".{path.name}.lock")
+    while True:
+        try:
+            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as error:
+            raise DflogError(f"{path}: cannot write beside the output ({error.strerror})") \
+                from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "another"
+            os.close(fd)
+            raise DflogError(f"{path}: another dflog run (process {holder}) is writing this "
+                             "output; wait for it to finish or choose another name") from None
+        try:  # the lock file may have been removed by the run that held it before us
+            if os.stat(lock_path).st_ino == os.fstat(fd).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)
     try:
-        yield partial
-        os.replace(partial, path)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        yield
     finally:
-        partial.unlink(missing_ok=True)
+        with suppress(OSError):
+            os.unlink(lock_path)
+        os.close(fd)
+
+
+def _partial_name(path: Path, hidden: bool = True) -> Path:
+    """A unique name beside ``path``; hidden, globs such as ``*.mcap`` do not match it."""
+    return path.with_name(f"{'.' if hidden else ''}{path.name}.{secrets.token_hex(4)}.partial")
+
+
+@contextmanager
+def output_file(path: Path, force: bool, live: bool = False) -> Iterator[Path]:
+    """A new, unique temporary file beside ``path`` that is renamed to ``path`` only when the
+    block succeeds, so a failed or interrupted run never leaves a half-written file under the
+    requested name, nor touches an earlier one. ``path`` is locked meanwhile (``output_lock``).
+
+    An existing ``path`` is replaced only with ``force``. ``live`` (a recording session): the
+    temporary file is named visibly, ``NAME.<id>.partial``, and kept when the block fails with
+    something in it, since what it holds can be recovered.
+    """
+    path = Path(path)
+    check_output(path, force)
+    with output_lock(path):
+        check_output(path, force)  # a run that held the lock may have written it meanwhile
+        partial = _partial_name(path, hidden=not live)
+        try:
+            os.close(os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        except OSError as error:
+            raise DflogError(f"{path}: cannot write beside the output ({error.strerror})") \
+                from None
+        try:
+            yield partial
+            os.replace(partial, path)
+        finally:
+            if not (live and partial.exists() and partial.stat().st_size):
+                partial.unlink(missing_ok=True)
+
+
+@contextmanager
+def output_folder(path: Path, force: bool) -> Iterator[Path]:
+    """As ``output_file`` for a folder output: a new temporary folder beside ``path``, swapped
+    with ``path`` only when the block succeeds (atomically where Linux's renameat2 allows), so
+    an interrupted or failed run leaves an earlier output exactly as it was.
+
+    An existing non-empty ``path`` is replaced only with ``force``; the caller refuses a folder
+    that holds anything but its own outputs (they would go with the swap).
+    """
+    path = Path(path)
+    check_output(path, force, "folder")
+    with output_lock(path):
+        check_output(path, force, "folder")
+        partial = _partial_name(path)
+        try:
+            partial.mkdir()
+        except OSError as error:
+            raise DflogError(f"{path}: cannot write beside the output ({error.strerror})") \
+                from None
+        try:
+            yield partial
+            if path.is_dir():
+                _exchange(partial, path)  # partial now holds the earlier output
+            else:
+                os.replace(partial, path)
+        finally:
+            shutil.rmtree(partial, ignore_errors=True)
+
+
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> None:
+    """Swap two paths in one step (Linux renameat2 RENAME_EXCHANGE); elsewhere, or where the
+    filesystem lacks it, two renames with a moment in between where ``b`` is missing."""
+    function = getattr(_libc, "renameat2", None)
+    if function is not None and function(_AT_FDCWD, os.fsencode(a), _AT_FDCWD,
+                                         os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return
+    aside = _partial_name(b)
+    os.replace(b, aside)
+    os.replace(a, b)
+    os.replace(aside, a)

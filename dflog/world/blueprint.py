@@ -59,7 +59,8 @@ import numpy as np
 import tomli_w
 
 from dflog.errors import ConfigError, DflogError
-from dflog.world.rig import TomlChecker, file_degrees, parse_toml, read_text
+from dflog.world.files import check_regular, read_text
+from dflog.world.rig import TomlChecker, file_degrees, parse_toml
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 KINDS = ("segment", "polygon")
@@ -601,6 +602,7 @@ def _read_map_image(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """(value float64[H, W] 0..255, opaque bool[H, W]) of a map image, row 0 at the top."""
     from PIL import Image  # PIL loads only when a map image is read
 
+    check_regular(path, "map image")
     try:
         with Image.open(path) as image:
             if image.mode == "P":

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 from dflog.errors import ConfigError
+from dflog.world.files import check_regular
 
 RECORDINGS = Path(__file__).resolve().parents[2] / "recordings"
 BLUEPRINT_FILE = "blueprint.toml"
@@ -27,8 +28,9 @@ def resolve_environment(name_or_path: str | os.PathLike[str]) -> Path:
         return RECORDINGS / text / BLUEPRINT_FILE
     path = Path(name_or_path)
     if path.suffix.lower() in BLUEPRINT_SUFFIXES:
-        if not path.is_file():
+        if not path.exists():
             raise ConfigError(f"{path}: no such blueprint file")
+        check_regular(path, "blueprint file")
         return path
     raise ConfigError(f"unknown environment {text!r}: expected one of "
                       f"{', '.join(known) or '(none shipped)'} or a .toml/.yaml blueprint path")

@@ -68,6 +68,7 @@ from typing import Any
 import tomli_w
 
 from dflog.errors import ConfigError
+from dflog.world.files import read_text
 
 # The topics a sensor publishes on unless the rig names another; the recording contract
 # (dflog.recording.contract) takes its defaults from here.
@@ -235,17 +236,6 @@ def load_rig(path: str | os.PathLike[str]) -> Rig:
     """Read and validate a rig file."""
     path = Path(path)
     return parse_rig(read_text(path, "rig file"), source=str(path))
-
-
-def read_text(path: Path, what: str) -> str:
-    """The UTF-8 text of the file ``path`` (a ``what``: "rig file", "blueprint", ...); a
-    ConfigError names the file when it cannot be read or is not UTF-8."""
-    try:
-        return path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ConfigError(f"{path}: cannot read {what} ({error.strerror})") from error
-    except UnicodeDecodeError as error:
-        raise ConfigError(f"{path}: {what} is not UTF-8 text (byte {error.start})") from error
 
 
 def parse_rig(text: str, source: str = "<rig>") -> Rig:

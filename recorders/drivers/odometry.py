@@ -31,6 +31,7 @@ import numpy as np
 from dflog.errors import ConfigError, DeviceError
 from dflog.recording.contract import STATION_EVENT, station_begin, station_end
 from dflog.recording.messages import INFO, PoseStamped, yaw_to_quaternion
+from dflog.world.files import read_text
 from dflog.world.rig import OdometrySpec
 from dflog.world.se2 import Pose, compose, inverse
 from recorders.drivers.board import LineBoard
@@ -208,9 +209,7 @@ def load_stations(path: str | os.PathLike[str]) -> np.ndarray:
     float64[k, 3] with theta in radians; DflogError naming the file and key."""
     path = Path(path)
     try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise ConfigError(f"{path}: cannot read the stations file ({error.strerror})") from None
+        document = tomllib.loads(read_text(path, "stations file"))
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not TOML ({error})") from None
     tables = document.get("station")

@@ -46,8 +46,10 @@ class EmulatorProcess:
             command += ["--dir", str(directory)]
         if rate_scale is not None:
             command += ["--rate-scale", str(rate_scale)]
+        # A process group of its own: Ctrl-C at the terminal reaches the recorder only, which
+        # stops the child through its stdin (the child also ends when that closes).
         self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                         text=True)
+                                         text=True, process_group=0)
         answer = self._answer()
         if "error" in answer:
             self._process.wait()

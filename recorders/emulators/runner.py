@@ -28,6 +28,7 @@ import argparse
 import json
 import math
 import shutil
+import signal
 import sys
 import tempfile
 from pathlib import Path
@@ -82,7 +83,11 @@ class EmulatorSet:
         self.blueprint = emulation_blueprint(rig)
         self._own_directory = directory is None
         self.directory = Path(directory or tempfile.mkdtemp(prefix="dflog-emulators-"))
-        self.directory.mkdir(parents=True, exist_ok=True)
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise DflogError(f"{self.directory}: cannot make the folder for the device links "
+                             f"({error.strerror}); expected a folder or a new name") from None
         self.rate_scale = float(rate_scale if rate_scale is not None
                                 else options.get("rate_scale", 1.0))
         seed = options.get("seed", 1)
@@ -192,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dir", type=Path, default=None)
     parser.add_argument("--rate-scale", type=float, default=None)
     args = parser.parse_args(argv)
+    for number in (signal.SIGINT, signal.SIGTERM):  # stop quietly, links removed
+        signal.signal(number, lambda *_: sys.exit(0))
     try:
         emulators = EmulatorSet(load_rig(args.rig), args.dir, args.rate_scale)
     except DflogError as error:

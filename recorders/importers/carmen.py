@@ -65,6 +65,7 @@ from dflog.recording.messages import (
 )
 from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
+from dflog.world.files import check_regular
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import between, compose, inverse
 from recorders.importers import ImportSummary
@@ -170,6 +171,14 @@ def _floats(tokens: list[str], start: int, count: int, what: str) -> list[float]
         raise _Malformed(f"{what}: {error}") from None
 
 
+def _finite(values: list[float], what: str) -> list[float]:
+    """``values`` when all are finite: a NaN or infinite pose, time or mount is a malformed
+    line (counted and listed, never written)."""
+    if not all(map(math.isfinite, values)):
+        raise _Malformed(f"{what} {' '.join(map(str, values))}: expected finite numbers")
+    return values
+
+
 def _count(tokens: list[str], index: int, what: str) -> int:
     if len(tokens) <= index:
         raise _Malformed(f"{what}: the line ends before field {index}")
@@ -189,14 +198,14 @@ def _stamp(tokens: list[str], index: int) -> float:
                          f"the line has {len(tokens) - 1} fields")
     if len(tokens) > index + 3:
         raise _Malformed(f"{len(tokens) - 1} fields, expected at most {index + 2}")
-    return _floats(tokens, index, 1, "timestamp")[0]
+    return _finite(_floats(tokens, index, 1, "timestamp"), "timestamp")[0]
 
 
 def _parse_old_laser(tokens: list[str], laser: str) -> LaserLine:
     # FLASER n r1..rn x y theta odom_x odom_y odom_theta ipc_timestamp host logger_timestamp
     n = _count(tokens, 1, "beam count")
     ranges = np.array(_floats(tokens, 2, n, "ranges"))
-    x, y, theta = _floats(tokens, 2 + n, 3, "laser pose")
+    x, y, theta = _finite(_floats(tokens, 2 + n, 3, "laser pose"), "laser pose")
     _floats(tokens, 5 + n, 3, "odometry pose")
     return LaserLine(0, _stamp(tokens, 8 + n), laser, ranges, (x, y, theta))
 
@@ -210,7 +219,8 @@ def _parse_robot_laser(tokens: list[str], laser: str) -> LaserLine:
     ranges = np.array(_floats(tokens, 9, n, "ranges"))
     n_remissions = _count(tokens, 9 + n, "remission count")
     poses_at = 10 + n + n_remissions
-    lx, ly, ltheta, rx, ry, rtheta = _floats(tokens, poses_at, 6, "laser and robot poses")
+    lx, ly, ltheta, rx, ry, rtheta = _finite(_floats(tokens, poses_at, 6, "laser and robot poses"),
+                                             "laser and robot poses")
     _floats(tokens, poses_at + 6, 5, "velocities and safety distances")
     if resolution <= 0 or max_range <= 0:
         raise _Malformed(f"resolution {resolution} and max range {max_range}: expected both > 0")
@@ -221,7 +231,7 @@ def _parse_robot_laser(tokens: list[str], laser: str) -> LaserLine:
 def _parse_pose(tokens: list[str]) -> PoseLine:
     # ODOM x y theta tv rv accel ipc_timestamp host logger_timestamp
     # TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta ipc_timestamp host logger_ts
-    x, y, theta = _floats(tokens, 1, 3, "pose")
+    x, y, theta = _finite(_floats(tokens, 1, 3, "pose"), "pose")
     _floats(tokens, 4, 3, "velocities" if tokens[0] == "ODOM" else "odometry pose")
     return PoseLine(0, _stamp(tokens, 7), (x, y, theta))
 
@@ -231,7 +241,8 @@ def _parse_sonar(tokens: list[str]) -> SonarLine:
     cone = _floats(tokens, 1, 1, "cone angle")[0]
     n = _count(tokens, 2, "sonar count")
     ranges = np.array(_floats(tokens, 3, n, "ranges"))
-    offsets = np.array(_floats(tokens, 3 + n, 3 * n, "sonar offsets")).reshape(n, 3)
+    offsets = np.array(_finite(_floats(tokens, 3 + n, 3 * n, "sonar offsets"),
+                               "sonar offsets")).reshape(n, 3)
     if not 0 < cone < 360:
         raise _Malformed(f"cone angle {cone}: expected one between 0 and 360 degrees")
     cone = math.radians(cone) if cone > math.pi else cone
@@ -290,7 +301,7 @@ def parse_carmen(lines: Iterable[str], source: str) -> CarmenLog:
                 if len(tokens) < 3:
                     raise _Malformed("expected PARAM name value")
                 if tokens[1] in NUMERIC_PARAMS:
-                    _floats(tokens, 2, 1, tokens[1])
+                    _finite(_floats(tokens, 2, 1, tokens[1]), tokens[1])
                 log.params[tokens[1]] = tokens[2]
             elif kind in IGNORED_TYPES:
                 summary.skip(IGNORED_TYPES[kind])
@@ -312,6 +323,7 @@ def _is_echo(odometry: PoseLine, laser: LaserLine) -> bool:
 
 def read_carmen(path: str | os.PathLike[str]) -> CarmenLog:
     """Parse a log file, plain or gzip-compressed (recognised by its content, not its name)."""
+    check_regular(path, "CARMEN log", DflogError)
     try:
         with open(path, "rb") as raw:
             compressed = raw.read(2) == b"\x1f\x8b"

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,9 +66,11 @@ from dflog.recording.messages import (
     Range,
     quaternion_to_yaw,
 )
+from dflog.recording.reader import CorruptRecordingError, Recording
 from dflog.recording.schemas import short_type
 from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
+from dflog.world.files import check_regular
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import compose, compose_arrays
 from recorders.importers import ImportSummary
@@ -492,7 +495,9 @@ class Bag:
                     return
                 yield connection.topic, self._reader.deserialize(raw, connection.msgtype), \
                     log_time
-        except (self._error, ValueError, EOFError, IndexError, KeyError) as error:
+        # a corrupt size in a bag dflog's reader could not check can ask for too much memory
+        except (self._error, ValueError, EOFError, IndexError, KeyError, OverflowError,
+                MemoryError, struct.error) as error:
             raise DflogError(f"{self.path}: cannot decode the bag's messages ({error})") from None
 
 
@@ -508,6 +513,7 @@ def _check_bag_path(path: Path) -> None:
     if path.suffix not in (".bag", ".mcap", ".db3"):
         raise DflogError(f"{path}: expected a ROS 1 .bag file, a ROS 2 bag folder, or a "
                          f".mcap or .db3 file")
+    check_regular(path, "bag", DflogError)  # a FIFO would block the reader
     if path.suffix == ".mcap":
         try:
             with open(path, "rb") as stream:
@@ -519,6 +525,19 @@ def _check_bag_path(path: Path) -> None:
         if not ends_well:
             raise DflogError(f"{path}: the bag ends without an MCAP footer (cut or still being "
                              f"written); run `dflog recover {path} FIXED.mcap` first")
+        _refuse_corrupt(path)
+
+
+def _refuse_corrupt(path: Path) -> None:
+    """Refuse an MCAP bag that fails dflog's integrity checks (CRCs, chunk records and message
+    indexes against the summary) before rosbags trusts its sizes and copies its values; a bag
+    dflog's reader cannot index (no summary, no chunks) is left to rosbags."""
+    try:
+        Recording(path)
+    except CorruptRecordingError:
+        raise
+    except DflogError:
+        pass
 
 
 def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[str],

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 START = ord("$")
 CHECK = ord("*")
+HEX_DIGITS = b"0123456789ABCDEF"
 
 
 class LineFormatError(ValueError):
@@ -37,10 +38,11 @@ def decode_sentence(line: bytes) -> list[str]:
     if len(line) < 4 or line[0] != START or line[-3] != CHECK:
         raise LineFormatError(f"{line[:40]!r} is not a $...*HH sentence")
     body = line[1:-3]
-    try:
-        found = int(line[-2:], 16)
-    except ValueError:
-        raise LineFormatError(f"{line[:40]!r}: checksum {line[-2:]!r} is not hex") from None
+    digits = line[-2:]
+    if not all(digit in HEX_DIGITS for digit in digits):  # int() would take " 0", "+0", "0_0"
+        raise LineFormatError(f"{line[:40]!r}: checksum {digits!r} is not two upper-case hex "
+                              "digits")
+    found = int(digits, 16)
     expected = xor_checksum(body)
     if found != expected:
         raise LineChecksumError(f"{line[:40]!r}: checksum {found:02X}, expected {expected:02X}")

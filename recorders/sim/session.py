@@ -31,9 +31,10 @@ from dflog.recording.messages import (
     yaw_to_quaternion,
 )
 from dflog.recording.transforms import static_transforms
-from dflog.recording.writer import RecordingWriter, output_file
+from dflog.recording.writer import RecordingWriter, check_output, output_file
 from dflog.world.blueprint import Blueprint, load_blueprint
 from dflog.world.environments import resolve_environment
+from dflog.world.files import read_text
 from dflog.world.rig import LaserSpec, Rig, firing_spacing, load_rig
 from recorders.rigs import PAPER_ROBOT
 from recorders.sim.devices import (
@@ -121,7 +122,8 @@ def check_room(blueprint: Blueprint, source: Path, radius: float, stations: bool
 def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *, seed: int,
              duration: float | None = None, stations: bool = False,
              rig: str | os.PathLike[str] | None = None,
-             progress: Callable[[int, int], None] | None = None) -> Summary:
+             progress: Callable[[int, int], None] | None = None,
+             force: bool = False) -> Summary:
     """Simulate the rig in ``environment`` and write the recording ``out``.
 
     ``stations``: stop-and-go through the blueprint's planned stations, readings only while
@@ -129,7 +131,7 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
     blueprint's first path (or through its stations) for ``duration`` seconds (default: once
     along it), ``/pose`` = drifting odometry. ``/pose/truth`` always carries the true pose.
     ``progress(done, total)`` is called now and then with counts of messages. ``out`` appears
-    only when the whole session is written (it replaces an existing file).
+    only when the whole session is written; an existing file is replaced only with ``force``.
     """
     if seed < 0:
         raise DflogError(f"seed {seed}: expected an integer >= 0")
@@ -185,10 +187,11 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
                "duration_s": f"{motion.duration:.3f}", "source": "simulator",
                "rig": rig_spec.name}
     out = Path(out)
+    check_output(out, force)  # before the work, not after it
     counts: dict[str, int] = {}
     written = 0
-    with output_file(out, force=True) as partial, RecordingWriter(
-            partial, session=session, rig_text=rig_path.read_text(encoding="utf-8"),
+    with output_file(out, force) as partial, RecordingWriter(
+            partial, session=session, rig_text=read_text(rig_path, "rig file"),
             blueprint=blueprint, live=False) as writer:
         merged = heapq.merge(*(items for _, items in sources), _station_events(timeline),
                              key=lambda item: item[0])

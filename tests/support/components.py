@@ -7,11 +7,12 @@ import os
 import pytest
 
 
-def require(condition: bool, reason: str) -> None:
-    """Skip a test whose real component is missing on a developer's machine; in CI (the
-    ``CI`` variable set, as ``.ci/run`` does) that component must be there, so fail instead."""
+def require(condition: bool, reason: str, variable: str) -> None:
+    """Skip a test whose real component is missing, with ``reason``; where the environment
+    variable ``variable`` is ``1`` (``.ci/run`` sets it after installing the component) the
+    component must be there, so fail instead."""
     if condition:
         return
-    if os.environ.get("CI"):
-        pytest.fail(f"{reason} (CI must provide it: see .ci/run)")
-    pytest.skip(reason)
+    if os.environ.get(variable) == "1":
+        pytest.fail(f"{reason} ({variable}=1 requires it: see .ci/run)")
+    pytest.skip(f"{reason}; set {variable}=1 to make its absence a failure")

@@ -2,8 +2,9 @@
 
 Baseline: ``mcap_ros2``'s decoder (``mcap_ros2.decoder.DecoderFactory`` with ``mcap``'s reader),
 timed side by side with ``open_recording(...).scans()`` on the same file in the same run, the
-two taking turns. Each figure is the best of a few repetitions, which damps noise from other
-processes.
+two taking turns. Both open the file each time, so dflog's figure includes its integrity check
+at open (the data section CRC). Each figure is the best of a few repetitions, which damps noise
+from other processes.
 """
 
 from __future__ import annotations
@@ -81,10 +82,9 @@ def run(quick: bool) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "scans.mcap"
         write = _best_seconds({"dflog": lambda: _write(path, scans)}, repeats)
-        recording = open_recording(path)
-        if not len(recording.scans()) == count == _decode_with_mcap_ros2(path):
+        if not len(open_recording(path).scans()) == count == _decode_with_mcap_ros2(path):
             raise RuntimeError("the readers disagree on the number of scans written")
-        read = _best_seconds({"dflog": recording.scans,
+        read = _best_seconds({"dflog": lambda: open_recording(path).scans(),
                               "mcap_ros2": lambda: _decode_with_mcap_ros2(path)}, repeats)
     return {
         "decode_scans_per_s_dflog": count / read["dflog"],

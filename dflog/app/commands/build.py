@@ -29,6 +29,9 @@ if TYPE_CHECKING:
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", metavar="REC", help="the recording (.mcap)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an earlier build in DIR (it stays as it was until the new "
+                             "one is complete)")
     add_map_options(parser)
     parser.add_argument("--snapshot", type=snapshot_argument,
                         metavar="station|end|SECONDS|reading",
@@ -100,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         bar.update(tasks[0], completed=done, total=total)
 
     try:
-        result = build_maps(args.recording, config, args.out, progress)
+        result = build_maps(args.recording, config, args.out, progress, force=args.force)
     finally:
         bar.stop()
     _print_result(result, args.out, time.perf_counter() - started, config.conventional_baseline)

@@ -66,14 +66,15 @@ def run(args: argparse.Namespace) -> int:
     if args.emulated:
         from recorders.session import record_emulated
 
-        recording = record_emulated(out / f"{ENVIRONMENT}-emulated.mcap", args.duration)
+        recording = record_emulated(out / f"{ENVIRONMENT}-emulated.mcap", args.duration,
+                                    force=True)
         print(f"recorded {recording} through the SCIP 2.0, MaxSonar and odometry drivers "
               f"from emulators on pseudo-terminals")
     else:
         from recorders.sim.session import simulate
 
         summary = simulate(ENVIRONMENT, out / f"{ENVIRONMENT}.mcap", seed=args.seed,
-                           stations=True)
+                           stations=True, force=True)
         recording = summary.path
         print(f"simulated {summary.stations} stop-and-go stations, "
               f"{summary.duration_s:.0f} s of recording -> {recording}")
@@ -84,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     _heading("3. the maps, rebuilt per the paper's equations")
     maps_dir = out / "maps"
-    result = build_maps(rec, BuildConfig(), maps_dir)
+    result = build_maps(rec, BuildConfig(), maps_dir, force=True)
     report = result.report
     print(f"{report.frame.width} x {report.frame.height} cells at "
           f"{report.frame.resolution:g} m; {report.steps} readings mapped")
@@ -99,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     _heading("4. the Rerun view")
     from analysis.view import write_view
 
-    view = write_view(rec, out / f"{recording.stem}.rrd")
+    view = write_view(rec, out / f"{recording.stem}.rrd", force=True)
     rrd = view.out
     print(f"wrote {rrd}: the recording's raw readings and every grid after each of its "
           f"{view.snapshots} snapshots, side by side with the blueprint")

@@ -22,7 +22,6 @@ faults (each a number, 0 = never; they apply to every emulated device):
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import signal
 import threading
@@ -69,17 +68,24 @@ def run(args: argparse.Namespace) -> int:
 
     emulators = EmulatorSet(rig, args.dir, args.rate_scale, faults)
     stop = threading.Event()
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stopped_by: list[int] = []
+
+    def on_signal(number: int, frame: object) -> None:
+        stopped_by.append(number)
+        stop.set()
+
+    previous = {number: signal.signal(number, on_signal)
+                for number in (signal.SIGINT, signal.SIGTERM)}
     try:
         for port, path in emulators.start().items():
             print(f"{port:<24} {path}", flush=True)
         print("running; Ctrl-C stops", flush=True)
-        with contextlib.suppress(KeyboardInterrupt):
-            stop.wait(args.duration)
+        stop.wait(args.duration)
         for name, stats in emulators.pause().items():
             counts = ", ".join(f"{key} {value}" for key, value in sorted(stats.items()))
             print(f"{name}: {counts or 'nothing sent'}")
     finally:
         emulators.stop()
-        signal.signal(signal.SIGTERM, previous)
-    return 0
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+    return 128 + stopped_by[0] if stopped_by else 0

@@ -27,6 +27,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", type=Path, metavar="REC", help="the recording (.mcap)")
     parser.add_argument("--out", required=True, type=Path, metavar="FIG.png",
                         help="the PNG to write")
+    parser.add_argument("--force", action="store_true", help="replace FIG.png if it exists")
     add_map_options(parser)
 
 
@@ -39,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.out.suffix.lower() != ".png":
         raise DflogError(f"--out {args.out}: expected a .png file")
-    prepare_output_file(args.out)
+    prepare_output_file(args.out, args.force)
     rec = open_recording(args.recording)
     config = config_from_args(args, snapshot="end")
     build = iter_build(rec, config)

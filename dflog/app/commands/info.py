@@ -51,14 +51,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = summarise(open_recording(args.recording))
+    summary = summarise(open_recording(args.recording, strict=False))
     print(json.dumps(summary, indent=2) if args.json else render(summary))
     return 0
 
 
 def summarise(rec: Recording) -> dict[str, Any]:
     """Everything ``dflog info`` reports, as plain JSON-ready values (times in ns and s)."""
-    problems: list[str] = []
+    problems = list(rec.problems)  # corrupt chunks; the rest reads only the intact ones
     starts = [c.start_ns for c in rec.channels.values() if c.start_ns is not None]
     ends = [c.end_ns for c in rec.channels.values() if c.end_ns is not None]
     start_ns = min(starts) if starts else None

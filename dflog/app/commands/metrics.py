@@ -7,7 +7,8 @@ blocks (the blueprint's, or --samples FILE.toml) give Table 1: conventional map 
 Output: --out FILE.parquet or FILE.csv holds one row per (recording, grid, metric[, step]); the
 Table 1 view is printed and written beside it as FILE.table1.md and FILE.table1.csv. --out
 FILE.md holds both tables. A recording that fails is reported and the others go on; the exit
-status is then 1.
+status is then 1, and when no recording succeeds nothing is written. Existing outputs are
+replaced only with --force; each appears only when it is complete.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -22,6 +24,7 @@ from analysis.build.config import REPORT_GRIDS
 from analysis.table1 import STD_FORMULAS, load_sample_blocks, to_csv, to_markdown
 from dflog.app.commands.options import add_map_options, build_options
 from dflog.errors import DflogError
+from dflog.recording.writer import output_file
 
 if TYPE_CHECKING:
     import polars as pl
@@ -55,6 +58,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "(default) or the paper's printed sqrt(sum (x-mean)^2)/(n-1)")
     add_map_options(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--force", action="store_true", help="replace the outputs if they exist")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -68,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
                          f"{', '.join(OUTPUT_SUFFIXES)}")
     if args.cluster is not None:
         check_address(args.cluster)
-    prepare_output_file(args.out)
+    for path in output_paths(args.out):
+        prepare_output_file(path, args.force)
     paths, problems = collect_recordings(args.recordings)
     for _, message in problems:
         print(f"dflog metrics: {message}", file=sys.stderr)
@@ -81,37 +86,52 @@ def run(args: argparse.Namespace) -> int:
                        progress=not args.no_progress)
     for recording, message in result.problems:
         print(f"dflog metrics: {recording}: {message}", file=sys.stderr)
-    print(to_markdown(result.table1), end="")
-    write_outputs(result, args.out)
     failed = len(problems) + len(result.problems)
+    if not result.succeeded:
+        print(f"dflog metrics: no recording succeeded ({failed} problem(s)): nothing written to "
+              f"{args.out}", file=sys.stderr)
+        return 1
+    print(to_markdown(result.table1), end="")
+    write_outputs(result, args.out, args.force)
     print(f"{len(paths)} recording(s), {result.metrics.height} metric rows, "
           f"{result.table1.height} Table 1 rows -> {args.out}"
           + (f"; {failed} problem(s)" if failed else ""), file=sys.stderr)
     return 1 if failed else 0
 
 
-def write_outputs(result: BatchResult, out: Path) -> None:
-    """The tidy metrics in ``out``'s format; Table 1 inside (.md) or beside it."""
+def output_paths(out: Path) -> list[Path]:
+    """The files written for ``--out``: ``out``, and Table 1 beside it unless it is .md."""
+    if out.suffix == ".md":
+        return [out]
+    stem = out.with_suffix("")
+    return [out, Path(f"{stem}.table1.md"), Path(f"{stem}.table1.csv")]
+
+
+def write_outputs(result: BatchResult, out: Path, force: bool) -> None:
+    """The tidy metrics in ``out``'s format; Table 1 inside (.md) or beside it. Every file is
+    written under a temporary name and all are renamed into place once all are complete."""
     try:
-        _write_outputs(result, out)
+        with ExitStack() as stack:
+            partials = [stack.enter_context(output_file(path, force))
+                        for path in output_paths(out)]
+            _write_outputs(result, out.suffix, partials)
     except OSError as error:
         raise DflogError(f"{error.filename or out}: cannot write the results "
                          f"({error.strerror})") from None
 
 
-def _write_outputs(result: BatchResult, out: Path) -> None:
-    if out.suffix == ".md":
-        out.write_text("# Table 1\n\n" + to_markdown(result.table1)
-                       + "\n# Blueprint metrics\n\n" + metrics_markdown(result.metrics),
-                       encoding="utf-8")
+def _write_outputs(result: BatchResult, suffix: str, partials: list[Path]) -> None:
+    if suffix == ".md":
+        partials[0].write_text("# Table 1\n\n" + to_markdown(result.table1)
+                               + "\n# Blueprint metrics\n\n" + metrics_markdown(result.metrics),
+                               encoding="utf-8")
         return
-    if out.suffix == ".parquet":
-        result.metrics.write_parquet(out)
+    if suffix == ".parquet":
+        result.metrics.write_parquet(partials[0])
     else:
-        result.metrics.write_csv(out)
-    stem = out.with_suffix("")
-    Path(f"{stem}.table1.md").write_text(to_markdown(result.table1), encoding="utf-8")
-    Path(f"{stem}.table1.csv").write_text(to_csv(result.table1), encoding="utf-8")
+        result.metrics.write_csv(partials[0])
+    partials[1].write_text(to_markdown(result.table1), encoding="utf-8")
+    partials[2].write_text(to_csv(result.table1), encoding="utf-8")
 
 
 def metrics_markdown(metrics: pl.DataFrame) -> str:

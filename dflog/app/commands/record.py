@@ -29,11 +29,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stations", type=Path, metavar="FILE",
                         help="stop and go: prompt for each [[station]] of FILE (a blueprint "
                              "will do) and take /pose from the operator")
+    parser.add_argument("--force", action="store_true", help="replace REC if it exists")
 
 
 def run(args: argparse.Namespace) -> int:
     from recorders.session import record
 
-    summary = record(args.rig, args.out, duration=args.duration, stations=args.stations)
+    summary = record(args.rig, args.out, duration=args.duration, stations=args.stations,
+                     force=args.force)
     print("\n".join(summary.lines()))
+    if summary.signal is not None:  # the file is finished; the exit status still says why
+        return 128 + summary.signal
     return 0

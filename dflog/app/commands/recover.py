@@ -15,13 +15,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("broken", type=Path, metavar="BROKEN",
                         help="the cut or crashed .mcap recording")
     parser.add_argument("out", type=Path, metavar="OUT",
-                        help="where to write the recovered recording (replaced if it exists)")
+                        help="where to write the recovered recording")
+    parser.add_argument("--force", action="store_true", help="replace OUT if it exists")
 
 
 def run(args: argparse.Namespace) -> int:
     from dflog.recording.recover import recover
 
-    report = recover(args.broken, args.out)
+    report = recover(args.broken, args.out, force=args.force)
     for line in report.lines():
         print(line)
     print(f"wrote {args.out}")

@@ -35,6 +35,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", type=Path, metavar="RIG.toml",
                         help=f"rig description (default: {PAPER_ROBOT.parent.name}/"
                              f"{PAPER_ROBOT.name})")
+    parser.add_argument("--force", action="store_true", help="replace REC if it exists")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
                   disable=not console.is_terminal) as bar:
         task = bar.add_task("simulating", total=None)
         summary = simulate(args.environment, args.out, seed=args.seed, duration=args.duration,
-                           stations=args.stations, rig=args.rig,
+                           stations=args.stations, rig=args.rig, force=args.force,
                            progress=lambda done, total: bar.update(task, completed=done,
                                                                    total=total))
     elapsed = time.perf_counter() - started

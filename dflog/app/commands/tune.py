@@ -28,6 +28,7 @@ from analysis.tune import (
 )
 from dflog.app.commands.options import add_config_options, build_options
 from dflog.errors import DflogError
+from dflog.recording.writer import output_file
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -39,6 +40,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="score of the fused map to maximise (default match)")
     parser.add_argument("--out", required=True, type=Path, metavar="PRESET.toml",
                         help="where to write the tuned preset")
+    parser.add_argument("--force", action="store_true", help="replace PRESET.toml if it exists")
     parser.add_argument("--folds", type=int, metavar="K",
                         help="K-fold cross-validation (default: leave one recording out)")
     parser.add_argument("--base", metavar="NAME|FILE.toml",
@@ -68,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     if args.base is not None or "filter_preset" not in options:
         options["filter_preset"] = args.base or DEFAULT_PRESET
     base = check_config(BuildConfig(**options))  # the base preset, loaded
-    prepare_output_file(args.out)
+    prepare_output_file(args.out, args.force)
     paths, problems = collect_recordings(args.recordings)
     check_folds(len(paths), args.folds)
     for _, message in problems:
@@ -83,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
                                   grid=SearchGrid(args.edge_step, args.output_step),
                                   name=args.out.stem)
     try:
-        args.out.write_text(preset_toml(report.preset), encoding="utf-8")
+        with output_file(args.out, args.force) as partial:
+            partial.write_text(preset_toml(report.preset), encoding="utf-8")
     except OSError as error:
         raise DflogError(f"{args.out}: cannot write the preset ({error.strerror})") from None
     print(report.summary())

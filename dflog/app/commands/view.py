@@ -45,6 +45,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                       help="the .rrd to write (default: REC with the suffix .rrd)")
     sink.add_argument("--spawn", action="store_true", help="stream into the native viewer")
     sink.add_argument("--serve", action="store_true", help="serve the web viewer")
+    parser.add_argument("--force", action="store_true", help="replace the .rrd if it exists")
     parser.add_argument("--port", type=int, default=DEFAULT_WEB_PORT, metavar="P",
                         help=f"--serve: the web page's port (default {DEFAULT_WEB_PORT})")
     parser.add_argument("--grpc-port", type=int, default=DEFAULT_GRPC_PORT, metavar="G",
@@ -78,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         started = time.perf_counter()
         with _progress_bar() as progress:
             report = (spawn_view(rec, config, progress) if args.spawn
-                      else write_view(rec, out, config, progress))
+                      else write_view(rec, out, config, progress, force=args.force))
         _print_report(report, time.perf_counter() - started)
         if args.serve:
             return _serve(out, args)

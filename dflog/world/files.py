@@ -1,0 +1,57 @@
+"""Reading input files: only regular files are read, so a FIFO, a device or a folder given by
+mistake is refused by name at once instead of blocking a command forever."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+from dflog.errors import ConfigError, DflogError
+
+_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a named pipe (FIFO)"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
+
+
+def check_regular(path: Path, what: str, error: type[DflogError] = ConfigError) -> None:
+    """Refuse ``path`` (a ``what``: "rig file", "recording", ...) with ``error`` unless it is
+    an existing regular file (a symbolic link to one will do)."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as failure:
+        raise error(f"{path}: cannot read {what} ({failure.strerror})") from None
+    _check_mode(path, mode, what, error)
+
+
+def read_bytes(path: Path, what: str, error: type[DflogError] = ConfigError) -> bytes:
+    """The bytes of the regular file ``path``; opened without blocking, so a FIFO that appears
+    between a check and the read is refused too."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as failure:
+        raise error(f"{path}: cannot read {what} ({failure.strerror})") from None
+    with os.fdopen(fd, "rb") as file:
+        _check_mode(path, os.fstat(fd).st_mode, what, error)
+        try:
+            return file.read()
+        except OSError as failure:
+            raise error(f"{path}: cannot read {what} ({failure.strerror})") from None
+
+
+def read_text(path: Path, what: str, error: type[DflogError] = ConfigError) -> str:
+    """The UTF-8 text of the regular file ``path`` (a ``what``: "rig file", "blueprint", ...);
+    ``error`` names the file when it cannot be read or is not UTF-8."""
+    data = read_bytes(path, what, error)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as failure:
+        raise error(f"{path}: {what} is not UTF-8 text (byte {failure.start}); expected a "
+                    "text file") from None
+
+
+def _check_mode(path: Path, mode: int, what: str, error: type[DflogError]) -> None:
+    if stat.S_ISREG(mode):
+        return
+    kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+    raise error(f"{path}: {kind}, expected a {what} (a regular file)")

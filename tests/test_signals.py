@@ -1,0 +1,127 @@
+"""Ctrl-C and SIGTERM: one line, exit 130 / 143, no traceback, and nothing lost: a recording
+finished with its footer (emulators or not), an earlier build as it was, no half-written file.
+
+The commands run as real processes in a session of their own; a signal sent to the session is
+what the terminal's Ctrl-C does (it reaches every process of the foreground group)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from dflog.app import cli
+from dflog.recording.reader import open_recording
+from recorders.session import EMULATED_RIG
+
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED = REPO / "recordings" / "env1" / "env1.mcap"
+PATIENCE_S = 300  # only how long a hung command may take to be noticed, not a speed bound
+
+
+def run_until(argv: list[str], ready: Callable[[], bool], number: int,
+              ) -> subprocess.CompletedProcess:
+    """Run ``dflog argv``, send ``number`` to its session once ``ready()``, and wait for it."""
+    process = subprocess.Popen([sys.executable, "-m", "dflog.app.cli", *argv], cwd=REPO,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    deadline = time.monotonic() + PATIENCE_S
+    try:
+        while not ready():
+            assert process.poll() is None, process.communicate()
+            assert time.monotonic() < deadline, "the command never got ready"
+            time.sleep(0.05)
+        os.killpg(process.pid, number)
+        out, err = process.communicate(timeout=PATIENCE_S)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+    return subprocess.CompletedProcess(argv, process.returncode, out, err)
+
+
+def partials(folder: Path) -> list[Path]:
+    return [p for p in folder.iterdir() if p.name.endswith(".partial")]
+
+
+@pytest.mark.parametrize(("number", "status", "reason"), [
+    (signal.SIGINT, 130, "stopped by Ctrl-C"), (signal.SIGTERM, 143, "stopped by SIGTERM")])
+def test_record_with_emulators_stops_with_a_finished_file(number, status, reason, tmp_path):
+    out = tmp_path / "session.mcap"
+
+    def recording() -> bool:  # scans have reached the file (its size grows past the header)
+        return any(p.stat().st_size > 50_000 for p in partials(tmp_path))
+
+    done = run_until(["record", "--rig", str(EMULATED_RIG), "--out", str(out)], recording,
+                     number)
+    assert done.returncode == status, done.stderr
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr
+    assert done.stdout.splitlines()[0].endswith(f"s): {reason}")
+    rec = open_recording(out)  # a footer and an index: no recover needed
+    assert rec.channels["/scan"].message_count > 0
+    events = rec.events()["msg"].to_list()
+    assert any(text.startswith("session stopped") and reason in text for text in events)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["session.mcap"]
+
+
+@pytest.mark.parametrize(("number", "status", "line"), [
+    (signal.SIGINT, 130, "dflog build: interrupted"),
+    (signal.SIGTERM, 143, "dflog build: stopped by SIGTERM")])
+def test_an_interrupted_rebuild_leaves_the_earlier_build_as_it_was(number, status, line,
+                                                                   tmp_path):
+    out = tmp_path / "maps"
+    assert cli.main(["build", str(SHIPPED), "--out", str(out), "--snapshot", "end"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def building() -> bool:  # the new build's folder holds its first snapshots
+        return any((p / "grids.mcap").exists() for p in partials(tmp_path))
+
+    done = run_until(["build", str(SHIPPED), "--out", str(out), "--snapshot", "reading",
+                      "--force"], building, number)
+    assert (done.returncode, done.stderr.strip()) == (status, line)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["maps"]
+
+
+def test_an_interrupted_view_leaves_no_rrd(tmp_path):
+    out = tmp_path / "view.rrd"
+    done = run_until(["view", str(SHIPPED), "--out", str(out), "--snapshot", "reading"],
+                     lambda: any(p.stat().st_size for p in partials(tmp_path)), signal.SIGINT)
+    assert (done.returncode, done.stderr.strip().splitlines()[-1]) == (
+        130, "dflog view: interrupted")
+    assert "Traceback" not in done.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("raised", "status", "line"), [
+    (KeyboardInterrupt, 130, "dflog info: interrupted"),
+    (cli.Terminated, 143, "dflog info: stopped by SIGTERM")])
+def test_a_signal_while_a_command_starts_up_is_one_line(raised, status, line, monkeypatch,
+                                                        capsys):
+    def loading(name: str) -> None:  # a command module is being imported
+        raise raised
+
+    monkeypatch.setattr(cli.importlib, "import_module", loading)
+    assert cli.main(["info", str(SHIPPED)]) == status
+    assert capsys.readouterr().err == line + "\n"
+
+
+def test_sigterm_is_raised_as_terminated_while_a_command_runs(monkeypatch, capsys):
+    def run(args: object) -> int:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the handler raises Terminated at once
+        return 0
+
+    import dflog.app.commands.info as info
+
+    monkeypatch.setattr(info, "run", run)
+    previous = signal.getsignal(signal.SIGTERM)
+    assert cli.main(["info", str(SHIPPED)]) == 143
+    assert capsys.readouterr().err == "dflog info: stopped by SIGTERM\n"
+    assert signal.getsignal(signal.SIGTERM) == previous
