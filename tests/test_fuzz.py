@@ -156,11 +156,11 @@ def test_info_on_a_damaged_recording_reports_or_refuses(samples, tmp_path, data)
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         status = main(["info", str(path), "--json"])
-    assert status in (0, 2), err.getvalue()
+    assert status in (0, 4), err.getvalue()  # 4: a RecordingError
     if status == 0 and spoiled != sample.data:
         summary = json.loads(out.getvalue())
         assert summary["problems"], "a damaged recording with no problem reported"
-    if status == 2:
+    if status == 4:
         assert len(err.getvalue().strip().splitlines()) == 1
 
 
