@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import gzip
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -25,8 +24,7 @@ from recorders.importers.carmen import (
 )
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("DFLOG_SHARED", REPO / ".." / "shared"))
-CARMEN = SHARED / "datasets" / "carmen"
+CARMEN = REPO / "recordings" / "carmen"  # the six logs ship with the project
 
 
 def write_log(tmp_path: Path, text: str, name: str = "test.log") -> Path:
@@ -332,8 +330,6 @@ def test_gzip_is_recognised_by_content_and_output_is_not_overwritten(tmp_path: P
 
 @pytest.fixture(scope="module")
 def shipped(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple]:
-    if not CARMEN.is_dir():
-        pytest.skip(f"no CARMEN logs at {CARMEN} (set DFLOG_SHARED)")
     out = tmp_path_factory.mktemp("carmen")
     result = {}
     for name in ("intel", "aces"):

@@ -1,4 +1,5 @@
-"""Real components the tests need (a browser, a cluster, the shared datasets)."""
+"""Real components the tests need (a browser, a cluster): skipped with their reason when
+absent, unless CI requires them."""
 
 from __future__ import annotations
 

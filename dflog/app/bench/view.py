@@ -40,7 +40,7 @@ def _measure(recording: str, warm_up: str, out: str, view: bool) -> dict[str, fl
     from analysis.view import DEFAULT_PERIOD_S, write_view
 
     config = BuildConfig(snapshot=DEFAULT_PERIOD_S)
-    write_view(warm_up, Path(out).with_name("warm-up.rrd"), config)
+    write_view(warm_up, Path(out).with_name("warm-up.rrd"), config, force=True)
     started = time.perf_counter()
     if view:
         write_view(recording, out, config)
