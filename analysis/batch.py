@@ -27,7 +27,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from analysis.align import blueprint_on
 from analysis.build import BASELINE_GRIDS, BuildConfig, check_config, iter_build
-from analysis.jobs import Evaluator, MetricsJob, RecordingResult
+from analysis.jobs import Evaluator, MetricsJob, RecordingResult, open_scored
 from analysis.metrics import blueprint_metrics
 from analysis.table1 import (
     CONVENTIONAL_GRID,
@@ -36,8 +36,7 @@ from analysis.table1 import (
     table1_frame,
     table1_rows,
 )
-from dflog.errors import DflogError, RecordingError
-from dflog.recording.reader import open_recording
+from dflog.errors import DflogError
 from dflog.world.blueprint import Blueprint, GridFrame
 
 if TYPE_CHECKING:
@@ -129,12 +128,7 @@ def evaluate_recording(job: MetricsJob) -> RecordingResult:
 
 
 def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
-    recording = open_recording(job.recording)
-    blueprint = recording.blueprint
-    if blueprint is None:
-        raise RecordingError(f"{job.recording}: no blueprint attached (blueprint.toml): expected a "
-                             "recording of a known environment")
-    result.environment = recording.session.get("environment", Path(job.recording).stem)
+    recording, blueprint, result.environment = open_scored(job.recording)
     options = dict(job.build_options)
     if not job.per_step:
         options["snapshot"] = "end"  # only the final grids are scored

@@ -6,10 +6,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from analysis.build.config import REPORT_GRIDS
 from analysis.metrics import MetricOptions
-from dflog.world.blueprint import SampleBlock
+from dflog.errors import RecordingError
+from dflog.recording.reader import Recording, open_recording
+from dflog.world.blueprint import Blueprint, SampleBlock
 
 
 @dataclass(frozen=True)
@@ -39,3 +42,14 @@ class RecordingResult:
 
 
 Evaluator = Callable[[MetricsJob], RecordingResult]
+
+
+def open_scored(path: str) -> tuple[Recording, Blueprint, str]:
+    """A recording to score against its blueprint: the recording, the blueprint and the
+    environment's name (the session's, else the file's stem). RecordingError without one."""
+    recording = open_recording(path)
+    blueprint = recording.blueprint
+    if blueprint is None:
+        raise RecordingError(f"{path}: no blueprint attached (blueprint.toml): expected a "
+                             "recording of a known environment to score against")
+    return recording, blueprint, recording.session.get("environment", Path(path).stem)

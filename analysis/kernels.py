@@ -311,6 +311,85 @@ def _scan_segments(c0: int, c1: int, r0: int, r1: int, origin_x: float, origin_y
 
 
 @njit(cache=True, error_model="numpy")
+def _angle_layout(angles: np.ndarray) -> int:
+    """1 when the (non-empty) beam angles are evenly spaced (to 1e-12 rad), 0 when merely
+    ascending; -1 when not strictly ascending, -2 when they leave [-pi, pi]."""
+    n = angles.shape[0]
+    first_angle = angles[0]
+    step = (angles[n - 1] - first_angle) / (n - 1) if n > 1 else 1.0
+    uniform = True
+    for k in range(n):
+        if k > 0 and not angles[k] > angles[k - 1]:
+            return -1
+        uniform &= abs(angles[k] - (first_angle + k * step)) <= 1e-12
+    if not (first_angle >= -math.pi and angles[n - 1] <= math.pi):
+        return -2
+    return 1 if uniform else 0
+
+
+@njit(cache=True, error_model="numpy")
+def _beam_reach(ranges: np.ndarray, big_r: float, tol: float, no_return_reach: float,
+                neighbours: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Per beam: how far it reaches (-1: touches nothing) and the range of its echo (inf: no
+    return). A no-return beam reaches ``no_return_reach`` (free evidence only), and with
+    ``neighbours`` only when both neighbouring beams had no return either."""
+    n = ranges.shape[0]
+    reach, echo = np.empty(n), np.empty(n)
+    for k in range(n):
+        s = ranges[k]
+        echo[k] = math.inf if s >= big_r else s
+        reach[k] = -1.0 if not s >= 0.0 else (min(no_return_reach, big_r) if s >= big_r
+                                              else min(s + tol, big_r))
+        if s >= big_r and neighbours and ((k > 0 and not ranges[k - 1] >= big_r)
+                                          or (k + 1 < n and not ranges[k + 1] >= big_r)):
+            reach[k] = -1.0
+        if not reach[k] > 0.0:
+            reach[k] = -1.0
+    return reach, echo
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dxs: np.ndarray,
+                 dys: np.ndarray, odds: np.ndarray, touched: np.ndarray, mantissa: np.ndarray,
+                 beam: np.ndarray, at: int, yaw: float, angles: np.ndarray, uniform: bool,
+                 reach: np.ndarray, echo: np.ndarray, beta: float, big_r: float, tol: float,
+                 max_occ: float, eps: float, clamp_lo: float, clamp_hi: float, on_axis: bool,
+                 axis_halfwidth: float) -> int:
+    """The update of a scan's first ``at`` packed cells (offsets ``dxs``, ``dys`` from the
+    sensor): each cell's nearest beam, the exact cone, reach and axis tests, eq. 2-5 and the
+    log-odds sum of eq. 8. ``odds``, ``touched``, ``mantissa`` and ``beam`` are scratch of at
+    least ``at`` elements."""
+    n = angles.shape[0]
+    first_angle = angles[0]
+    step = (angles[n - 1] - first_angle) / (n - 1) if n > 1 else 1.0
+    per_step = 1.0 / step
+    cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
+    half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
+    axis_x, axis_y = _beam_axes(angles, yaw)
+    # The polar coordinates go to odds and touched until the last loop overwrites them; this
+    # loop vectorises, while the beam look-ups (gathers) get a loop of their own.
+    for i in range(at):
+        r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
+        odds[i], touched[i] = r, theta
+        beam[i] = int(min(max((theta - first_angle) * per_step, 0.0), n - 1.0) + 0.5)
+    if not uniform:
+        for i in range(at):
+            beam[i] = _nearest_beam(touched[i], beam[i], angles)
+    for i in range(at):
+        r, theta, k = odds[i], touched[i], beam[i]
+        abs_alpha = abs(theta - angles[k])
+        off_axis = abs(dys[i] * axis_x[k] - dxs[i] * axis_y[k])  # = r sin |alpha|
+        inside = (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth)
+        odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
+                       half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
+        touched[i] = 1.0 if inside else 0.0
+        odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
+    log_in_place(odds[:at], mantissa[:at])
+    return _apply_logodds(logodds, updates, cells[:at], odds[:at], touched[:at], clamp_lo,
+                          clamp_hi)
+
+
+@njit(cache=True, error_model="numpy")
 def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                 res: float, x: float, y: float, yaw: float, angles: np.ndarray,
                 ranges: np.ndarray, beta: float, big_r: float, tol: float, max_occ: float,
@@ -331,34 +410,19 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     n = angles.shape[0]
     if n == 0:
         return 0
-    first_angle = angles[0]
-    step = (angles[n - 1] - first_angle) / (n - 1) if n > 1 else 1.0
-    per_step = 1.0 / step
-    uniform = True
-    for k in range(n):
-        if k > 0 and not angles[k] > angles[k - 1]:
-            return -1
-        uniform &= abs(angles[k] - (first_angle + k * step)) <= 1e-12
-    if not (first_angle >= -math.pi and angles[n - 1] <= math.pi):
-        return -2
+    layout = _angle_layout(angles)
+    if layout < 0:
+        return layout
+    uniform = layout == 1
     # Per beam: how far it reaches (-1: invalid) and the range of its echo (inf: no echo).
-    reach = np.empty(n)
-    echo = np.empty(n)
+    reach, echo = _beam_reach(ranges, big_r, tol, no_return_reach, neighbours)
     # Bounding box of the beam endpoints and the sensor, widened by how far a cell centre can
     # stray sideways from its beam (r * beta at most).
     x_lo = x_hi = x
     y_lo = y_hi = y
     max_reach = 0.0
     for k in range(n):
-        s = ranges[k]
-        echo[k] = math.inf if s >= big_r else s
-        reach[k] = -1.0 if not s >= 0.0 else (min(no_return_reach, big_r) if s >= big_r
-                                              else min(s + tol, big_r))
-        if s >= big_r and neighbours and ((k > 0 and not ranges[k - 1] >= big_r)
-                                          or (k + 1 < n and not ranges[k + 1] >= big_r)):
-            reach[k] = -1.0
         if not reach[k] > 0.0:
-            reach[k] = -1.0
             continue
         max_reach = max(max_reach, reach[k])
         px = x + reach[k] * math.cos(yaw + angles[k])
@@ -373,36 +437,14 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     if c0 > c1 or r0 > r1:
         return 0
     segments, count = _scan_segments(c0, c1, r0, r1, origin_x, origin_y, res, x, y,
-                                     yaw + first_angle - beta, yaw + angles[n - 1] + beta,
+                                     yaw + angles[0] - beta, yaw + angles[n - 1] + beta,
                                      max_reach)
     cells, dxs, dys = _pack(segments, count, logodds.shape[1], origin_x, origin_y, res, x, y)
     at = cells.size
-    odds, touched, mantissa = np.empty(at), np.empty(at), np.empty(at)
-    cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
-    half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
-    # The polar coordinates overwrite (dx, dy); the loop vectorises, while the beam look-ups
-    # (gathers) get a loop of their own.
-    beam = np.empty(at, np.int64)
-    axis_x, axis_y = _beam_axes(angles, yaw)
-    # r and the bearing go to odds and touched until the last loop overwrites them
-    for i in range(at):
-        r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
-        odds[i], touched[i] = r, theta
-        beam[i] = int(min(max((theta - first_angle) * per_step, 0.0), n - 1.0) + 0.5)
-    if not uniform:
-        for i in range(at):
-            beam[i] = _nearest_beam(touched[i], beam[i], angles)
-    for i in range(at):
-        r, theta, k = odds[i], touched[i], beam[i]
-        abs_alpha = abs(theta - angles[k])
-        off_axis = abs(dys[i] * axis_x[k] - dxs[i] * axis_y[k])  # = r sin |alpha|
-        inside = (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth)
-        odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
-                       half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
-        touched[i] = 1.0 if inside else 0.0
-        odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
-    log_in_place(odds, mantissa)
-    return _apply_logodds(logodds, updates, cells, odds, touched, clamp_lo, clamp_hi)
+    return _score_cells(logodds, updates, cells, dxs, dys, np.empty(at), np.empty(at),
+                        np.empty(at), np.empty(at, np.int64), at, yaw, angles, uniform, reach,
+                        echo, beta, big_r, tol, max_occ, eps, clamp_lo, clamp_hi, on_axis,
+                        axis_halfwidth)
 
 
 @njit(cache=True, error_model="numpy")
@@ -463,29 +505,14 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
     n = angles.shape[0]
     if n == 0:
         return 0
-    first_angle = angles[0]
-    step = (angles[n - 1] - first_angle) / (n - 1) if n > 1 else 1.0
-    per_step = 1.0 / step
-    uniform = True
-    for k in range(n):
-        if k > 0 and not angles[k] > angles[k - 1]:
-            return -1
-        uniform &= abs(angles[k] - (first_angle + k * step)) <= 1e-12
-    if not (first_angle >= -math.pi and angles[n - 1] <= math.pi):
-        return -2
-    reach = np.empty(n)
-    echo = np.empty(n)
+    layout = _angle_layout(angles)
+    if layout < 0:
+        return layout
+    uniform = layout == 1
+    reach, echo = _beam_reach(ranges, big_r, tol, no_return_reach, neighbours)
     bound = 0
     for k in range(n):
-        s = ranges[k]
-        echo[k] = math.inf if s >= big_r else s
-        reach[k] = -1.0 if not s >= 0.0 else (min(no_return_reach, big_r) if s >= big_r
-                                              else min(s + tol, big_r))
-        if s >= big_r and neighbours and ((k > 0 and not ranges[k - 1] >= big_r)
-                                          or (k + 1 < n and not ranges[k + 1] >= big_r)):
-            reach[k] = -1.0
         if not reach[k] > 0.0:
-            reach[k] = -1.0
             continue
         # columns spanned (+ 5 to spare) times the cells of each within the half-width
         bound += (int(reach[k] / res) + 6) * (int(2.0 * axis_halfwidth * 1.4143 / res) + 2)
@@ -515,29 +542,9 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
         if reach[k] > 0.0:
             at = _axis_pack(mark, stamp, cells, dxs, dys, origin_x, origin_y, res, x, y,
                             yaw + angles[k], reach[k], axis_halfwidth, at)
-    cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
-    half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
-    axis_x, axis_y = _beam_axes(angles, yaw)
-    # r and the bearing go to odds and touched until the last loop overwrites them
-    for i in range(at):
-        r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
-        odds[i], touched[i] = r, theta
-        beam[i] = int(min(max((theta - first_angle) * per_step, 0.0), n - 1.0) + 0.5)
-    if not uniform:
-        for i in range(at):
-            beam[i] = _nearest_beam(touched[i], beam[i], angles)
-    for i in range(at):
-        r, theta, k = odds[i], touched[i], beam[i]
-        abs_alpha = abs(theta - angles[k])
-        off_axis = abs(dys[i] * axis_x[k] - dxs[i] * axis_y[k])  # = r sin |alpha|
-        inside = (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth)
-        odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
-                       half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
-        touched[i] = 1.0 if inside else 0.0
-        odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
-    log_in_place(odds[:at], mantissa[:at])
-    return _apply_logodds(logodds, updates, cells[:at], odds[:at], touched[:at], clamp_lo,
-                          clamp_hi)
+    return _score_cells(logodds, updates, cells, dxs, dys, odds, touched, mantissa, beam, at,
+                        yaw, angles, uniform, reach, echo, beta, big_r, tol, max_occ, eps,
+                        clamp_lo, clamp_hi, on_axis, axis_halfwidth)
 
 
 @njit(cache=True, error_model="numpy")

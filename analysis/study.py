@@ -59,12 +59,12 @@ from analysis.batch import (
     run_jobs,
 )
 from analysis.build import REPORT_GRIDS, BuildConfig, check_config, iter_build
+from analysis.jobs import open_scored
 from analysis.metrics import METRIC_NAMES, METRIC_SENSE
 from analysis.outputs import ProbabilityGrid
 from analysis.readings import ConventionalParams
 from analysis.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, paired_difference
 from dflog.errors import DflogError
-from dflog.recording.reader import open_recording
 from dflog.world.environments import shipped_environments
 
 SECTIONS = {"study", "base", "configuration", "recordings", "pair"}
@@ -314,12 +314,7 @@ def evaluate_study(job: StudyJob) -> StudyResult:
 
 
 def _evaluate_into(job: StudyJob, result: StudyResult) -> None:
-    recording = open_recording(job.recording)
-    blueprint = recording.blueprint
-    if blueprint is None:
-        raise DflogError(f"{job.recording}: no blueprint attached: a study scores maps against "
-                         "their blueprint")
-    result.environment = recording.session.get("environment", Path(job.recording).stem)
+    recording, blueprint, result.environment = open_scored(job.recording)
     result.seed = recording.session.get("seed", "")
     build = iter_build(recording, BuildConfig(**dict(job.build_options)))
     truth = blueprint_on(blueprint, build.frame)
