@@ -79,8 +79,9 @@ def test_an_interrupted_rebuild_leaves_the_earlier_build_as_it_was(number, statu
     assert cli.main(["build", str(SHIPPED), "--out", str(out), "--snapshot", "end"]) == 0
     before = {p.name: p.read_bytes() for p in out.iterdir()}
 
-    def building() -> bool:  # the new build's folder holds its first snapshots
-        return any((p / "grids.mcap").exists() for p in partials(tmp_path))
+    def building() -> bool:  # the new build's folder holds its first snapshots (grids.mcap
+        # is written under a temporary name and appears by its own only when complete)
+        return any(f.stat().st_size > 0 for p in partials(tmp_path) for f in p.iterdir())
 
     done = run_until(["build", str(SHIPPED), "--out", str(out), "--snapshot", "reading",
                       "--force"], building, number)
