@@ -114,7 +114,9 @@ def run(args: argparse.Namespace) -> int:
     steps = [(f"uv run rerun {rrd}", "open the view in the native viewer"),
              (f"uv run dflog view {recording} --serve", "or in a browser"),
              ("uv run dflog metrics recordings/ --out table1.md",
-              "Table 1 and blueprint metrics, all four rooms"),
+              "Table 1 and blueprint metrics, all six rooms"),
+             ("uv run dflog study recordings/paper-study.toml --out study/",
+              "the paired study behind the README's results"),
              ("uv run dflog simulate env2 --out env2.mcap --duration 600", "a 10-minute drive"),
              ("uv run dflog --help", "every command")]
     width = max(len(path) for path, _ in files)
