@@ -46,12 +46,9 @@ def _neg_brier(prob: np.ndarray, truth: np.ndarray) -> float:
 
 
 # Score functions to maximise, of (fused prob, truth) over the evaluation cells.
-TUNING_METRICS: dict[str, Callable[[np.ndarray, np.ndarray], float]] = {
-    "match": match_bits,
-    "neg_brier": _neg_brier,
-    "roc_auc": roc_auc,
-}
-assert tuple(TUNING_METRICS) == TUNING_METRIC_NAMES
+# (names in analysis.readings, so --help lists them without loading numpy)
+TUNING_METRICS: dict[str, Callable[[np.ndarray, np.ndarray], float]] = dict(
+    zip(TUNING_METRIC_NAMES, (match_bits, _neg_brier, roc_auc), strict=True))
 
 
 @dataclass(frozen=True)

@@ -278,8 +278,13 @@ def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
     """(x_min, y_min, x_max, y_max) of the end points of every mapped laser beam and of the
     disc each mapped sonar reading reaches, placed at their stamps (the laser's mid-sweep
     turn moves an end point by well under the margin)."""
-    xs: list[np.ndarray] = []
-    ys: list[np.ndarray] = []
+    bounds = [math.inf, math.inf, -math.inf, -math.inf]
+
+    def include(xs: np.ndarray, ys: np.ndarray) -> None:  # a running box: memory stays flat
+        if xs.size:
+            bounds[:] = (min(bounds[0], float(xs.min())), min(bounds[1], float(ys.min())),
+                         max(bounds[2], float(xs.max())), max(bounds[3], float(ys.max())))
+
     if laser_topic is not None:
         for scans in rec.iter_scans(batch=SCAN_BATCH, topic=laser_topic):
             sensor = laser_sensor(rec, scans, mounts, config)
@@ -292,8 +297,8 @@ def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
             reach = _reach(scans.ranges[keep].astype(np.float64), sensor,
                            sensor.model.no_return_reach)
             heading = yaw[:, None] + scans.angles()[None, :]
-            xs += [x, (x[:, None] + reach * np.cos(heading)).ravel()]
-            ys += [y, (y[:, None] + reach * np.sin(heading)).ravel()]
+            include(x, y)
+            include(x[:, None] + reach * np.cos(heading), y[:, None] + reach * np.sin(heading))
     if sonar_table is not None and sonars:
         frames = sonar_table["frame_id"].to_numpy().astype(str)
         stamps = sonar_table["stamp_ns"].to_numpy()
@@ -305,13 +310,9 @@ def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
             x, y, _ = compose_arrays(placed.x[keep], placed.y[keep], placed.theta[keep],
                                      sensor.mount_x, sensor.mount_y, sensor.mount_yaw)
             reach = _reach(ranges[rows][keep], sensor, sensor.model.no_echo_reach)
-            xs += [x - reach, x + reach]
-            ys += [y - reach, y + reach]
-    x_all = np.concatenate(xs) if xs else np.empty(0)
-    y_all = np.concatenate(ys) if ys else np.empty(0)
-    if x_all.size == 0:
-        return (math.inf, math.inf, -math.inf, -math.inf)
-    return (float(x_all.min()), float(y_all.min()), float(x_all.max()), float(y_all.max()))
+            include(x - reach, y - reach)
+            include(x + reach, y + reach)
+    return (bounds[0], bounds[1], bounds[2], bounds[3])
 
 
 def _frame_around(x_min: float, y_min: float, x_max: float, y_max: float,
