@@ -24,6 +24,9 @@ set is the one the rules above define, up to centres within ~1e-15 rad or m of a
 from __future__ import annotations
 
 import math
+import signal
+import threading
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -45,6 +48,45 @@ _MOREBITS = 6.123233995736765886130e-17
 # Window cells per cell of the axis walk's bound at break-even (the bound overestimates the cells
 # the walk visits several times over): measured on the Intel log and a simulated Hokuyo drive.
 AXIS_COST_PER_WINDOW_CELL = 0.3
+
+
+class _SignalsDeferredOnLoad:
+    """A kernel called from Python (not from another kernel) whose first call, where numba
+    loads it from its cache or compiles it, holds SIGINT and SIGTERM back; every later call goes
+    straight through.
+
+    Loading runs Python code inside LLVM callbacks and finalizers, where an exception is only
+    printed ("Exception ignored"): a Ctrl-C landing there was lost and the command ran to the
+    end. While loading, a signal is only noted, and its own handler runs once the load is over.
+    (Blocking the signal would not do: another thread, e.g. one of polars' pool, takes it.) A
+    compiled call itself needs no guard: the signal is handled once it returns either way."""
+
+    def __init__(self, kernel: Any) -> None:
+        self.kernel = kernel
+        self.__doc__ = kernel.__doc__
+        self._loaded = False
+
+    def __call__(self, *args: Any) -> Any:
+        if self._loaded or threading.current_thread() is not threading.main_thread():
+            return self.kernel(*args)
+        caught: list[int] = []
+        held = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
+        held = {number: handler for number, handler in held.items() if handler is not None}
+        for number in held:
+            signal.signal(number, lambda number, _frame: caught.append(number))
+        try:
+            result = self.kernel(*args)
+        finally:
+            for number, handler in held.items():
+                signal.signal(number, handler)
+        self._loaded = True
+        for number in caught[:1]:
+            handler = held[number]
+            if callable(handler):
+                handler(number, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(number)
+        return result
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -202,6 +244,7 @@ def _polar(dx: float, dy: float, cos_yaw: float, sin_yaw: float) -> tuple[float,
     return math.sqrt(dx * dx + dy * dy), (-theta if v < 0.0 else theta)
 
 
+@_SignalsDeferredOnLoad
 @njit(cache=True, error_model="numpy")
 def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                 res: float, x: float, y: float, yaw: float, s: float, beta: float,
@@ -389,6 +432,7 @@ def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dx
                           clamp_hi)
 
 
+@_SignalsDeferredOnLoad
 @njit(cache=True, error_model="numpy")
 def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                 res: float, x: float, y: float, yaw: float, angles: np.ndarray,
@@ -487,6 +531,7 @@ def _axis_pack(mark: np.ndarray, stamp: int, cells: np.ndarray, dxs: np.ndarray,
     return at
 
 
+@_SignalsDeferredOnLoad
 @njit(cache=True, error_model="numpy")
 def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray, stamp: int,
                      fbuf: np.ndarray, ibuf: np.ndarray, need: np.ndarray, origin_x: float,

@@ -22,28 +22,56 @@ from recorders.session import EMULATED_RIG
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "recordings" / "env1" / "env1.mcap"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 PATIENCE_S = 300  # only how long a hung command may take to be noticed, not a speed bound
 
 
 def run_until(argv: list[str], ready: Callable[[], bool], number: int,
               ) -> subprocess.CompletedProcess:
-    """Run ``dflog argv``, send ``number`` to its session once ``ready()``, and wait for it."""
+    """Run ``dflog argv``, send ``number`` to its session once ``ready()``, and wait for it.
+
+    The session is stopped (SIGSTOP) while ``ready()`` is checked again, so the signal reaches
+    the command in the state ``ready()`` saw, however late this process got to look."""
     process = subprocess.Popen([sys.executable, "-m", "dflog.app.cli", *argv], cwd=REPO,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True)
     deadline = time.monotonic() + PATIENCE_S
     try:
-        while not ready():
+        while not _stopped_when(ready, process):
             assert process.poll() is None, process.communicate()
             assert time.monotonic() < deadline, "the command never got ready"
-            time.sleep(0.05)
-        os.killpg(process.pid, number)
+            time.sleep(0.01)
+        os.killpg(process.pid, number)  # pending until the session runs on
+        os.killpg(process.pid, signal.SIGCONT)
         out, err = process.communicate(timeout=PATIENCE_S)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
     return subprocess.CompletedProcess(argv, process.returncode, out, err)
+
+
+def _stopped_when(ready: Callable[[], bool], process: subprocess.Popen) -> bool:
+    """Whether ``ready()`` holds; if it does, the session is left stopped in that state."""
+    if not ready():
+        return False
+    os.killpg(process.pid, signal.SIGSTOP)
+    if ready():
+        return True
+    os.killpg(process.pid, signal.SIGCONT)
+    return False
+
+
+def _growing_mcap(path: Path) -> bool:
+    """Whether ``path`` is an MCAP file being written: some snapshots in (the kernels have
+    loaded), not yet ended by the closing magic."""
+    try:
+        with path.open("rb") as file:
+            size = file.seek(0, os.SEEK_END)
+            file.seek(max(size - len(MCAP_MAGIC), 0))
+            return size > 100_000 and file.read() != MCAP_MAGIC
+    except FileNotFoundError:
+        return False
 
 
 def partials(folder: Path) -> list[Path]:
@@ -79,9 +107,9 @@ def test_an_interrupted_rebuild_leaves_the_earlier_build_as_it_was(number, statu
     assert cli.main(["build", str(SHIPPED), "--out", str(out), "--snapshot", "end"]) == 0
     before = {p.name: p.read_bytes() for p in out.iterdir()}
 
-    def building() -> bool:  # the new build's folder holds its first snapshots (grids.mcap
-        # is written under a temporary name and appears by its own only when complete)
-        return any(f.stat().st_size > 0 for p in partials(tmp_path) for f in p.iterdir())
+    def building() -> bool:  # the new build's grids.mcap has snapshots but no footer yet
+        # (after the swap the temporary folder holds the earlier build, which is complete)
+        return any(_growing_mcap(p / "grids.mcap") for p in partials(tmp_path))
 
     done = run_until(["build", str(SHIPPED), "--out", str(out), "--snapshot", "reading",
                       "--force"], building, number)
@@ -126,3 +154,24 @@ def test_sigterm_is_raised_as_terminated_while_a_command_runs(monkeypatch, capsy
     assert cli.main(["info", str(SHIPPED)]) == 143
     assert capsys.readouterr().err == "dflog info: stopped by SIGTERM\n"
     assert signal.getsignal(signal.SIGTERM) == previous
+
+
+def test_a_signal_while_a_kernel_loads_waits_until_it_has_loaded():
+    from analysis.kernels import _SignalsDeferredOnLoad
+
+    steps: list[str] = []
+
+    def loading() -> int:  # a Ctrl-C lands while numba loads: here, inside the first call
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(20):  # Python code, where an unblocked signal is raised at once
+            time.sleep(0.001)
+        steps.append("loaded")
+        return 7
+
+    kernel = _SignalsDeferredOnLoad(loading)
+    with pytest.raises(KeyboardInterrupt):
+        kernel()
+    assert steps == ["loaded"]  # the load ran to its end, then the interrupt was raised
+    with pytest.raises(KeyboardInterrupt):  # loaded: later calls are not guarded
+        kernel()
+    assert steps == ["loaded"]
