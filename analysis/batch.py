@@ -169,7 +169,7 @@ def _local_results(jobs: Sequence[MetricsJob], evaluate: Evaluator, workers: int
         return
     spawn = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=spawn,
-                             initializer=_quiet_on_interrupt) as pool:
+                             initializer=quiet_on_interrupt) as pool:
         futures = {pool.submit(evaluate, job): index for index, job in enumerate(jobs)}
         try:
             for future in as_completed(futures):
@@ -186,7 +186,7 @@ def _local_results(jobs: Sequence[MetricsJob], evaluate: Evaluator, workers: int
             raise
 
 
-def _quiet_on_interrupt() -> None:
+def quiet_on_interrupt() -> None:
     """In a worker: Ctrl-C (sent to the whole process group) or SIGTERM ends it at once and
     silently; the parent reports the interruption once."""
     for number in (signal.SIGINT, signal.SIGTERM):

@@ -162,3 +162,52 @@ def test_a_build_config_file_is_the_base_under_the_specs_own(tmp_path: Path) -> 
     options = [dict(c.options) for c in loaded.configurations]
     assert [(o["resolution"], o["fusion"], o["snapshot"]) for o in options] == [
         (0.1, "max", "end"), (0.1, "layered", "end")]
+
+
+def test_results_move_into_place_only_when_all_are_written(tmp_path: Path) -> None:
+    from dflog.app.commands.study import publish
+
+    out = tmp_path / "study"
+    (out / "figures").mkdir(parents=True)
+    (out / "study.md").write_text("earlier")
+    (out / "figures" / "old.png").write_bytes(b"earlier")
+
+    def failing(folder: Path) -> None:  # stopped after the first file
+        (folder / "study.md").write_text("new")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        publish(out, failing)
+    assert (out / "study.md").read_text() == "earlier"
+    assert sorted(p.name for p in out.rglob("*")) == ["figures", "old.png", "study.md"]
+
+    def complete(folder: Path) -> None:
+        (folder / "study.md").write_text("new")
+        (folder / "figures").mkdir()
+        (folder / "figures" / "new.png").write_bytes(b"new")
+
+    publish(out, complete)
+    assert (out / "study.md").read_text() == "new"
+    assert sorted(p.name for p in out.rglob("*")) == ["figures", "new.png", "study.md"]
+
+
+def test_a_second_study_into_the_same_folder_is_refused(tmp_path: Path, capsys) -> None:
+    from dflog.recording.writer import output_lock
+
+    spec = tmp_path / "one.toml"
+    spec.write_text(f"""
+[study]
+name = "one"
+metrics = ["f1"]
+[[configuration]]
+name = "df"
+[recordings]
+files = ["{ENV1}"]
+""")
+    out = tmp_path / "study"
+    out.mkdir()
+    with output_lock(out):  # a first study is running
+        assert main(["study", str(spec), "--out", str(out), "--workers", "1",
+                     "--no-progress", "--no-figures"]) == 2
+    assert "another dflog run" in capsys.readouterr().err
+    assert list(out.iterdir()) == []

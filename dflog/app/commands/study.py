@@ -14,6 +14,10 @@ share one build. DIR receives:
                             second run reuses them; delete the folder after changing the
                             simulator)
 
+The results are written beside the old ones and moved into place only when all are written: an
+interrupted or failed study leaves DIR's earlier results as they were. A second study writing
+into the same DIR is refused while the first runs.
+
 A spec with an unknown key, configuration, grid, metric or room is refused before any build.
 
 examples:
@@ -27,15 +31,19 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
+import secrets
 import shlex
+import shutil
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from dflog.app.commands.options import load_build_options
 from dflog.errors import DflogError
+from dflog.recording.writer import output_lock
 from dflog.world.environments import RECORDINGS
 
 if TYPE_CHECKING:
@@ -86,9 +94,11 @@ def simulate_rooms(spec: StudySpec, out: Path, workers: int) -> list[str]:
             for room, seed, path in missing:
                 _simulate(room, str(path), seed)
         else:
+            from analysis.batch import quiet_on_interrupt
+
             spawn = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=min(workers, len(missing)),
-                                     mp_context=spawn) as pool:
+            with ProcessPoolExecutor(max_workers=min(workers, len(missing)), mp_context=spawn,
+                                     initializer=quiet_on_interrupt) as pool:
                 for future in [pool.submit(_simulate, room, str(path), seed)
                                for room, seed, path in missing]:
                     future.result()
@@ -125,7 +135,7 @@ def write_figures(outcome: StudyOutcome, out: Path) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.cluster import check_address
-    from analysis.study import load_spec, run_study, study_markdown, study_recordings, write_tables
+    from analysis.study import load_spec
 
     base = load_build_options(args.config) if args.config else None
     spec = load_spec(args.spec, base)  # every key checked before anything is built or simulated
@@ -138,6 +148,13 @@ def run(args: argparse.Namespace) -> int:
     except OSError as error:
         raise DflogError(f"{args.out}: cannot create the output folder ({error.strerror})") \
             from None
+    with output_lock(args.out):
+        return _run(args, spec)
+
+
+def _run(args: argparse.Namespace, spec: StudySpec) -> int:
+    from analysis.study import run_study, study_markdown, study_recordings, write_tables
+
     files, problems = study_recordings(spec)
     for _, message in problems:
         print(f"dflog study: {message}", file=sys.stderr)
@@ -150,12 +167,37 @@ def run(args: argparse.Namespace) -> int:
                         else figure_recordings(spec, rooms, files))
     for recording, message in outcome.failures:
         print(f"dflog study: {recording}: {message}", file=sys.stderr)
-    write_tables(outcome, args.out)
-    figures = [] if args.no_figures else write_figures(outcome, args.out)
     command = f"uv run dflog study {shlex.quote(str(args.spec))} --out {shlex.quote(str(args.out))}"
-    (args.out / "study.md").write_text(study_markdown(outcome, command, figures),
-                                       encoding="utf-8")
+
+    def write(folder: Path) -> None:
+        write_tables(outcome, folder)
+        figures = [] if args.no_figures else write_figures(outcome, folder)
+        (folder / "study.md").write_text(study_markdown(outcome, command, figures),
+                                         encoding="utf-8")
+
+    publish(args.out, write)
     print(f"{len(spec.configurations)} configuration(s) x {len(outcome.recordings)} "
           f"recording(s), {outcome.results.height} result rows in "
           f"{time.perf_counter() - started:.1f} s -> {args.out / 'study.md'}", file=sys.stderr)
     return 1 if outcome.failures or problems else 0
+
+
+def publish(out: Path, write: Callable[[Path], None]) -> None:
+    """Run ``write`` into a new hidden folder inside ``out``, then move each thing it wrote
+    into ``out`` (a file by one rename; a folder such as figures/ by two, the earlier one set
+    aside first), so an interrupted or failed ``write`` leaves the earlier results as they
+    were. The simulated recordings stay where they are: they are not results."""
+    staging = out / f".results.{secrets.token_hex(4)}.partial"
+    try:
+        staging.mkdir()
+    except OSError as error:
+        raise DflogError(f"{out}: cannot write the results ({error.strerror})") from None
+    try:
+        write(staging)
+        for item in sorted(staging.iterdir()):
+            target = out / item.name
+            if item.is_dir() and target.is_dir():
+                os.replace(target, staging / f".{item.name}.earlier")
+            os.replace(item, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
