@@ -464,3 +464,23 @@ def test_an_extent_off_the_blueprint_is_refused_before_writing(tmp_path: Path) -
     with pytest.raises(DflogError, match=r"blueprint \(.*\) and grid \(.*\) do not overlap"):
         build_maps(rec, BuildConfig(extent=(100.0, 100.0, 101.0, 101.0)), out_dir=tmp_path / "o")
     assert not (tmp_path / "o").exists()
+
+
+def test_scans_read_for_the_extent_are_mapped_as_if_read_again(monkeypatch, tmp_path) -> None:
+    from analysis.build import plan as plan_module
+    from recorders.importers.carmen import import_carmen
+
+    log = Path(__file__).resolve().parents[1] / "recordings" / "carmen" / "orebro-corrected.log.gz"
+    orebro = tmp_path / "orebro.mcap"  # no blueprint: the extent comes from the scans
+    import_carmen(log, orebro)
+    kept = plan_module.plan_build(orebro)
+    assert kept.laser_scans is not None
+    assert sum(len(scans) for scans in kept.laser_scans) == \
+        open_recording(orebro).channels["/scan"].message_count
+    monkeypatch.setattr(plan_module, "KEPT_SCAN_BYTES", 0)  # too long to keep: read again
+    again = plan_module.plan_build(orebro)
+    assert again.laser_scans is None
+    *_, from_kept = iter_build(kept)
+    *_, from_file = iter_build(again)
+    for name, grid in from_kept.grids.items():
+        assert np.array_equal(grid.prob, from_file.grids[name].prob), name

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import polars as pl
@@ -43,6 +43,9 @@ from dflog.world.blueprint import GridFrame
 from dflog.world.se2 import compose_arrays
 
 SCAN_BATCH = 2048
+# Laser ranges the extent pass keeps for the run, so a recording of up to this size is decoded
+# once (the Intel log: 0.7 MB); a longer one is read again rather than held in memory.
+KEPT_SCAN_BYTES = 32 << 20
 
 # Peak memory of a build per grid cell: two LGMs (log-odds float64 + update count int32), the
 # laser kernel's int64 marks, the six snapshot grids (float64 + bool) and the temporaries of
@@ -76,7 +79,9 @@ class BuildPlan:
     - ``laser_topic`` (None without laser) and ``laser``: the laser of the first scan's layout,
       None when its frame has no mount;
     - ``frame``: the grid; ``skipped``: grid -> why it is not built; ``notes``;
-    - ``station_ends``: stamps of the stop-and-go stations' ends (snapshot "station").
+    - ``station_ends``: stamps of the stop-and-go stations' ends (snapshot "station");
+    - ``laser_scans``: every scan batch of ``laser_topic``, when the extent pass read them and
+      they fit ``KEPT_SCAN_BYTES`` (the run then reads them from here), else None.
     """
 
     recording: Recording
@@ -92,6 +97,7 @@ class BuildPlan:
     skipped: dict[str, str]
     notes: tuple[str, ...]
     station_ends: tuple[int, ...]
+    laser_scans: tuple[LaserScans, ...] | None = None
 
     @property
     def source(self) -> str:
@@ -129,8 +135,9 @@ def plan_build(recording: Recording | str | os.PathLike[str],
     first_scan = (next(iter(rec.iter_scans(batch=1, topic=laser_topic)), None)
                   if laser_topic else None)
     laser = laser_sensor(rec, first_scan, mounts, config)
+    kept = _KeptScans()
     frame = _grid_frame(rec, track, config, lambda: _mapped_bounds(
-        rec, track, mounts, sonar_table, sonars, laser_topic, config))
+        rec, track, mounts, sonar_table, sonars, laser_topic, config, kept))
     _check_memory(frame, source)
     skipped: dict[str, str] = {}
     if not has_sonar:
@@ -151,7 +158,26 @@ def plan_build(recording: Recording | str | os.PathLike[str],
                      f"{TF_STATIC}: their readings are not mapped")
     station_ends = tuple(_station_ends(rec)) if config.snapshot == "station" else ()
     return BuildPlan(rec, config, preset, track, mounts, sonar_table, sonars, laser_topic, laser,
-                     frame, skipped, tuple(notes), station_ends)
+                     frame, skipped, tuple(notes), station_ends,
+                     tuple(kept.batches) if kept.read_all else None)
+
+
+@dataclass
+class _KeptScans:
+    """The scan batches the extent pass has read, while they fit ``KEPT_SCAN_BYTES``."""
+
+    batches: list[LaserScans] = field(default_factory=list)
+    size: int = 0
+    fits: bool = True
+    read_all: bool = False  # set once the pass has read the whole channel and it fits
+
+    def add(self, scans: LaserScans) -> None:
+        self.size += scans.ranges.nbytes
+        self.fits = self.fits and self.size <= KEPT_SCAN_BYTES
+        if self.fits:
+            self.batches.append(scans)
+        else:
+            self.batches.clear()
 
 
 def _laser_topic(rec: Recording) -> str | None:
@@ -274,10 +300,11 @@ def _reach(ranges: np.ndarray, sensor: Sensor, reach_no_echo: float) -> np.ndarr
 
 def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
                    sonar_table: pl.DataFrame | None, sonars: dict[str, Sensor],
-                   laser_topic: str | None, config: BuildConfig) -> Bounds:
+                   laser_topic: str | None, config: BuildConfig, kept: _KeptScans) -> Bounds:
     """(x_min, y_min, x_max, y_max) of the end points of every mapped laser beam and of the
     disc each mapped sonar reading reaches, placed at their stamps (the laser's mid-sweep
-    turn moves an end point by well under the margin)."""
+    turn moves an end point by well under the margin). The scans read are offered to
+    ``kept``."""
     bounds = [math.inf, math.inf, -math.inf, -math.inf]
 
     def include(xs: np.ndarray, ys: np.ndarray) -> None:  # a running box: memory stays flat
@@ -287,6 +314,7 @@ def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
 
     if laser_topic is not None:
         for scans in rec.iter_scans(batch=SCAN_BATCH, topic=laser_topic):
+            kept.add(scans)
             sensor = laser_sensor(rec, scans, mounts, config)
             placed = track.interpolate(scans.stamp_ns)
             keep = placed.status == PLACED
@@ -299,6 +327,7 @@ def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
             heading = yaw[:, None] + scans.angles()[None, :]
             include(x, y)
             include(x[:, None] + reach * np.cos(heading), y[:, None] + reach * np.sin(heading))
+        kept.read_all = kept.fits
     if sonar_table is not None and sonars:
         frames = sonar_table["frame_id"].to_numpy().astype(str)
         stamps = sonar_table["stamp_ns"].to_numpy()

@@ -186,7 +186,9 @@ class MapBuild:
         scans_done = 0
         if plan.laser_topic:
             laser = LaserFeed(plan, self.laser_lgm, counts["laser_scans"], counts["laser_beams"])
-            for scans in plan.recording.iter_scans(batch=SCAN_BATCH, topic=plan.laser_topic):
+            batches = (plan.laser_scans if plan.laser_scans is not None  # read for the extent
+                       else plan.recording.iter_scans(batch=SCAN_BATCH, topic=plan.laser_topic))
+            for scans in batches:
                 order = laser.load(scans)
                 # the sonar readings due before each scan, found for the whole batch at once
                 sonar_stops = (np.searchsorted(sonar.stamp_ns, scans.stamp_ns[order], "right")
