@@ -14,11 +14,11 @@ import multiprocessing
 import os
 import signal
 import traceback
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import polars as pl
@@ -116,15 +116,21 @@ def evaluate_grids(recording: str, environment: str, grids: Mapping[str, Probabi
 def evaluate_recording(job: MetricsJob) -> RecordingResult:
     """Build one recording's maps and measure them; never raises (a failure is in the result)."""
     result = RecordingResult(recording=job.recording)
+    record_failure(_evaluate_into, job, result)
+    return result
+
+
+def record_failure(fill: Callable[[Any, Any], None], job: Any, result: Any) -> None:
+    """``fill(job, result)``, a DflogError or a bug kept in ``result.failure`` instead of
+    raised: one recording's failure must not stop the batch."""
     try:
-        _evaluate_into(job, result)
+        fill(job, result)
     except DflogError as error:
         result.failure = str(error)
-    except Exception as error:  # a bug must not stop the batch; keep where it happened
+    except Exception as error:  # a bug: keep where it happened
         where = traceback.extract_tb(error.__traceback__)[-1]
         result.failure = (f"{type(error).__name__}: {error} "
                           f"(at {Path(where.filename).name}:{where.lineno})")
-    return result
 
 
 def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:

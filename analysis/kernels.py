@@ -392,6 +392,23 @@ def _beam_reach(ranges: np.ndarray, big_r: float, tol: float, no_return_reach: f
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _endpoint_box(x: float, y: float, yaw: float, angles: np.ndarray,
+                  reach: np.ndarray) -> tuple[float, float, float, float, float]:
+    """(x_lo, x_hi, y_lo, y_hi) of the sensor at (x, y) and the end points of the beams that
+    reach (``reach`` > 0), and the longest reach (0 when none does)."""
+    x_lo = x_hi = x
+    y_lo = y_hi = y
+    max_reach = 0.0
+    for k in range(angles.shape[0]):
+        if reach[k] > 0.0:
+            max_reach = max(max_reach, reach[k])
+            px = x + reach[k] * math.cos(yaw + angles[k])
+            py = y + reach[k] * math.sin(yaw + angles[k])
+            x_lo, x_hi, y_lo, y_hi = min(x_lo, px), max(x_hi, px), min(y_lo, py), max(y_hi, py)
+    return x_lo, x_hi, y_lo, y_hi, max_reach
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dxs: np.ndarray,
                  dys: np.ndarray, odds: np.ndarray, touched: np.ndarray, mantissa: np.ndarray,
                  beam: np.ndarray, at: int, yaw: float, angles: np.ndarray, uniform: bool,
@@ -460,19 +477,8 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     uniform = layout == 1
     # Per beam: how far it reaches (-1: invalid) and the range of its echo (inf: no echo).
     reach, echo = _beam_reach(ranges, big_r, tol, no_return_reach, neighbours)
-    # Bounding box of the beam endpoints and the sensor, widened by how far a cell centre can
-    # stray sideways from its beam (r * beta at most).
-    x_lo = x_hi = x
-    y_lo = y_hi = y
-    max_reach = 0.0
-    for k in range(n):
-        if not reach[k] > 0.0:
-            continue
-        max_reach = max(max_reach, reach[k])
-        px = x + reach[k] * math.cos(yaw + angles[k])
-        py = y + reach[k] * math.sin(yaw + angles[k])
-        x_lo, x_hi = min(x_lo, px), max(x_hi, px)
-        y_lo, y_hi = min(y_lo, py), max(y_hi, py)
+    # The box widened by how far a cell centre can stray sideways from its beam (r * beta).
+    x_lo, x_hi, y_lo, y_hi, max_reach = _endpoint_box(x, y, yaw, angles, reach)
     if max_reach == 0.0:
         return 0
     slack = max_reach * beta
@@ -564,15 +570,7 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
     # A dense short-range scan (a 683-beam Hokuyo) is cheaper over its window, a sparse
     # long-range one (180 beams down a corridor) on its axes: ``axis_cost`` window cells per
     # cell of the bound decide. Both walks give the same cells and values.
-    x_lo = x_hi = x
-    y_lo = y_hi = y
-    max_reach = 0.0
-    for k in range(n):
-        if reach[k] > 0.0:
-            max_reach = max(max_reach, reach[k])
-            px = x + reach[k] * math.cos(yaw + angles[k])
-            py = y + reach[k] * math.sin(yaw + angles[k])
-            x_lo, x_hi, y_lo, y_hi = min(x_lo, px), max(x_hi, px), min(y_lo, py), max(y_hi, py)
+    x_lo, x_hi, y_lo, y_hi, max_reach = _endpoint_box(x, y, yaw, angles, reach)
     slack = 2.0 * (max_reach * beta + res)
     window = ((x_hi - x_lo + slack) / res) * ((y_hi - y_lo + slack) / res)
     if window < axis_cost * bound:

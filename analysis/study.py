@@ -56,6 +56,7 @@ from analysis.batch import (
     RecordingResult,
     collect_recordings,
     evaluate_grids,
+    record_failure,
     run_jobs,
 )
 from analysis.build import REPORT_GRIDS, BuildConfig, check_config, iter_build
@@ -306,10 +307,7 @@ def plan_jobs(spec: StudySpec, recordings: Sequence[str],
 def evaluate_study(job: StudyJob) -> StudyResult:
     """Build one recording's LGMs once and score every configuration's grid; never raises."""
     result = StudyResult(recording=job.recording)
-    try:
-        _evaluate_into(job, result)
-    except DflogError as error:
-        result.failure = str(error)
+    record_failure(_evaluate_into, job, result)
     return result
 
 
