@@ -15,7 +15,7 @@ import pytest
 from dflog.app.cli import COMMANDS, main
 from dflog.errors import ConfigError, DeviceError, DflogError, RecordingError
 
-HEAVY = ("numba", "rerun", "polars", "scipy", "matplotlib", "PIL", "dask", "mcap_ros2")
+HEAVY = ("numpy", "numba", "rerun", "polars", "scipy", "matplotlib", "PIL", "dask", "mcap_ros2")
 # what a command may parse with but must not run with: the build's plan, feeds and run
 BUILD_MACHINERY = ("analysis.build.plan", "analysis.build.feeds", "analysis.build.run",
                    "analysis.build.result", "analysis.view.render")

@@ -43,7 +43,6 @@ from typing import TYPE_CHECKING
 
 from dflog.app.commands.options import load_build_options
 from dflog.errors import DflogError
-from dflog.recording.writer import output_lock
 from dflog.world.environments import RECORDINGS
 
 if TYPE_CHECKING:
@@ -136,6 +135,7 @@ def write_figures(outcome: StudyOutcome, out: Path) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     from analysis.cluster import check_address
     from analysis.study import load_spec
+    from dflog.recording.writer import output_lock
 
     base = load_build_options(args.config) if args.config else None
     spec = load_spec(args.spec, base)  # every key checked before anything is built or simulated
