@@ -175,3 +175,41 @@ def test_a_signal_while_a_kernel_loads_waits_until_it_has_loaded():
     with pytest.raises(KeyboardInterrupt):  # loaded: later calls are not guarded
         kernel()
     assert steps == ["loaded"]
+
+
+def test_an_interrupt_dropped_on_the_way_stops_the_command_at_its_next_step(
+        tmp_path, monkeypatch, capsys):
+    from dflog.app import interrupts
+
+    (tmp_path / "lossy_command.py").write_text(
+        "import os, signal, time\n"
+        "from dflog.app import interrupts\n"
+        "def configure(parser):\n"
+        "    pass\n"
+        "def run(args):\n"
+        "    try:\n"
+        "        os.kill(os.getpid(), signal.SIGINT)\n"
+        "        for _ in range(100):\n"
+        "            time.sleep(0.001)\n"
+        "    except KeyboardInterrupt:\n"
+        "        pass  # dropped, as C code may drop it\n"
+        "    interrupts.raise_noted()  # the command's next progress step\n"
+        "    return 0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(cli.COMMANDS, "lossy", ("lossy_command", "a test command"))
+    assert cli.main(["lossy"]) == 130
+    assert capsys.readouterr().err == "dflog lossy: interrupted\n"
+    interrupts.raise_noted()  # forgotten once the command has ended
+
+
+@pytest.mark.parametrize("command", ["build", "view"])
+def test_a_noted_interrupt_stops_a_build_or_view_at_its_first_step(command, tmp_path,
+                                                                   monkeypatch, capsys):
+    from dflog.app import interrupts
+
+    out = tmp_path / ("maps" if command == "build" else "view.rrd")
+    monkeypatch.setattr(interrupts, "_noted", [signal.SIGTERM])  # raised, then dropped
+    assert cli.main([command, str(SHIPPED), "--out", str(out)]) == 143
+    assert capsys.readouterr().err.strip().splitlines()[-1] == \
+        f"dflog {command}: stopped by SIGTERM"
+    assert list(tmp_path.iterdir()) == []

@@ -30,6 +30,8 @@ import importlib  # noqa: E402
 import signal  # noqa: E402
 import threading  # noqa: E402
 
+from dflog.app import interrupts  # noqa: E402
+from dflog.app.interrupts import Terminated  # noqa: E402
 from dflog.errors import ConfigError, DeviceError, DflogError, RecordingError  # noqa: E402
 
 # name -> (module, one-line summary). The summary is here, not in the module, so the top-level
@@ -82,19 +84,12 @@ def _top_level_help() -> str:
     return "\n".join(lines)
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where the program is like Ctrl-C is, so cleanups run alike."""
-
-
-def _terminate(signum: int, frame: object) -> None:
-    raise Terminated
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     prog = f"dflog {argv[0]}" if argv else "dflog"
-    previous = (signal.signal(signal.SIGTERM, _terminate)
-                if threading.current_thread() is threading.main_thread() else None)
+    previous = ({number: signal.signal(number, interrupts.stop)
+                 for number in (signal.SIGINT, signal.SIGTERM)}
+                if threading.current_thread() is threading.main_thread() else {})
     try:
         return _main(argv)
     except Terminated:
@@ -104,8 +99,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 128 + signal.SIGINT
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        interrupts.forget()
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 def _main(argv: list[str]) -> int:

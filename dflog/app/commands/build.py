@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 from analysis.build.config import BuildConfig
 from analysis.readings import REGION_TWO
+from dflog.app import interrupts
 from dflog.app.commands.options import add_map_options, config_from_args, snapshot_argument
 
 if TYPE_CHECKING:
@@ -97,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
     tasks: list[TaskID] = []
 
     def progress(done: int, total: int) -> None:
+        interrupts.raise_noted()  # a Ctrl-C dropped on the way stops the build here
         if not tasks:  # the first reading: every check has passed, so a refusal stays one line
             bar.start()
             tasks.append(bar.add_task("build", total=total))

@@ -32,6 +32,7 @@ from analysis.view.serve import (
     check_port_free,
     start_web_viewer,
 )
+from dflog.app import interrupts
 from dflog.app.commands.options import add_map_options, build_options, snapshot_argument
 
 if TYPE_CHECKING:
@@ -102,7 +103,12 @@ def _progress_bar() -> Iterator[Callable[[int, int], None]]:
                   TextColumn("readings"), TimeRemainingColumn(), console=console,
                   transient=True) as bar:
         task = bar.add_task("view", total=None)
-        yield lambda done, total: bar.update(task, completed=done, total=total)
+
+        def step(done: int, total: int) -> None:
+            interrupts.raise_noted()  # a Ctrl-C dropped on the way stops the view here
+            bar.update(task, completed=done, total=total)
+
+        yield step
 
 
 def _serve(rrd: Path, args: argparse.Namespace) -> int:
