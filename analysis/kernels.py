@@ -477,17 +477,31 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
     uniform = layout == 1
     # Per beam: how far it reaches (-1: invalid) and the range of its echo (inf: no echo).
     reach, echo = _beam_reach(ranges, big_r, tol, no_return_reach, neighbours)
-    # The box widened by how far a cell centre can stray sideways from its beam (r * beta).
-    x_lo, x_hi, y_lo, y_hi, max_reach = _endpoint_box(x, y, yaw, angles, reach)
+    return _window_update(logodds, updates, origin_x, origin_y, res, x, y, yaw, angles, uniform,
+                          reach, echo, _endpoint_box(x, y, yaw, angles, reach), beta, big_r,
+                          tol, max_occ, eps, clamp_lo, clamp_hi, on_axis, axis_halfwidth)
+
+
+@njit(cache=True, error_model="numpy")
+def _window_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
+                   res: float, x: float, y: float, yaw: float, angles: np.ndarray,
+                   uniform: bool, reach: np.ndarray, echo: np.ndarray,
+                   box: tuple[float, float, float, float, float], beta: float, big_r: float,
+                   tol: float, max_occ: float, eps: float, clamp_lo: float, clamp_hi: float,
+                   on_axis: bool, axis_halfwidth: float) -> int:
+    """``scan_update`` past its checks: every cell of the window around the beams' end points
+    (``box``, from ``_endpoint_box``) tested and updated."""
+    x_lo, x_hi, y_lo, y_hi, max_reach = box
     if max_reach == 0.0:
         return 0
+    # the box widened by how far a cell centre can stray sideways from its beam (r * beta)
     slack = max_reach * beta
     c0, c1 = _cell_span(x_lo - slack, x_hi + slack, origin_x, res, logodds.shape[1])
     r0, r1 = _cell_span(y_lo - slack, y_hi + slack, origin_y, res, logodds.shape[0])
     if c0 > c1 or r0 > r1:
         return 0
     segments, count = _scan_segments(c0, c1, r0, r1, origin_x, origin_y, res, x, y,
-                                     yaw + angles[0] - beta, yaw + angles[n - 1] + beta,
+                                     yaw + angles[0] - beta, yaw + angles[-1] + beta,
                                      max_reach)
     cells, dxs, dys = _pack(segments, count, logodds.shape[1], origin_x, origin_y, res, x, y)
     at = cells.size
@@ -550,9 +564,9 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
     by walking each beam's axis instead of testing every cell of the scan's window, in the
     caller's buffers (``mark``: int64 like the grid, ``fbuf`` float64 [5, N], ``ibuf`` int64
     [2, N]): nothing is allocated per scan but the per-beam arrays. Returns what
-    ``scan_update`` returns, or (changing nothing) -3 with ``need[0]`` = the N required, -4 when
-    the scan's window holds fewer than ``axis_cost`` cells per cell the axes would visit (the
-    window is then the cheaper walk, and ``scan_update`` gives the same result)."""
+    ``scan_update`` returns, or (changing nothing) -3 with ``need[0]`` = the N required. When
+    the scan's window holds fewer than ``axis_cost`` cells per cell the axes would visit, the
+    window is the cheaper walk and is taken instead (``_window_update``, the same result)."""
     n = angles.shape[0]
     if n == 0:
         return 0
@@ -570,11 +584,14 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
     # A dense short-range scan (a 683-beam Hokuyo) is cheaper over its window, a sparse
     # long-range one (180 beams down a corridor) on its axes: ``axis_cost`` window cells per
     # cell of the bound decide. Both walks give the same cells and values.
-    x_lo, x_hi, y_lo, y_hi, max_reach = _endpoint_box(x, y, yaw, angles, reach)
+    box = _endpoint_box(x, y, yaw, angles, reach)
+    x_lo, x_hi, y_lo, y_hi, max_reach = box
     slack = 2.0 * (max_reach * beta + res)
     window = ((x_hi - x_lo + slack) / res) * ((y_hi - y_lo + slack) / res)
     if window < axis_cost * bound:
-        return -4
+        return _window_update(logodds, updates, origin_x, origin_y, res, x, y, yaw, angles,
+                              uniform, reach, echo, box, beta, big_r, tol, max_occ, eps,
+                              clamp_lo, clamp_hi, on_axis, axis_halfwidth)
     if bound > fbuf.shape[1]:
         need[0] = bound
         return -3

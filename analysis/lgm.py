@@ -128,8 +128,6 @@ class LogOddsGrid:
             status = kernels.axis_scan_update(self.logodds, self.updates, self._mark,
                                               self._stamp, self._fbuf, self._ibuf, self._need,
                                               *args, self.axis_cost)
-            if status == -4:  # the window is cheaper for this scan
-                return kernels.scan_update(self.logodds, self.updates, *args)
             if status != -3:
                 return status
             size = int(self._need[0]) * 2
