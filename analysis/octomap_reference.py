@@ -43,7 +43,8 @@ class FlaserScan:
 
 def read_flaser(path: str | Path) -> list[FlaserScan]:
     """The FLASER lines of a CARMEN log (plain or gzip), in file order."""
-    opener = gzip.open if Path(path).read_bytes()[:2] == b"\x1f\x8b" else open
+    with open(path, "rb") as raw:
+        opener = gzip.open if raw.read(2) == b"\x1f\x8b" else open
     scans = []
     with opener(path, "rt", encoding="utf-8", errors="replace") as text:
         for line in text:
@@ -108,9 +109,7 @@ def occupied_centres(grid: ProbabilityGrid) -> np.ndarray:
     100 above ``occupied_thresh``)."""
     percent = grid.occupancy().astype(np.int16)
     rows, cols = np.nonzero(percent / 100.0 > OCCUPIED_THRESH)
-    f = grid.frame
-    return np.stack([f.origin_x + (cols + 0.5) * f.resolution,
-                     f.origin_y + (rows + 0.5) * f.resolution], axis=1)
+    return np.stack(grid.frame.cell_centre(cols, rows), axis=1)
 
 
 def occupancy_iou(a: np.ndarray, b: np.ndarray, tol_cells: float, resolution: float) -> float:

@@ -12,7 +12,7 @@ import pytest
 from analysis.build.config import BuildConfig, check_config, parse_no_return, region_one
 from analysis.lgm import LogOddsGrid
 from analysis.sensor_model import ConeModel, LaserModel
-from dflog.errors import DflogError
+from dflog.errors import ConfigError
 from dflog.world.blueprint import GridFrame
 
 # 0.1 m cells, sensor at the centre of cell (0, 10) looking along +x: row 10 is the axis.
@@ -101,14 +101,14 @@ def test_floor_keeps_region_two_free_and_murphy_marks_the_cone_edge() -> None:
 
 def test_policy_and_config_errors_name_the_key() -> None:
     for text in ("clear", "clear:-1", "clear:x", "wipe:2", "clear-if-neighbours:3"):
-        with pytest.raises(DflogError, match="sonar_no_echo"):
+        with pytest.raises(ConfigError, match="sonar_no_echo"):
             parse_no_return(text, "sonar_no_echo", laser=False)
     assert parse_no_return("clear-if-neighbours:3", "laser_no_return", laser=True) == \
         parse_no_return("clear-if-neighbours:3", "k", laser=True)
     for key, value in (("sonar_region_two", "literal"), ("laser_footprint", "disc"),
                        ("readings_per_pose", 0), ("sonar_beam_half_angle", 2.0),
                        ("laser_no_return", "clear:0")):
-        with pytest.raises(DflogError, match=key):
+        with pytest.raises(ConfigError, match=key):
             check_config(BuildConfig(**{key: value}))
 
 

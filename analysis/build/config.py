@@ -53,7 +53,7 @@ class NoReturnPolicy:
 
 def parse_no_return(text: str, key: str, laser: bool) -> NoReturnPolicy:
     """``ignore``, ``clear:D`` or (laser only) ``clear-if-neighbours:D``, D in metres or ``R``
-    (the sensor's maximum range); DflogError naming ``key`` otherwise."""
+    (the sensor's maximum range); ConfigError naming ``key`` otherwise."""
     kinds = ("clear", "clear-if-neighbours") if laser else ("clear",)
     expected = ("ignore, " + ", ".join(f"{k}:D" for k in kinds)
                 + " (D in metres > 0, or R for the maximum range)")
@@ -65,7 +65,7 @@ def parse_no_return(text: str, key: str, laser: bool) -> NoReturnPolicy:
     except ValueError:
         reach = math.nan
     if kind not in kinds or not (reach > 0):
-        raise DflogError(f"build config: {key} {text!r}, expected {expected}")
+        raise ConfigError(f"build config: {key} {text!r}, expected {expected}")
     return NoReturnPolicy(reach, kind == "clear-if-neighbours")
 
 

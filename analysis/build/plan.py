@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import polars as pl
@@ -159,25 +159,23 @@ def plan_build(recording: Recording | str | os.PathLike[str],
     station_ends = tuple(_station_ends(rec)) if config.snapshot == "station" else ()
     return BuildPlan(rec, config, preset, track, mounts, sonar_table, sonars, laser_topic, laser,
                      frame, skipped, tuple(notes), station_ends,
-                     tuple(kept.batches) if kept.read_all else None)
+                     None if kept.batches is None else tuple(kept.batches))
 
 
 @dataclass
 class _KeptScans:
-    """The scan batches the extent pass has read, while they fit ``KEPT_SCAN_BYTES``."""
+    """The scan batches the extent pass read: None until it starts, and once they outgrow
+    ``KEPT_SCAN_BYTES``."""
 
-    batches: list[LaserScans] = field(default_factory=list)
+    batches: list[LaserScans] | None = None
     size: int = 0
-    fits: bool = True
-    read_all: bool = False  # set once the pass has read the whole channel and it fits
 
     def add(self, scans: LaserScans) -> None:
         self.size += scans.ranges.nbytes
-        self.fits = self.fits and self.size <= KEPT_SCAN_BYTES
-        if self.fits:
+        if self.size > KEPT_SCAN_BYTES:
+            self.batches = None
+        elif self.batches is not None:
             self.batches.append(scans)
-        else:
-            self.batches.clear()
 
 
 def _laser_topic(rec: Recording) -> str | None:
@@ -313,6 +311,7 @@ def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
                          max(bounds[2], float(xs.max())), max(bounds[3], float(ys.max())))
 
     if laser_topic is not None:
+        kept.batches = []
         for scans in rec.iter_scans(batch=SCAN_BATCH, topic=laser_topic):
             kept.add(scans)
             sensor = laser_sensor(rec, scans, mounts, config)
@@ -327,7 +326,6 @@ def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
             heading = yaw[:, None] + scans.angles()[None, :]
             include(x, y)
             include(x[:, None] + reach * np.cos(heading), y[:, None] + reach * np.sin(heading))
-        kept.read_all = kept.fits
     if sonar_table is not None and sonars:
         frames = sonar_table["frame_id"].to_numpy().astype(str)
         stamps = sonar_table["stamp_ns"].to_numpy()

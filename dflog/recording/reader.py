@@ -603,7 +603,7 @@ def _summarised_reader(file: BinaryIO, summary: Summary) -> SeekingReader:
 
 def _read_summary(path: Path) -> tuple[Summary, int]:
     """The summary and the byte at which the summary section starts."""
-    _check_recording(path)
+    check_recording(path)
     size = path.stat().st_size
     with open(path, "rb") as file:
         check_magic(path, file.read(len(MAGIC)))
@@ -633,18 +633,14 @@ def _read_summary(path: Path) -> tuple[Summary, int]:
     return result, summary_start
 
 
-def data_section_sound(path: Path) -> bool | None:
-    """Whether a finished recording's data section matches its CRC (None: it has none)."""
-    return _data_section_sound(path, _read_summary(path)[1])
-
-
-def read_summary(path: Path) -> Summary:
+def read_checked_summary(path: Path) -> tuple[Summary, bool | None]:
     """The summary of a finished recording, checked against its CRC (RecordingError when it
-    has none or it fails)."""
-    return _read_summary(path)[0]
+    has none or it fails), and whether its data section matches its CRC (None: it has none)."""
+    summary, summary_start = _read_summary(path)
+    return summary, _data_section_sound(path, summary_start)
 
 
-def _check_recording(path: Path) -> None:
+def check_recording(path: Path) -> None:
     """Refuse anything but a regular file, by name (a FIFO would block the reader forever)."""
     if path.is_dir():
         raise RecordingError(f"{path}: a folder, expected a recording (.mcap file)")

@@ -52,9 +52,8 @@ from mcap.writer import Writer as McapWriter
 
 from dflog.errors import DflogError, RecordingError
 from dflog.recording.mcap_layout import MAGIC, RECORD_HEADER, check_magic
-from dflog.recording.reader import data_section_sound, read_summary
+from dflog.recording.reader import check_recording, read_checked_summary
 from dflog.recording.writer import CHUNK_BYTES, output_file
-from dflog.world.files import check_regular
 
 _CHUNK_FIXED = struct.Struct("<BQQQQII")  # opcode, length, start, end, size, crc, name length
 _ZSTD_PIECE = 16 * 1024  # partial chunks are fed to zstd in pieces, so garbage loses one piece
@@ -163,20 +162,14 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str],
     """Copy every readable record of ``broken`` into a new indexed recording at ``out`` (an
     existing ``out`` is replaced only with ``force``)."""
     broken, out = Path(broken), Path(out)
-    if broken.is_dir():
-        raise RecordingError(f"{broken}: a folder, expected a recording (.mcap file)")
-    if not broken.exists():
-        raise RecordingError(f"{broken}: no such recording")
-    check_regular(broken, "recording (.mcap file)", RecordingError)
+    check_recording(broken)
     if out.exists() and out.resolve() == broken.resolve():
         raise DflogError(f"{out}: the output must be a new file, not the recording to recover")
     report = RecoveryReport(source_bytes=broken.stat().st_size)
     with open(broken, "rb") as source:
         check_magic(broken, source.read(len(MAGIC)))
         source.seek(0)
-        summary = _sound_summary(broken)
-        if summary is not None:
-            report.data_section_sound = data_section_sound(broken)
+        summary, report.data_section_sound = _sound_summary(broken)
         with output_file(out, force) as partial:
             copier = (_copy_indexed(source, partial, report, summary) if summary is not None
                       else _copy_records(source, partial, report, None))
@@ -189,12 +182,13 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str],
     return report
 
 
-def _sound_summary(path: Path) -> Summary | None:
-    """The file's summary (schemas and channels) when it has one that passes its CRC check."""
+def _sound_summary(path: Path) -> tuple[Summary | None, bool | None]:
+    """The file's summary (schemas and channels) when it has one that passes its CRC check,
+    and the data section's CRC verdict (None: no summary, or no CRC)."""
     try:
-        return read_summary(path)
+        return read_checked_summary(path)
     except DflogError:
-        return None
+        return None, None
 
 
 def _record_at(source: BinaryIO, offset: int, size_limit: int) -> McapRecord:

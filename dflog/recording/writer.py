@@ -19,7 +19,6 @@ chunk, of the summary and of the whole data section, which the reader checks.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import fcntl
 import os
 import secrets
@@ -58,8 +57,6 @@ from dflog.world.rig import Rig
 CHUNK_LOG_SPAN_NS = 1_000_000_000
 CHUNK_BYTES = 4 * 1024 * 1024
 SYNC_PERIOD_S = 0.5  # live: wall time between syncs while messages are pending
-_libc_name = ctypes.util.find_library("c")
-_libc = ctypes.CDLL(_libc_name, use_errno=True) if _libc_name else None
 
 TOML_MEDIA_TYPE = "application/toml"
 
@@ -427,7 +424,9 @@ _AT_FDCWD = -100
 def _exchange(a: Path, b: Path) -> None:
     """Swap two paths in one step (Linux renameat2 RENAME_EXCHANGE); elsewhere, or where the
     filesystem lacks it, two renames with a moment in between where ``b`` is missing."""
-    function = getattr(_libc, "renameat2", None)
+    # the symbols already loaded into this process, libc's among them: no library search
+    # (ctypes.util.find_library runs ldconfig in a subprocess)
+    function = getattr(ctypes.CDLL(None, use_errno=True), "renameat2", None)
     if function is not None and function(_AT_FDCWD, os.fsencode(a), _AT_FDCWD,
                                          os.fsencode(b), _RENAME_EXCHANGE) == 0:
         return
