@@ -55,17 +55,16 @@ def fuse(sonar_prob: np.ndarray, sonar_known: np.ndarray, laser_prob: np.ndarray
         raise DflogError(f"fusion: grids of shapes {sorted(shapes)}, expected one shape")
     known = sonar_known | laser_known
     if rule in ("bayes", "bayes-trust"):
-        def logodds(prob: np.ndarray, seen: np.ndarray, bounds: tuple[float, float]
-                    ) -> np.ndarray:
-            p = np.clip(prob, *bounds)
-            return np.where(seen, np.log(p / (1.0 - p)), 0.0)
-
         same = (epsilon, 1.0 - epsilon)
         sonar_bounds, laser_bounds = ((sonar_trust, laser_trust) if rule == "bayes-trust"
                                       else (same, same))
-        total = (logodds(sonar_prob, sonar_known, sonar_bounds)
-                 + logodds(laser_prob, laser_known, laser_bounds))
-        prob = 1.0 / (1.0 + np.exp(-total))
+        sonar_p, laser_p = np.clip(sonar_prob, *sonar_bounds), np.clip(laser_prob, *laser_bounds)
+        # The log-odds sum as a product: sigmoid(logit a + logit b) = ab / (ab + (1-a)(1-b)),
+        # with no logarithm per cell; where one sensor alone observed, its clamped value.
+        prob = np.where(laser_known, laser_p, sonar_p)
+        both = np.flatnonzero(sonar_known & laser_known)
+        a, b = sonar_p.reshape(-1)[both], laser_p.reshape(-1)[both]
+        prob.reshape(-1)[both] = a * b / (a * b + (1.0 - a) * (1.0 - b))
     elif rule == "max":
         prob = np.maximum(np.where(sonar_known, sonar_prob, 0.0),
                           np.where(laser_known, laser_prob, 0.0))

@@ -8,10 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from scipy import ndimage
 
 from dflog.errors import DflogError
 from dflog.recording.reader import open_recording
+from dflog.recording.writer import IMPORTED_CHUNK_BYTES
 from dflog.world.rig import load_rig
 from recorders.importers.carmen import (
     SYNTHETIC_STEP_NS,
@@ -356,6 +358,10 @@ def test_shipped_logs_import(shipped: dict, name: str, scans: int, no_returns: i
     assert np.array_equal(rec.poses()["stamp_ns"].to_numpy(), laser.stamp_ns)
     assert rec.session["poses"] == "laser lines (corrected)"
     assert any(note.startswith("timestamps:") for note in summary.notes) == repaired
+    # a complete log is chunked by size: a scan every few seconds does not make a chunk each
+    with open(rec.path, "rb") as file:
+        chunks = make_reader(file).get_summary().chunk_indexes
+    assert len(chunks) == 1 + sum(c.uncompressed_size for c in chunks) // IMPORTED_CHUNK_BYTES
 
 
 def laser_map(rec, resolution: float):

@@ -28,6 +28,7 @@ from support.format import (
 import dflog.recording.reader
 from dflog.errors import DflogError, RecordingError
 from dflog.recording import cdr
+from dflog.recording.mcap_layout import MESSAGE_PREFIX
 from dflog.recording.messages import INFO, WARN
 from dflog.recording.reader import open_recording
 from dflog.recording.schemas import SCHEMAS
@@ -166,6 +167,27 @@ def test_no_chunk_spans_more_than_a_second_of_log_time(sample):
     assert len(chunks) >= 4  # 3.5 s of data
     assert all(c.message_end_time - c.message_start_time <= NS for c in chunks)
     assert all(c.compression == "zstd" for c in chunks)
+
+
+def test_a_writer_without_a_span_limit_closes_chunks_by_size_alone(tmp_path):
+    path = tmp_path / "by-size.mcap"
+    record = len(cdr.encode(scan(T0, beams=40, seed=0))) + MESSAGE_PREFIX
+    with RecordingWriter(path, chunk_span_ns=None, chunk_bytes=10 * record - 1) as writer:
+        for k in range(25):  # one scan every 3 s: 72 s of log time
+            writer.write("/scan", scan(T0 + k * 3 * NS, beams=40, seed=k), T0 + k * 3 * NS)
+    with open(path, "rb") as file:
+        chunks = sorted(make_reader(file).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
+    # a chunk is closed once it holds 10 message records: 10, 10 and 5 scans
+    assert [c.message_end_time - c.message_start_time for c in chunks] == [
+        27 * NS, 27 * NS, 12 * NS]
+    assert len(open_recording(path).scans().stamp_ns) == 25
+
+
+def test_a_live_writer_refuses_to_go_without_a_span_limit(tmp_path):
+    with pytest.raises(DflogError, match="live recording needs a chunk span limit"):
+        RecordingWriter(tmp_path / "live.mcap", live=True, chunk_span_ns=None)
+    assert not (tmp_path / "live.mcap").exists()
 
 
 def test_offline_writer_is_deterministic(tmp_path):

@@ -1,7 +1,10 @@
 """RecordingWriter: a chunked, zstd-compressed, indexed MCAP file in the ROS 2 profile.
 
 Chunk boundaries: a chunk is closed before it would span more than one second of log time or
-hold more than ``CHUNK_BYTES``, so losing the open chunk loses at most a second of data. With
+hold more than ``CHUNK_BYTES``, so losing the open chunk loses at most a second of data. A
+writer of a log that is already complete (an importer) closes chunks by size alone
+(``chunk_span_ns=None``, ``chunk_bytes=IMPORTED_CHUNK_BYTES``, mcap's own default): a sparse log
+(a scan every 3 s) would otherwise get a chunk a message, and every reader pays per chunk. With
 ``live=True`` (the session recorder) every chunk close is ``os.fsync``ed and a background
 thread also closes the open chunk whenever the last sync is ``SYNC_PERIOD_S`` old in wall time,
 so a crash or power cut loses well under a second. With ``live=False`` the wall clock is never
@@ -56,6 +59,7 @@ from dflog.world.rig import Rig
 
 CHUNK_LOG_SPAN_NS = 1_000_000_000
 CHUNK_BYTES = 4 * 1024 * 1024
+IMPORTED_CHUNK_BYTES = 1024 * 1024
 SYNC_PERIOD_S = 0.5  # live: wall time between syncs while messages are pending
 
 TOML_MEDIA_TYPE = "application/toml"
@@ -138,12 +142,21 @@ class RecordingWriter:
     def __init__(self, path: str | os.PathLike[str], session: Mapping[str, str] | None = None,
                  rig_text: str | None = None, blueprint: HasToml | None = None,
                  live: bool = False, rig: Rig | None = None,
-                 record_blocks: bool | None = None) -> None:
+                 record_blocks: bool | None = None,
+                 chunk_span_ns: int | None = CHUNK_LOG_SPAN_NS,
+                 chunk_bytes: int = CHUNK_BYTES) -> None:
         """``rig`` is stored (as ``rig_text`` would be, unless that is given too) and its mounts
         are written on ``/tf_static`` right before the first message, unless that first
-        message is a ``/tf_static`` of the caller's own."""
+        message is a ``/tf_static`` of the caller's own. A chunk is closed before it would span
+        more than ``chunk_span_ns`` of log time (None: no limit, refused when ``live``) or hold
+        more than ``chunk_bytes``."""
+        if live and chunk_span_ns is None:
+            raise DflogError("a live recording needs a chunk span limit: it bounds what a crash "
+                             "loses")
         self.path = Path(path)
         self._live = live
+        self._chunk_span_ns = 2**63 if chunk_span_ns is None else chunk_span_ns
+        self._chunk_limit = chunk_bytes
         self._record_blocks = live if record_blocks is None else record_blocks
         self._rig = rig
         if rig is not None and rig_text is None:
@@ -208,7 +221,7 @@ class RecordingWriter:
                                  "ns); log times must not decrease on a channel")
             if self._chunk_bytes and (
                     max(self._chunk_last_ns, log_time_ns) - min(self._chunk_first_ns, log_time_ns)
-                    > CHUNK_LOG_SPAN_NS or self._chunk_bytes > CHUNK_BYTES):
+                    > self._chunk_span_ns or self._chunk_bytes > self._chunk_limit):
                 self._close_chunk()
             if not self._chunk_bytes:
                 self._chunk_first_ns = self._chunk_last_ns = log_time_ns

@@ -64,7 +64,7 @@ from dflog.recording.messages import (
     yaw_to_quaternion,
 )
 from dflog.recording.transforms import static_transforms
-from dflog.recording.writer import RecordingWriter, output_file
+from dflog.recording.writer import IMPORTED_CHUNK_BYTES, RecordingWriter, output_file
 from dflog.world.files import check_regular
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import between, compose, inverse
@@ -594,7 +594,8 @@ def import_carmen(log_path: str | os.PathLike[str], out_path: str | os.PathLike[
     session = {"environment": _log_name(log_path), "source": "carmen",
                "source_file": log_path.name, "poses": poses}
     with output_file(out_path, force) as partial, \
-            RecordingWriter(partial, session=session, rig_text=rig.to_toml()) as writer:
+            RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
+                            chunk_span_ns=None, chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
         start_ns = records[0].stamp_ns if records else 0
         rear = tuple((laser.frame_id, Mount(*laser.mount)) for laser in lasers
                      if laser.topic == REAR_SCAN_TOPIC)

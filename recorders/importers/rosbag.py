@@ -69,7 +69,7 @@ from dflog.recording.messages import (
 from dflog.recording.reader import CorruptRecordingError, Recording
 from dflog.recording.schemas import short_type
 from dflog.recording.transforms import static_transforms
-from dflog.recording.writer import RecordingWriter, output_file
+from dflog.recording.writer import IMPORTED_CHUNK_BYTES, RecordingWriter, output_file
 from dflog.world.files import check_regular
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import compose, compose_arrays
@@ -577,7 +577,8 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
         session = {"environment": bag_path.stem, "source": "ros1" if bag.ros1 else "ros2",
                    "source_file": bag_path.name, "poses": ", ".join(pose_topics) or "none"}
         with output_file(out_path, force) as partial, \
-                RecordingWriter(partial, session=session, rig_text=rig.to_toml()) as writer:
+                RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
+                            chunk_span_ns=None, chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
             started = False
             for topic, ros, log_time in bag.decoded(sensor_topics):
                 if not started:

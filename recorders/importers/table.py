@@ -34,7 +34,7 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.recording import contract
 from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range, yaw_to_quaternion
-from dflog.recording.writer import RecordingWriter, output_file
+from dflog.recording.writer import IMPORTED_CHUNK_BYTES, RecordingWriter, output_file
 from dflog.world.rig import (
     Mount,
     OdometrySpec,
@@ -391,7 +391,8 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
                "poses": mapping.poses.source.path.name if mapping.poses else "none"}
     start = int(min(sonar_times[0], pose_times[0] if pose_times.size else sonar_times[0]))
     with output_file(Path(out_path), force) as partial, \
-            RecordingWriter(partial, session=session, rig=rig) as writer:
+            RecordingWriter(partial, session=session, rig=rig,
+                            chunk_span_ns=None, chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
         summary.written[contract.TF_STATIC] += 1  # the writer's, from the rig
         for note in summary.notes:
             writer.event(start, INFO, contract.IMPORT_EVENT, note)
