@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -20,6 +21,7 @@ from support.format import (
     T0,
     canonical,
     from_ros,
+    pose,
     scan,
     sonar,
     write_sample,
@@ -29,7 +31,7 @@ import dflog.recording.reader
 from dflog.errors import DflogError, RecordingError
 from dflog.recording import cdr
 from dflog.recording.mcap_layout import MESSAGE_PREFIX
-from dflog.recording.messages import INFO, WARN
+from dflog.recording.messages import INFO, WARN, quaternion_to_yaw
 from dflog.recording.reader import open_recording
 from dflog.recording.schemas import SCHEMAS
 from dflog.recording.writer import RecordingWriter
@@ -242,6 +244,31 @@ def test_a_layout_change_starts_a_new_batch(tmp_path):
         scan(T0 + k * SCAN_NS, beams=30, seed=k).ranges.tobytes() for k in (4, 5))
     with pytest.raises(RecordingError, match="changes layout 2 times"):
         rec.scans()
+
+
+def test_poses_and_sonar_of_mixed_layouts_are_decoded_as_one_by_one(tmp_path):
+    """Columns decoded a chunk at a time equal the one-message decoder's values, also where the
+    frame id (and so the layout) changes inside a chunk."""
+    path = tmp_path / "mixed.mcap"
+    written = []
+    with RecordingWriter(path) as writer:
+        for k in range(12):
+            stamp = T0 + k * SCAN_NS
+            p = pose(stamp, k / 7, -k / 3, 3.0 - k / 2)
+            if 5 <= k < 8:
+                p = dataclasses.replace(p, frame_id="odom_long_name")
+            r = sonar(stamp, "s1" if k % 3 else "s22", 0.2 + k / 10)
+            writer.write("/pose", p, stamp)
+            writer.write(f"/sonar/{r.frame_id}", r, stamp)
+            written.append((p, r))
+    rec = open_recording(path)
+    poses, readings = rec.poses(), rec.sonar()
+    assert poses.rows() == [(p.stamp_ns, p.stamp_ns, p.frame_id, p.x, p.y,
+                             quaternion_to_yaw(p.qx, p.qy, p.qz, p.qw)) for p, _ in written]
+    f32 = lambda v: float(np.float32(v))  # noqa: E731
+    assert readings.rows() == [(r.stamp_ns, r.stamp_ns, f"/sonar/{r.frame_id}", r.frame_id,
+                                f32(r.range), f32(r.min_range), f32(r.max_range),
+                                f32(r.field_of_view)) for _, r in written]
 
 
 def test_messages_merge_channels_whose_chunks_overlap_in_time(tmp_path):

@@ -348,22 +348,79 @@ class ScanLayout:
                    scan.scan_time, scan.range_min, scan.range_max)
 
 
+def _fitting_rows(messages: Sequence[bytes | memoryview], size: int, signature: bytes,
+                  signature_end: int) -> np.ndarray | None:
+    """The messages as rows of a uint8 [N, size] array when every one is ``size`` bytes of
+    little-endian CDR with ``signature`` at bytes 12 to ``signature_end``; else None."""
+    if any(len(message) != size for message in messages):
+        return None
+    rows = np.frombuffer(b"".join(messages), dtype=np.uint8).reshape(len(messages), size)
+    if not ((rows[:, :2] == np.frombuffer(ENCAPSULATION[:2], np.uint8)).all()
+            and (rows[:, 12:signature_end] == np.frombuffer(signature, np.uint8)).all()):
+        return None
+    return rows
+
+
+def _header_stamps(rows: np.ndarray) -> np.ndarray:
+    """int64 [N] ns of the header stamps (sec int32, nanosec uint32 at byte 4) of ``rows``."""
+    stamps = rows[:, 4:12].copy()
+    return stamps.view("<i4")[:, 0] * np.int64(_NS_PER_S) + stamps.view("<u4")[:, 1]
+
+
 def decode_scans(messages: Sequence[bytes | memoryview],
                  layout: ScanLayout) -> tuple[np.ndarray, np.ndarray] | None:
     """(stamp_ns int64[N], ranges float32[N, B]) of LaserScans that all fit ``layout``.
 
     None when any message does not fit; the caller then takes ``ScanLayout.of`` each message.
     """
-    size = layout.size
-    if any(len(message) != size for message in messages):
+    rows = _fitting_rows(messages, layout.size, layout.signature, layout.ranges_offset)
+    if rows is None:
         return None
-    rows = np.frombuffer(b"".join(messages), dtype=np.uint8).reshape(len(messages), size)
-    signature = np.frombuffer(layout.signature, dtype=np.uint8)
-    if not ((rows[:, :2] == np.frombuffer(ENCAPSULATION[:2], np.uint8)).all()
-            and (rows[:, 12:layout.ranges_offset] == signature).all()):
-        return None
-    stamps = rows[:, 4:12].copy()
-    sec, nanosec = stamps.view("<i4")[:, 0], stamps.view("<u4")[:, 1]
     end = layout.ranges_offset + 4 * layout.beams
-    ranges = rows[:, layout.ranges_offset:end].copy().view("<f4")
-    return sec * np.int64(_NS_PER_S) + nanosec, ranges
+    return _header_stamps(rows), rows[:, layout.ranges_offset:end].copy().view("<f4")
+
+
+# The fixed fields that end a PoseStamped (position, orientation) and a Range (field of view,
+# min and max range, range): their dtype, count and CDR alignment.
+FIXED_TAILS = {PoseStamped.TYPE: ("<f8", 7, 8), Range.TYPE: ("<f4", 4, 4)}
+
+
+@dataclass(frozen=True)
+class FixedLayout:
+    """Where the fixed fields sit in PoseStamped or Range messages that share their frame id
+    (and, for a Range, its radiation type): ``size`` bytes, ``signature`` = bytes 12 to
+    ``fields_offset``, then ``count`` values of ``dtype``."""
+
+    schema_name: str
+    size: int
+    signature: bytes
+    fields_offset: int
+    dtype: str
+    count: int
+    frame_id: str
+
+    @classmethod
+    def of(cls, schema_name: str, data: bytes | memoryview) -> FixedLayout:
+        """The layout of one message of ``schema_name`` (RecordingError if it is not valid)."""
+        message = decode(schema_name, data)  # validates the whole message
+        dtype, count, alignment = FIXED_TAILS[schema_name]
+        src = _Decoder(data)
+        src.time()
+        src.string()
+        if schema_name == Range.TYPE:
+            src.unpack(_UINT8, 1)
+        src.pos += -(src.pos - _HEADER_SIZE) % alignment
+        return cls(schema_name, len(data), bytes(data[12:src.pos]), src.pos, dtype, count,
+                   message.frame_id)
+
+
+def decode_fixed(messages: Sequence[bytes | memoryview],
+                 layout: FixedLayout) -> tuple[np.ndarray, np.ndarray] | None:
+    """(stamp_ns int64[N], fields [N, count]) of messages that all fit ``layout``: a
+    PoseStamped's x, y, z, qx, qy, qz, qw (float64), a Range's field of view, min range, max
+    range and range (float32). None when any message does not fit."""
+    rows = _fitting_rows(messages, layout.size, layout.signature, layout.fields_offset)
+    if rows is None:
+        return None
+    end = layout.fields_offset + np.dtype(layout.dtype).itemsize * layout.count
+    return _header_stamps(rows), rows[:, layout.fields_offset:end].copy().view(layout.dtype)

@@ -137,4 +137,10 @@ def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
 
 def quaternion_to_yaw(qx: float, qy: float, qz: float, qw: float) -> float:
     """Yaw (radians, about z) of a quaternion; exact for planar rotations."""
-    return float(np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+    return float(quaternions_to_yaws(qx, qy, qz, qw))
+
+
+def quaternions_to_yaws(qx: np.ndarray, qy: np.ndarray, qz: np.ndarray,
+                        qw: np.ndarray) -> np.ndarray:
+    """``quaternion_to_yaw`` of arrays of quaternions, element by element."""
+    return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))

@@ -56,7 +56,7 @@ from dflog.recording.messages import (
     Range,
     TFMessage,
     TransformStamped,
-    quaternion_to_yaw,
+    quaternions_to_yaws,
 )
 from dflog.recording.schemas import same_type
 from dflog.world.files import check_regular
@@ -239,15 +239,13 @@ class Recording:
 
         ids = {c.id: c.topic for c in self._summary.channels.values()
                if same_type(self._schema_name(c.id), Range.TYPE)}
-        rows: list[tuple] = []
-        for _, selected in self._chunk_messages(list(ids), start_ns, end_ns):
-            for channel_id, (log_times, messages) in selected.items():
-                topic = ids[channel_id]
-                for log_time, data in zip(log_times.tolist(), messages, strict=True):
-                    r = cdr.decode(Range.TYPE, data)
-                    rows.append((r.stamp_ns, log_time, topic, r.frame_id, r.range,
-                                 r.min_range, r.max_range, r.field_of_view))
-        frame = pl.DataFrame(rows, orient="row", schema={
+        channels, log_times, stamps, fields, frames = self._fixed_fields(
+            Range.TYPE, list(ids), start_ns, end_ns)
+        frame = pl.DataFrame({
+            "stamp_ns": stamps, "log_time_ns": log_times,
+            "topic": [ids[c] for c in channels.tolist()], "frame_id": frames,
+            "range_m": fields[:, 3], "min_range": fields[:, 1], "max_range": fields[:, 2],
+            "field_of_view": fields[:, 0]}, schema={
             "stamp_ns": pl.Int64, "log_time_ns": pl.Int64, "topic": pl.String,
             "frame_id": pl.String, "range_m": pl.Float32, "min_range": pl.Float32,
             "max_range": pl.Float32, "field_of_view": pl.Float32})
@@ -258,11 +256,12 @@ class Recording:
         """Poses on ``topic``: stamp, log time, frame, x, y and yaw ``theta`` (rad)."""
         import polars as pl  # loads when a frame is asked for, not with the reader
 
-        rows: list[tuple] = []
-        for log_time, pose in self._decoded(topic, PoseStamped.TYPE, start_ns, end_ns):
-            rows.append((pose.stamp_ns, log_time, pose.frame_id, pose.x, pose.y,
-                         quaternion_to_yaw(pose.qx, pose.qy, pose.qz, pose.qw)))
-        return pl.DataFrame(rows, orient="row", schema={
+        _, log_times, stamps, fields, frames = self._fixed_fields(
+            PoseStamped.TYPE, [self._channel_id(topic, PoseStamped.TYPE)], start_ns, end_ns)
+        return pl.DataFrame({
+            "stamp_ns": stamps, "log_time_ns": log_times, "frame_id": frames,
+            "x": fields[:, 0], "y": fields[:, 1],
+            "theta": quaternions_to_yaws(*fields[:, 3:7].T)}, schema={
             "stamp_ns": pl.Int64, "log_time_ns": pl.Int64, "frame_id": pl.String,
             "x": pl.Float64, "y": pl.Float64, "theta": pl.Float64})
 
@@ -507,6 +506,38 @@ class Recording:
         unpack = _UINT64.unpack_from
         return [records[at + MESSAGE_PREFIX:at + 9 + unpack(records, at + 1)[0]]
                 for at in offsets.tolist()]
+
+    def _fixed_fields(self, schema_name: str, channel_ids: list[int], start_ns: int | None,
+                      end_ns: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                   np.ndarray, list[str]]:
+        """(channel ids, log times, stamps, fields [N, count], frame ids) of the PoseStamped or
+        Range messages on ``channel_ids`` (``cdr.decode_fixed``), chunk by chunk and channel by
+        channel in file order: a chunk's messages of one layout are decoded as one array, the
+        others one by one."""
+        dtype, count = cdr.FIXED_TAILS[schema_name][:2]
+        parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, list[str]]] = []
+        layouts: dict[int, cdr.FixedLayout] = {}
+        for _, selected in self._chunk_messages(channel_ids, start_ns, end_ns):
+            for channel_id, (log_times, messages) in selected.items():
+                layout = layouts.get(channel_id)
+                decoded = None if layout is None else cdr.decode_fixed(messages, layout)
+                if decoded is None:
+                    layout = layouts[channel_id] = cdr.FixedLayout.of(schema_name, messages[0])
+                    decoded = cdr.decode_fixed(messages, layout)
+                if decoded is not None:
+                    parts.append((channel_id, log_times, *decoded,
+                                  [layout.frame_id] * len(messages)))
+                    continue
+                for i, message in enumerate(messages):  # the general path: one at a time
+                    one = cdr.FixedLayout.of(schema_name, message)
+                    parts.append((channel_id, log_times[i:i + 1],
+                                  *cdr.decode_fixed([message], one), [one.frame_id]))
+        if not parts:
+            empty = np.zeros(0, np.int64)
+            return empty, empty, empty, np.zeros((0, count), dtype), []
+        return (np.concatenate([np.full(len(p[1]), p[0], np.int64) for p in parts]),
+                np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts]),
+                np.concatenate([p[3] for p in parts]), [f for p in parts for f in p[4]])
 
     def _decoded(self, topic: str, schema_name: str, start_ns: int | None,
                  end_ns: int | None) -> Iterator[tuple[int, Message]]:
