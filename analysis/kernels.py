@@ -418,7 +418,7 @@ def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dx
     """The update of a scan's first ``at`` packed cells (offsets ``dxs``, ``dys`` from the
     sensor): each cell's nearest beam, the exact cone, reach and axis tests, eq. 2-5 and the
     log-odds sum of eq. 8. ``odds``, ``touched``, ``mantissa`` and ``beam`` are scratch of at
-    least ``at`` elements."""
+    least ``at`` elements, and ``cells`` is overwritten (the touched ones packed first)."""
     n = angles.shape[0]
     first_angle = angles[0]
     step = (angles[n - 1] - first_angle) / (n - 1) if n > 1 else 1.0
@@ -435,18 +435,27 @@ def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dx
     if not uniform:
         for i in range(at):
             beam[i] = _nearest_beam(touched[i], beam[i], angles)
+    # The touched cells are packed to the front (r, |alpha|, beam, cell), so that the model and
+    # the logarithm run only on them: a window holds many cells no beam reaches.
+    kept = 0
     for i in range(at):
         r, theta, k = odds[i], touched[i], beam[i]
         abs_alpha = abs(theta - angles[k])
         off_axis = abs(dys[i] * axis_x[k] - dxs[i] * axis_y[k])  # = r sin |alpha|
-        inside = (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth)
-        odds_i = _odds(r, 0.0 if on_axis else abs_alpha, echo[k], big_r, half_over_r, beta,
-                       half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
-        touched[i] = 1.0 if inside else 0.0
-        odds[i] = odds_i if inside else 1.0  # log 1 = 0: no change
-    log_in_place(odds[:at], mantissa[:at])
-    return _apply_logodds(logodds, updates, cells[:at], odds[:at], touched[:at], clamp_lo,
-                          clamp_hi)
+        if (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth):
+            odds[kept], touched[kept], beam[kept], cells[kept] = r, abs_alpha, k, cells[i]
+            kept += 1
+    for i in range(kept):
+        k = beam[i]
+        odds[i] = _odds(odds[i], 0.0 if on_axis else touched[i], echo[k], big_r, half_over_r,
+                        beta, half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
+    log_in_place(odds[:kept], mantissa[:kept])
+    flat_logodds, flat_updates = logodds.reshape(-1), updates.reshape(-1)
+    for i in range(kept):
+        cell = cells[i]
+        flat_logodds[cell] = min(max(flat_logodds[cell] + odds[i], clamp_lo), clamp_hi)
+        flat_updates[cell] += 1
+    return kept
 
 
 @_SignalsDeferredOnLoad
