@@ -16,7 +16,7 @@ from analysis.readings import ConventionalParams
 from analysis.sensor_model import ConeModel, LaserModel
 from dflog.app.cli import main
 from dflog.errors import ConfigError, DflogError, RecordingError
-from dflog.recording.messages import INFO, LaserScan, PoseStamped, Range, yaw_to_quaternion
+from dflog.recording.messages import INFO, LaserScan, PoseStamped, Range
 from dflog.recording.reader import open_recording
 from dflog.recording.writer import RecordingWriter
 from dflog.world.blueprint import GridFrame, load_blueprint, load_map_server
@@ -69,8 +69,7 @@ EXTENT = (-1.0, -1.0, 3.0, 3.0)
 
 
 def pose(stamp_ns: int, x: float, y: float, theta: float) -> PoseStamped:
-    qx, qy, qz, qw = yaw_to_quaternion(theta)
-    return PoseStamped(stamp_ns, "map", x, y, 0.0, qx, qy, qz, qw)
+    return PoseStamped.planar(stamp_ns, "map", x, y, theta)
 
 
 def sonar(stamp_ns: int, range_m: float, frame: str = "sonar_s1") -> Range:

@@ -20,12 +20,18 @@ DEBUG, INFO, WARN, ERROR, FATAL = 10, 20, 30, 40, 50
 
 
 @dataclass
-class Range:
+class _Header:
+    """std_msgs/Header, flattened: the measurement time and the frame it is expressed in."""
+
+    stamp_ns: int
+    frame_id: str
+
+
+@dataclass
+class Range(_Header):
     """sensor_msgs/msg/Range: one sonar reading (metres; field_of_view is the full cone, 2 beta)."""
 
     TYPE = "sensor_msgs/msg/Range"
-    stamp_ns: int
-    frame_id: str
     radiation_type: int
     field_of_view: float
     min_range: float
@@ -34,12 +40,10 @@ class Range:
 
 
 @dataclass
-class LaserScan:
+class LaserScan(_Header):
     """sensor_msgs/msg/LaserScan: one scan; invalid steps are NaN or +inf (REP 117)."""
 
     TYPE = "sensor_msgs/msg/LaserScan"
-    stamp_ns: int
-    frame_id: str
     angle_min: float
     angle_max: float
     angle_increment: float
@@ -52,29 +56,10 @@ class LaserScan:
 
 
 @dataclass
-class PoseStamped:
-    """geometry_msgs/msg/PoseStamped: the robot pose in the map frame."""
+class _Pose:
+    """geometry_msgs/Pose (position, orientation) or geometry_msgs/Transform (translation,
+    rotation), flattened; every field defaults as in ROS, to the identity."""
 
-    TYPE = "geometry_msgs/msg/PoseStamped"
-    stamp_ns: int
-    frame_id: str
-    x: float
-    y: float
-    z: float = 0.0
-    qx: float = 0.0
-    qy: float = 0.0
-    qz: float = 0.0
-    qw: float = 1.0
-
-
-@dataclass
-class TransformStamped:
-    """geometry_msgs/msg/TransformStamped: parent ``frame_id`` -> ``child_frame_id``."""
-
-    TYPE = "geometry_msgs/msg/TransformStamped"
-    stamp_ns: int
-    frame_id: str
-    child_frame_id: str
     x: float = 0.0
     y: float = 0.0
     z: float = 0.0
@@ -82,6 +67,34 @@ class TransformStamped:
     qy: float = 0.0
     qz: float = 0.0
     qw: float = 1.0
+
+
+# A dataclass takes its bases' fields last base first: the header, then the pose.
+@dataclass
+class PoseStamped(_Pose, _Header):
+    """geometry_msgs/msg/PoseStamped: the robot pose in the map frame."""
+
+    TYPE = "geometry_msgs/msg/PoseStamped"
+
+    @classmethod
+    def planar(cls, stamp_ns: int, frame_id: str, x: float, y: float,
+               yaw: float) -> PoseStamped:
+        """A pose in the plane: (``x``, ``y``) metres, heading ``yaw`` radians about z."""
+        return cls(stamp_ns, frame_id, float(x), float(y), 0.0, *yaw_to_quaternion(float(yaw)))
+
+
+@dataclass
+class _TransformHeader(_Header):
+    """The header of a transform, and the frame it carries into."""
+
+    child_frame_id: str
+
+
+@dataclass
+class TransformStamped(_Pose, _TransformHeader):
+    """geometry_msgs/msg/TransformStamped: parent ``frame_id`` -> ``child_frame_id``."""
+
+    TYPE = "geometry_msgs/msg/TransformStamped"
 
 
 @dataclass
@@ -93,12 +106,10 @@ class TFMessage:
 
 
 @dataclass
-class OccupancyGrid:
+class OccupancyGrid(_Header):
     """nav_msgs/msg/OccupancyGrid: row-major, row 0 at the origin; -1 unknown, 0..100 percent."""
 
     TYPE = "nav_msgs/msg/OccupancyGrid"
-    stamp_ns: int
-    frame_id: str
     map_load_time_ns: int
     resolution: float
     width: int

@@ -30,7 +30,7 @@ import numpy as np
 
 from dflog.errors import ConfigError, DeviceError
 from dflog.recording.contract import STATION_EVENT, station_begin, station_end
-from dflog.recording.messages import INFO, PoseStamped, yaw_to_quaternion
+from dflog.recording.messages import INFO, PoseStamped
 from dflog.world.files import read_text
 from dflog.world.rig import OdometrySpec
 from dflog.world.se2 import Pose, compose, inverse
@@ -44,11 +44,6 @@ ODOMETRY_IDENTITY = "ODOMETRY"
 BOARD_BAUDRATE = 57600
 BOARD_MODES = {"pose": "P", "ticks": "T"}
 STATION_POSE_RATE_HZ = 10.0
-
-def pose_message(stamp_ns: int, pose: Pose) -> PoseStamped:
-    qx, qy, qz, qw = yaw_to_quaternion(pose[2])
-    return PoseStamped(stamp_ns, MAP_FRAME, pose[0], pose[1], 0.0, qx, qy, qz, qw)
-
 
 def pose_from_degrees(value: Any, where: str) -> Pose:
     """``[x, y, theta_deg]`` from a rig or stations file; DflogError naming ``where``."""
@@ -173,7 +168,7 @@ class OdometryBoard(LineBoard):
             return False
         self._last = (numbers[0], pose, arrival_ns)
         stamp = self.board_time(numbers[0], arrival_ns)
-        self.sink.publish(self.spec.topic, pose_message(stamp, pose), arrival_ns)
+        self.sink.publish(self.spec.topic, PoseStamped.planar(stamp, MAP_FRAME, *pose), arrival_ns)
         return True
 
 
@@ -200,7 +195,7 @@ class FixedPose:
     def run(self, stop: threading.Event) -> None:
         while not stop.is_set():
             now = host_time_ns()
-            self.sink.publish(self.topic, pose_message(now, self.pose), now)
+            self.sink.publish(self.topic, PoseStamped.planar(now, MAP_FRAME, *self.pose), now)
             stop.wait(1.0 / self.rate_hz)
 
 
@@ -319,7 +314,7 @@ class StationsPrompt:
 
             def publish(pose: Pose = pose) -> None:
                 now = host_time_ns()
-                self.sink.publish(self.topic, pose_message(now, pose), now)
+                self.sink.publish(self.topic, PoseStamped.planar(now, MAP_FRAME, *pose), now)
 
             publish()
             line = self._wait_line(stop, 1.0 / self.rate_hz, publish)

@@ -54,15 +54,7 @@ import numpy as np
 
 from dflog.errors import DflogError
 from dflog.recording import contract
-from dflog.recording.messages import (
-    INFO,
-    ULTRASOUND,
-    LaserScan,
-    Message,
-    PoseStamped,
-    Range,
-    yaw_to_quaternion,
-)
+from dflog.recording.messages import INFO, ULTRASOUND, LaserScan, Message, PoseStamped, Range
 from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import IMPORTED_CHUNK_BYTES, RecordingWriter, output_file
 from dflog.world.files import check_regular
@@ -640,16 +632,16 @@ def carmen_messages(log: CarmenLog, records: list[LaserLine | PoseLine | SonarLi
             laser = laser_of[id(record)]
             yield laser.topic, _scan(record, laser), t
             if not odometry_poses:
-                yield contract.POSE, _pose(t, pose_frame, record.robot_pose), t
+                yield contract.POSE, PoseStamped.planar(t, pose_frame, *record.robot_pose), t
         elif isinstance(record, SonarLine):
             for spec, reading in zip(rig.sonars, record.ranges.tolist(), strict=True):
                 echo = reading if reading < spec.max_range else math.inf
                 yield spec.topic, Range(t, spec.frame_id, ULTRASOUND, spec.field_of_view,
                                         spec.min_range, spec.max_range, echo), t
         elif id(record) in truth:
-            yield contract.TRUE_POSE, _pose(t, "map", record.pose), t
+            yield contract.TRUE_POSE, PoseStamped.planar(t, "map", *record.pose), t
         elif odometry_poses:
-            yield contract.POSE, _pose(t, pose_frame, record.pose), t
+            yield contract.POSE, PoseStamped.planar(t, pose_frame, *record.pose), t
 
 
 def built_rig(log: CarmenLog, lasers: list[_Laser], log_path: Path) -> Rig:
@@ -719,11 +711,6 @@ def _scan(line: LaserLine, laser: _Laser) -> LaserScan:
                      geometry.angle_min + (beams - 1) * geometry.angle_increment,
                      geometry.angle_increment, 0.0, 0.0, 0.0, geometry.max_range,
                      scan_ranges(line.ranges, geometry.max_range))
-
-
-def _pose(stamp_ns: int, frame_id: str, pose: Pose2D) -> PoseStamped:
-    qx, qy, qz, qw = yaw_to_quaternion(pose[2])
-    return PoseStamped(stamp_ns, frame_id, pose[0], pose[1], 0.0, qx, qy, qz, qw)
 
 
 def _sonar_max_range(log: CarmenLog) -> float:

@@ -33,7 +33,7 @@ import numpy as np
 
 from dflog.errors import DflogError
 from dflog.recording import contract
-from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range, yaw_to_quaternion
+from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range
 from dflog.recording.writer import IMPORTED_CHUNK_BYTES, RecordingWriter, output_file
 from dflog.world.rig import (
     Mount,
@@ -417,8 +417,7 @@ def _messages(rig: Rig, sonar_times: np.ndarray, ranges: np.ndarray, spacing_ns:
     for time, kind, index in events:
         if kind == 0:
             x, y, theta = poses[index]
-            yield contract.POSE, PoseStamped(time, frame, float(x), float(y), 0.0,
-                                             *yaw_to_quaternion(float(theta))), time
+            yield contract.POSE, PoseStamped.planar(time, frame, x, y, theta), time
         else:
             row, slot = divmod(index, len(rig.sonars))
             spec = rig.sonars[slot]

@@ -21,15 +21,7 @@ import numpy as np
 from dflog import __version__
 from dflog.errors import ConfigError, DflogError
 from dflog.recording import contract
-from dflog.recording.messages import (
-    INFO,
-    ULTRASOUND,
-    LaserScan,
-    Message,
-    PoseStamped,
-    Range,
-    yaw_to_quaternion,
-)
+from dflog.recording.messages import INFO, ULTRASOUND, LaserScan, Message, PoseStamped, Range
 from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, check_output, output_file
 from dflog.world.blueprint import Blueprint, load_blueprint
@@ -245,11 +237,6 @@ class _Timeline:
         return self.motion.pose_at(offsets_ns / 1e9)
 
 
-def _pose_message(stamp_ns: int, pose: np.ndarray) -> PoseStamped:
-    qx, qy, qz, qw = yaw_to_quaternion(float(pose[2]))
-    return PoseStamped(stamp_ns, MAP_FRAME, float(pose[0]), float(pose[1]), 0.0, qx, qy, qz, qw)
-
-
 def _tf_static(rig: Rig, t0_ns: int) -> Source:
     return 1, iter([(t0_ns, contract.TF_STATIC, static_transforms(rig, t0_ns))])
 
@@ -265,7 +252,7 @@ def _truth(timeline: _Timeline) -> Source:
     def items() -> Iterator[Item]:
         for offset, pose in zip(offsets, poses, strict=True):
             stamp = timeline.t0_ns + int(offset)
-            yield stamp, contract.TRUE_POSE, _pose_message(stamp, pose)
+            yield stamp, contract.TRUE_POSE, PoseStamped.planar(stamp, MAP_FRAME, *pose)
 
     return len(offsets), items()
 
@@ -280,8 +267,8 @@ def _entered_poses(timeline: _Timeline, rig: Rig) -> Source:
     def items() -> Iterator[Item]:
         for offset, stop_index in zip(offsets, which, strict=True):
             stamp = timeline.t0_ns + int(offset)
-            pose = np.array(stops[stop_index].entered_pose)
-            yield stamp + _POSE_LATENCY_NS, rig.odometry.topic, _pose_message(stamp, pose)
+            pose = PoseStamped.planar(stamp, MAP_FRAME, *stops[stop_index].entered_pose)
+            yield stamp + _POSE_LATENCY_NS, rig.odometry.topic, pose
 
     return len(offsets), items()
 
@@ -295,8 +282,8 @@ def _odometry(timeline: _Timeline, rig: Rig, odometry: Odometry,
     def items() -> Iterator[Item]:
         for offset, pose, delay in zip(offsets, poses, delays, strict=True):
             stamp = timeline.t0_ns + int(offset)
-            measured = np.array(odometry.update(tuple(pose)))
-            yield stamp + int(delay), rig.odometry.topic, _pose_message(stamp, measured)
+            measured = PoseStamped.planar(stamp, MAP_FRAME, *odometry.update(tuple(pose)))
+            yield stamp + int(delay), rig.odometry.topic, measured
 
     return len(offsets), items()
 

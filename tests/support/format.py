@@ -21,7 +21,6 @@ from dflog.recording.messages import (
     Range,
     TFMessage,
     TransformStamped,
-    yaw_to_quaternion,
 )
 from dflog.recording.schemas import SCHEMAS
 from dflog.recording.writer import RecordingWriter
@@ -162,7 +161,7 @@ def sonar(stamp_ns: int, name: str = "s1", distance: float = 1.5) -> Range:
 
 
 def pose(stamp_ns: int, x: float, y: float, theta: float) -> PoseStamped:
-    return PoseStamped(stamp_ns, "map", x, y, 0.0, *yaw_to_quaternion(theta))
+    return PoseStamped.planar(stamp_ns, "map", x, y, theta)
 
 
 def write_sample(path: Path) -> list[tuple[str, int, object]]:

@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
-from dflog.recording.messages import INFO, WARN, LaserScan, PoseStamped, Range, yaw_to_quaternion
+from dflog.recording.messages import INFO, WARN, LaserScan, PoseStamped, Range
 from dflog.recording.writer import RecordingWriter
 from dflog.world.blueprint import parse_blueprint
 
@@ -137,7 +137,7 @@ def robot_pose(t_ns: int) -> tuple[float, float, float]:
 
 def pose_message(t_ns: int) -> PoseStamped:
     x, y, theta = robot_pose(t_ns)
-    return PoseStamped(t_ns, "map", x, y, 0.0, *yaw_to_quaternion(theta))
+    return PoseStamped.planar(t_ns, "map", x, y, theta)
 
 
 def scan_message(t_ns: int, index: int) -> LaserScan:

@@ -48,7 +48,7 @@ def _synthetic_long_recording(folder: Path, duration_s: float) -> Path:
     """Scans at 35.7 Hz, seven sonars at 20 Hz in all and poses at 50 Hz along a lawnmower path
     over the 40 m square; short ranges, so that the build's time goes to streaming, not to the
     sensor model."""
-    from dflog.recording.messages import LaserScan, PoseStamped, Range, yaw_to_quaternion
+    from dflog.recording.messages import LaserScan, PoseStamped, Range
     from dflog.recording.writer import RecordingWriter
     from dflog.world.rig import load_rig
     from recorders.sim.session import DEFAULT_RIG
@@ -77,8 +77,7 @@ def _synthetic_long_recording(folder: Path, duration_s: float) -> Path:
             stamp = t0 + offset
             if kind == "pose":
                 x, y, theta = pose_at(offset / 1e9)
-                writer.write("/pose", PoseStamped(stamp, "map", x, y, 0.0,
-                                                  *yaw_to_quaternion(theta)), stamp)
+                writer.write("/pose", PoseStamped.planar(stamp, "map", x, y, theta), stamp)
             elif kind == "scan":
                 writer.write(laser.topic, LaserScan(
                     stamp, laser.frame_id, laser.step_angle(laser.first_step),
