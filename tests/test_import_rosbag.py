@@ -238,8 +238,8 @@ def test_with_a_rig_the_readings_are_from_the_true_mounts(imported: dict,
                                                           tmp_path: Path) -> None:
     built = imported["mcap"][1].rig
     ring = tuple(SonarSpec(f"p{i}", f"/sonar/p{i}", f"sonar_p{i}",
-                           Mount(x / 1000, y / 1000, math.radians(h)), math.radians(12.5), 0.1,
-                           NO_ECHO) for i, (x, y, h) in enumerate(PIONEER))
+                           Mount(x / 1000, y / 1000, math.radians(h)), 0.1, NO_ECHO,
+                           beta=math.radians(12.5)) for i, (x, y, h) in enumerate(PIONEER))
     ranges = tuple(s for s in built.sonars if not s.name.startswith("s"))
     rig = replace(built, name="pioneer", sonars=(*ring, *ranges),
                   firing=SonarFiring(tuple(s.name for s in (*ring, *ranges)), 0.04))

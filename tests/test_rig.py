@@ -232,14 +232,15 @@ def test_firing_may_leave_out_the_spacing_or_the_whole_table() -> None:
 
 def test_a_rig_written_from_python_reads_back() -> None:
     sonar = SonarSpec("left", "/sonar/left", "sonar_left", Mount(0.1, 0.12, math.radians(45)),
-                      math.radians(12.5), 0.15, 6.45, {"kind": "mux", "port": "/dev/ttyACM1"})
+                      0.15, 6.45, beta=math.radians(12.5),
+                      transport={"kind": "mux", "port": "/dev/ttyACM1"})
     rig = Rig("from-python", "base_link", (sonar,), None, OdometrySpec("imported", "/pose"),
               SonarFiring(("left",), 0.0), {"seed": 3})
     assert parse_rig(rig.to_toml()) == rig
     # Any radians: the file keeps degrees to 1e-9, which reads back within 2e-11 rad and
     # stays the same from then on.
-    odd = Rig("odd", "base_link", (SonarSpec("s", "/sonar/s", "f", Mount(0.0, 0.0, 0.1), 0.2,
-                                             0.0, 5.0),), None, rig.odometry,
+    odd = Rig("odd", "base_link", (SonarSpec("s", "/sonar/s", "f", Mount(0.0, 0.0, 0.1), 0.0,
+                                             5.0, beta=0.2),), None, rig.odometry,
               SonarFiring(("s",), 0.04))
     again = parse_rig(odd.to_toml())
     assert again.sonars[0].mount.yaw == pytest.approx(0.1, abs=2e-11)

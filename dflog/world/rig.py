@@ -96,17 +96,24 @@ class Mount:
 
 
 @dataclass(frozen=True)
-class SonarSpec:
-    """One sonar: ``beta`` is the cone half-angle (rad) of the sensor model (eq. 2-5)."""
+class SensorSpec:
+    """What every sensor of the rig has: its name, the topic it publishes on, its frame and
+    mount, the distances (m) it measures between, and its ``transport`` table (for the driver)."""
 
     name: str
     topic: str
     frame_id: str
     mount: Mount
-    beta: float
     min_range: float
     max_range: float
-    transport: dict[str, Any] = field(default_factory=dict)
+    transport: dict[str, Any] = field(default_factory=dict, kw_only=True)
+
+
+@dataclass(frozen=True)
+class SonarSpec(SensorSpec):
+    """One sonar: ``beta`` is the cone half-angle (rad) of the sensor model (eq. 2-5)."""
+
+    beta: float = field(kw_only=True)  # named: a positional float here could pass for a range
 
     @property
     def field_of_view(self) -> float:
@@ -115,21 +122,14 @@ class SonarSpec:
 
 
 @dataclass(frozen=True)
-class LaserSpec:
+class LaserSpec(SensorSpec):
     """A scanning laser in SCIP step terms: step ``front_step`` looks along the mount's yaw."""
 
-    name: str
-    topic: str
-    frame_id: str
-    mount: Mount
-    min_range: float
-    max_range: float
     first_step: int
     last_step: int
     front_step: int
     steps_per_turn: int
     scan_period: float
-    transport: dict[str, Any] = field(default_factory=dict)
 
     @property
     def angle_increment(self) -> float:
@@ -181,7 +181,7 @@ class Rig:
     firing: SonarFiring
     emulation: dict[str, Any] = field(default_factory=dict)
 
-    def sensor_by_frame(self, frame_id: str) -> SonarSpec | LaserSpec:
+    def sensor_by_frame(self, frame_id: str) -> SensorSpec:
         """The sonar or laser whose frame is ``frame_id``; ConfigError if the rig has none."""
         for sensor in self._sensors():
             if sensor.frame_id == frame_id:
@@ -197,7 +197,7 @@ class Rig:
         known = ", ".join(s.name for s in self.sonars) or "none"
         raise ConfigError(f"rig {self.name!r}: no sonar named {name!r} (known: {known})")
 
-    def _sensors(self) -> list[SonarSpec | LaserSpec]:
+    def _sensors(self) -> list[SensorSpec]:
         return [*self.sonars, *([self.laser] if self.laser else [])]
 
     def to_toml(self) -> str:
@@ -253,26 +253,26 @@ def _mount_keys(mount: Mount) -> dict[str, float]:
     return {"x": mount.x, "y": mount.y, "yaw_deg": file_degrees(mount.yaw)}
 
 
-def _sonar_table(sonar: SonarSpec) -> dict[str, Any]:
+def _sensor_table(sensor: SensorSpec, own: dict[str, Any]) -> dict[str, Any]:
+    """A sensor's file table: the keys every sensor has, then its ``own``, then the transport."""
     table: dict[str, Any] = {
-        "name": sonar.name, "frame": sonar.frame_id, "topic": sonar.topic,
-        **_mount_keys(sonar.mount), "beta_deg": file_degrees(sonar.beta),
-        "min_range": sonar.min_range, "max_range": sonar.max_range}
-    if sonar.transport:
-        table["transport"] = dict(sonar.transport)
+        "name": sensor.name, "frame": sensor.frame_id, "topic": sensor.topic,
+        **_mount_keys(sensor.mount), "min_range": sensor.min_range,
+        "max_range": sensor.max_range, **own}
+    if sensor.transport:
+        table["transport"] = dict(sensor.transport)
     return table
+
+
+def _sonar_table(sonar: SonarSpec) -> dict[str, Any]:
+    return _sensor_table(sonar, {"beta_deg": file_degrees(sonar.beta)})
 
 
 def _laser_table(laser: LaserSpec) -> dict[str, Any]:
-    table: dict[str, Any] = {
-        "name": laser.name, "frame": laser.frame_id, "topic": laser.topic,
-        **_mount_keys(laser.mount), "min_range": laser.min_range, "max_range": laser.max_range,
+    return _sensor_table(laser, {
         "first_step": laser.first_step, "last_step": laser.last_step,
         "front_step": laser.front_step, "steps_per_turn": laser.steps_per_turn,
-        "scan_period_s": laser.scan_period}
-    if laser.transport:
-        table["transport"] = dict(laser.transport)
-    return table
+        "scan_period_s": laser.scan_period})
 
 
 def parse_toml(text: str, source: str) -> dict[str, Any]:

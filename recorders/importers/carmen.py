@@ -655,7 +655,8 @@ def built_rig(log: CarmenLog, lasers: list[_Laser], log_path: Path) -> Rig:
         max_range = _sonar_max_range(log)
         sonars = tuple(
             SonarSpec(f"s{i}", contract.sonar_topic(f"s{i}"), f"sonar_s{i}",
-                      Mount(float(x), float(y), float(yaw)), first.cone / 2.0, 0.0, max_range)
+                      Mount(float(x), float(y), float(yaw)), 0.0, max_range,
+                      beta=first.cone / 2.0)
             for i, (x, y, yaw) in enumerate(first.offsets.tolist(), start=1))
         # A SONAR line holds the whole ring at one time: no firing spacing is known.
         firing = SonarFiring(tuple(s.name for s in sonars), 0.0)

@@ -399,8 +399,8 @@ def build_rig(name: str, base_frame: str, tree: TransformTree, first: dict[str, 
             sonars.append((_stamp_ns(ros.header), SonarSpec(
                 channel.removeprefix(contract.SONAR_PREFIX), channel, frame,
                 mount_of(tree, base_frame, frame, topic, summary),
-                _f32(ros.field_of_view) / 2.0, max(_f32(ros.min_range), 0.0),
-                _f32(ros.max_range))))
+                max(_f32(ros.min_range), 0.0), _f32(ros.max_range),
+                beta=_f32(ros.field_of_view) / 2.0)))
     sonars.sort(key=lambda item: item[0])  # firing order: by first reading
     specs = [s for _, s in sonars] + list(ring.sonars if ring else ())
     firing = SonarFiring((), 0.0)
@@ -635,9 +635,9 @@ def _ring(bag: Bag, by_name: dict[str, BagTopic], plan: dict[str, str], tree: Tr
                              f"{contract.sonar_topic(name)}, which another topic has; map that "
                              f"topic elsewhere with --map")
         reach = np.hypot(points[:, index - 1, 0] - mount.x, points[:, index - 1, 1] - mount.y)
-        sonars.append(SonarSpec(name, contract.sonar_topic(name), f"sonar_{name}", mount,
-                                math.radians(RING_BETA_DEG), 0.0,
-                                _ring_maximum(reach[np.isfinite(reach)], name, summary)))
+        sonars.append(SonarSpec(name, contract.sonar_topic(name), f"sonar_{name}", mount, 0.0,
+                                _ring_maximum(reach[np.isfinite(reach)], name, summary),
+                                beta=math.radians(RING_BETA_DEG)))
     ring.sonars = tuple(sonars)
     summary.notes.append(
         f"{topic}: a ring of {size} sonars s1..s{size} placed by their points (yaw along each "

@@ -203,7 +203,7 @@ class _MappingReader(TomlChecker):
                       self.number(table, "y", path) if "y" in table else 0.0,
                       math.radians(self.number(table, "bearing_deg", path)))
         return SonarColumn(SonarSpec(name, contract.sonar_topic(name), f"sonar_{name}", mount,
-                                     math.radians(beta_deg), low, high), column)
+                                     low, high, beta=math.radians(beta_deg)), column)
 
     def poses(self, table: dict[str, Any], sonar_file: TextFile,
               time_scale_ns: int) -> PoseColumns:
