@@ -17,7 +17,7 @@ from dflog.world.se2 import compose, wrap_angle
 from recorders.sim.world import ABSORBENT, GLASS, MIRROR, NO_MATERIAL, World
 
 if TYPE_CHECKING:
-    from dflog.world.rig import LaserSpec, Mount, SonarSpec
+    from dflog.world.rig import LaserSpec, Mount, SensorSpec, SonarSpec
 
 # SCIP 2.0: any value below 20 is an error code, never a distance.
 SCIP_ERROR_LIMIT_MM = 20
@@ -53,6 +53,20 @@ def to_scan_ranges(millimetres: np.ndarray) -> np.ndarray:
     return metres
 
 
+class _MountedDevice:
+    """A sensor of the rig measuring ``world`` from where it is mounted; every random draw comes
+    from ``rng``."""
+
+    def __init__(self, spec: SensorSpec, world: World, rng: np.random.Generator) -> None:
+        self.spec = spec
+        self.world = world
+        self.rng = rng
+
+    def sensor_pose(self, x: float, y: float, theta: float) -> tuple[float, float, float]:
+        """World pose of the sensor on a robot at (x, y, theta)."""
+        return sensor_pose(x, y, theta, self.spec.mount)
+
+
 @dataclass(frozen=True)
 class LaserPhysics:
     """How surfaces look to the laser (probabilities per ray)."""
@@ -66,7 +80,7 @@ class LaserPhysics:
     spurious: float = 2e-4  # chance of a stray code 18 or 19 on any step
 
 
-class SimulatedLaser:
+class SimulatedLaser(_MountedDevice):
     """A Hokuyo UBG-04LX-F01 scanning the world.
 
     Glass mostly lets the beam through (``LaserPhysics``); a mirror reflects it specularly once,
@@ -77,11 +91,11 @@ class SimulatedLaser:
     counter-clockwise from the sensor's x axis.
     """
 
+    spec: LaserSpec
+
     def __init__(self, spec: LaserSpec, world: World, rng: np.random.Generator,
                  physics: LaserPhysics | None = None) -> None:
-        self.spec = spec
-        self.world = world
-        self.rng = rng
+        super().__init__(spec, world, rng)
         self.physics = physics or LaserPhysics()
         steps = np.arange(spec.first_step, spec.last_step + 1)
         self.step_angles = (steps - spec.front_step) * (2.0 * np.pi / spec.steps_per_turn)
@@ -93,7 +107,7 @@ class SimulatedLaser:
         moves 8 mm, below the laser's accuracy.
         """
         spec, physics, rng = self.spec, self.physics, self.rng
-        sx, sy, stheta = sensor_pose(x, y, theta, spec.mount)
+        sx, sy, stheta = self.sensor_pose(x, y, theta)
         angles = stheta + self.step_angles
         # Cast a little beyond the maximum so that noise can push a far hit out of range.
         reach = spec.max_range * 1.05
@@ -166,7 +180,7 @@ class SonarPhysics:
     range_sigma: float = 0.01  # metres of timing noise before the 1-inch quantisation
 
 
-class SimulatedSonar:
+class SimulatedSonar(_MountedDevice):
     """An LV-MaxSonar-EZ1: the nearest echo within its cone of half-angle beta.
 
     Every ray of the cone that meets a reflecting surface (wall, obstacle, glass) at an incidence
@@ -175,18 +189,18 @@ class SimulatedSonar:
     nothing from that ray. Multipath echoes are not modelled.
     """
 
+    spec: SonarSpec
+
     def __init__(self, spec: SonarSpec, world: World, rng: np.random.Generator,
                  physics: SonarPhysics | None = None) -> None:
-        self.spec = spec
-        self.world = world
-        self.rng = rng
+        super().__init__(spec, world, rng)
         self.physics = physics or SonarPhysics()
         self.cone = np.linspace(-spec.beta, spec.beta, self.physics.rays)
         self.reach = min(spec.max_range, SONAR_MAX_INCHES * METRES_PER_INCH)
 
     def measure(self, x: float, y: float, theta: float) -> int:
         """One reading from robot pose (x, y, theta): whole inches, 6..254 (254: no echo)."""
-        sx, sy, stheta = sensor_pose(x, y, theta, self.spec.mount)
+        sx, sy, stheta = self.sensor_pose(x, y, theta)
         hits = self.world.cast(sx, sy, stheta + self.cone, self.reach)
         echoes = ((hits.material != NO_MATERIAL) & (hits.material != ABSORBENT)
                   & (hits.incidence <= self.physics.critical_incidence))
