@@ -44,15 +44,8 @@ from rich.table import Table
 from dflog import __version__
 from dflog.errors import DflogError
 from dflog.recording.contract import EVENTS, RECORDER_EVENT, TF_STATIC, driver_event
-from dflog.recording.messages import (
-    ERROR,
-    INFO,
-    WARN,
-    Message,
-    TFMessage,
-    TransformStamped,
-    yaw_to_quaternion,
-)
+from dflog.recording.messages import ERROR, INFO, WARN, Message
+from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.files import read_text
 from dflog.world.rig import Rig, load_rig
@@ -257,14 +250,6 @@ def build_devices(rig: Rig, sink: SessionSink, aliases: dict[str, str],
     return devices
 
 
-def _tf_static(rig: Rig, stamp_ns: int) -> TFMessage:
-    sensors = [*rig.sonars, *([rig.laser] if rig.laser else [])]
-    return TFMessage([TransformStamped(stamp_ns, rig.base_frame, sensor.frame_id,
-                                       sensor.mount.x, sensor.mount.y, 0.0,
-                                       *yaw_to_quaternion(sensor.mount.yaw))
-                      for sensor in sensors])
-
-
 def _run_driver(device: Device, stop: threading.Event, sink: SessionSink) -> None:
     try:
         device.driver.run(stop)
@@ -440,7 +425,7 @@ def _record(rig: Rig, rig_text: str, rig_path: Path, out: Path, duration: float 
     guard = DiskGuard(out, reserve_bytes)
     writer_thread = WriterThread(writer, sink, stopper)
     writer_thread.start()
-    sink.publish(TF_STATIC, _tf_static(rig, start_ns), start_ns)
+    sink.publish(TF_STATIC, static_transforms(rig, start_ns), start_ns)
     sink.log(RECORDER, f"session started: {', '.join(d.name for d in devices)}")
     for device in devices:
         device.thread = threading.Thread(target=_run_driver,
