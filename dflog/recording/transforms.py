@@ -10,7 +10,7 @@ def static_transforms(rig: Rig, stamp_ns: int,
                       extra: tuple[tuple[str, Mount], ...] = ()) -> TFMessage:
     """The rig's mounts at ``stamp_ns``, plus ``extra`` (frame, mount) pairs of sensors the rig
     cannot describe (a second laser)."""
-    mounts = [(s.frame_id, s.mount) for s in (*rig.sonars, *([rig.laser] if rig.laser else []))]
+    mounts = [(s.frame_id, s.mount) for s in rig.sensors]
     transforms = []
     for frame_id, mount in (*mounts, *extra):
         qx, qy, qz, qw = yaw_to_quaternion(mount.yaw)

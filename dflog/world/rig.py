@@ -183,10 +183,10 @@ class Rig:
 
     def sensor_by_frame(self, frame_id: str) -> SensorSpec:
         """The sonar or laser whose frame is ``frame_id``; ConfigError if the rig has none."""
-        for sensor in self._sensors():
+        for sensor in self.sensors:
             if sensor.frame_id == frame_id:
                 return sensor
-        known = ", ".join(s.frame_id for s in self._sensors()) or "none"
+        known = ", ".join(s.frame_id for s in self.sensors) or "none"
         raise ConfigError(f"rig {self.name!r}: no sensor has frame {frame_id!r} (known: {known})")
 
     def sonar(self, name: str) -> SonarSpec:
@@ -197,8 +197,10 @@ class Rig:
         known = ", ".join(s.name for s in self.sonars) or "none"
         raise ConfigError(f"rig {self.name!r}: no sonar named {name!r} (known: {known})")
 
-    def _sensors(self) -> list[SensorSpec]:
-        return [*self.sonars, *([self.laser] if self.laser else [])]
+    @property
+    def sensors(self) -> tuple[SensorSpec, ...]:
+        """The sonars in file order, then the laser if the rig has one."""
+        return (*self.sonars, *((self.laser,) if self.laser else ()))
 
     def to_toml(self) -> str:
         """The rig as TOML text that :func:`parse_rig` reads back to an equal ``Rig``."""

@@ -696,7 +696,7 @@ def _check_frames(rig: Rig, first: dict[str, list[Any]], plan: dict[str, str]) -
 def _extra_lasers(rig: Rig, tree: TransformTree, first: dict[str, list[Any]],
                   plan: dict[str, str]) -> tuple[tuple[str, Mount], ...]:
     """Mounts of mapped lasers the rig does not describe (/scan/<name>), for /tf_static."""
-    described = {s.frame_id for s in (*rig.sonars, *([rig.laser] if rig.laser else []))}
+    described = {s.frame_id for s in rig.sensors}
     extra = []
     for topic, channel in plan.items():
         if channel_kind(channel) == SCAN and first.get(topic):

@@ -81,8 +81,7 @@ def start_time_ns(seed: int) -> int:
 def robot_radius(rig: Rig) -> float:
     """Distance (m) from the base frame's origin to the farthest sensor: the room the robot
     needs around the point it stands on."""
-    mounts = [sensor.mount for sensor in (*rig.sonars, *([rig.laser] if rig.laser else []))]
-    return max((float(np.hypot(m.x, m.y)) for m in mounts), default=0.0)
+    return max((float(np.hypot(s.mount.x, s.mount.y)) for s in rig.sensors), default=0.0)
 
 
 def check_room(blueprint: Blueprint, source: Path, radius: float, stations: bool) -> None:
