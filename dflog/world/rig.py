@@ -63,7 +63,7 @@ import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import tomli_w
 
@@ -107,6 +107,9 @@ class SensorSpec:
     min_range: float
     max_range: float
     transport: dict[str, Any] = field(default_factory=dict, kw_only=True)
+
+
+_Sensor = TypeVar("_Sensor", bound=SensorSpec)
 
 
 @dataclass(frozen=True)
@@ -183,19 +186,19 @@ class Rig:
 
     def sensor_by_frame(self, frame_id: str) -> SensorSpec:
         """The sonar or laser whose frame is ``frame_id``; ConfigError if the rig has none."""
-        for sensor in self.sensors:
-            if sensor.frame_id == frame_id:
-                return sensor
-        known = ", ".join(s.frame_id for s in self.sensors) or "none"
-        raise ConfigError(f"rig {self.name!r}: no sensor has frame {frame_id!r} (known: {known})")
+        return self._find(self.sensors, "frame_id", frame_id, "no sensor has frame")
 
     def sonar(self, name: str) -> SonarSpec:
         """The sonar called ``name``; ConfigError if the rig has none."""
-        for sonar in self.sonars:
-            if sonar.name == name:
-                return sonar
-        known = ", ".join(s.name for s in self.sonars) or "none"
-        raise ConfigError(f"rig {self.name!r}: no sonar named {name!r} (known: {known})")
+        return self._find(self.sonars, "name", name, "no sonar named")
+
+    def _find(self, sensors: tuple[_Sensor, ...], attribute: str, value: str,
+              missing: str) -> _Sensor:
+        for sensor in sensors:
+            if getattr(sensor, attribute) == value:
+                return sensor
+        known = ", ".join(getattr(s, attribute) for s in sensors) or "none"
+        raise ConfigError(f"rig {self.name!r}: {missing} {value!r} (known: {known})")
 
     @property
     def sensors(self) -> tuple[SensorSpec, ...]:
