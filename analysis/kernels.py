@@ -370,6 +370,21 @@ def _angle_layout(angles: np.ndarray) -> int:
     return 1 if uniform else 0
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _scan_beams(angles: np.ndarray, ranges: np.ndarray, big_r: float, tol: float,
+                no_return_reach: float, neighbours: bool) -> tuple[int, np.ndarray, np.ndarray]:
+    """A scan's beams checked and measured: (status, reach, echo) with status 2 for evenly
+    spaced angles, 1 for merely ascending ones, 0 for no beams, -1 or -2 for bad angles
+    (``_angle_layout``); per beam how far it reaches and its echo (``_beam_reach``)."""
+    if angles.shape[0] == 0:
+        return 0, np.empty(0), np.empty(0)
+    layout = _angle_layout(angles)
+    if layout < 0:
+        return layout, np.empty(0), np.empty(0)
+    reach, echo = _beam_reach(ranges, big_r, tol, no_return_reach, neighbours)
+    return layout + 1, reach, echo
+
+
 @njit(cache=True, error_model="numpy")
 def _beam_reach(ranges: np.ndarray, big_r: float, tol: float, no_return_reach: float,
                 neighbours: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -477,17 +492,12 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
 
     The nearest beam is argmin_k |alpha - angle_k|, ties to the lower index; when the angles are
     evenly spaced (to 1e-12 rad) it is found by rounding (alpha - angle_0) / spacing."""
-    n = angles.shape[0]
-    if n == 0:
-        return 0
-    layout = _angle_layout(angles)
-    if layout < 0:
-        return layout
-    uniform = layout == 1
-    # Per beam: how far it reaches (-1: invalid) and the range of its echo (inf: no echo).
-    reach, echo = _beam_reach(ranges, big_r, tol, no_return_reach, neighbours)
-    return _window_update(logodds, updates, origin_x, origin_y, res, x, y, yaw, angles, uniform,
-                          reach, echo, _endpoint_box(x, y, yaw, angles, reach), beta, big_r,
+    status, reach, echo = _scan_beams(angles, ranges, big_r, tol, no_return_reach, neighbours)
+    if status <= 0:
+        return status
+    return _window_update(logodds, updates, origin_x, origin_y, res, x, y, yaw, angles,
+                          status == 2, reach, echo, _endpoint_box(x, y, yaw, angles, reach),
+                          beta, big_r,
                           tol, max_occ, eps, clamp_lo, clamp_hi, on_axis, axis_halfwidth)
 
 
@@ -576,14 +586,10 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
     ``scan_update`` returns, or (changing nothing) -3 with ``need[0]`` = the N required. When
     the scan's window holds fewer than ``axis_cost`` cells per cell the axes would visit, the
     window is the cheaper walk and is taken instead (``_window_update``, the same result)."""
-    n = angles.shape[0]
-    if n == 0:
-        return 0
-    layout = _angle_layout(angles)
-    if layout < 0:
-        return layout
-    uniform = layout == 1
-    reach, echo = _beam_reach(ranges, big_r, tol, no_return_reach, neighbours)
+    status, reach, echo = _scan_beams(angles, ranges, big_r, tol, no_return_reach, neighbours)
+    if status <= 0:
+        return status
+    n, uniform = angles.shape[0], status == 2
     bound = 0
     for k in range(n):
         if not reach[k] > 0.0:

@@ -313,7 +313,27 @@ def header_frame_id(schema_name: str, data: bytes | memoryview) -> str:
 
 
 @dataclass(frozen=True)
-class ScanLayout:
+class ScanParameters:
+    """What LaserScans of one layout share besides their beam count: the frame and the scan's
+    angles (rad), timing (s) and range limits (m)."""
+
+    frame_id: str
+    angle_min: float
+    angle_increment: float
+    time_increment: float
+    scan_time: float
+    range_min: float
+    range_max: float
+
+    def parameters(self) -> ScanParameters:
+        """These parameters alone (of a layout or a batch of scans)."""
+        return ScanParameters(self.frame_id, self.angle_min, self.angle_increment,
+                              self.time_increment, self.scan_time, self.range_min,
+                              self.range_max)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScanLayout(ScanParameters):
     """Where the ranges sit in LaserScans that share frame, scan parameters and beam count.
 
     ``signature`` is bytes 12 to ``ranges_offset`` (frame id, the seven scan parameters and the
@@ -325,13 +345,6 @@ class ScanLayout:
     signature: bytes
     ranges_offset: int
     beams: int
-    frame_id: str
-    angle_min: float
-    angle_increment: float
-    time_increment: float
-    scan_time: float
-    range_min: float
-    range_max: float
 
     @classmethod
     def of(cls, data: bytes | memoryview) -> ScanLayout:
@@ -343,9 +356,11 @@ class ScanLayout:
         src.unpack(_SCAN_FIELDS, 4)
         src.unpack(_UINT32, 4)
         ranges_offset = src.pos
-        return cls(len(data), bytes(data[12:ranges_offset]), ranges_offset, scan.ranges.size,
-                   scan.frame_id, scan.angle_min, scan.angle_increment, scan.time_increment,
-                   scan.scan_time, scan.range_min, scan.range_max)
+        return cls(size=len(data), signature=bytes(data[12:ranges_offset]),
+                   ranges_offset=ranges_offset, beams=scan.ranges.size, frame_id=scan.frame_id,
+                   angle_min=scan.angle_min, angle_increment=scan.angle_increment,
+                   time_increment=scan.time_increment, scan_time=scan.scan_time,
+                   range_min=scan.range_min, range_max=scan.range_max)
 
 
 def _fitting_rows(messages: Sequence[bytes | memoryview], size: int, signature: bytes,

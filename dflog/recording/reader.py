@@ -97,20 +97,13 @@ class ChannelInfo:
     end_ns: int | None
 
 
-@dataclass
-class LaserScans:
+@dataclass(frozen=True, kw_only=True)
+class LaserScans(cdr.ScanParameters):
     """Scans of one layout (frame, angles, beam count) as arrays: row i is scan i."""
 
     stamp_ns: np.ndarray  # int64[N]
     log_time_ns: np.ndarray  # int64[N]
     ranges: np.ndarray  # float32[N, B]; invalid steps NaN or +inf
-    angle_min: float
-    angle_increment: float
-    time_increment: float
-    scan_time: float
-    range_min: float
-    range_max: float
-    frame_id: str
 
     def __len__(self) -> int:
         return len(self.stamp_ns)
@@ -214,8 +207,9 @@ class Recording:
                                  "which yields one batch per layout")
         if not batches:
             empty = np.zeros(0, np.int64)
-            return LaserScans(empty, empty.copy(), np.zeros((0, 0), np.float32),
-                              *[float("nan")] * 6, frame_id="")
+            return LaserScans(stamp_ns=empty, log_time_ns=empty.copy(),
+                              ranges=np.zeros((0, 0), np.float32),
+                              **vars(cdr.ScanParameters("", *[float("nan")] * 6)))
         return batches[0]
 
     def iter_scans(self, batch: int = 2048, topic: str = SCAN, start_ns: int | None = None,
@@ -617,10 +611,8 @@ class _ScanBatcher:
                                          for column in zip(*self.parts, strict=True))
         self.parts = [(stamps[n:], log_times[n:], ranges[n:])] if n < len(stamps) else []
         self.count -= n
-        layout = self.layout
-        return LaserScans(stamps[:n], log_times[:n], ranges[:n], layout.angle_min,
-                          layout.angle_increment, layout.time_increment, layout.scan_time,
-                          layout.range_min, layout.range_max, layout.frame_id)
+        return LaserScans(stamp_ns=stamps[:n], log_time_ns=log_times[:n], ranges=ranges[:n],
+                          **vars(self.layout.parameters()))
 
 
 def _summarised_reader(file: BinaryIO, summary: Summary) -> SeekingReader:
