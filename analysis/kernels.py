@@ -549,14 +549,19 @@ def _axis_pack(mark: np.ndarray, stamp: int, cells: np.ndarray, dxs: np.ndarray,
     slope = s / c if x_major else c / s
     start = y if x_major else x
     base = x if x_major else y
-    half = halfwidth / (abs(c) if x_major else abs(s))
     first = max(math.floor((min(a0, a1) - along_origin) / res) - 2, 0)
     last = min(math.floor((max(a0, a1) - along_origin) / res) + 2, along_n - 1)
+    # In cells: the line's across coordinate (less the centres' 0.5) at column ``first``, its
+    # step per column and the half-width, widened by 1e-6 cell so that rounding never drops a
+    # cell the scoring's exact test would keep (the strip is a superset).
+    across_at_first = (start + (along_origin + (first + 0.5) * res - base) * slope
+                       - across_origin) / res - 0.5
+    half = halfwidth / (abs(c) if x_major else abs(s)) / res + 1e-6
     for i in range(first, last + 1):
         centre = along_origin + (i + 0.5) * res
-        line = start + (centre - base) * slope
-        lo = max(math.ceil((line - half - across_origin) / res - 0.5), 0)
-        hi = min(math.floor((line + half - across_origin) / res - 0.5), across_n - 1)
+        line = across_at_first + (i - first) * slope
+        lo = max(math.ceil(line - half), 0)
+        hi = min(math.floor(line + half), across_n - 1)
         for j in range(lo, hi + 1):
             cell = j * width + i if x_major else i * width + j
             if flat[cell] == stamp:
