@@ -8,7 +8,7 @@
 - ``carmen_build_ratio_vs_octomap``: OctoMap's time over dflog's (the bar: >= 5).
 
 Both run side by side in one fresh process pinned to one CPU, one thread each (OctoMap's OpenMP
-too), the faster of three turns each, taken in alternation, in CPU time (which other processes
+too), the fastest of five turns each, taken in alternation, in CPU time (which other processes
 on a shared machine do not inflate); OctoMap's is its insertions alone, dflog's the whole build
 (reading, grids and files included). numba's kernels are compiled beforehand. ``--quick`` takes one
 turn each.
@@ -54,7 +54,7 @@ def run(quick: bool) -> dict[str, float]:
     with tempfile.TemporaryDirectory(prefix="dflog-carmen-bench-") as folder:
         code = ("import json, sys; from dflog.app.bench.carmen import _measure; "
                 "print(json.dumps(_measure(*json.loads(sys.argv[1]))))")
-        args = json.dumps([str(INTEL), folder, 1 if quick else 3])
+        args = json.dumps([str(INTEL), folder, 1 if quick else 5])
         env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
                "POLARS_MAX_THREADS": "1"}
         done = subprocess.run([sys.executable, "-c", code, args], capture_output=True,
