@@ -371,18 +371,22 @@ def _angle_layout(angles: np.ndarray) -> int:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _scan_beams(angles: np.ndarray, ranges: np.ndarray, big_r: float, tol: float,
-                no_return_reach: float, neighbours: bool) -> tuple[int, np.ndarray, np.ndarray]:
-    """A scan's beams checked and measured: (status, reach, echo) with status 2 for evenly
-    spaced angles, 1 for merely ascending ones, 0 for no beams, -1 or -2 for bad angles
-    (``_angle_layout``); per beam how far it reaches and its echo (``_beam_reach``)."""
+def _scan_beams(angles: np.ndarray, ranges: np.ndarray, yaw: float, big_r: float, tol: float,
+                no_return_reach: float, neighbours: bool,
+                ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A scan's beams checked and measured: (status, reach, echo, axis_x, axis_y) with status 2
+    for evenly spaced angles, 1 for merely ascending ones, 0 for no beams, -1 or -2 for bad
+    angles (``_angle_layout``); per beam how far it reaches and its echo (``_beam_reach``) and
+    its axis in the map frame (``_beam_axes``, the only trigonometry per beam)."""
+    none = np.empty(0)
     if angles.shape[0] == 0:
-        return 0, np.empty(0), np.empty(0)
+        return 0, none, none, none, none
     layout = _angle_layout(angles)
     if layout < 0:
-        return layout, np.empty(0), np.empty(0)
+        return layout, none, none, none, none
     reach, echo = _beam_reach(ranges, big_r, tol, no_return_reach, neighbours)
-    return layout + 1, reach, echo
+    axis_x, axis_y = _beam_axes(angles, yaw)
+    return layout + 1, reach, echo, axis_x, axis_y
 
 
 @njit(cache=True, error_model="numpy")
@@ -407,18 +411,19 @@ def _beam_reach(ranges: np.ndarray, big_r: float, tol: float, no_return_reach: f
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _endpoint_box(x: float, y: float, yaw: float, angles: np.ndarray,
+def _endpoint_box(x: float, y: float, axis_x: np.ndarray, axis_y: np.ndarray,
                   reach: np.ndarray) -> tuple[float, float, float, float, float]:
-    """(x_lo, x_hi, y_lo, y_hi) of the sensor at (x, y) and the end points of the beams that
-    reach (``reach`` > 0), and the longest reach (0 when none does)."""
+    """(x_lo, x_hi, y_lo, y_hi) of the sensor at (x, y) and the end points of the beams (axes
+    ``axis_x``, ``axis_y``) that reach (``reach`` > 0), and the longest reach (0 when none
+    does)."""
     x_lo = x_hi = x
     y_lo = y_hi = y
     max_reach = 0.0
-    for k in range(angles.shape[0]):
+    for k in range(reach.shape[0]):
         if reach[k] > 0.0:
             max_reach = max(max_reach, reach[k])
-            px = x + reach[k] * math.cos(yaw + angles[k])
-            py = y + reach[k] * math.sin(yaw + angles[k])
+            px = x + reach[k] * axis_x[k]
+            py = y + reach[k] * axis_y[k]
             x_lo, x_hi, y_lo, y_hi = min(x_lo, px), max(x_hi, px), min(y_lo, py), max(y_hi, py)
     return x_lo, x_hi, y_lo, y_hi, max_reach
 
@@ -427,7 +432,8 @@ def _endpoint_box(x: float, y: float, yaw: float, angles: np.ndarray,
 def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dxs: np.ndarray,
                  dys: np.ndarray, odds: np.ndarray, touched: np.ndarray, mantissa: np.ndarray,
                  beam: np.ndarray, at: int, yaw: float, angles: np.ndarray, uniform: bool,
-                 reach: np.ndarray, echo: np.ndarray, beta: float, big_r: float, tol: float,
+                 reach: np.ndarray, echo: np.ndarray, axis_x: np.ndarray, axis_y: np.ndarray,
+                 beta: float, big_r: float, tol: float,
                  max_occ: float, eps: float, clamp_lo: float, clamp_hi: float, on_axis: bool,
                  axis_halfwidth: float) -> int:
     """The update of a scan's first ``at`` packed cells (offsets ``dxs``, ``dys`` from the
@@ -440,7 +446,6 @@ def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dx
     per_step = 1.0 / step
     cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
     half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
-    axis_x, axis_y = _beam_axes(angles, yaw)
     # The polar coordinates go to odds and touched until the last loop overwrites them; this
     # loop vectorises, while the beam look-ups (gathers) get a loop of their own.
     for i in range(at):
@@ -492,20 +497,22 @@ def scan_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
 
     The nearest beam is argmin_k |alpha - angle_k|, ties to the lower index; when the angles are
     evenly spaced (to 1e-12 rad) it is found by rounding (alpha - angle_0) / spacing."""
-    status, reach, echo = _scan_beams(angles, ranges, big_r, tol, no_return_reach, neighbours)
+    status, reach, echo, axis_x, axis_y = _scan_beams(angles, ranges, yaw, big_r, tol,
+                                                      no_return_reach, neighbours)
     if status <= 0:
         return status
     return _window_update(logodds, updates, origin_x, origin_y, res, x, y, yaw, angles,
-                          status == 2, reach, echo, _endpoint_box(x, y, yaw, angles, reach),
-                          beta, big_r,
-                          tol, max_occ, eps, clamp_lo, clamp_hi, on_axis, axis_halfwidth)
+                          status == 2, reach, echo, axis_x, axis_y,
+                          _endpoint_box(x, y, axis_x, axis_y, reach), beta, big_r, tol, max_occ,
+                          eps, clamp_lo, clamp_hi, on_axis, axis_halfwidth)
 
 
 @njit(cache=True, error_model="numpy")
 def _window_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
                    res: float, x: float, y: float, yaw: float, angles: np.ndarray,
-                   uniform: bool, reach: np.ndarray, echo: np.ndarray,
-                   box: tuple[float, float, float, float, float], beta: float, big_r: float,
+                   uniform: bool, reach: np.ndarray, echo: np.ndarray, axis_x: np.ndarray,
+                   axis_y: np.ndarray, box: tuple[float, float, float, float, float],
+                   beta: float, big_r: float,
                    tol: float, max_occ: float, eps: float, clamp_lo: float, clamp_hi: float,
                    on_axis: bool, axis_halfwidth: float) -> int:
     """``scan_update`` past its checks: every cell of the window around the beams' end points
@@ -526,21 +533,21 @@ def _window_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, or
     at = cells.size
     return _score_cells(logodds, updates, cells, dxs, dys, np.empty(at), np.empty(at),
                         np.empty(at), np.empty(at, np.int64), at, yaw, angles, uniform, reach,
-                        echo, beta, big_r, tol, max_occ, eps, clamp_lo, clamp_hi, on_axis,
-                        axis_halfwidth)
+                        echo, axis_x, axis_y, beta, big_r, tol, max_occ, eps, clamp_lo,
+                        clamp_hi, on_axis, axis_halfwidth)
 
 
 @njit(cache=True, error_model="numpy")
 def _axis_pack(mark: np.ndarray, stamp: int, cells: np.ndarray, dxs: np.ndarray,
                dys: np.ndarray, origin_x: float, origin_y: float, res: float, x: float,
-               y: float, heading: float, length: float, halfwidth: float, at: int) -> int:
+               y: float, c: float, s: float, length: float, halfwidth: float, at: int) -> int:
     """Append to ``cells``/``dxs``/``dys`` from ``at`` every cell whose centre lies within
-    ``halfwidth`` of the segment of ``length`` from (x, y) along ``heading`` (a superset: the
-    columns, or rows, it spans with two cells to spare, the cells of each within ``halfwidth``
-    of the line), skipping cells already marked with ``stamp``; returns the new count."""
+    ``halfwidth`` of the segment of ``length`` from (x, y) along the unit vector (c, s) (a
+    superset: the columns, or rows, it spans with two cells to spare, the cells of each within
+    ``halfwidth`` of the line), skipping cells already marked with ``stamp``; returns the new
+    count."""
     height, width = mark.shape
     flat = mark.reshape(-1)
-    c, s = math.cos(heading), math.sin(heading)
     x_major = abs(c) >= abs(s)
     # along: the axis stepped cell by cell; across: the other one
     a0, a1 = (x, x + length * c) if x_major else (y, y + length * s)
@@ -591,7 +598,8 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
     ``scan_update`` returns, or (changing nothing) -3 with ``need[0]`` = the N required. When
     the scan's window holds fewer than ``axis_cost`` cells per cell the axes would visit, the
     window is the cheaper walk and is taken instead (``_window_update``, the same result)."""
-    status, reach, echo = _scan_beams(angles, ranges, big_r, tol, no_return_reach, neighbours)
+    status, reach, echo, axis_x, axis_y = _scan_beams(angles, ranges, yaw, big_r, tol,
+                                                      no_return_reach, neighbours)
     if status <= 0:
         return status
     n, uniform = angles.shape[0], status == 2
@@ -604,14 +612,14 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
     # A dense short-range scan (a 683-beam Hokuyo) is cheaper over its window, a sparse
     # long-range one (180 beams down a corridor) on its axes: ``axis_cost`` window cells per
     # cell of the bound decide. Both walks give the same cells and values.
-    box = _endpoint_box(x, y, yaw, angles, reach)
+    box = _endpoint_box(x, y, axis_x, axis_y, reach)
     x_lo, x_hi, y_lo, y_hi, max_reach = box
     slack = 2.0 * (max_reach * beta + res)
     window = ((x_hi - x_lo + slack) / res) * ((y_hi - y_lo + slack) / res)
     if window < axis_cost * bound:
         return _window_update(logodds, updates, origin_x, origin_y, res, x, y, yaw, angles,
-                              uniform, reach, echo, box, beta, big_r, tol, max_occ, eps,
-                              clamp_lo, clamp_hi, on_axis, axis_halfwidth)
+                              uniform, reach, echo, axis_x, axis_y, box, beta, big_r, tol,
+                              max_occ, eps, clamp_lo, clamp_hi, on_axis, axis_halfwidth)
     if bound > fbuf.shape[1]:
         need[0] = bound
         return -3
@@ -621,10 +629,10 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
     for k in range(n):
         if reach[k] > 0.0:
             at = _axis_pack(mark, stamp, cells, dxs, dys, origin_x, origin_y, res, x, y,
-                            yaw + angles[k], reach[k], axis_halfwidth, at)
+                            axis_x[k], axis_y[k], reach[k], axis_halfwidth, at)
     return _score_cells(logodds, updates, cells, dxs, dys, odds, touched, mantissa, beam, at,
-                        yaw, angles, uniform, reach, echo, beta, big_r, tol, max_occ, eps,
-                        clamp_lo, clamp_hi, on_axis, axis_halfwidth)
+                        yaw, angles, uniform, reach, echo, axis_x, axis_y, beta, big_r, tol,
+                        max_occ, eps, clamp_lo, clamp_hi, on_axis, axis_halfwidth)
 
 
 @njit(cache=True, error_model="numpy")
