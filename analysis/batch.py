@@ -14,7 +14,7 @@ import multiprocessing
 import os
 import signal
 import traceback
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Generator, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -41,6 +41,15 @@ from dflog.world.blueprint import Blueprint, GridFrame
 
 if TYPE_CHECKING:
     from analysis.outputs import ProbabilityGrid
+
+# Called in this process before the first job and as each result comes in; it may raise to stop
+# the batch (dflog's commands pass the re-raise of a Ctrl-C that C code dropped).
+Step = Callable[[], None]
+
+
+def no_step() -> None:
+    """The default ``Step``: nothing stops the batch but a signal raised where it lands."""
+
 
 @dataclass
 class BatchResult:
@@ -168,7 +177,7 @@ def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
 
 
 def _local_results(jobs: Sequence[MetricsJob], evaluate: Evaluator, workers: int,
-                   in_process: bool) -> Iterator[tuple[int, RecordingResult]]:
+                   in_process: bool) -> Generator[tuple[int, RecordingResult], None, None]:
     if in_process:
         for index, job in enumerate(jobs):
             yield index, evaluate(job)
@@ -201,7 +210,7 @@ def quiet_on_interrupt() -> None:
 
 def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None = None,
               evaluate: Evaluator = evaluate_recording, progress: bool = True,
-              in_process: bool | None = None) -> BatchResult:
+              in_process: bool | None = None, step: Step = no_step) -> BatchResult:
     """Run ``evaluate`` on every job: here, on ``workers`` local processes, or on a cluster
     (connected before any job runs: an unreachable one is a DflogError).
 
@@ -212,14 +221,14 @@ def run_batch(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None 
     uses worker processes even for one worker (the benchmark's like-for-like baseline).
 
     Results are in job order whatever order they finish in, so every way of running gives the
-    same tables.
+    same tables. ``step()`` runs before the first job and after each result (``Step``).
     """
-    return combine(run_jobs(jobs, workers, cluster, evaluate, progress, in_process))
+    return combine(run_jobs(jobs, workers, cluster, evaluate, progress, in_process, step))
 
 
 def run_jobs(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None = None,
              evaluate: Evaluator = evaluate_recording, progress: bool = True,
-             in_process: bool | None = None) -> list[RecordingResult]:
+             in_process: bool | None = None, step: Step = no_step) -> list[RecordingResult]:
     """The engine of ``run_batch``: every job's result, in job order (``dflog study`` runs its
     own jobs and evaluator through it)."""
     if workers < 1:
@@ -228,6 +237,7 @@ def run_jobs(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None =
         check_config(BuildConfig(**dict(options)))
     for formula in {job.std_formula for job in jobs}:
         check_std_formula(formula)
+    step()
     if cluster is not None:
         from analysis.cluster import cluster_results
 
@@ -243,9 +253,13 @@ def run_jobs(jobs: Sequence[MetricsJob], workers: int = 1, cluster: str | None =
     with Progress(*columns, console=console, disable=not (progress and console.is_terminal),
                   transient=True) as bar:
         task = bar.add_task("recordings", total=len(jobs))
-        for index, result in results_iter:
-            results[index] = result
-            bar.advance(task)
+        try:
+            for index, result in results_iter:
+                results[index] = result
+                bar.advance(task)
+                step()
+        finally:  # a step that raised: the workers stop now, not when the generator is freed
+            results_iter.close()
     return [result for result in results if result is not None]
 
 

@@ -8,7 +8,7 @@ is asked for. The workers need the same dflog installed and the recordings at th
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from types import ModuleType
 from typing import TYPE_CHECKING
 
@@ -42,7 +42,7 @@ def _distributed() -> ModuleType:
 def cluster_results(address: str, jobs: Sequence[MetricsJob],
                     evaluate: Callable[[MetricsJob], RecordingResult],
                     connect_timeout_s: float = CONNECT_TIMEOUT_S
-                    ) -> Iterator[tuple[int, RecordingResult]]:
+                    ) -> Generator[tuple[int, RecordingResult], None, None]:
     """(job index, result) as the cluster's workers finish them.
 
     Connects at the call: a bad address or an unreachable scheduler is a DflogError before any
@@ -61,7 +61,7 @@ def cluster_results(address: str, jobs: Sequence[MetricsJob],
 
 def _results(distributed: ModuleType, client: Client, jobs: Sequence[MetricsJob],
              evaluate: Callable[[MetricsJob], RecordingResult]
-             ) -> Iterator[tuple[int, RecordingResult]]:
+             ) -> Generator[tuple[int, RecordingResult], None, None]:
     try:
         futures = client.map(evaluate, list(jobs), pure=False)
         index_of = {future.key: index for index, future in enumerate(futures)}

@@ -54,8 +54,10 @@ from analysis.align import blueprint_on, map_block
 from analysis.batch import (
     MetricsJob,
     RecordingResult,
+    Step,
     collect_recordings,
     evaluate_grids,
+    no_step,
     record_failure,
     run_jobs,
 )
@@ -373,12 +375,12 @@ class StudyOutcome:
 def run_study(spec: StudySpec, recordings: Sequence[str], workers: int = 1,
               cluster: str | None = None, progress: bool = True,
               figure_recordings: Sequence[str] = (),
-              in_process: bool | None = None) -> StudyOutcome:
-    """Run every job of the study and compute its statistics (``in_process`` as for
-    ``analysis.batch.run_batch``)."""
+              in_process: bool | None = None, step: Step = no_step) -> StudyOutcome:
+    """Run every job of the study and compute its statistics (``in_process`` and ``step`` as
+    for ``analysis.batch.run_batch``)."""
     jobs = plan_jobs(spec, recordings, figure_recordings)
     results = run_jobs(jobs, workers=workers, cluster=cluster, evaluate=evaluate_study,
-                       progress=progress, in_process=in_process)
+                       progress=progress, in_process=in_process, step=step)
     return summarise(spec, list(recordings), results)
 
 

@@ -96,6 +96,24 @@ def test_a_bad_job_option_stops_the_batch_before_any_job() -> None:
     assert ran == []
 
 
+def test_a_step_that_raises_stops_the_batch_between_recordings() -> None:
+    ran: list[str] = []
+    steps: list[int] = []
+
+    def evaluate(job: MetricsJob) -> RecordingResult:
+        ran.append(job.recording)
+        return fake_evaluate(job)
+
+    def step() -> None:  # before the first job, then after each result; the third stops it
+        steps.append(len(ran))
+        if len(steps) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(_jobs(["a", "b", "c"]), evaluate=evaluate, progress=False, step=step)
+    assert (steps, ran) == ([0, 1, 2], ["a.mcap", "b.mcap"])
+
+
 def test_collect_recordings_from_files_directories_and_globs(tmp_path: Path) -> None:
     (tmp_path / "env1").mkdir()
     (tmp_path / "env2").mkdir()

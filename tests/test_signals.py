@@ -213,3 +213,29 @@ def test_a_noted_interrupt_stops_a_build_or_view_at_its_first_step(command, tmp_
     assert capsys.readouterr().err.strip().splitlines()[-1] == \
         f"dflog {command}: stopped by SIGTERM"
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("recordings", ["files", "rooms"])
+def test_a_noted_interrupt_stops_a_study_at_its_first_step(recordings, tmp_path, monkeypatch,
+                                                           capsys):
+    from dflog.app import interrupts
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text('[[configuration]]\nname = "df"\n[recordings]\n'
+                    + (f'files = ["{SHIPPED}"]\n' if recordings == "files"
+                       else 'rooms = ["env1"]\nseeds = [2]\n'))  # seed 2 is simulated first
+    out = tmp_path / "study"
+    monkeypatch.setattr(interrupts, "_noted", [signal.SIGTERM])  # raised, then dropped
+    assert cli.main(["study", str(spec), "--out", str(out), "--workers", "1"]) == 143
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "dflog study: stopped by SIGTERM"
+    assert [p.relative_to(out) for p in out.rglob("*") if p.is_file()] == []
+
+
+def test_a_noted_interrupt_stops_metrics_at_its_first_step(tmp_path, monkeypatch, capsys):
+    from dflog.app import interrupts
+
+    monkeypatch.setattr(interrupts, "_noted", [signal.SIGTERM])  # raised, then dropped
+    assert cli.main(["metrics", str(SHIPPED), "--out", str(tmp_path / "m.csv")]) == 143
+    assert capsys.readouterr().err.strip().splitlines()[-1] == \
+        "dflog metrics: stopped by SIGTERM"
+    assert list(tmp_path.iterdir()) == []

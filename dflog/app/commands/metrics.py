@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 from analysis.build.config import REPORT_GRIDS
 from analysis.readings import STD_FORMULAS
+from dflog.app import interrupts
 from dflog.app.commands.options import add_map_options, build_options
 from dflog.errors import DflogError
 
@@ -82,8 +83,9 @@ def run(args: argparse.Namespace) -> int:
     jobs = [MetricsJob(path, grids=tuple(args.grids), per_step=args.per_step,
                        std_formula=args.std_formula, sample_blocks=blocks,
                        build_options=options) for path in paths]
+    # a Ctrl-C dropped on the way stops the batch at its next recording
     result = run_batch(jobs, workers=args.workers, cluster=args.cluster,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, step=interrupts.raise_noted)
     for recording, message in result.problems:
         print(f"dflog metrics: {recording}: {message}", file=sys.stderr)
     failed = len(problems) + len(result.problems)

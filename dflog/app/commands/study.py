@@ -41,6 +41,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from dflog.app import interrupts
 from dflog.app.commands.options import load_build_options
 from dflog.errors import DflogError
 from dflog.world.environments import RECORDINGS
@@ -91,6 +92,7 @@ def simulate_rooms(spec: StudySpec, out: Path, workers: int) -> list[str]:
         started = time.perf_counter()
         if workers == 1 or len(missing) == 1:
             for room, seed, path in missing:
+                interrupts.raise_noted()  # a Ctrl-C dropped on the way stops the study here
                 _simulate(room, str(path), seed)
         else:
             from analysis.batch import quiet_on_interrupt
@@ -162,7 +164,7 @@ def _run(args: argparse.Namespace, spec: StudySpec) -> int:
     rooms = simulate_rooms(spec, args.out, args.workers)
     recordings = list(dict.fromkeys(rooms + files))
     outcome = run_study(spec, recordings, workers=args.workers, cluster=args.cluster,
-                        progress=not args.no_progress,
+                        progress=not args.no_progress, step=interrupts.raise_noted,
                         figure_recordings=[] if args.no_figures
                         else figure_recordings(spec, rooms, files))
     for recording, message in outcome.failures:
