@@ -24,13 +24,12 @@ set is the one the rules above define, up to centres within ~1e-15 rad or m of a
 from __future__ import annotations
 
 import math
-import signal
-import threading
 from typing import Any
 
 import numpy as np
 from numba import njit
 
+from dflog.signals import signals_deferred
 from dflog.world.se2 import wrap_angle
 
 _wrap = njit(cache=True, inline="always")(wrap_angle)
@@ -57,9 +56,9 @@ class _SignalsDeferredOnLoad:
 
     Loading runs Python code inside LLVM callbacks and finalizers, where an exception is only
     printed ("Exception ignored"): a Ctrl-C landing there was lost and the command ran to the
-    end. While loading, a signal is only noted, and its own handler runs once the load is over.
-    (Blocking the signal would not do: another thread, e.g. one of polars' pool, takes it.) A
-    compiled call itself needs no guard: the signal is handled once it returns either way."""
+    end. While loading, a signal is only noted, and its own handler runs once the load is over
+    (``dflog.signals``). A compiled call itself needs no guard: the signal is handled once it
+    returns either way."""
 
     def __init__(self, kernel: Any) -> None:
         self.kernel = kernel
@@ -67,25 +66,11 @@ class _SignalsDeferredOnLoad:
         self._loaded = False
 
     def __call__(self, *args: Any) -> Any:
-        if self._loaded or threading.current_thread() is not threading.main_thread():
+        if self._loaded:
             return self.kernel(*args)
-        caught: list[int] = []
-        held = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
-        held = {number: handler for number, handler in held.items() if handler is not None}
-        for number in held:
-            signal.signal(number, lambda number, _frame: caught.append(number))
-        try:
+        with signals_deferred():
             result = self.kernel(*args)
-        finally:
-            for number, handler in held.items():
-                signal.signal(number, handler)
-        self._loaded = True
-        for number in caught[:1]:
-            handler = held[number]
-            if callable(handler):
-                handler(number, None)
-            elif handler == signal.SIG_DFL:
-                signal.raise_signal(number)
+            self._loaded = True  # before the noted signal is handed over: it may raise
         return result
 
 

@@ -16,9 +16,9 @@ ROOT = REPO  # where the checked files lie (a test points it elsewhere)
 PROJECT = ("dflog", "recorders", "analysis")
 MODULE_STRING = re.compile(r"(?:dflog|recorders|analysis)(?:\.[a-z_][a-z0-9_]*)+")
 
-# room -> the rooms it may import (besides itself). dflog.errors and the dflog package root
-# (its __version__) are the ground every room stands on.
-GROUND = {"dflog", "dflog.errors"}
+# room -> the rooms it may import (besides itself). dflog.errors, dflog.signals and the dflog
+# package root (its __version__) are the ground every room stands on.
+GROUND = {"dflog", "dflog.errors", "dflog.signals"}
 ALLOWED = {
     "dflog.world": GROUND,
     "dflog.recording": GROUND | {"dflog.world"},

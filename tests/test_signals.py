@@ -177,6 +177,54 @@ def test_a_signal_while_a_kernel_loads_waits_until_it_has_loaded():
     assert steps == ["loaded"]
 
 
+def test_a_signal_while_signals_are_deferred_reaches_its_handler_after_the_block():
+    from dflog.signals import signals_deferred
+
+    handled: list[tuple[int, list[str]]] = []
+    steps: list[str] = []
+    previous = {number: signal.signal(number, lambda number, _frame: handled.append(
+        (number, list(steps)))) for number in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        handlers = {number: signal.getsignal(number) for number in previous}
+        with pytest.raises(ValueError), signals_deferred():  # the block fails: still handed over
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(20):  # Python code, where a signal's handler runs at once
+                time.sleep(0.001)
+            steps.append("ran to its end")
+            raise ValueError
+        assert handled == [(signal.SIGTERM, ["ran to its end"])]
+        assert {number: signal.getsignal(number) for number in previous} == handlers
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+
+def test_a_signal_while_a_fragile_package_loads_waits_until_it_has_loaded(
+        tmp_path, monkeypatch, capsys):
+    from dflog.app import interrupts
+
+    (tmp_path / "fragile_ext.py").write_text(
+        "import os, signal, time\n"
+        "os.kill(os.getpid(), signal.SIGINT)  # a Ctrl-C while the package initialises\n"
+        "for _ in range(20):\n"
+        "    time.sleep(0.001)  # Python code, where a raised interrupt would land\n"
+        f"open({str(tmp_path / 'loaded')!r}, 'w').close()\n")
+    (tmp_path / "importing_command.py").write_text(
+        "def configure(parser):\n"
+        "    pass\n"
+        "def run(args):\n"
+        "    import fragile_ext\n"
+        "    return 0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(interrupts, "FRAGILE_IMPORTS", frozenset({"fragile_ext"}))
+    monkeypatch.setitem(cli.COMMANDS, "importing", ("importing_command", "a test command"))
+    assert cli.main(["importing"]) == 130
+    assert capsys.readouterr().err == "dflog importing: interrupted\n"
+    assert (tmp_path / "loaded").exists()  # the package ran to its end, then it was raised
+    assert "fragile_ext" not in sys.modules
+    assert not any(isinstance(f, interrupts.DeferredImports) for f in sys.meta_path)
+
+
 def test_an_interrupt_dropped_on_the_way_stops_the_command_at_its_next_step(
         tmp_path, monkeypatch, capsys):
     from dflog.app import interrupts

@@ -90,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     previous = ({number: signal.signal(number, interrupts.stop)
                  for number in (signal.SIGINT, signal.SIGTERM)}
                 if threading.current_thread() is threading.main_thread() else {})
+    deferred_imports = interrupts.DeferredImports()
+    sys.meta_path.insert(0, deferred_imports)
     try:
         return _main(argv)
     except Terminated:
@@ -100,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         return 128 + signal.SIGINT
     finally:
         interrupts.forget()
+        sys.meta_path.remove(deferred_imports)
         for number, handler in previous.items():
             signal.signal(number, handler)
 

@@ -3,14 +3,27 @@ the way is raised again at the command's next progress step.
 
 C code can drop a ``KeyboardInterrupt`` a handler raised: LLVM's callbacks while numba loads a
 kernel, finalizers, ``PyObject_HasAttr``. The command would then run to its end and exit 0.
+Where it is known to happen, the signals wait instead (``dflog.signals``): while numba loads a
+kernel (``analysis.kernels``) and while a module of ``FRAGILE_IMPORTS`` loads (``DeferredImports``).
 """
 
 from __future__ import annotations
 
+import importlib.abc
 import signal
-from types import FrameType
+import sys
+from collections.abc import Sequence
+from importlib.machinery import ModuleSpec
+from types import FrameType, ModuleType
+
+from dflog.signals import signals_deferred
 
 _noted: list[int] = []
+
+# Packages whose loading runs an extension module's initialisation that turns a
+# KeyboardInterrupt raised inside it into another error: polars' ("TypeError: expected a
+# message argument", a traceback and exit 1 for a Ctrl-C at start-up).
+FRAGILE_IMPORTS = frozenset({"polars"})
 
 
 class Terminated(KeyboardInterrupt):
@@ -37,3 +50,37 @@ def forget() -> None:
 
 def _raise(signum: int) -> None:
     raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+
+
+class DeferredImports(importlib.abc.MetaPathFinder):
+    """First on ``sys.meta_path`` while a command runs: each package of ``FRAGILE_IMPORTS``
+    is created and executed (its submodules and extension modules with it) with SIGINT and
+    SIGTERM deferred, and a signal noted meanwhile is raised as the import returns."""
+
+    def find_spec(self, name: str, path: Sequence[str] | None,
+                  target: ModuleType | None = None) -> ModuleSpec | None:
+        if name not in FRAGILE_IMPORTS:
+            return None
+        for finder in sys.meta_path:
+            if finder is not self and hasattr(finder, "find_spec"):
+                spec = finder.find_spec(name, path, target)
+                if spec is not None:
+                    if spec.loader is not None:
+                        spec.loader = _DeferredLoader(spec.loader)
+                    return spec
+        return None
+
+
+class _DeferredLoader(importlib.abc.Loader):
+    def __init__(self, loader: importlib.abc.Loader) -> None:
+        self.loader = loader
+
+    def create_module(self, spec: ModuleSpec) -> ModuleType | None:
+        with signals_deferred():  # an extension module initialises here
+            return self.loader.create_module(spec)
+
+    def exec_module(self, module: ModuleType) -> None:
+        # the module sees its own loader (importlib.resources, reloads)
+        module.__loader__ = module.__spec__.loader = self.loader
+        with signals_deferred():
+            self.loader.exec_module(module)
