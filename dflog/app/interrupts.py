@@ -20,10 +20,12 @@ from dflog.signals import signals_deferred
 
 _noted: list[int] = []
 
-# Packages whose loading runs an extension module's initialisation that turns a
-# KeyboardInterrupt raised inside it into another error: polars' ("TypeError: expected a
-# message argument", a traceback and exit 1 for a Ctrl-C at start-up).
-FRAGILE_IMPORTS = frozenset({"polars"})
+# Packages whose loading turns a KeyboardInterrupt raised inside it into another error, a
+# traceback and exit 1 for a Ctrl-C at start-up: polars' extension module initialising
+# ("TypeError: expected a message argument", "PanicException: ... KeyboardInterrupt"), numba's
+# hundreds of classes (Python 3.11 wraps an exception in a descriptor's __set_name__, e.g.
+# cached_property's, in "RuntimeError: Error calling __set_name__").
+FRAGILE_IMPORTS = frozenset({"polars", "numba"})
 
 
 class Terminated(KeyboardInterrupt):
