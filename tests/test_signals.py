@@ -141,6 +141,19 @@ def test_a_signal_while_a_command_starts_up_is_one_line(raised, status, line, mo
     assert capsys.readouterr().err == line + "\n"
 
 
+def test_a_ctrl_c_while_the_command_line_module_loads_is_one_line_and_130(tmp_path):
+    code = ("import sys\n"
+            "class CtrlC:  # a Ctrl-C while dflog.errors is being imported\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'dflog.errors':\n"
+            "            raise KeyboardInterrupt\n"
+            "sys.meta_path.insert(0, CtrlC())\n"
+            "import dflog.app.cli\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=PATIENCE_S)
+    assert (done.returncode, done.stderr) == (130, "dflog: interrupted\n")
+
+
 def test_sigterm_is_raised_as_terminated_while_a_command_runs(monkeypatch, capsys):
     def run(args: object) -> int:
         os.kill(os.getpid(), signal.SIGTERM)
@@ -248,6 +261,47 @@ def test_an_interrupt_dropped_on_the_way_stops_the_command_at_its_next_step(
     assert cli.main(["lossy"]) == 130
     assert capsys.readouterr().err == "dflog lossy: interrupted\n"
     interrupts.raise_noted()  # forgotten once the command has ended
+
+
+def run_entry(tmp_path: Path, run_body: str) -> subprocess.CompletedProcess:
+    """``dflog probe`` as its own process run by ``python -m`` like ``python -m dflog.app.cli``
+    (Python's exit status handling differs from ``-c``), ``probe`` being a command whose
+    ``run(args)`` is ``run_body``."""
+    (tmp_path / "probe_command.py").write_text(
+        "import atexit, os, signal, time\n"
+        "def configure(parser):\n"
+        "    pass\n"
+        "def run(args):\n" + "".join(f"    {line}\n" for line in run_body.splitlines()))
+    (tmp_path / "probe_main.py").write_text(
+        "from dflog.app import cli\n"
+        "cli.COMMANDS['probe'] = ('probe_command', 'a test command')\n"
+        "cli.sys.argv[1:] = ['probe']\n"
+        "cli.entry()\n")
+    return subprocess.run([sys.executable, "-m", "probe_main"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=PATIENCE_S)
+
+
+def test_a_ctrl_c_inside_code_run_from_a_string_still_exits_130(tmp_path):
+    # dataclasses, namedtuple and numba run generated code through exec/eval: a bare
+    # KeyboardInterrupt leaving such code made Python end the process by SIGINT at exit
+    done = run_entry(tmp_path, "exec('os.kill(os.getpid(), signal.SIGINT)\\n'\n"
+                               "     'for _ in range(100):\\n'\n"
+                               "     '    time.sleep(0.001)\\n')\n"
+                               "return 0")
+    assert (done.returncode, done.stderr) == (130, "dflog probe: interrupted\n")
+
+
+def test_a_signal_after_the_command_has_ended_changes_nothing(tmp_path):
+    # as if Ctrl-C came while Python tears down, after the command's last line
+    done = run_entry(tmp_path, "def late():\n"
+                               "    os.kill(os.getpid(), signal.SIGINT)\n"
+                               "    os.kill(os.getpid(), signal.SIGTERM)\n"
+                               "    for _ in range(100):\n"
+                               "        time.sleep(0.001)\n"
+                               "atexit.register(late)\n"
+                               "print('done')\n"
+                               "return 0")
+    assert (done.returncode, done.stdout, done.stderr) == (0, "done\n", "")
 
 
 @pytest.mark.parametrize("command", ["build", "view"])

@@ -11,19 +11,21 @@ Ctrl-C and SIGTERM stop any command, from start-up on, with one line on stderr a
 
 from __future__ import annotations
 
+import os
 import sys
 
 
 def _quiet_interrupt(kind: type[BaseException], value: BaseException, traceback: object) -> None:
     """A Ctrl-C that arrives while this module is still loading (before ``main`` can catch it)
-    ends with one line; Python then exits as interrupted (status 130)."""
+    ends with one line and exit status 130 (Python would end the process by SIGINT)."""
     if issubclass(kind, KeyboardInterrupt):
-        print("dflog: interrupted", file=sys.stderr)
+        print("dflog: interrupted", file=sys.stderr, flush=True)
+        os._exit(130)  # nothing has started yet that needs ending
     else:
         sys.__excepthook__(kind, value, traceback)  # type: ignore[arg-type]
 
 
-sys.excepthook = _quiet_interrupt
+_excepthook, sys.excepthook = sys.excepthook, _quiet_interrupt
 
 import argparse  # noqa: E402 - after the hook, which covers their loading time
 import importlib  # noqa: E402
@@ -134,5 +136,17 @@ def _main(argv: list[str]) -> int:
         return error.exit_code
 
 
-if __name__ == "__main__":
+def entry() -> None:
+    """The process's entry (the ``dflog`` script, ``python -m dflog.app.cli``): ``main``, then
+    exit with its status. SIGINT and SIGTERM are ignored but while ``main`` runs (it handles
+    them), so one that comes while Python tears down (numba, polars' pool: a second or so) can
+    neither end the process by the signal nor print a traceback after the command's line."""
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, signal.SIG_IGN)
     sys.exit(main())
+
+
+sys.excepthook = _excepthook  # loaded: from here on main (or entry) has the signals
+
+if __name__ == "__main__":
+    entry()

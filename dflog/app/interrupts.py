@@ -28,6 +28,13 @@ _noted: list[int] = []
 FRAGILE_IMPORTS = frozenset({"polars", "numba"})
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT (Ctrl-C), as the handler raises it. Not a bare KeyboardInterrupt: Python takes one
+    that leaves code run from a string (``exec``, ``eval``: dataclasses, numba's generated code,
+    ``PyRun_String`` in extension modules) as unhandled, even when a caller catches it, and then
+    ends the process by SIGINT instead of with its exit status."""
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where the program is like Ctrl-C is, so cleanups run alike."""
 
@@ -51,7 +58,7 @@ def forget() -> None:
 
 
 def _raise(signum: int) -> None:
-    raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+    raise Terminated if signum == signal.SIGTERM else Interrupted
 
 
 class DeferredImports(importlib.abc.MetaPathFinder):
