@@ -153,13 +153,108 @@ def test_timestamp_wrap_keeps_stamps_continuous(tmp_path):
     assert "clock" not in sink.kinds()
 
 
-def test_clock_mapping_within_two_milliseconds(tmp_path):
-    with laser(tmp_path, clock_start_ms=123_456, clock_drift_ppm=80) as (emulator, _driver, sink):
-        wait_until(lambda: len(scans(sink)) >= 60)
+class VirtualTime:
+    """The one clock of a device and its host, moved only by the wire below: the mapping is
+    then measured against exactly known times, whatever the machine's load."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0  # monotonic s
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def host_ns(self) -> int:
+        return 1_700_000_000_000_000_000 + round(self.now * 1e9)
+
+
+class Wire:
+    """A serial port (the part of ``serial.Serial`` the driver uses) joined to an emulator's
+    port (``PtyPort``'s ``send``) on virtual time: a request reaches the device ``OUT_S``
+    after it is written and its answer is back ``BACK_S`` later, but every 4th answer is held
+    up ``HICCUP_S`` (a scheduling hiccup: the midpoint of that TM1 exchange is 15 ms late).
+    When nothing waits, reading moves the time on to the device's next frame, which comes
+    ``OUT_S`` after the device sent it, until ``stop`` is set."""
+
+    OUT_S, BACK_S, HICCUP_S = 0.001, 0.001, 0.031
+
+    def __init__(self, clock: VirtualTime, stop: threading.Event) -> None:
+        self.clock = clock
+        self.stop = stop
+        self.device: Scip2Emulator | None = None
+        self.inbox = bytearray()
+        self.writes = 0
+        self.closed = False
+
+    def send(self, data: bytes) -> bool:  # the emulator's side
+        self.inbox += data
+        return True
+
+    def write(self, data: bytes) -> None:
+        assert self.device is not None
+        self.clock.now += self.OUT_S
+        self.device.receive(data, self.clock.now)
+        self.writes += 1
+        self.clock.now += self.HICCUP_S if self.writes % 4 == 0 else self.BACK_S
+
+    @property
+    def in_waiting(self) -> int:
+        assert self.device is not None
+        due = self.clock.now
+        while not self.inbox and not self.stop.is_set() and due < self.clock.now + 1.0:
+            due = self.device.tick(max(due, self.clock.now))
+            if not self.inbox:
+                self.clock.now = max(due, self.clock.now)
+        if self.inbox:
+            self.clock.now += self.OUT_S
+        return len(self.inbox)
+
+    def read(self, size: int) -> bytes:
+        data = bytes(self.inbox[:size])
+        del self.inbox[:size]
+        return data
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_clock_mapping_puts_each_scan_at_its_latch_time(monkeypatch):
+    import recorders.drivers.scip2 as driver_module
+    import recorders.emulators.device as device_module
+    import recorders.emulators.scip2 as emulator_module
+
+    clock = VirtualTime()
+    monkeypatch.setattr(device_module, "time", clock)
+    monkeypatch.setattr(emulator_module, "time", clock)
+    monkeypatch.setattr(emulator_module, "host_time_ns", clock.host_ns)
+    monkeypatch.setattr(driver_module, "host_time_ns", clock.host_ns)
+    stop = threading.Event()
+    wire = Wire(clock, stop)
+    monkeypatch.setattr(driver_module, "open_port", lambda *_: wire)
+    drift_ppm = 80
+    emulator = Scip2Emulator(wire, SPEC, ramp, clock_start_ms=123_456,  # type: ignore[arg-type]
+                             clock_drift_ppm=drift_ppm)
+    emulator.power_up()
+    wire.device = emulator
+    sink = CollectingSink()
+    driver = Scip2Laser(SPEC, sink, "wire")
+    driver.connect()  # ... TM0, TM1 x 10 (2 of them held up), TM2, BM, MD
+    synchronised = clock.now
+    sink.publish = lambda topic, message, at, publish=sink.publish: (  # type: ignore[method-assign]
+        publish(topic, message, at), len(scans(sink)) < 60 or stop.set())
+    driver.run(stop)
+    assert wire.closed and len(scans(sink)) == 60 and sink.events == []
+    first_step_ns = SPEC.first_step * (60 / 2143 / 1024) * 1e9  # 2143 rpm, 1024 steps a turn
+    # each stamp is its device time through the mapping, plus the time the laser takes from
+    # step 0 (where the device latches its timestamp) to the first step
+    assert all(abs(scan.stamp_ns - driver.clock.to_host(device_ms * 1_000_000) - first_step_ns)
+               < 1 for (device_ms, _), scan in zip(emulator.latched, scans(sink), strict=True))
     latched = np.array([host for _, host in emulator.latched])
-    first_step_ns = SPEC.first_step * (60 / 2143 / 1024) * 1e9
-    errors = [np.abs(latched - (scan.stamp_ns - first_step_ns)).min() for scan in scans(sink)]
-    assert max(errors) < 2e6
+    errors = np.array([scan.stamp_ns - first_step_ns for scan in scans(sink)]) - latched
+    # The device counts whole milliseconds, so the TM1 offset and each scan's count are each
+    # within 1 ms of the truth, the same way: the stamps are under 1 ms off the latch, plus the
+    # drift since the exchange. (The mean of the exchanges instead of their median is 3.5 ms.)
+    since_sync_s = clock.now - synchronised
+    assert np.abs(errors).max() < 1e6 + drift_ppm * 1e-6 * since_sync_s * 1e9
 
 
 def test_clock_jump_is_an_event_and_stamps_stay_continuous(tmp_path):
