@@ -96,14 +96,6 @@ class Configuration:
 
 
 @dataclass(frozen=True)
-class Room:
-    """A shipped simulator room with the seeds to simulate it with."""
-
-    name: str
-    seeds: tuple[int, ...]
-
-
-@dataclass(frozen=True)
 class StudySpec:
     """A checked spec (``load_spec``)."""
 
@@ -113,7 +105,8 @@ class StudySpec:
     metrics: tuple[str, ...]
     configurations: tuple[Configuration, ...]
     files: tuple[str, ...]          # as given, resolved against the spec's folder
-    rooms: tuple[Room, ...]
+    rooms: tuple[str, ...]          # shipped simulator rooms, each simulated with every seed
+    seeds: tuple[int, ...]
     pairs: tuple[tuple[str, str], ...]
     resamples: int = DEFAULT_RESAMPLES
     seed: int = DEFAULT_SEED
@@ -233,8 +226,8 @@ def parse_spec(data: dict[str, Any], source: str, folder: Path = Path("."),
             raise fail(where, f"compares {table['a']!r} with itself")
         pairs.append((table["a"], table["b"]))
     return StudySpec(source, name, description, tuple(metrics), tuple(configurations), resolved,
-                     tuple(Room(room, tuple(seeds)) for room in rooms), tuple(pairs),
-                     resamples, seed)
+                     tuple(rooms), tuple(seeds) if rooms else (), tuple(pairs), resamples,
+                     seed)
 
 
 def _config_options(table: dict[str, Any], where: str, fail: Any) -> Options:

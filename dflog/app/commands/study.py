@@ -84,8 +84,8 @@ def _simulate(room: str, path: str, seed: int) -> str:
 
 def simulate_rooms(spec: StudySpec, out: Path, workers: int) -> list[str]:
     """The rooms' recordings, simulated (stop-and-go, the default rig) where missing."""
-    wanted = [(room.name, seed, simulated_path(out, room.name, seed))
-              for room in spec.rooms for seed in room.seeds]
+    wanted = [(room, seed, simulated_path(out, room, seed))
+              for room in spec.rooms for seed in spec.seeds]
     missing = [(room, seed, path) for room, seed, path in wanted if not path.is_file()]
     if missing:
         (out / "recordings").mkdir(parents=True, exist_ok=True)
@@ -110,7 +110,7 @@ def simulate_rooms(spec: StudySpec, out: Path, workers: int) -> list[str]:
 
 def figure_recordings(spec: StudySpec, rooms: list[str], files: list[str]) -> list[str]:
     """One recording per room (its first seed), and the first file."""
-    per_room = len(spec.rooms[0].seeds) if spec.rooms else 1
+    per_room = len(spec.seeds) if spec.rooms else 1
     return rooms[::per_room] + files[:1]
 
 
