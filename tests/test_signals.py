@@ -154,6 +154,30 @@ def test_a_ctrl_c_while_the_command_line_module_loads_is_one_line_and_130(tmp_pa
     assert (done.returncode, done.stderr) == (130, "dflog: interrupted\n")
 
 
+def test_a_sigterm_while_the_command_line_module_loads_is_one_line_and_143(tmp_path):
+    code = ("import os, signal, sys\n"
+            "class Term:  # a SIGTERM while argparse is being imported\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'argparse':\n"
+            "            os.kill(os.getpid(), signal.SIGTERM)\n"
+            "sys.meta_path.insert(0, Term())\n"
+            "import dflog.app.cli\n"
+            "print('went on')\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=PATIENCE_S)
+    assert (done.returncode, done.stdout, done.stderr) == (143, "", "dflog: stopped by SIGTERM\n")
+
+
+def test_loading_the_command_line_module_leaves_the_sigterm_handler_as_it_was(tmp_path):
+    code = ("import signal\n"
+            "before = signal.getsignal(signal.SIGTERM)\n"
+            "import dflog.app.cli\n"
+            "print(signal.getsignal(signal.SIGTERM) is before)\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=PATIENCE_S)
+    assert (done.returncode, done.stdout) == (0, "True\n")
+
+
 def test_sigterm_is_raised_as_terminated_while_a_command_runs(monkeypatch, capsys):
     def run(args: object) -> int:
         os.kill(os.getpid(), signal.SIGTERM)

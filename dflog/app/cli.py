@@ -25,12 +25,22 @@ def _quiet_interrupt(kind: type[BaseException], value: BaseException, traceback:
         sys.__excepthook__(kind, value, traceback)  # type: ignore[arg-type]
 
 
-_excepthook, sys.excepthook = sys.excepthook, _quiet_interrupt
+def _quiet_sigterm(signum: int, frame: object) -> None:
+    """A SIGTERM that arrives while this module is still loading: one line and exit status 143
+    (Python would end the process by the signal, silently)."""
+    print("dflog: stopped by SIGTERM", file=sys.stderr, flush=True)
+    os._exit(143)  # nothing has started yet that needs ending
 
-import argparse  # noqa: E402 - after the hook, which covers their loading time
-import importlib  # noqa: E402
+
 import signal  # noqa: E402
 import threading  # noqa: E402
+
+_excepthook, sys.excepthook = sys.excepthook, _quiet_interrupt
+_loading = threading.current_thread() is threading.main_thread()  # only it may set handlers
+_sigterm = signal.signal(signal.SIGTERM, _quiet_sigterm) if _loading else None
+
+import argparse  # noqa: E402 - after the hooks, which cover their loading time
+import importlib  # noqa: E402
 
 from dflog.app import interrupts  # noqa: E402
 from dflog.app.interrupts import Terminated  # noqa: E402
@@ -146,7 +156,10 @@ def entry() -> None:
     sys.exit(main())
 
 
-sys.excepthook = _excepthook  # loaded: from here on main (or entry) has the signals
+# loaded: from here on main (or entry) has the signals
+sys.excepthook = _excepthook
+if _loading:
+    signal.signal(signal.SIGTERM, _sigterm)
 
 if __name__ == "__main__":
     entry()
