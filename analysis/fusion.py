@@ -5,7 +5,7 @@ The paper never states the operator ("as per layer structure", section 8), so fo
 - ``bayes``: independent evidence, a sum of log-odds (eq. 8 applied across sensors, prior 0.5).
   Each known value is first clamped to [epsilon, 1 - epsilon]: the dedicated filters output
   exact 0s and 1s, whose log-odds are infinite. Both sensors get the same bounds, so a hard
-  disagreement (sonar 1, laser 0) cancels to exactly 0.5.
+  disagreement (sonar 1, laser 0) cancels to 0.5 (to rounding).
 - ``bayes-trust``: the same sum, but each sensor's values are clamped to its own likelihood
   bounds (``sonar_trust``, ``laser_trust``: (low, high)), so the more trusted sensor wins a hard
   disagreement and a cell only one sensor decided keeps that sensor's bounded belief. The
@@ -62,9 +62,9 @@ def fuse(sonar_prob: np.ndarray, sonar_known: np.ndarray, laser_prob: np.ndarray
         # The log-odds sum as a product: sigmoid(logit a + logit b) = ab / (ab + (1-a)(1-b)),
         # with no logarithm per cell; where one sensor alone observed, its clamped value.
         prob = np.where(laser_known, laser_p, sonar_p)
-        both = np.flatnonzero(sonar_known & laser_known)
-        a, b = sonar_p.reshape(-1)[both], laser_p.reshape(-1)[both]
-        prob.reshape(-1)[both] = a * b / (a * b + (1.0 - a) * (1.0 - b))
+        both = sonar_known & laser_known
+        a, b = sonar_p[both], laser_p[both]
+        prob[both] = a * b / (a * b + (1.0 - a) * (1.0 - b))
     elif rule == "max":
         prob = np.maximum(np.where(sonar_known, sonar_prob, 0.0),
                           np.where(laser_known, laser_prob, 0.0))

@@ -37,6 +37,17 @@ def test_bayes_sums_logodds_with_values_clamped_off_0_and_1() -> None:
     assert prob[0] == pytest.approx(0.99, abs=1e-12)
 
 
+@pytest.mark.parametrize("rule", FUSION_RULES)
+def test_grids_of_any_memory_order_fuse_cell_by_cell(rule: str) -> None:
+    flat = fuse(SONAR, SONAR_KNOWN, LASER, LASER_KNOWN, rule)
+    as_grid = [np.asfortranarray(a.reshape(2, 3)) for a in (SONAR, SONAR_KNOWN, LASER,
+                                                             LASER_KNOWN)]
+    prob, known = fuse(*as_grid, rule)
+    assert prob.shape == known.shape == (2, 3)
+    assert prob.reshape(-1).tolist() == flat[0].tolist()
+    assert known.reshape(-1).tolist() == flat[1].tolist()
+
+
 def test_bayes_trust_lets_the_trusted_sensor_win_a_hard_disagreement() -> None:
     sonar = np.array([1.0, 1.0, 0.0, 0.6, 1.0])
     laser = np.array([0.0, 1.0, 1.0, 0.5, 0.3])
