@@ -365,3 +365,37 @@ def test_a_noted_interrupt_stops_metrics_at_its_first_step(tmp_path, monkeypatch
     assert capsys.readouterr().err.strip().splitlines()[-1] == \
         "dflog metrics: stopped by SIGTERM"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_load_of_the_command_line_module_takes_its_hooks_out(tmp_path):
+    code = ("import signal, sys\n"
+            "sys.modules['dflog.app.interrupts'] = None  # the module fails to load\n"
+            "try:\n"
+            "    import dflog.app.cli\n"
+            "except ImportError:\n"
+            "    pass\n"
+            "print(sys.excepthook is sys.__excepthook__,\n"
+            "      signal.getsignal(signal.SIGTERM) == signal.SIG_DFL)\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=PATIENCE_S)
+    assert (done.returncode, done.stdout) == (0, "True True\n")
+
+
+def test_loading_the_command_line_module_again_leaves_a_commands_handlers_alone(tmp_path):
+    code = ("import signal, sys\n"
+            "def mine(signum, frame): pass\n"
+            "hook = lambda *args: None\n"
+            "signal.signal(signal.SIGTERM, mine)\n"
+            "sys.excepthook = hook\n"
+            "seen = []\n"
+            "class Watch:  # what the handlers are while the module loads\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'argparse':\n"
+            "            seen.append((signal.getsignal(signal.SIGTERM) is mine,\n"
+            "                         sys.excepthook is hook))\n"
+            "sys.meta_path.insert(0, Watch())\n"
+            "import dflog.app.cli\n"
+            "print(seen, signal.getsignal(signal.SIGTERM) is mine, sys.excepthook is hook)\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=PATIENCE_S)
+    assert (done.returncode, done.stdout) == (0, "[(True, True)] True True\n")

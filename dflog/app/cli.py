@@ -35,16 +35,36 @@ def _quiet_sigterm(signum: int, frame: object) -> None:
 import signal  # noqa: E402
 import threading  # noqa: E402
 
-_excepthook, sys.excepthook = sys.excepthook, _quiet_interrupt
-_loading = threading.current_thread() is threading.main_thread()  # only it may set handlers
-_sigterm = signal.signal(signal.SIGTERM, _quiet_sigterm) if _loading else None
+# The load-time hooks go in only where nobody has set their own (not while a command runs and
+# imports this module again, e.g. under ``python -m``), and are taken out once it has loaded.
+_hook_interrupts = sys.excepthook is sys.__excepthook__
+_hook_sigterm = (threading.current_thread() is threading.main_thread()
+                 and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL)
+if _hook_interrupts:
+    sys.excepthook = _quiet_interrupt
+if _hook_sigterm:
+    signal.signal(signal.SIGTERM, _quiet_sigterm)
 
-import argparse  # noqa: E402 - after the hooks, which cover their loading time
-import importlib  # noqa: E402
 
-from dflog.app import interrupts  # noqa: E402
-from dflog.app.interrupts import Terminated  # noqa: E402
-from dflog.errors import ConfigError, DeviceError, DflogError, RecordingError  # noqa: E402
+def _unhook() -> None:
+    if _hook_interrupts:
+        sys.excepthook = sys.__excepthook__
+    if _hook_sigterm:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+try:
+    # after the hooks, which cover their loading time
+    import argparse
+    import importlib
+
+    from dflog.app import interrupts
+    from dflog.app.interrupts import Terminated
+    from dflog.errors import ConfigError, DeviceError, DflogError, RecordingError
+except BaseException as error:
+    if not isinstance(error, KeyboardInterrupt):  # a Ctrl-C still ends with its one line
+        _unhook()
+    raise
 
 # name -> (module, one-line summary). The summary is here, not in the module, so the top-level
 # help needs no imports.
@@ -148,18 +168,20 @@ def _main(argv: list[str]) -> int:
 
 def entry() -> None:
     """The process's entry (the ``dflog`` script, ``python -m dflog.app.cli``): ``main``, then
-    exit with its status. SIGINT and SIGTERM are ignored but while ``main`` runs (it handles
-    them), so one that comes while Python tears down (numba, polars' pool: a second or so) can
-    neither end the process by the signal nor print a traceback after the command's line."""
+    exit with its status. ``main`` handles SIGINT and SIGTERM while it runs; after it, one that
+    comes while Python tears down (numba, polars' pool: a second or so) ends the process at
+    once with the command's own status: no traceback after the command's line, and no hang."""
     for number in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(number, signal.SIG_IGN)
-    sys.exit(main())
+        signal.signal(number, signal.SIG_IGN)  # until main sets its handlers
+    status = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, lambda _number, _frame: os._exit(status))
+    sys.exit(status)
 
 
-# loaded: from here on main (or entry) has the signals
-sys.excepthook = _excepthook
-if _loading:
-    signal.signal(signal.SIGTERM, _sigterm)
+_unhook()  # loaded: from here on main (or entry) has the signals
 
 if __name__ == "__main__":
     entry()
