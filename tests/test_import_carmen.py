@@ -13,7 +13,7 @@ from scipy import ndimage
 
 from dflog.errors import DflogError
 from dflog.recording.reader import open_recording
-from dflog.recording.writer import IMPORTED_CHUNK_BYTES
+from dflog.recording.writer import IMPORTED_CHUNK_BYTES, IMPORTED_CHUNK_SPAN_NS
 from dflog.world.rig import load_rig
 from recorders.importers.carmen import (
     SYNTHETIC_STEP_NS,
@@ -358,10 +358,16 @@ def test_shipped_logs_import(shipped: dict, name: str, scans: int, no_returns: i
     assert np.array_equal(rec.poses()["stamp_ns"].to_numpy(), laser.stamp_ns)
     assert rec.session["poses"] == "laser lines (corrected)"
     assert any(note.startswith("timestamps:") for note in summary.notes) == repaired
-    # a complete log is chunked by size: a scan every few seconds does not make a chunk each
+    # a complete log comes in chunks of up to a minute: a scan every few seconds does not make
+    # a chunk each, and the chunks follow one another
     with open(rec.path, "rb") as file:
-        chunks = make_reader(file).get_summary().chunk_indexes
-    assert len(chunks) == 1 + sum(c.uncompressed_size for c in chunks) // IMPORTED_CHUNK_BYTES
+        chunks = sorted(make_reader(file).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
+    spans = [c.message_end_time - c.message_start_time for c in chunks]
+    assert max(spans) <= IMPORTED_CHUNK_SPAN_NS
+    assert all(c.uncompressed_size <= IMPORTED_CHUNK_BYTES for c in chunks)
+    log_span = chunks[-1].message_end_time - chunks[0].message_start_time
+    assert len(chunks) <= log_span // IMPORTED_CHUNK_SPAN_NS + 2
 
 
 def laser_map(rec, resolution: float):

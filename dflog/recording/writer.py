@@ -2,9 +2,10 @@
 
 Chunk boundaries: a chunk is closed before it would span more than one second of log time or
 hold more than ``CHUNK_BYTES``, so losing the open chunk loses at most a second of data. A
-writer of a log that is already complete (an importer) closes chunks by size alone
-(``chunk_span_ns=None``, ``chunk_bytes=IMPORTED_CHUNK_BYTES``, mcap's own default): a sparse log
-(a scan every 3 s) would otherwise get a chunk a message, and every reader pays per chunk. With
+writer of a log that is already complete (an importer) closes chunks at a minute of log time or
+``IMPORTED_CHUNK_BYTES`` (mcap's own default): a sparse log (a scan every 3 s) would otherwise
+get a chunk a message, and every reader pays per chunk, while a damaged chunk still costs at
+most a minute of the log. With
 ``live=True`` (the session recorder) every chunk close is ``os.fsync``ed and a background
 thread also closes the open chunk whenever the last sync is ``SYNC_PERIOD_S`` old in wall time,
 so a crash or power cut loses well under a second. With ``live=False`` the wall clock is never
@@ -59,6 +60,7 @@ from dflog.world.rig import Rig
 
 CHUNK_LOG_SPAN_NS = 1_000_000_000
 CHUNK_BYTES = 4 * 1024 * 1024
+IMPORTED_CHUNK_SPAN_NS = 60_000_000_000
 IMPORTED_CHUNK_BYTES = 1024 * 1024
 SYNC_PERIOD_S = 0.5  # live: wall time between syncs while messages are pending
 

@@ -3,7 +3,7 @@
 ``carmen`` reads CARMEN text logs (FLASER, ROBOTLASER1, ODOM, SONAR ... lines), ``rosbag`` ROS 1
 and ROS 2 bags, ``table`` text logs through a TOML mapping. All write through
 ``dflog.recording.writer.RecordingWriter(live=False)``, so the same input gives the same bytes,
-in chunks closed by size alone (the log is complete: no crash can cut it), and all return an
+in chunks of up to a minute or 1 MiB (the log is complete: no crash can cut it), and all return an
 ``ImportSummary``: what was read, what was written, what was repaired, what was skipped and why,
 and the decisions the importer took on the reader's behalf. The summary's
 counts are also stored in the recording (metadata ``dflog.import``) for ``dflog info``.

@@ -56,7 +56,12 @@ from dflog.errors import DflogError
 from dflog.recording import contract
 from dflog.recording.messages import INFO, ULTRASOUND, LaserScan, Message, PoseStamped, Range
 from dflog.recording.transforms import static_transforms
-from dflog.recording.writer import IMPORTED_CHUNK_BYTES, RecordingWriter, output_file
+from dflog.recording.writer import (
+    IMPORTED_CHUNK_BYTES,
+    IMPORTED_CHUNK_SPAN_NS,
+    RecordingWriter,
+    output_file,
+)
 from dflog.world.files import check_regular
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import between, compose, inverse
@@ -587,7 +592,8 @@ def import_carmen(log_path: str | os.PathLike[str], out_path: str | os.PathLike[
                "source_file": log_path.name, "poses": poses}
     with output_file(out_path, force) as partial, \
             RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
-                            chunk_span_ns=None, chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
+                            chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
+                            chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
         start_ns = records[0].stamp_ns if records else 0
         rear = tuple((laser.frame_id, Mount(*laser.mount)) for laser in lasers
                      if laser.topic == REAR_SCAN_TOPIC)

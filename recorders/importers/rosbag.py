@@ -69,7 +69,12 @@ from dflog.recording.messages import (
 from dflog.recording.reader import CorruptRecordingError, Recording
 from dflog.recording.schemas import short_type
 from dflog.recording.transforms import static_transforms
-from dflog.recording.writer import IMPORTED_CHUNK_BYTES, RecordingWriter, output_file
+from dflog.recording.writer import (
+    IMPORTED_CHUNK_BYTES,
+    IMPORTED_CHUNK_SPAN_NS,
+    RecordingWriter,
+    output_file,
+)
 from dflog.world.files import check_regular
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import compose, compose_arrays
@@ -578,7 +583,8 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
                    "source_file": bag_path.name, "poses": ", ".join(pose_topics) or "none"}
         with output_file(out_path, force) as partial, \
                 RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
-                            chunk_span_ns=None, chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
+                            chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
+                            chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
             started = False
             for topic, ros, log_time in bag.decoded(sensor_topics):
                 if not started:

@@ -34,7 +34,12 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.recording import contract
 from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range
-from dflog.recording.writer import IMPORTED_CHUNK_BYTES, RecordingWriter, output_file
+from dflog.recording.writer import (
+    IMPORTED_CHUNK_BYTES,
+    IMPORTED_CHUNK_SPAN_NS,
+    RecordingWriter,
+    output_file,
+)
 from dflog.world.rig import (
     Mount,
     OdometrySpec,
@@ -392,7 +397,8 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
     start = int(min(sonar_times[0], pose_times[0] if pose_times.size else sonar_times[0]))
     with output_file(Path(out_path), force) as partial, \
             RecordingWriter(partial, session=session, rig=rig,
-                            chunk_span_ns=None, chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
+                            chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
+                            chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
         summary.written[contract.TF_STATIC] += 1  # the writer's, from the rig
         for note in summary.notes:
             writer.event(start, INFO, contract.IMPORT_EVENT, note)
