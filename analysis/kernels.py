@@ -522,15 +522,23 @@ def _window_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, or
                         clamp_hi, on_axis, axis_halfwidth)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _axis_spare(halfwidth: float, res: float) -> int:
+    """Columns (or rows) past a beam's end points that its strip must cover: a cell within
+    ``halfwidth`` of the axis projects up to ``halfwidth`` beyond them along the stepped axis,
+    plus one for the cells' rounding (2 for the default half-width of half a cell)."""
+    return 1 + math.ceil(halfwidth / res)
+
+
 @njit(cache=True, error_model="numpy")
 def _axis_pack(mark: np.ndarray, stamp: int, cells: np.ndarray, dxs: np.ndarray,
                dys: np.ndarray, origin_x: float, origin_y: float, res: float, x: float,
                y: float, c: float, s: float, length: float, halfwidth: float, at: int) -> int:
     """Append to ``cells``/``dxs``/``dys`` from ``at`` every cell whose centre lies within
     ``halfwidth`` of the segment of ``length`` from (x, y) along the unit vector (c, s) (a
-    superset: the columns, or rows, it spans with two cells to spare, the cells of each within
-    ``halfwidth`` of the line), skipping cells already marked with ``stamp``; returns the new
-    count."""
+    superset: the columns, or rows, it spans with ``_axis_spare`` cells to spare, the cells of
+    each within ``halfwidth`` of the line), skipping cells already marked with ``stamp``;
+    returns the new count."""
     height, width = mark.shape
     flat = mark.reshape(-1)
     x_major = abs(c) >= abs(s)
@@ -541,8 +549,9 @@ def _axis_pack(mark: np.ndarray, stamp: int, cells: np.ndarray, dxs: np.ndarray,
     slope = s / c if x_major else c / s
     start = y if x_major else x
     base = x if x_major else y
-    first = max(math.floor((min(a0, a1) - along_origin) / res) - 2, 0)
-    last = min(math.floor((max(a0, a1) - along_origin) / res) + 2, along_n - 1)
+    spare = _axis_spare(halfwidth, res)
+    first = max(math.floor((min(a0, a1) - along_origin) / res) - spare, 0)
+    last = min(math.floor((max(a0, a1) - along_origin) / res) + spare, along_n - 1)
     # In cells: the line's across coordinate (less the centres' 0.5) at column ``first``, its
     # step per column and the half-width, widened by 1e-6 cell so that rounding never drops a
     # cell the scoring's exact test would keep (the strip is a superset).
@@ -592,8 +601,10 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
     for k in range(n):
         if not reach[k] > 0.0:
             continue
-        # columns spanned (+ 5 to spare) times the cells of each within the half-width
-        bound += (int(reach[k] / res) + 6) * (int(2.0 * axis_halfwidth * 1.4143 / res) + 2)
+        # columns spanned (+ 2 spares and 2 to round) times the cells of each within the
+        # half-width
+        bound += ((int(reach[k] / res) + 2 + 2 * _axis_spare(axis_halfwidth, res))
+                  * (int(2.0 * axis_halfwidth * 1.4143 / res) + 2))
     # A dense short-range scan (a 683-beam Hokuyo) is cheaper over its window, a sparse
     # long-range one (180 beams down a corridor) on its axes: ``axis_cost`` window cells per
     # cell of the bound decide. Both walks give the same cells and values.

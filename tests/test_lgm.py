@@ -162,6 +162,20 @@ def test_laser_lgm_equals_literal_nearest_beam_eq8(group: int, beams: int, jitte
     np.testing.assert_allclose(grid.probability(), np.array(literal), rtol=0, atol=1e-9)
 
 
+def test_the_axis_walk_keeps_a_wide_footprint_past_a_beams_end() -> None:
+    """A cell within a wide half-width of a slanted beam's axis projects past the beam's end
+    along the walked axis: the walk still finds every cell the window finds."""
+    model = LaserModel(0.3, 4.0, 0.05, axis_halfwidth=5.5 * FRAME.resolution)
+    for heading in np.linspace(-math.pi, math.pi, 41):
+        walked, windowed = LogOddsGrid(FRAME), LogOddsGrid(FRAME)
+        walked.axis_cost, windowed.axis_cost = 0.0, math.inf
+        for grid in (walked, windowed):
+            grid.update_scan(0.8, 1.0, float(heading), np.array([0.0]), np.array([1.9]), model)
+        assert walked.known().sum() > 40
+        assert (walked.known() == windowed.known()).all()
+        assert (walked.logodds == windowed.logodds).all()
+
+
 def test_laser_beam_hits_one_cell_and_clears_before_it() -> None:
     # One beam along +x from the centre of cell (0, 2); 0.5 m cells; reading 2 m.
     frame = GridFrame(0.0, 0.0, 0.5, 8, 5)
