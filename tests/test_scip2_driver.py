@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -142,17 +142,6 @@ def test_reconnects_after_the_port_closes_and_reopens(tmp_path):
     assert emulator.stats["unplug"] == 1
 
 
-def test_timestamp_wrap_keeps_stamps_continuous(tmp_path):
-    start = (1 << 24) - 300  # the 24-bit millisecond timer wraps 0.3 s after power-up
-    with laser(tmp_path, clock_start_ms=start) as (_emulator, _driver, sink):
-        wait_until(lambda: len(scans(sink)) >= 40)
-    stamps = np.array([scan.stamp_ns for scan in scans(sink)])
-    gaps = np.diff(stamps) / 1e9
-    assert (gaps > 0).all()
-    assert gaps.max() < 0.5  # no 4.66 h leap at the wrap
-    assert "clock" not in sink.kinds()
-
-
 class VirtualTime:
     """The one clock of a device and its host, moved only by the wire below: the mapping is
     then measured against exactly known times, whatever the machine's load."""
@@ -173,7 +162,8 @@ class Wire:
     after it is written and its answer is back ``BACK_S`` later, but every 4th answer is held
     up ``HICCUP_S`` (a scheduling hiccup: the midpoint of that TM1 exchange is 15 ms late).
     When nothing waits, reading moves the time on to the device's next frame, which comes
-    ``OUT_S`` after the device sent it, until ``stop`` is set."""
+    ``OUT_S`` after the device sent it, until ``stop`` is set. Clock jumps asked of the device
+    happen when the driver next reads."""
 
     OUT_S, BACK_S, HICCUP_S = 0.001, 0.001, 0.031
 
@@ -199,6 +189,7 @@ class Wire:
     @property
     def in_waiting(self) -> int:
         assert self.device is not None
+        self.device._timed_faults(self.clock.now)  # a clock jump the test asked for
         due = self.clock.now
         while not self.inbox and not self.stop.is_set() and due < self.clock.now + 1.0:
             due = self.device.tick(max(due, self.clock.now))
@@ -217,7 +208,9 @@ class Wire:
         self.closed = True
 
 
-def test_clock_mapping_puts_each_scan_at_its_latch_time(monkeypatch):
+def virtual_laser(monkeypatch, **options) -> tuple[VirtualTime, Wire, Scip2Emulator,
+                                                    Scip2Laser, CollectingSink]:
+    """The real driver connected to the real emulator over a :class:`Wire` on virtual time."""
     import recorders.drivers.scip2 as driver_module
     import recorders.emulators.device as device_module
     import recorders.emulators.scip2 as emulator_module
@@ -227,50 +220,90 @@ def test_clock_mapping_puts_each_scan_at_its_latch_time(monkeypatch):
     monkeypatch.setattr(emulator_module, "time", clock)
     monkeypatch.setattr(emulator_module, "host_time_ns", clock.host_ns)
     monkeypatch.setattr(driver_module, "host_time_ns", clock.host_ns)
-    stop = threading.Event()
-    wire = Wire(clock, stop)
+    wire = Wire(clock, threading.Event())
     monkeypatch.setattr(driver_module, "open_port", lambda *_: wire)
-    drift_ppm = 80
-    emulator = Scip2Emulator(wire, SPEC, ramp, clock_start_ms=123_456,  # type: ignore[arg-type]
-                             clock_drift_ppm=drift_ppm)
+    emulator = Scip2Emulator(wire, SPEC, ramp, **options)  # type: ignore[arg-type]
     emulator.power_up()
     wire.device = emulator
     sink = CollectingSink()
     driver = Scip2Laser(SPEC, sink, "wire")
     driver.connect()  # ... TM0, TM1 x 10 (2 of them held up), TM2, BM, MD
+    return clock, wire, emulator, driver, sink
+
+
+def stream_scans(wire: Wire, driver: Scip2Laser, sink: CollectingSink, count: int,
+                 after_each: Callable[[int], None] = lambda _: None) -> None:
+    """Run the driver until it has published ``count`` scans; ``after_each(n)`` after the n-th."""
+    def publish(topic, message, at, publish=sink.publish) -> None:
+        publish(topic, message, at)
+        after_each(len(scans(sink)))
+        if len(scans(sink)) >= count:
+            wire.stop.set()
+
+    sink.publish = publish  # type: ignore[method-assign]
+    driver.run(wire.stop)
+    assert wire.closed and len(scans(sink)) == count
+
+
+FIRST_STEP_NS = SPEC.first_step * (60 / 2143 / 1024) * 1e9  # 2143 rpm, 1024 steps a turn
+
+
+def latch_errors(emulator: Scip2Emulator, sink: CollectingSink) -> np.ndarray:
+    """Each stamp less the first step's time (the device latches at step 0) less the host time
+    the device latched it (ns)."""
+    latched = np.array([host for _, host in emulator.latched])
+    return np.array([scan.stamp_ns - FIRST_STEP_NS for scan in scans(sink)]) - latched
+
+
+def test_clock_mapping_puts_each_scan_at_its_latch_time(monkeypatch):
+    drift_ppm = 80
+    clock, wire, emulator, driver, sink = virtual_laser(monkeypatch, clock_start_ms=123_456,
+                                                        clock_drift_ppm=drift_ppm)
     synchronised = clock.now
-    sink.publish = lambda topic, message, at, publish=sink.publish: (  # type: ignore[method-assign]
-        publish(topic, message, at), len(scans(sink)) < 60 or stop.set())
-    driver.run(stop)
-    assert wire.closed and len(scans(sink)) == 60 and sink.events == []
-    first_step_ns = SPEC.first_step * (60 / 2143 / 1024) * 1e9  # 2143 rpm, 1024 steps a turn
+    stream_scans(wire, driver, sink, 60)
+    assert sink.events == []
     # each stamp is its device time through the mapping, plus the time the laser takes from
     # step 0 (where the device latches its timestamp) to the first step
-    assert all(abs(scan.stamp_ns - driver.clock.to_host(device_ms * 1_000_000) - first_step_ns)
+    assert all(abs(scan.stamp_ns - driver.clock.to_host(device_ms * 1_000_000) - FIRST_STEP_NS)
                < 1 for (device_ms, _), scan in zip(emulator.latched, scans(sink), strict=True))
-    latched = np.array([host for _, host in emulator.latched])
-    errors = np.array([scan.stamp_ns - first_step_ns for scan in scans(sink)]) - latched
     # The device counts whole milliseconds, so the TM1 offset and each scan's count are each
     # within 1 ms of the truth, the same way: the stamps are under 1 ms off the latch, plus the
     # drift since the exchange. (The mean of the exchanges instead of their median is 3.5 ms.)
     since_sync_s = clock.now - synchronised
-    assert np.abs(errors).max() < 1e6 + drift_ppm * 1e-6 * since_sync_s * 1e9
+    assert np.abs(latch_errors(emulator, sink)).max() < 1e6 + drift_ppm * 1e-6 * since_sync_s * 1e9
 
 
-def test_clock_jump_is_an_event_and_stamps_stay_continuous(tmp_path):
-    with laser(tmp_path) as (emulator, _driver, sink):
-        wait_until(lambda: len(scans(sink)) >= 10)
-        emulator.jump_clock(5000)
-        wait_until(lambda: "clock" in sink.kinds())
-        count = len(scans(sink))
-        wait_until(lambda: len(scans(sink)) >= count + 10)
-    # The first scan after the jump re-anchors the mapping: its own arrival jitter (well under a
-    # scan period, even on a loaded host) is all the stamps may wobble by, never the 5 s.
-    gaps = np.diff([scan.stamp_ns for scan in scans(sink)]) / 1e9
-    assert gaps.max() < 0.5 and gaps.min() > -0.028
-    jumps = [float(text.split("by ")[1].split(" ms")[0]) for _, kind, text, _ in sink.events
-             if kind == "clock"]
-    assert jumps == [pytest.approx(5000, abs=28)]
+def test_timestamp_wrap_keeps_stamps_continuous(monkeypatch):
+    start = (1 << 24) - 300  # the 24-bit millisecond timer wraps 0.3 s after power-up
+    _clock, wire, emulator, driver, sink = virtual_laser(monkeypatch, clock_start_ms=start)
+    stream_scans(wire, driver, sink, 40)
+    counts = np.array([device_ms for device_ms, _ in emulator.latched])
+    assert (np.diff(counts) < 0).sum() == 1  # the counter wrapped once, mid-run
+    # no 4.66 h leap at the wrap: every stamp stays within the 1 ms tick of its latch time
+    assert np.abs(latch_errors(emulator, sink)).max() < 1e6
+    assert sink.events == []
+
+
+def test_clock_jump_is_an_event_and_stamps_stay_continuous(monkeypatch):
+    _clock, wire, emulator, driver, sink = virtual_laser(monkeypatch)
+
+    def jump_after_ten(count: int) -> None:
+        if count == 10:
+            emulator.jump_clock(5000)
+
+    stream_scans(wire, driver, sink, 30, jump_after_ten)
+    assert emulator.stats["clock_jump"] == 1
+    counts = np.array([device_ms for device_ms, _ in emulator.latched])
+    assert np.flatnonzero(np.diff(counts) > 1000).tolist() == [9]  # from the 11th scan on
+    # The 11th scan re-anchors the mapping on arrival times: the jump it reports is 5 s less
+    # at most the 1 ms tick (its count and the lowest before it are each truncated) ...
+    [(source, kind, text, _)] = sink.events
+    jump_ms = float(text.split("by ")[1].split(" ms")[0])
+    assert (source, kind) == ("hokuyo", "clock") and 4999 < jump_ms <= 5000
+    # ... and the stamps stay on the latch times, before and after: the TM1 offset's tick and
+    # the scan's own tick before, plus the re-anchoring sample's tick after (never the 5 s)
+    errors = latch_errors(emulator, sink)
+    assert np.abs(errors[:10]).max() < 1e6 and np.abs(errors[10:]).max() < 2e6
 
 
 def test_missing_port_is_named(tmp_path):
