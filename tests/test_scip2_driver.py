@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import serial
 from support.devices import wait_until
+from support.wire import VirtualTime, Wire
 
 from dflog.errors import ConfigError, DeviceError
 from dflog.world.rig import LaserSpec, Mount
@@ -142,72 +143,6 @@ def test_reconnects_after_the_port_closes_and_reopens(tmp_path):
     assert emulator.stats["unplug"] == 1
 
 
-class VirtualTime:
-    """The one clock of a device and its host, moved only by the wire below: the mapping is
-    then measured against exactly known times, whatever the machine's load."""
-
-    def __init__(self) -> None:
-        self.now = 1000.0  # monotonic s
-
-    def monotonic(self) -> float:
-        return self.now
-
-    def host_ns(self) -> int:
-        return 1_700_000_000_000_000_000 + round(self.now * 1e9)
-
-
-class Wire:
-    """A serial port (the part of ``serial.Serial`` the driver uses) joined to an emulator's
-    port (``PtyPort``'s ``send``) on virtual time: a request reaches the device ``OUT_S``
-    after it is written and its answer is back ``BACK_S`` later, but every 4th answer is held
-    up ``HICCUP_S`` (a scheduling hiccup: the midpoint of that TM1 exchange is 15 ms late).
-    When nothing waits, reading moves the time on to the device's next frame, which comes
-    ``OUT_S`` after the device sent it, until ``stop`` is set. Clock jumps asked of the device
-    happen when the driver next reads."""
-
-    OUT_S, BACK_S, HICCUP_S = 0.001, 0.001, 0.031
-
-    def __init__(self, clock: VirtualTime, stop: threading.Event) -> None:
-        self.clock = clock
-        self.stop = stop
-        self.device: Scip2Emulator | None = None
-        self.inbox = bytearray()
-        self.writes = 0
-        self.closed = False
-
-    def send(self, data: bytes) -> bool:  # the emulator's side
-        self.inbox += data
-        return True
-
-    def write(self, data: bytes) -> None:
-        assert self.device is not None
-        self.clock.now += self.OUT_S
-        self.device.receive(data, self.clock.now)
-        self.writes += 1
-        self.clock.now += self.HICCUP_S if self.writes % 4 == 0 else self.BACK_S
-
-    @property
-    def in_waiting(self) -> int:
-        assert self.device is not None
-        self.device._timed_faults(self.clock.now)  # a clock jump the test asked for
-        due = self.clock.now
-        while not self.inbox and not self.stop.is_set() and due < self.clock.now + 1.0:
-            due = self.device.tick(max(due, self.clock.now))
-            if not self.inbox:
-                self.clock.now = max(due, self.clock.now)
-        if self.inbox:
-            self.clock.now += self.OUT_S
-        return len(self.inbox)
-
-    def read(self, size: int) -> bytes:
-        data = bytes(self.inbox[:size])
-        del self.inbox[:size]
-        return data
-
-    def close(self) -> None:
-        self.closed = True
-
-
 def virtual_laser(monkeypatch, **options) -> tuple[VirtualTime, Wire, Scip2Emulator,
                                                     Scip2Laser, CollectingSink]:
     """The real driver connected to the real emulator over a :class:`Wire` on virtual time."""
@@ -216,10 +151,8 @@ def virtual_laser(monkeypatch, **options) -> tuple[VirtualTime, Wire, Scip2Emula
     import recorders.emulators.scip2 as emulator_module
 
     clock = VirtualTime()
-    monkeypatch.setattr(device_module, "time", clock)
-    monkeypatch.setattr(emulator_module, "time", clock)
-    monkeypatch.setattr(emulator_module, "host_time_ns", clock.host_ns)
-    monkeypatch.setattr(driver_module, "host_time_ns", clock.host_ns)
+    clock.install(monkeypatch, times=(device_module, emulator_module),
+                  host_times=(emulator_module, driver_module))
     wire = Wire(clock, threading.Event())
     monkeypatch.setattr(driver_module, "open_port", lambda *_: wire)
     emulator = Scip2Emulator(wire, SPEC, ramp, **options)  # type: ignore[arg-type]

@@ -1,0 +1,91 @@
+"""A device and its driver on virtual time: the real driver against the real emulator over an
+in-memory wire, so that clock mappings are measured against exactly known times, whatever the
+machine's load."""
+
+from __future__ import annotations
+
+import threading
+from types import ModuleType
+
+import pytest
+
+from recorders.emulators.device import EmulatedDevice
+
+
+class VirtualTime:
+    """The one clock of a device and its host, moved only by the wire below."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0  # monotonic s
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def host_ns(self) -> int:
+        return 1_700_000_000_000_000_000 + round(self.now * 1e9)
+
+    def install(self, monkeypatch: pytest.MonkeyPatch, *, times: tuple[ModuleType, ...] = (),
+                host_times: tuple[ModuleType, ...] = ()) -> None:
+        """Make this the ``time`` module of ``times`` and the ``host_time_ns`` of
+        ``host_times``."""
+        for module in times:
+            monkeypatch.setattr(module, "time", self)
+        for module in host_times:
+            monkeypatch.setattr(module, "host_time_ns", self.host_ns)
+
+
+class Wire:
+    """A serial port (the part of ``serial.Serial`` the drivers use) joined to an emulator's
+    port (``PtyPort``'s ``send``) on virtual time: a request reaches the device ``OUT_S``
+    after it is written and its answer is back ``BACK_S`` later, but every 4th answer is held
+    up ``HICCUP_S`` (a scheduling hiccup: the midpoint of that exchange is 15 ms late).
+    When nothing waits, reading moves the time on to the device's next frame, which comes
+    ``OUT_S`` after the device sent it (plus ``HICCUP_S`` for every ``late_every``-th delivery,
+    a driver held up on a loaded host), until ``stop`` is set. Clock jumps asked of the device
+    happen when the driver next reads."""
+
+    OUT_S, BACK_S, HICCUP_S = 0.001, 0.001, 0.031
+
+    def __init__(self, clock: VirtualTime, stop: threading.Event, late_every: int = 0) -> None:
+        self.clock = clock
+        self.stop = stop
+        self.late_every = late_every
+        self.device: EmulatedDevice | None = None
+        self.inbox = bytearray()
+        self.writes = 0
+        self.deliveries = 0
+        self.closed = False
+
+    def send(self, data: bytes) -> bool:  # the emulator's side
+        self.inbox += data
+        return True
+
+    def write(self, data: bytes) -> None:
+        assert self.device is not None
+        self.clock.now += self.OUT_S
+        self.device.receive(data, self.clock.now)
+        self.writes += 1
+        self.clock.now += self.HICCUP_S if self.writes % 4 == 0 else self.BACK_S
+
+    @property
+    def in_waiting(self) -> int:
+        assert self.device is not None
+        self.device._timed_faults(self.clock.now)  # a clock jump the test asked for
+        due = self.clock.now
+        while not self.inbox and not self.stop.is_set() and due < self.clock.now + 1.0:
+            due = self.device.tick(max(due, self.clock.now))
+            if not self.inbox:
+                self.clock.now = max(due, self.clock.now)
+        if self.inbox:
+            self.deliveries += 1
+            late = self.late_every and self.deliveries % self.late_every == 0
+            self.clock.now += self.OUT_S + (self.HICCUP_S if late else 0.0)
+        return len(self.inbox)
+
+    def read(self, size: int) -> bytes:
+        data = bytes(self.inbox[:size])
+        del self.inbox[:size]
+        return data
+
+    def close(self) -> None:
+        self.closed = True
