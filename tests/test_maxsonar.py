@@ -10,10 +10,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from support.devices import wait_until
+from support.wire import VirtualTime, Wire
 
 from dflog.errors import ConfigError, DeviceError
 from dflog.world.rig import parse_rig
 from recorders.drivers.maxsonar import (
+    RANGING_S,
+    SERIAL_S,
     DirectRing,
     MuxRing,
     open_ring,
@@ -230,24 +233,51 @@ def mux_ring(tmp_path, **options):
         emulator.stop()
 
 
-def test_mux_configures_the_firing_and_maps_the_board_clock(tmp_path):
-    with mux_ring(tmp_path, clock_start_ms=(1 << 32) - 300) as (emulator, driver, sink), \
-            running(driver):
-        assert driver.identity["sonar.mux.inputs"] == "3"
-        wait_until(lambda: len(sink.messages) >= 30)
+def test_mux_configures_the_firing_and_maps_the_board_clock(monkeypatch):
+    import recorders.drivers.board as board_module
+    import recorders.emulators.device as device_module
+    import recorders.emulators.maxsonar as emulator_module
+
+    # the driver against the board on virtual time, every 4th line it reads held up 31 ms
+    clock = VirtualTime()
+    clock.install(monkeypatch, times=(device_module, emulator_module),
+                  host_times=(emulator_module, board_module))
+    wire = Wire(clock, threading.Event(), late_every=4)
+    monkeypatch.setattr(board_module, "open_port", lambda *_: wire)
+    measures = {CHANNELS[n]: (lambda t, n=n: inches_of(n)) for n in NAMES}
+    emulator = MuxSonarEmulator(wire, measures,  # type: ignore[arg-type]
+                                clock_start_ms=(1 << 32) - 300)
+    emulator.power_up()
+    wire.device = emulator
+    rig = parse_rig(ring_toml("mux", ["wire"] * 3, [CHANNELS[n] for n in NAMES]))
+    sink = CollectingSink()
+    driver = open_ring(rig, sink)
+    driver.connect()
+    assert driver.identity["sonar.mux.inputs"] == "3"
+
+    def publish(topic, message, at, publish=sink.publish) -> None:
+        publish(topic, message, at)
+        if len(sink.messages) >= 60:  # 2.9 s of readings
+            wire.stop.set()
+
+    sink.publish = publish  # type: ignore[method-assign]
+    driver.run(wire.stop)
+    assert len(sink.messages) == 60 and sink.events == []
     got = readings(sink)
     assert {name: rng for name, rng, _ in got} == {n: inches_of(n) * 0.0254 for n in NAMES}
-    assert [CHANNELS[name] for name, _, _ in got[:3]] in ([2, 4, 7], [4, 7, 2], [7, 2, 4])
-    # The board clock wrapped (uint32 ms) and its mapping lands on the trigger times: a stamp
-    # is the board time plus the lowest lateness seen so far minus the documented latency, so
-    # it lies between the trigger (less that latency and the 1 ms tick) and the reading's own
-    # arrival less that latency, however slow the machine was (no fixed bound on the delay).
-    latency, tick = driver.latency_ns(), 1_000_000
-    fired = [(channel, host) for channel, host in emulator.fired]
-    for (topic, _, arrival), (name, _, stamp) in zip(sink.messages, got, strict=True):
-        trigger = max(host for channel, host in fired
-                      if channel == CHANNELS[name] and host <= arrival)
-        assert -latency - tick <= stamp - trigger <= arrival - trigger - latency + tick, topic
+    fired = list(emulator.fired)[:60]  # one more may be on its way
+    assert [CHANNELS[name] for name, _, _ in got] == [channel for channel, _ in fired] == \
+        [2, 4, 7] * 20  # the rig's firing order s2, s1, s3
+    assert emulator.timer.ms() > 1 << 32  # the uint32 board clock wrapped 0.3 s in
+    # Each stamp is its board time plus the lowest lateness seen minus the documented latency:
+    # the trigger time plus the difference of the wire's delay (the EZ1's cycle and reading,
+    # then the wire) and the documented one, less the board's 1 ms tick, late lines or not
+    # (give or take the 256 ns a float64 resolves of an envelope near 1.7e18 ns).
+    offset = round((RANGING_S + SERIAL_S + Wire.OUT_S) * 1e9) - driver.latency_ns()
+    errors = np.array([stamp - host - offset for (_, _, stamp), (_, host) in zip(got, fired,
+                                                                                 strict=True)])
+    tick, ulp = 1_000_000, 256
+    assert (errors > -tick - ulp).all() and (errors <= ulp).all()
 
 
 @pytest.mark.parametrize(("fault", "kind"), [("flip", "checksum"), ("garbage", "resync"),
