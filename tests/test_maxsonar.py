@@ -243,7 +243,7 @@ def test_mux_configures_the_firing_and_maps_the_board_clock(monkeypatch):
     clock.install(monkeypatch, times=(device_module, emulator_module),
                   host_times=(emulator_module, board_module))
     wire = Wire(clock, threading.Event(), late_every=4)
-    monkeypatch.setattr(board_module, "open_port", lambda *_: wire)
+    monkeypatch.setattr(board_module, "open_port", lambda *_: wire.open())
     measures = {CHANNELS[n]: (lambda t, n=n: inches_of(n)) for n in NAMES}
     emulator = MuxSonarEmulator(wire, measures,  # type: ignore[arg-type]
                                 clock_start_ms=(1 << 32) - 300)

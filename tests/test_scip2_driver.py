@@ -154,7 +154,7 @@ def virtual_laser(monkeypatch, **options) -> tuple[VirtualTime, Wire, Scip2Emula
     clock.install(monkeypatch, times=(device_module, emulator_module),
                   host_times=(emulator_module, driver_module))
     wire = Wire(clock, threading.Event())
-    monkeypatch.setattr(driver_module, "open_port", lambda *_: wire)
+    monkeypatch.setattr(driver_module, "open_port", lambda *_: wire.open())
     emulator = Scip2Emulator(wire, SPEC, ramp, **options)  # type: ignore[arg-type]
     emulator.power_up()
     wire.device = emulator

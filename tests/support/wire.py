@@ -8,7 +8,10 @@ import threading
 from types import ModuleType
 
 import pytest
+import serial
 
+from dflog.errors import DeviceError
+from recorders.drivers.serialport import Backoff
 from recorders.emulators.device import EmulatedDevice
 
 
@@ -33,6 +36,18 @@ class VirtualTime:
         for module in host_times:
             monkeypatch.setattr(module, "host_time_ns", self.host_ns)
 
+    def backoff(self) -> type[Backoff]:
+        """A :class:`Backoff` whose delays pass on this clock (the driver waits 0 s of real
+        time for each)."""
+        clock = self
+
+        class VirtualBackoff(Backoff):
+            def next_delay(self) -> float:
+                clock.now += super().next_delay()
+                return 0.0
+
+        return VirtualBackoff
+
 
 class Wire:
     """A serial port (the part of ``serial.Serial`` the drivers use) joined to an emulator's
@@ -41,8 +56,9 @@ class Wire:
     up ``HICCUP_S`` (a scheduling hiccup: the midpoint of that exchange is 15 ms late).
     When nothing waits, reading moves the time on to the device's next frame, which comes
     ``OUT_S`` after the device sent it (plus ``HICCUP_S`` for every ``late_every``-th delivery,
-    a driver held up on a loaded host), until ``stop`` is set. Clock jumps asked of the device
-    happen when the driver next reads."""
+    a driver held up on a loaded host), until ``stop`` is set. Clock jumps and unplugs asked of
+    the device happen when the driver next reads or opens the port; unplugged, the wire fails
+    as a vanished USB device does, and opening it fails as a missing port does."""
 
     OUT_S, BACK_S, HICCUP_S = 0.001, 0.001, 0.031
 
@@ -55,13 +71,37 @@ class Wire:
         self.writes = 0
         self.deliveries = 0
         self.closed = False
+        self.plugged = True
+
+    def open(self) -> Wire:
+        """What ``open_port`` gives the driver."""
+        assert self.device is not None
+        self.device._timed_faults(self.clock.now)
+        if not self.plugged:
+            raise DeviceError("port wire does not exist (is the device plugged in?)")
+        self.closed = False
+        return self
+
+    def unplug(self) -> None:  # the emulator's side, as PtyPort's
+        self.plugged = False
+        self.inbox.clear()
+
+    def plug(self) -> None:
+        self.plugged = True
+
+    def _check_plugged(self) -> None:
+        if not self.plugged:
+            raise serial.SerialException("device reports readiness to read but returned no "
+                                         "data (device disconnected or multiple access on port?)")
 
     def send(self, data: bytes) -> bool:  # the emulator's side
-        self.inbox += data
-        return True
+        if self.plugged:
+            self.inbox += data
+        return self.plugged
 
     def write(self, data: bytes) -> None:
         assert self.device is not None
+        self._check_plugged()
         self.clock.now += self.OUT_S
         self.device.receive(data, self.clock.now)
         self.writes += 1
@@ -70,7 +110,8 @@ class Wire:
     @property
     def in_waiting(self) -> int:
         assert self.device is not None
-        self.device._timed_faults(self.clock.now)  # a clock jump the test asked for
+        self.device._timed_faults(self.clock.now)
+        self._check_plugged()
         due = self.clock.now
         while not self.inbox and not self.stop.is_set() and due < self.clock.now + 1.0:
             due = self.device.tick(max(due, self.clock.now))
