@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import serial
 from support.devices import wait_until
+from support.wire import VirtualTime, Wire
 
 from dflog.errors import ConfigError, DeviceError
 from dflog.recording.messages import quaternion_to_yaw
@@ -143,10 +144,60 @@ def test_board_damage_and_unplug_are_events(tmp_path):
     kinds = sink.kinds()
     assert "checksum" in kinds and "resync" in kinds
     assert kinds.index("disconnect") < kinds.index("reconnect")
-    # the board came back zeroed; the poses go on from where they were, not from its new zero
+    # the board came back zeroed (where the poses then go is measured on virtual time below)
     assert any("board restarted" in text for _, _, text, _ in sink.events), sink.events
-    positions = np.array([(p.x, p.y) for p in sink.on("/pose")])
-    assert np.hypot(*np.diff(positions, axis=0).T).max() < 0.5  # 0.3 m/s, < 1 s away
+
+
+def test_poses_continue_from_the_last_one_after_a_board_restart(monkeypatch):
+    import recorders.drivers.board as board_module
+    import recorders.drivers.serialport as serialport_module
+    import recorders.emulators.device as device_module
+
+    # the driver against the board on virtual time: the poses' spacing is exactly known
+    clock = VirtualTime()
+    clock.install(monkeypatch, times=(device_module, serialport_module),
+                  host_times=(board_module,))
+    monkeypatch.setattr(board_module, "Backoff", clock.backoff())
+    wire = Wire(clock, threading.Event())
+    monkeypatch.setattr(board_module, "open_port", lambda *_: wire.open())
+    emulator = OdometryBoardEmulator(wire, circle, wheel_base=WHEEL_BASE,  # type: ignore[arg-type]
+                                     ticks_per_metre=TICKS, seed=1)
+    emulator.power_up()
+    wire.device = emulator
+    sink = CollectingSink()
+    driver = OdometryBoard(spec(port="wire"), sink, "wire")
+    driver.connect()
+
+    def publish(topic, message, at, publish=sink.publish) -> None:
+        publish(topic, message, at)
+        if len(sink.messages) == 20:
+            emulator.inject("flip")
+            emulator.inject("garbage")
+        elif len(sink.messages) == 40:  # 0.8 s in: 0.24 m from the start
+            emulator.unplug_for(0.3)
+        elif len(sink.messages) == 60:
+            wire.stop.set()
+
+    sink.publish = publish  # type: ignore[method-assign]
+    driver.run(wire.stop)
+    assert (emulator.stats["flip"], emulator.stats["garbage"], emulator.stats["unplug"]) == \
+        (1, 1, 1)
+    kinds = sink.kinds()
+    assert "checksum" in kinds and "resync" in kinds
+    assert kinds.index("disconnect") < kinds.index("reconnect")
+    # the board came back zeroed; the poses go on from where they were, not from its new zero:
+    # the first after the reconnection (0.3 s and more later) is the last before it; every other
+    # one is the 6 mm the robot drives (0.3 m/s) in the board's 20 ms period from the one before,
+    # 12 mm after the flipped line, give or take the board's mm rounding
+    assert any("board restarted" in text for _, _, text, _ in sink.events), sink.events
+    poses = sink.on("/pose")
+    steps = np.hypot(*np.diff([(p.x, p.y) for p in poses], axis=0).T)
+    arrivals = [at for _, _, at in sink.messages]
+    assert steps[39] < 1e-9 and arrivals[40] - arrivals[39] > 0.3e9
+    periods = np.ones(len(steps))
+    periods[19] = 2  # the flipped 21st line was dropped
+    periods[39] = 0
+    assert np.abs(steps - 0.006 * periods).max() < 0.0015
 
 
 def test_silent_port_is_refused_with_the_port_name(tmp_path):
