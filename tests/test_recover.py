@@ -237,24 +237,32 @@ with RecordingWriter(sys.argv[1], session={"test": "kill"}, live=True) as writer
 """
 
 
+def noted_log_times(side: Path) -> np.ndarray:
+    """The log times (ns) of the messages the writer script noted, in order (whole lines)."""
+    lines = side.read_text().split("\n")[:-1] if side.exists() else []
+    return np.array(lines, dtype=np.int64)
+
+
 @pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_everything_logged_a_second_before_a_kill_survives_it(tmp_path):
     rec, side, out = tmp_path / "live.mcap", tmp_path / "written.txt", tmp_path / "out.mcap"
     writer = subprocess.Popen([sys.executable, "-c", WRITER_SCRIPT, str(rec), str(side)])
     try:
         deadline = time.monotonic() + 60
-        while not (side.exists() and side.stat().st_size) and time.monotonic() < deadline:
+        while (len(noted := noted_log_times(side)) < 2 or noted[-1] - noted[0] < 3 * NS) \
+                and time.monotonic() < deadline:
             time.sleep(0.05)
-        time.sleep(3.0)
-        killed_ns = time.time_ns()
         os.kill(writer.pid, signal.SIGKILL)
     finally:
         writer.kill()
         writer.wait()
     report = recover(rec, out)
-    written = np.array(side.read_text().split(), dtype=np.int64)
+    written = noted_log_times(side)
     kept = set(open_recording(out).log_times("/sonar/s1").tolist())
-    must_survive = written[written < killed_ns - NS]
+    # A chunk is closed (and synced) before it would span more than a second of log time, so
+    # once the writer logged its last message every message over a second older is in a closed
+    # chunk, however long the writer waited for the CPU before the kill.
+    must_survive = written[written < written[-1] - NS]
     assert len(must_survive) > 100 and report.chunks >= 2
     assert not [t for t in must_survive.tolist() if t not in kept]
     assert open_recording(out).session == {"test": "kill"}
