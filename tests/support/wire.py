@@ -5,7 +5,7 @@ machine's load."""
 from __future__ import annotations
 
 import threading
-from types import ModuleType
+from types import ModuleType, SimpleNamespace
 
 import pytest
 import serial
@@ -48,12 +48,41 @@ class VirtualTime:
 
         return VirtualBackoff
 
+    def select_module(self, wires: list[Wire]) -> SimpleNamespace:
+        """A ``select`` module for drivers that wait on several wires: ``select.select`` moves
+        this clock on, ticking their devices, until one of them has something to read or the
+        timeout has passed."""
+        by_fd = {wire.fileno(): wire for wire in wires}
+
+        def select(readers: list[int], _writers: list, _errors: list,
+                   timeout: float) -> tuple[list[int], list, list]:
+            limit = self.now + timeout
+            while True:
+                waiting = [by_fd[fd] for fd in readers]
+                for wire in waiting:
+                    assert wire.device is not None
+                    wire.device._timed_faults(self.now)
+                ready = [fd for fd in readers if by_fd[fd].inbox]
+                if ready or not waiting:
+                    return ready, [], []
+                due = min(wire.device.tick(self.now) for wire in waiting  # type: ignore[union-attr]
+                          if wire.plugged)
+                if any(wire.inbox for wire in waiting):
+                    continue
+                if due > limit:
+                    self.now = max(limit, self.now)
+                    return [], [], []
+                self.now = max(due, self.now)
+
+        return SimpleNamespace(select=select)
+
 
 class Wire:
     """A serial port (the part of ``serial.Serial`` the drivers use) joined to an emulator's
     port (``PtyPort``'s ``send``) on virtual time: a request reaches the device ``OUT_S``
-    after it is written and its answer is back ``BACK_S`` later, but every 4th answer is held
-    up ``HICCUP_S`` (a scheduling hiccup: the midpoint of that exchange is 15 ms late).
+    after it is written and the writer goes on ``BACK_S`` later, but every ``held_every``-th
+    write is held up ``HICCUP_S`` (a scheduling hiccup: the midpoint of that exchange is 15 ms
+    late).
     When nothing waits, reading moves the time on to the device's next frame, which comes
     ``OUT_S`` after the device sent it (plus ``HICCUP_S`` for every ``late_every``-th delivery,
     a driver held up on a loaded host), until ``stop`` is set. Clock jumps and unplugs asked of
@@ -62,10 +91,12 @@ class Wire:
 
     OUT_S, BACK_S, HICCUP_S = 0.001, 0.001, 0.031
 
-    def __init__(self, clock: VirtualTime, stop: threading.Event, late_every: int = 0) -> None:
+    def __init__(self, clock: VirtualTime, stop: threading.Event, *, late_every: int = 0,
+                 held_every: int = 4) -> None:
         self.clock = clock
         self.stop = stop
         self.late_every = late_every
+        self.held_every = held_every
         self.device: EmulatedDevice | None = None
         self.inbox = bytearray()
         self.writes = 0
@@ -105,15 +136,16 @@ class Wire:
         self.clock.now += self.OUT_S
         self.device.receive(data, self.clock.now)
         self.writes += 1
-        self.clock.now += self.HICCUP_S if self.writes % 4 == 0 else self.BACK_S
+        held = self.held_every and self.writes % self.held_every == 0
+        self.clock.now += self.HICCUP_S if held else self.BACK_S
 
     @property
     def in_waiting(self) -> int:
         assert self.device is not None
         self.device._timed_faults(self.clock.now)
         self._check_plugged()
-        due = self.clock.now
-        while not self.inbox and not self.stop.is_set() and due < self.clock.now + 1.0:
+        due, limit = self.clock.now, self.clock.now + 1.0
+        while not self.inbox and not self.stop.is_set() and self.clock.now < limit:
             due = self.device.tick(max(due, self.clock.now))
             if not self.inbox:
                 self.clock.now = max(due, self.clock.now)
@@ -122,6 +154,12 @@ class Wire:
             late = self.late_every and self.deliveries % self.late_every == 0
             self.clock.now += self.OUT_S + (self.HICCUP_S if late else 0.0)
         return len(self.inbox)
+
+    def fileno(self) -> int:
+        return id(self)
+
+    def reset_input_buffer(self) -> None:
+        self.inbox.clear()
 
     def read(self, size: int) -> bytes:
         data = bytes(self.inbox[:size])
