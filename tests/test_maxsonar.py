@@ -165,19 +165,59 @@ def direct_ring(tmp_path, **options):
             emulator.stop()
 
 
-def test_direct_ring_fires_in_order_and_stamps_the_trigger(tmp_path):
-    with direct_ring(tmp_path) as (_emulators, driver, sink), running(driver):
-        wait_until(lambda: len(sink.messages) >= 12)
+def test_direct_ring_fires_in_order_and_stamps_the_trigger(monkeypatch):
+    import recorders.drivers.maxsonar as driver_module
+    import recorders.emulators.device as device_module
+
+    # the driver against three sensors on virtual time: when each trigger went out is known
+    clock = VirtualTime()
+    clock.install(monkeypatch, times=(device_module, driver_module), host_times=(driver_module,))
+    wires = {name: Wire(clock, threading.Event(), held_every=0) for name in NAMES}
+    triggered: dict[str, list[int]] = {name: [] for name in NAMES}
+    for name, wire in wires.items():
+        wire.device = DirectSonarEmulator(wire, name,  # type: ignore[arg-type]
+                                          lambda t, n=name: inches_of(n))
+        wire.device.power_up()
+
+        def receive(data, now, device=wire.device, noted=triggered[name]) -> None:
+            noted.append(clock.host_ns())  # when the byte got to the sensor
+            DirectSonarEmulator.receive(device, data, now)
+
+        wire.device.receive = receive  # type: ignore[method-assign]
+    monkeypatch.setattr(driver_module, "open_port", lambda port, *_: wires[port].open())
+    monkeypatch.setattr(driver_module, "select", clock.select_module(list(wires.values())))
+    rig = parse_rig(ring_toml("maxsonar", list(NAMES)))
+    sink = CollectingSink()
+    driver = open_ring(rig, sink)
+    assert isinstance(driver, DirectRing)
+    driver.connect()  # one trigger each, to check every sensor answers
+    stop = threading.Event()
+
+    def publish(topic, message, at, publish=sink.publish) -> None:
+        publish(topic, message, at)
+        if len(sink.messages) >= 30:
+            stop.set()
+
+    sink.publish = publish  # type: ignore[method-assign]
+    driver.run(stop)
+    assert sink.events == []
     got = readings(sink)
     assert {name: rng for name, rng, _ in got} == {n: inches_of(n) * 0.0254 for n in NAMES}
-    order = [name for name, _, _ in got]
-    start = ("s2", "s1", "s3").index(order[0])
-    cycle = ("s2", "s1", "s3")[start:] + ("s2", "s1", "s3")[:start]
-    assert order == [cycle[i % 3] for i in range(len(order))]
+    # the rig's firing order (after the stop, readings in flight still come in)
+    assert [name for name, _, _ in got] == (["s2", "s1", "s3"] * 11)[:len(got)]
+    assert len(got) >= 30
+    # every reading is stamped when its sensor's trigger went out: within the write of the
+    # byte, which gets there OUT_S after the write begins and returns BACK_S after that; the
+    # stamps are the rig's 49 ms apart
+    sent = np.array([triggered[name][1 + index // 3] for index, (name, _, _) in enumerate(got)])
     stamps = np.array([stamp for _, _, stamp in got])
-    assert (np.diff(stamps) > 0).all()
-    for _topic, message, log_time in sink.messages:  # stamp = trigger, before the reading came
-        assert message.stamp_ns < log_time
+    assert (stamps - sent >= -Wire.OUT_S * 1e9 - 1).all()
+    assert (stamps - sent <= Wire.BACK_S * 1e9 + 1).all()
+    assert np.abs(np.diff(stamps) - 49_000_000).max() <= 1
+    # and it came one EZ1 cycle and its 9600-baud reading after the trigger
+    arrivals = np.array([at for _, _, at in sink.messages])
+    assert np.abs(arrivals - sent - round((RANGING_S + SERIAL_S) * 1e9)).max() <= 1
+    for _topic, message, _ in sink.messages:
         assert message.field_of_view == pytest.approx(2 * np.radians(15.0))
 
 
