@@ -331,7 +331,7 @@ def test_mux_damage_costs_only_the_damaged_line(tmp_path, fault, kind):
         wait_until(lambda: len(sink.messages) >= count + 3)
         emulator.pause()
         time.sleep(0.1)
-        wait_until(lambda: len(sink.messages) >= emulator.stats["reading"], timeout=3)
+        wait_until(lambda: len(sink.messages) >= emulator.stats["reading"])
         emitted = emulator.stats["reading"]
     assert kind in sink.kinds()
     assert len(sink.messages) == emitted  # nothing lost but the damaged line

@@ -66,7 +66,7 @@ def drained(emulator: Scip2Emulator, sink: CollectingSink) -> int:
     """Pause the device, wait until every scan it sent is in, return how many it sent intact."""
     emulator.pause()
     time.sleep(0.1)
-    wait_until(lambda: len(scans(sink)) >= emulator.stats["scan"], timeout=3)
+    wait_until(lambda: len(scans(sink)) >= emulator.stats["scan"])
     return emulator.stats["scan"]
 
 
