@@ -145,6 +145,11 @@ def test_mixed_wiring_is_refused():
 
 # --- direct ring -----------------------------------------------------------------------------
 
+# how long the driver waits for a sensor's first reading over the ptys (0.3 s by default, for
+# the 54 ms an EZ1 takes): a loaded host can hold an emulator up for a second or two
+PATIENT_S = 2.0
+
+
 @contextlib.contextmanager
 def direct_ring(tmp_path, **options):
     ports = {name: PtyPort(tmp_path / name) for name in NAMES}
@@ -157,6 +162,7 @@ def direct_ring(tmp_path, **options):
     sink = CollectingSink()
     driver = open_ring(rig, sink)
     assert isinstance(driver, DirectRing)
+    driver.reply_timeout = PATIENT_S
     try:
         yield emulators, driver, sink
     finally:
@@ -243,9 +249,11 @@ def test_direct_sensor_that_never_answers_is_named(tmp_path):
     for emulator in emulators:
         emulator.start()
     rig = parse_rig(ring_toml("maxsonar", [str(ports[n].path) for n in NAMES]))
+    driver = open_ring(rig, CollectingSink())
+    driver.reply_timeout = PATIENT_S  # s1 and s2 answer even on a stalled host
     try:
         with pytest.raises(DeviceError, match=rf"sonar s3 on {ports['s3'].path}: no R###"):
-            open_ring(rig, CollectingSink()).connect()
+            driver.connect()
     finally:
         for emulator in emulators:
             emulator.stop()
