@@ -26,6 +26,24 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 PATIENCE_S = 300  # only how long a hung command may take to be noticed, not a speed bound
 
 
+def python_code(code: str, folder: Path) -> subprocess.CompletedProcess:
+    """``code`` run by a fresh Python in ``folder`` (the interpreter's own start, hooks and
+    handlers as a new process has them)."""
+    return subprocess.run([sys.executable, "-c", code], cwd=folder, capture_output=True,
+                          text=True, timeout=PATIENCE_S)
+
+
+def while_importing(module: str, action: str) -> str:
+    """Code that runs ``action`` (a statement) when ``module`` is first asked for, from an
+    import finder put first on ``sys.meta_path``: a signal at an exact point of a load."""
+    return ("import os, signal, sys\n"
+            "class At:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            f"        if name == {module!r}:\n"
+            f"            {action}\n"
+            "sys.meta_path.insert(0, At())\n")
+
+
 def run_until(argv: list[str], ready: Callable[[], bool], number: int,
               ) -> subprocess.CompletedProcess:
     """Run ``dflog argv``, send ``number`` to its session once ``ready()``, and wait for it.
@@ -142,29 +160,17 @@ def test_a_signal_while_a_command_starts_up_is_one_line(raised, status, line, mo
 
 
 def test_a_ctrl_c_while_the_command_line_module_loads_is_one_line_and_130(tmp_path):
-    code = ("import sys\n"
-            "class CtrlC:  # a Ctrl-C while dflog.errors is being imported\n"
-            "    def find_spec(self, name, path=None, target=None):\n"
-            "        if name == 'dflog.errors':\n"
-            "            raise KeyboardInterrupt\n"
-            "sys.meta_path.insert(0, CtrlC())\n"
-            "import dflog.app.cli\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=PATIENCE_S)
+    code = (while_importing("dflog.errors", "raise KeyboardInterrupt")
+            + "import dflog.app.cli\n")
+    done = python_code(code, tmp_path)
     assert (done.returncode, done.stderr) == (130, "dflog: interrupted\n")
 
 
 def test_a_sigterm_while_the_command_line_module_loads_is_one_line_and_143(tmp_path):
-    code = ("import os, signal, sys\n"
-            "class Term:  # a SIGTERM while argparse is being imported\n"
-            "    def find_spec(self, name, path=None, target=None):\n"
-            "        if name == 'argparse':\n"
-            "            os.kill(os.getpid(), signal.SIGTERM)\n"
-            "sys.meta_path.insert(0, Term())\n"
-            "import dflog.app.cli\n"
+    code = (while_importing("argparse", "os.kill(os.getpid(), signal.SIGTERM)")
+            + "import dflog.app.cli\n"
             "print('went on')\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=PATIENCE_S)
+    done = python_code(code, tmp_path)
     assert (done.returncode, done.stdout, done.stderr) == (143, "", "dflog: stopped by SIGTERM\n")
 
 
@@ -173,8 +179,7 @@ def test_loading_the_command_line_module_leaves_the_sigterm_handler_as_it_was(tm
             "before = signal.getsignal(signal.SIGTERM)\n"
             "import dflog.app.cli\n"
             "print(signal.getsignal(signal.SIGTERM) is before)\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=PATIENCE_S)
+    done = python_code(code, tmp_path)
     assert (done.returncode, done.stdout) == (0, "True\n")
 
 
@@ -376,8 +381,7 @@ def test_a_failed_load_of_the_command_line_module_takes_its_hooks_out(tmp_path):
             "    pass\n"
             "print(sys.excepthook is sys.__excepthook__,\n"
             "      signal.getsignal(signal.SIGTERM) == signal.SIG_DFL)\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=PATIENCE_S)
+    done = python_code(code, tmp_path)
     assert (done.returncode, done.stdout) == (0, "True True\n")
 
 
@@ -388,14 +392,9 @@ def test_loading_the_command_line_module_again_leaves_a_commands_handlers_alone(
             "signal.signal(signal.SIGTERM, mine)\n"
             "sys.excepthook = hook\n"
             "seen = []\n"
-            "class Watch:  # what the handlers are while the module loads\n"
-            "    def find_spec(self, name, path=None, target=None):\n"
-            "        if name == 'argparse':\n"
-            "            seen.append((signal.getsignal(signal.SIGTERM) is mine,\n"
-            "                         sys.excepthook is hook))\n"
-            "sys.meta_path.insert(0, Watch())\n"
-            "import dflog.app.cli\n"
+            + while_importing("argparse", "seen.append((signal.getsignal(signal.SIGTERM) is "
+                                          "mine, sys.excepthook is hook))")
+            + "import dflog.app.cli\n"
             "print(seen, signal.getsignal(signal.SIGTERM) is mine, sys.excepthook is hook)\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=PATIENCE_S)
+    done = python_code(code, tmp_path)
     assert (done.returncode, done.stdout) == (0, "[(True, True)] True True\n")
