@@ -195,8 +195,8 @@ def _mounts(rec: Recording) -> dict[str, tuple[float, float, float]]:
         for t in rec.transforms():
             mounts[t.child_frame_id] = (t.x, t.y, quaternion_to_yaw(t.qx, t.qy, t.qz, t.qw))
     if rec.rig:
-        for spec in (*rec.rig.sonars, *([rec.rig.laser] if rec.rig.laser else [])):
-            mounts[spec.frame_id] = (spec.mount.x, spec.mount.y, spec.mount.yaw)
+        for spec in rec.rig.sensors:
+            mounts[spec.frame_id] = tuple(spec.mount)
     return mounts
 
 

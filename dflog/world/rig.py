@@ -63,7 +63,7 @@ import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import tomli_w
 
@@ -86,9 +86,9 @@ SONAR_TRANSPORT_KINDS = ("maxsonar", "mux")
 ODOMETRY_SOURCES = ("odometry", "stations", "fixed", "simulated", "imported")
 
 
-@dataclass(frozen=True)
-class Mount:
-    """A sensor's pose in the base frame: position (m) and heading ``yaw`` (rad, anticlockwise)."""
+class Mount(NamedTuple):
+    """A sensor's pose in the base frame: position (m) and heading ``yaw`` (rad, anticlockwise);
+    an SE(2) pose as ``dflog.world.se2`` composes them."""
 
     x: float
     y: float

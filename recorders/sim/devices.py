@@ -35,7 +35,7 @@ SONAR_MAX_INCHES = 254
 
 def sensor_pose(x: float, y: float, theta: float, mount: Mount) -> tuple[float, float, float]:
     """World pose of a sensor mounted at ``mount`` (base_link frame) on a robot at (x, y, theta)."""
-    return compose((x, y, theta), (mount.x, mount.y, mount.yaw))
+    return compose((x, y, theta), mount)
 
 
 def laser_accuracy(distance: np.ndarray) -> np.ndarray:
