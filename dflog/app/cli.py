@@ -70,8 +70,7 @@ except BaseException as error:
 # help needs no imports.
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("dflog.app.commands.demo", "run the whole pipeline on the shipped sample data"),
-    "info": ("dflog.app.commands.info",
-             "summarise a recording: channels, rates, gaps, rig, problems"),
+    "info": ("dflog.app.commands.info", "a recording's channels, rates, gaps, rig, problems"),
     "recover": ("dflog.app.commands.recover", "turn a cut or crashed recording into a valid file"),
     "simulate": ("dflog.app.commands.simulate", "simulate the rig in a shipped environment"),
     "record": ("dflog.app.commands.record", "record a field session from the real sensors"),
@@ -80,8 +79,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "build": ("dflog.app.commands.build", "rebuild LGMs, conventional, DF and fused maps"),
     "view": ("dflog.app.commands.view", "scrub through the mapping in Rerun"),
     "metrics": ("dflog.app.commands.metrics", "Table 1 and blueprint metrics over many recordings"),
-    "study": ("dflog.app.commands.study",
-              "a declared experiment: configurations x recordings, paired statistics, figures"),
+    "study": ("dflog.app.commands.study", "a declared experiment: paired statistics, figures"),
     "figure": ("dflog.app.commands.figure", "the map panel of one recording as a PNG"),
     "tune": ("dflog.app.commands.tune", "search dedicated-filter presets against blueprints"),
     "bench": ("dflog.app.commands.bench", "speed and memory benchmarks against named baselines"),
