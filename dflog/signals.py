@@ -56,11 +56,12 @@ def _install(handlers: Mapping[int, Handler]) -> None:
     handler is set (else one would be left noting forever)."""
     raised: BaseException | None = None
     for number, handler in handlers.items():
-        try:
-            signal.signal(number, handler)
-        except BaseException as error:
-            raised = raised or error
-            signal.signal(number, handler)  # the pending signal has been handled
+        while True:  # until the call gets through: each try runs a pending signal's handler
+            try:
+                signal.signal(number, handler)
+                break
+            except BaseException as error:
+                raised = raised or error
     if raised is not None:
         raise raised
 

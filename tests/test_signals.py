@@ -241,6 +241,25 @@ def test_a_signal_while_signals_are_deferred_reaches_its_handler_after_the_block
             signal.signal(number, handler)
 
 
+def test_handlers_are_all_set_even_when_pending_signals_raise_on_the_way(monkeypatch):
+    """``signal.signal`` first runs pending signals' handlers; two that raise, one after the
+    other, still leave every handler set, and the first exception is raised."""
+    import dflog.signals
+
+    pending = [KeyboardInterrupt("first"), KeyboardInterrupt("second")]
+    installed: dict[int, object] = {}
+
+    def signal_with_pending(number: int, handler: object) -> None:
+        if pending:
+            raise pending.pop(0)
+        installed[number] = handler
+
+    monkeypatch.setattr(dflog.signals.signal, "signal", signal_with_pending)
+    with pytest.raises(KeyboardInterrupt, match="first"):
+        dflog.signals._install({signal.SIGINT: "a", signal.SIGTERM: "b"})
+    assert installed == {signal.SIGINT: "a", signal.SIGTERM: "b"}
+
+
 def test_a_signal_while_a_fragile_package_loads_waits_until_it_has_loaded(
         tmp_path, monkeypatch, capsys):
     from dflog.app import interrupts
