@@ -418,9 +418,8 @@ def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dx
                  dys: np.ndarray, odds: np.ndarray, touched: np.ndarray, mantissa: np.ndarray,
                  beam: np.ndarray, at: int, yaw: float, angles: np.ndarray, uniform: bool,
                  reach: np.ndarray, echo: np.ndarray, axis_x: np.ndarray, axis_y: np.ndarray,
-                 beta: float, big_r: float, tol: float,
-                 max_occ: float, eps: float, clamp_lo: float, clamp_hi: float, on_axis: bool,
-                 axis_halfwidth: float) -> int:
+                 beta: float, big_r: float, tol: float, max_occ: float, eps: float,
+                 clamp_lo: float, clamp_hi: float, on_axis: bool, axis_halfwidth: float) -> int:
     """The update of a scan's first ``at`` packed cells (offsets ``dxs``, ``dys`` from the
     sensor): each cell's nearest beam, the exact cone, reach and axis tests, eq. 2-5 and the
     log-odds sum of eq. 8. ``odds``, ``touched``, ``mantissa`` and ``beam`` are scratch of at
@@ -441,7 +440,9 @@ def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dx
         for i in range(at):
             beam[i] = _nearest_beam(touched[i], beam[i], angles)
     # The touched cells are packed to the front (r, |alpha|, beam, cell), so that the model and
-    # the logarithm run only on them: a window holds many cells no beam reaches.
+    # the logarithm run only on them: a window holds many cells no beam reaches. (The sonar's
+    # cone window is nearly all cone: there, packing cost a third of the speed, so
+    # ``cone_update`` scores every cell of its window branch-free instead.)
     kept = 0
     for i in range(at):
         r, theta, k = odds[i], touched[i], beam[i]
@@ -497,9 +498,8 @@ def _window_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, or
                    res: float, x: float, y: float, yaw: float, angles: np.ndarray,
                    uniform: bool, reach: np.ndarray, echo: np.ndarray, axis_x: np.ndarray,
                    axis_y: np.ndarray, box: tuple[float, float, float, float, float],
-                   beta: float, big_r: float,
-                   tol: float, max_occ: float, eps: float, clamp_lo: float, clamp_hi: float,
-                   on_axis: bool, axis_halfwidth: float) -> int:
+                   beta: float, big_r: float, tol: float, max_occ: float, eps: float,
+                   clamp_lo: float, clamp_hi: float, on_axis: bool, axis_halfwidth: float) -> int:
     """``scan_update`` past its checks: every cell of the window around the beams' end points
     (``box``, from ``_endpoint_box``) tested and updated."""
     x_lo, x_hi, y_lo, y_hi, max_reach = box
