@@ -34,7 +34,7 @@ from dflog.recording.mcap_layout import MESSAGE_PREFIX
 from dflog.recording.messages import INFO, WARN, quaternion_to_yaw
 from dflog.recording.reader import open_recording
 from dflog.recording.schemas import SCHEMAS
-from dflog.recording.writer import RecordingWriter
+from dflog.recording.writer import IMPORTED_CHUNK_SPAN_NS, RecordingWriter
 
 
 @pytest.fixture(scope="module")
@@ -171,25 +171,24 @@ def test_no_chunk_spans_more_than_a_second_of_log_time(sample):
     assert all(c.compression == "zstd" for c in chunks)
 
 
-def test_a_writer_without_a_span_limit_closes_chunks_by_size_alone(tmp_path):
-    path = tmp_path / "by-size.mcap"
+@pytest.mark.parametrize(("every_s", "spans_s"), [
+    (3, [27, 27, 12]),         # 10 records fill a chunk before it spans a minute: 10, 10, 5
+    (25, [50] * 8 + [0]),      # a minute is reached first: 3 scans a chunk, the last alone
+])
+def test_an_importers_chunks_close_at_a_minute_or_by_size(tmp_path, every_s, spans_s):
+    path = tmp_path / "imported.mcap"
     record = len(cdr.encode(scan(T0, beams=40, seed=0))) + MESSAGE_PREFIX
-    with RecordingWriter(path, chunk_span_ns=None, chunk_bytes=10 * record - 1) as writer:
-        for k in range(25):  # one scan every 3 s: 72 s of log time
-            writer.write("/scan", scan(T0 + k * 3 * NS, beams=40, seed=k), T0 + k * 3 * NS)
+    with RecordingWriter(path, chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
+                         chunk_bytes=10 * record - 1) as writer:
+        for k in range(25):
+            stamp = T0 + k * every_s * NS
+            writer.write("/scan", scan(stamp, beams=40, seed=k), stamp)
     with open(path, "rb") as file:
         chunks = sorted(make_reader(file).get_summary().chunk_indexes,
                         key=lambda c: c.chunk_start_offset)
-    # a chunk is closed once it holds 10 message records: 10, 10 and 5 scans
     assert [c.message_end_time - c.message_start_time for c in chunks] == [
-        27 * NS, 27 * NS, 12 * NS]
+        span * NS for span in spans_s]
     assert len(open_recording(path).scans().stamp_ns) == 25
-
-
-def test_a_live_writer_refuses_to_go_without_a_span_limit(tmp_path):
-    with pytest.raises(DflogError, match="live recording needs a chunk span limit"):
-        RecordingWriter(tmp_path / "live.mcap", live=True, chunk_span_ns=None)
-    assert not (tmp_path / "live.mcap").exists()
 
 
 def test_offline_writer_is_deterministic(tmp_path):

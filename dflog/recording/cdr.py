@@ -406,7 +406,6 @@ class FixedLayout:
     (and, for a Range, its radiation type): ``size`` bytes, ``signature`` = bytes 12 to
     ``fields_offset``, then ``count`` values of ``dtype``."""
 
-    schema_name: str
     size: int
     signature: bytes
     fields_offset: int
@@ -425,8 +424,7 @@ class FixedLayout:
         if schema_name == Range.TYPE:
             src.unpack(_UINT8, 1)
         src.pos += -(src.pos - _HEADER_SIZE) % alignment
-        return cls(schema_name, len(data), bytes(data[12:src.pos]), src.pos, dtype, count,
-                   message.frame_id)
+        return cls(len(data), bytes(data[12:src.pos]), src.pos, dtype, count, message.frame_id)
 
 
 def decode_fixed(messages: Sequence[bytes | memoryview],

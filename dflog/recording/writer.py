@@ -145,20 +145,14 @@ class RecordingWriter:
                  rig_text: str | None = None, blueprint: HasToml | None = None,
                  live: bool = False, rig: Rig | None = None,
                  record_blocks: bool | None = None,
-                 chunk_span_ns: int | None = CHUNK_LOG_SPAN_NS,
-                 chunk_bytes: int = CHUNK_BYTES) -> None:
+                 chunk_span_ns: int = CHUNK_LOG_SPAN_NS, chunk_bytes: int = CHUNK_BYTES) -> None:
         """``rig`` is stored (as ``rig_text`` would be, unless that is given too) and its mounts
         are written on ``/tf_static`` right before the first message, unless that first
         message is a ``/tf_static`` of the caller's own. A chunk is closed before it would span
-        more than ``chunk_span_ns`` of log time (None: no limit, refused when ``live``) or hold
-        more than ``chunk_bytes``."""
-        if live and chunk_span_ns is None:
-            raise DflogError("a live recording needs a chunk span limit: it bounds what a crash "
-                             "loses")
+        more than ``chunk_span_ns`` of log time or hold more than ``chunk_bytes``."""
         self.path = Path(path)
         self._live = live
-        self._chunk_span_ns = 2**63 if chunk_span_ns is None else chunk_span_ns
-        self._chunk_limit = chunk_bytes
+        self._chunk_span_ns, self._chunk_limit = chunk_span_ns, chunk_bytes
         self._record_blocks = live if record_blocks is None else record_blocks
         self._rig = rig
         if rig is not None and rig_text is None:
