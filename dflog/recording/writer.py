@@ -419,7 +419,7 @@ def output_folder(path: Path, force: bool) -> Iterator[Path]:
         try:
             yield partial
             if path.is_dir():
-                _exchange(partial, path)  # partial now holds the earlier output
+                swap_paths(partial, path)  # partial now holds the earlier output
             else:
                 os.replace(partial, path)
         finally:
@@ -430,7 +430,7 @@ _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
 
 
-def _exchange(a: Path, b: Path) -> None:
+def swap_paths(a: Path, b: Path) -> None:
     """Swap two paths in one step (Linux renameat2 RENAME_EXCHANGE); elsewhere, or where the
     filesystem lacks it, two renames with a moment in between where ``b`` is missing."""
     # the symbols already loaded into this process, libc's among them: no library search

@@ -186,9 +186,11 @@ def _run(args: argparse.Namespace, spec: StudySpec) -> int:
 
 def publish(out: Path, write: Callable[[Path], None]) -> None:
     """Run ``write`` into a new hidden folder inside ``out``, then move each thing it wrote
-    into ``out`` (a file by one rename; a folder such as figures/ by two, the earlier one set
-    aside first), so an interrupted or failed ``write`` leaves the earlier results as they
+    into ``out`` (a file by one rename; a folder such as figures/ swapped with the earlier one,
+    ``swap_paths``), so an interrupted or failed ``write`` leaves the earlier results as they
     were. The simulated recordings stay where they are: they are not results."""
+    from dflog.recording.writer import swap_paths
+
     staging = out / f".results.{secrets.token_hex(4)}.partial"
     try:
         staging.mkdir()
@@ -199,7 +201,8 @@ def publish(out: Path, write: Callable[[Path], None]) -> None:
         for item in sorted(staging.iterdir()):
             target = out / item.name
             if item.is_dir() and target.is_dir():
-                os.replace(target, staging / f".{item.name}.earlier")
-            os.replace(item, target)
+                swap_paths(item, target)  # the staging folder now holds the earlier one
+            else:
+                os.replace(item, target)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
