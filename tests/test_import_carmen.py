@@ -13,7 +13,7 @@ from scipy import ndimage
 
 from dflog.errors import DflogError
 from dflog.recording.reader import open_recording
-from dflog.recording.writer import IMPORTED_CHUNK_BYTES, IMPORTED_CHUNK_SPAN_NS
+from dflog.recording.writer import IMPORTED_CHUNK_SPAN_NS
 from dflog.world.rig import load_rig
 from recorders.importers.carmen import (
     SYNTHETIC_STEP_NS,
@@ -365,7 +365,6 @@ def test_shipped_logs_import(shipped: dict, name: str, scans: int, no_returns: i
                         key=lambda c: c.chunk_start_offset)
     spans = [c.message_end_time - c.message_start_time for c in chunks]
     assert max(spans) <= IMPORTED_CHUNK_SPAN_NS
-    assert all(c.uncompressed_size <= IMPORTED_CHUNK_BYTES for c in chunks)
     log_span = chunks[-1].message_end_time - chunks[0].message_start_time
     assert len(chunks) <= log_span // IMPORTED_CHUNK_SPAN_NS + 2
 

@@ -171,6 +171,8 @@ def test_the_axis_walk_keeps_a_wide_footprint_past_a_beams_end() -> None:
         walked.axis_cost, windowed.axis_cost = 0.0, math.inf
         for grid in (walked, windowed):
             grid.update_scan(0.8, 1.0, float(heading), np.array([0.0]), np.array([1.9]), model)
+        # the cone of 0.3 rad out to 1.9 m holds about 0.3 * 19^2 = 108 cells of 10 cm; the
+        # grid's edge cuts some headings' cones short, to no fewer than 40
         assert walked.known().sum() > 40
         assert (walked.known() == windowed.known()).all()
         assert (walked.logodds == windowed.logodds).all()

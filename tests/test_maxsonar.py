@@ -219,7 +219,7 @@ def test_direct_ring_fires_in_order_and_stamps_the_trigger(monkeypatch):
     stamps = np.array([stamp for _, _, stamp in got])
     assert (stamps - sent >= -Wire.OUT_S * 1e9 - 1).all()
     assert (stamps - sent <= Wire.BACK_S * 1e9 + 1).all()
-    assert np.abs(np.diff(stamps) - 49_000_000).max() <= 1
+    assert np.abs(np.diff(stamps) - rig.firing.spacing * 1e9).max() <= 1
     # and it came one EZ1 cycle and its 9600-baud reading after the trigger
     arrivals = np.array([at for _, _, at in sink.messages])
     assert np.abs(arrivals - sent - round((RANGING_S + SERIAL_S) * 1e9)).max() <= 1

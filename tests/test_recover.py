@@ -263,6 +263,8 @@ def test_everything_logged_a_second_before_a_kill_survives_it(tmp_path):
     # once the writer logged its last message every message over a second older is in a closed
     # chunk, however long the writer waited for the CPU before the kill.
     must_survive = written[written < written[-1] - NS]
-    assert len(must_survive) > 100 and report.chunks >= 2
+    # (how many messages that is depends on the machine's speed; 3 s of log time make at
+    # least three one-second chunks whatever it is)
+    assert must_survive.size and report.chunks >= 2
     assert not [t for t in must_survive.tolist() if t not in kept]
     assert open_recording(out).session == {"test": "kill"}

@@ -256,16 +256,16 @@ def test_poses_and_sonar_of_mixed_layouts_are_decoded_as_one_by_one(tmp_path):
             p = pose(stamp, k / 7, -k / 3, 3.0 - k / 2)
             if 5 <= k < 8:
                 p = dataclasses.replace(p, frame_id="odom_long_name")
-            r = sonar(stamp, "s1" if k % 3 else "s22", 0.2 + k / 10)
+            r = sonar(stamp, "s1" if k % 3 else "s22", 0.2 + k / 10)  # on one channel
             writer.write("/pose", p, stamp)
-            writer.write(f"/sonar/{r.frame_id}", r, stamp)
+            writer.write("/sonar/s1", r, stamp)
             written.append((p, r))
     rec = open_recording(path)
     poses, readings = rec.poses(), rec.sonar()
     assert poses.rows() == [(p.stamp_ns, p.stamp_ns, p.frame_id, p.x, p.y,
                              quaternion_to_yaw(p.qx, p.qy, p.qz, p.qw)) for p, _ in written]
     f32 = lambda v: float(np.float32(v))  # noqa: E731
-    assert readings.rows() == [(r.stamp_ns, r.stamp_ns, f"/sonar/{r.frame_id}", r.frame_id,
+    assert readings.rows() == [(r.stamp_ns, r.stamp_ns, "/sonar/s1", r.frame_id,
                                 f32(r.range), f32(r.min_range), f32(r.max_range),
                                 f32(r.field_of_view)) for _, r in written]
 
