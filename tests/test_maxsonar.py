@@ -243,21 +243,24 @@ def test_direct_ring_survives_damage_and_an_unplugged_sensor(tmp_path):
     assert all(name in {"s1", "s2", "s3"} for name, *_ in sink.events)
 
 
-def test_direct_sensor_that_never_answers_is_named(tmp_path):
-    ports = {name: PtyPort(tmp_path / name) for name in NAMES}
-    emulators = [DirectSonarEmulator(ports[name], name, lambda t: 50) for name in NAMES[:2]]
-    for emulator in emulators:
-        emulator.start()
-    rig = parse_rig(ring_toml("maxsonar", [str(ports[n].path) for n in NAMES]))
-    driver = open_ring(rig, CollectingSink())
-    driver.reply_timeout = PATIENT_S  # s1 and s2 answer even on a stalled host
-    try:
-        with pytest.raises(DeviceError, match=rf"sonar s3 on {ports['s3'].path}: no R###"):
-            driver.connect()
-    finally:
-        for emulator in emulators:
-            emulator.stop()
-        ports["s3"].close()
+def test_direct_sensor_that_never_answers_is_named(monkeypatch):
+    import recorders.drivers.maxsonar as driver_module
+    import recorders.emulators.device as device_module
+
+    # on virtual time: s1 and s2 answer their trigger, s3 takes it and never answers, and the
+    # driver's reply timeout passes on the same clock however slow the host is
+    clock = VirtualTime()
+    clock.install(monkeypatch, times=(device_module, driver_module), host_times=(driver_module,))
+    wires = {name: Wire(clock, threading.Event(), held_every=0) for name in NAMES}
+    for name, wire in wires.items():
+        wire.device = DirectSonarEmulator(wire, name, lambda t: 50)  # type: ignore[arg-type]
+        wire.device.power_up()
+    wires["s3"].device.receive = lambda data, now: None  # type: ignore[method-assign]
+    monkeypatch.setattr(driver_module, "open_port", lambda port, *_: wires[port].open())
+    monkeypatch.setattr(driver_module, "select", clock.select_module(list(wires.values())))
+    driver = open_ring(parse_rig(ring_toml("maxsonar", list(NAMES))), CollectingSink())
+    with pytest.raises(DeviceError, match=r"sonar s3 on s3: no R###"):
+        driver.connect()
 
 
 # --- multiplexer -----------------------------------------------------------------------------
