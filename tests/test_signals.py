@@ -352,14 +352,14 @@ def test_a_signal_after_the_command_has_ended_changes_nothing(tmp_path):
     assert (done.returncode, done.stdout, done.stderr) == (0, "done\n", "")
 
 
-@pytest.mark.parametrize("command", ["build", "view"])
-def test_a_noted_interrupt_stops_a_build_or_view_at_its_first_step(command, tmp_path,
-                                                                   monkeypatch, capsys):
+@pytest.mark.parametrize(("command", "output"), [
+    ("build", "maps"), ("view", "view.rrd"), ("metrics", "m.csv")])
+def test_a_noted_interrupt_stops_a_command_at_its_first_step(command, output, tmp_path,
+                                                             monkeypatch, capsys):
     from dflog.app import interrupts
 
-    out = tmp_path / ("maps" if command == "build" else "view.rrd")
     monkeypatch.setattr(interrupts, "_noted", [signal.SIGTERM])  # raised, then dropped
-    assert cli.main([command, str(SHIPPED), "--out", str(out)]) == 143
+    assert cli.main([command, str(SHIPPED), "--out", str(tmp_path / output)]) == 143
     assert capsys.readouterr().err.strip().splitlines()[-1] == \
         f"dflog {command}: stopped by SIGTERM"
     assert list(tmp_path.iterdir()) == []
@@ -379,16 +379,6 @@ def test_a_noted_interrupt_stops_a_study_at_its_first_step(recordings, tmp_path,
     assert cli.main(["study", str(spec), "--out", str(out), "--workers", "1"]) == 143
     assert capsys.readouterr().err.strip().splitlines()[-1] == "dflog study: stopped by SIGTERM"
     assert [p.relative_to(out) for p in out.rglob("*") if p.is_file()] == []
-
-
-def test_a_noted_interrupt_stops_metrics_at_its_first_step(tmp_path, monkeypatch, capsys):
-    from dflog.app import interrupts
-
-    monkeypatch.setattr(interrupts, "_noted", [signal.SIGTERM])  # raised, then dropped
-    assert cli.main(["metrics", str(SHIPPED), "--out", str(tmp_path / "m.csv")]) == 143
-    assert capsys.readouterr().err.strip().splitlines()[-1] == \
-        "dflog metrics: stopped by SIGTERM"
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_failed_load_of_the_command_line_module_takes_its_hooks_out(tmp_path):
