@@ -44,14 +44,16 @@ def wall_at(x: float, material: str = "wall", half_width: float = 50.0) -> Featu
                    f"{material}@{x}")
 
 
-def laser(*features: Feature, physics: LaserPhysics = NO_STRAYS, seed: int = 0) -> SimulatedLaser:
-    return SimulatedLaser(LASER, World.from_features(features), np.random.default_rng(seed),
-                          physics)
+def laser(*features: Feature, physics: LaserPhysics = NO_STRAYS, seed: int = 0,
+          thickness: float = 0.0) -> SimulatedLaser:
+    return SimulatedLaser(LASER, World.from_features(features, thickness=thickness),
+                          np.random.default_rng(seed), physics)
 
 
-def sonar(*features: Feature, spec: SonarSpec = SONAR, seed: int = 0) -> SimulatedSonar:
-    return SimulatedSonar(spec, World.from_features(features), np.random.default_rng(seed),
-                          EXACT_SONAR)
+def sonar(*features: Feature, spec: SonarSpec = SONAR, seed: int = 0,
+          thickness: float = 0.0) -> SimulatedSonar:
+    return SimulatedSonar(spec, World.from_features(features, thickness=thickness),
+                          np.random.default_rng(seed), EXACT_SONAR)
 
 
 def step_angles() -> np.ndarray:
@@ -247,3 +249,34 @@ def test_laser_reads_the_folded_path_of_a_mirror_and_sonar_its_surface() -> None
     # The sonar hears the mirror's hard surface like a wall.
     assert sonar(wall_at(1.2, "mirror")).measure(0.0, 0.0, 0.0) \
         == round((1.2 - SONAR.mount.x) / 0.0254)
+
+
+def test_thick_glass_is_passed_whole_or_read_on_its_near_face() -> None:
+    # A 0.1 m pane on x = 1.1 (faces 1.05 and 1.15) before a 0.1 m wall on x = 3.1 (face 3.05),
+    # the laser 0.1 m ahead of the centre: a ray either reads the near face, 0.95 m / cos, or a
+    # weak code, or passes the whole pane (one draw, both faces) to the wall, 2.95 m / cos. No
+    # ray stops at the far face of the glass, 1.05 m / cos.
+    device = laser(wall_at(1.1, "glass"), wall_at(3.1), thickness=0.1)
+    ahead = np.abs(step_angles()) < np.radians(30.0)
+    scans = np.array([device.measure(0.0, 0.0, 0.0)[ahead] for _ in range(20)])
+    secant = 1.0 / np.cos(step_angles()[ahead])
+
+    def reads(metres: np.ndarray) -> np.ndarray:
+        return np.abs(scans - 1000 * metres) <= laser_accuracy(metres) * 1000 + 0.5
+
+    through, on_glass, weak = reads(2.95 * secant), reads(0.95 * secant), scans == WEAK_REFLECTION
+    assert np.all(through | on_glass | weak)
+    assert not reads(1.05 * secant).any()
+    assert 0.85 < through.mean() < 0.95
+    assert 0.02 < on_glass.mean() < 0.08
+
+
+def test_thick_surfaces_echo_and_mirror_from_their_faces() -> None:
+    # The sonar hears a 0.1 m glass pane on x = 1.2 at its face 1.15: 0.95 m from the transducer
+    # = 37.4 in -> 37.
+    assert sonar(wall_at(1.2, "glass"), thickness=0.1).measure(0.0, 0.0, 0.0) == 37
+    # A 0.1 m mirror on x = 1.1 folds the beam at its face 1.05 back to the face -1.95 of the
+    # wall on x = -2: 0.95 m out and 3.0 m back.
+    folded = 0.95 + 3.0
+    scan = laser(wall_at(1.1, "mirror"), wall_at(-2.0), thickness=0.1).measure(0.0, 0.0, 0.0)
+    assert abs(scan[FRONT] - 1000 * folded) <= laser_accuracy(folded) * 1000 + 0.5

@@ -166,6 +166,23 @@ def test_route_goes_round_a_wall_keeping_clear_of_it() -> None:
     assert 3.36 < route_length(start, route) < 3.6
 
 
+def test_route_keeps_its_clearance_from_a_thick_walls_faces() -> None:
+    # The same fence 0.12 m thick: the planner keeps 0.3 m from its faces, so 0.36 m from its
+    # centre line (the world's clearance is already measured to the faces: nothing takes t/2
+    # off it again).
+    from dflog.world.blueprint import Feature
+
+    wall = World.from_features([Feature("segment", "wall", np.array([[0.0, -1.0], [0.0, 1.0]]),
+                                        "fence")], thickness=0.12)
+    start = np.array([-1.0, 0.0])
+    route = RoutePlanner(wall, clearance=0.3).route(start, np.array([1.0, 0.0]))
+    polyline = np.vstack([start, route])
+    samples = np.vstack([a + np.linspace(0, 1, 50)[:, None] * (b - a)
+                         for a, b in itertools.pairwise(polyline)])
+    assert wall.clearance(samples).min() > 0.29
+    assert fence().clearance(samples).min() > 0.35
+
+
 def test_route_is_straight_when_nothing_is_in_the_way() -> None:
     route = RoutePlanner(fence()).route(np.array([1.0, -2.0]), np.array([1.0, 2.0]))
     np.testing.assert_array_equal(route, [[1.0, 2.0]])
@@ -232,10 +249,11 @@ def test_laser_scan_geometry_and_error_codes(continuous: Path) -> None:
 def test_glass_seen_by_sonar_and_missed_by_laser(continuous: Path) -> None:
     rec = open_recording(continuous)
     # The first scan and the first s4 reading are taken at the start pose, facing the window:
-    # the front sonar (0.2 m ahead) hears the glass 1.775 m away (69.9 in); the front laser
-    # beams mostly pass through it into the open.
+    # the front sonar (0.2 m ahead, at y 1.225) hears the glass's face, y 2.95 (the room's walls
+    # are the default 0.1 m thick), 1.725 m away (67.9 in); the front laser beams mostly pass
+    # through both its faces into the open.
     s4 = rec.sonar().filter(topic="/sonar/s4")["range_m"].to_numpy()
-    assert abs(s4[0] / 0.0254 - 70) <= 1
+    assert abs(s4[0] / 0.0254 - 68) <= 1
     front = rec.scans().ranges[0, 384 - 44 - 20:384 - 44 + 21]
     assert np.isposinf(front).mean() > 0.75
 
@@ -346,11 +364,11 @@ def test_another_rig_gives_its_own_channels(room: Path, tmp_path: Path) -> None:
     assert sonar["frame_id"].to_list()[:2] == ["sonar_right", "sonar_left"]
     assert sonar["field_of_view"].to_numpy() == pytest.approx(math.radians(20.0))
     # Facing north from (2.025, 1.025) at t = 0, the right sonar (x + 0.1 m, facing east) hears
-    # the east wall 1.875 m away (73.8 in); at t = 0.1 s, turned 0.06 rad towards the first
-    # waypoint, the left one's 10 deg cone still holds the ray square to the west wall, 1.925 m
-    # away (75.8 in): the nearest echo.
+    # the east wall's face, x 3.95 (walls 0.1 m thick), 1.825 m away (71.9 in); at t = 0.1 s,
+    # turned 0.06 rad towards the first waypoint, the left one's 10 deg cone still holds the ray
+    # square to the west wall's face, x 0.05, 1.875 m away (73.8 in): the nearest echo.
     first, second = sonar["range_m"].to_numpy()[:2] / 0.0254
-    assert abs(first - 74) <= 1 and abs(second - 76) <= 1
+    assert abs(first - 72) <= 1 and abs(second - 74) <= 1
 
 
 @pytest.mark.parametrize(("arguments", "expected"), [

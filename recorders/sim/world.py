@@ -1,10 +1,19 @@
 """The simulated world: a blueprint's walls, windows and obstacles as line segments, and 2D ray
 casting against them that knows each hit's material and angle of incidence.
 
-A ``segment`` feature contributes the segments between consecutive points; a ``polygon``
-feature also the closing edge back to its first point. Casting is compiled with numba: a
-10-minute session casts some fifteen million laser rays, about five times faster than the
-equivalent numpy broadcast over rays x segments (measured on 682 rays x 80 segments).
+The sensors see the surfaces the blueprint rasterises, not its centre lines. A ``polygon``
+feature is its outline, the closing edge back to its first point included. A ``segment``
+feature of thickness t (the blueprint's ``segment_thickness``) is a wall t wide: each edge of
+its polyline becomes the outline of a t-wide rectangle, its two faces t/2 either side of the
+edge and a cap across each end, the edge lengthened by t/2 at both ends. That is the footprint
+``dflog.world.blueprint`` rasterises along the walls, with square ends where the raster's are
+round; at a joint the two rectangles overlap over a t x t square round the corner point, so no
+ray slips between them, and the caps and faces inside another rectangle are never the nearest
+hit of a ray from outside. Thickness 0 leaves each edge as its one centre line.
+
+Casting is compiled with numba: a 10-minute session casts some fifteen million laser rays,
+about five times faster than the equivalent numpy broadcast over rays x segments (measured on
+682 rays x 80 segments).
 """
 
 from __future__ import annotations
@@ -85,6 +94,24 @@ def _cast(ox: float, oy: float, angles: np.ndarray, segments: np.ndarray, materi
     return distance, segment, cos_incidence
 
 
+def _outlines(edges: np.ndarray, thickness: float) -> np.ndarray:
+    """The outline of each edge's footprint: float64[4 n, 4], per edge (ax, ay, bx, by) its
+    left face, the cap at b, its right face and the cap at a, in that order round it.
+
+    The footprint is the edge lengthened by thickness / 2 at both ends and widened by
+    thickness / 2 to either side, so the rectangles of two edges meeting at a point overlap
+    over the square of side ``thickness`` round it.
+    """
+    a, b = edges[:, :2], edges[:, 2:]
+    along = (b - a) / np.hypot(*(b - a).T)[:, None]
+    half = thickness / 2.0
+    across = half * np.stack([-along[:, 1], along[:, 0]], axis=1)  # to the edge's left
+    start, end = a - half * along, b + half * along
+    corners = [start + across, end + across, end - across, start - across]
+    sides = [np.hstack([corners[k], corners[(k + 1) % 4]]) for k in range(4)]
+    return np.stack(sides, axis=1).reshape(-1, 4)
+
+
 class World:
     """Line segments with a material each, and ray casting against them."""
 
@@ -99,12 +126,20 @@ class World:
             raise ValueError("segments, materials and feature_names differ in length")
 
     @classmethod
-    def from_features(cls, features: Iterable[Any], source: str = "<features>") -> World:
+    def from_features(cls, features: Iterable[Any], source: str = "<features>",
+                      thickness: float = 0.0) -> World:
         """Build the world from blueprint features (``kind``, ``material``, ``points``, ``name``).
 
+        ``thickness`` (m) is the width of every ``segment`` feature: its edges become the outlines
+        of rectangles that wide (see the module docstring). The default 0 keeps each edge as its
+        centre line, the world as it was before walls had faces; ``from_blueprint`` passes the
+        blueprint's ``segment_thickness``. Every surface keeps its feature's material and name.
+
         A DflogError names the feature whose kind or material is unknown or whose points are not
-        a (k >= 2, 2) array.
+        a (k >= 2, 2) array, or a negative thickness.
         """
+        if not thickness >= 0.0:
+            raise ConfigError(f"{source}: segment thickness {thickness!r} m, expected >= 0")
         segments: list[np.ndarray] = []
         materials: list[int] = []
         names: list[str] = []
@@ -123,6 +158,8 @@ class World:
             edges = np.hstack([points[:-1], points[1:]])
             edges = edges[np.hypot(edges[:, 2] - edges[:, 0], edges[:, 3] - edges[:, 1])
                           > _MIN_SEGMENT_LENGTH]
+            if feature.kind == "segment" and thickness > 0.0:
+                edges = _outlines(edges, thickness)
             segments.append(edges)
             materials += [MATERIALS.index(feature.material)] * len(edges)
             names += [feature.name] * len(edges)
@@ -131,12 +168,15 @@ class World:
 
     @classmethod
     def from_blueprint(cls, blueprint: Any) -> World:
-        """The world of a ``dflog.world.blueprint.Blueprint``: every feature, with its material."""
-        return cls.from_features(blueprint.features, source=f"blueprint {blueprint.name!r}")
+        """The world of a ``dflog.world.blueprint.Blueprint``: every feature, with its material,
+        its ``segment`` features as wide as the blueprint's ``segment_thickness``."""
+        return cls.from_features(blueprint.features, source=f"blueprint {blueprint.name!r}",
+                                 thickness=blueprint.segment_thickness)
 
     def clearance(self, xy: np.ndarray) -> np.ndarray:
         """Distance (m) from each point of ``xy`` float[N, 2] to the nearest segment
-        (+inf in an empty world)."""
+        (+inf in an empty world): from a point outside every feature, its distance to the
+        nearest surface, a wall's face rather than its centre line."""
         points = np.asarray(xy, np.float64).reshape(-1, 1, 2)
         a, b = self.segments[None, :, :2], self.segments[None, :, 2:]
         edge = b - a
