@@ -1,20 +1,28 @@
-"""The shipped environments: ``recordings/<name>/blueprint.toml`` in the repository."""
+"""The shipped environments (``recordings/<name>/blueprint.toml`` in the repository), and the
+names the simulator takes for a room: a shipped name, ``random:SEED`` or a blueprint file."""
 
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dflog.errors import ConfigError
 from dflog.world.files import check_regular
 
+if TYPE_CHECKING:
+    from dflog.world.blueprint import Blueprint
+
 RECORDINGS = Path(__file__).resolve().parents[2] / "recordings"
 BLUEPRINT_FILE = "blueprint.toml"
 BLUEPRINT_SUFFIXES = (".toml", ".yaml", ".yml")
+GENERATED_PREFIX = "random:"  # random:SEED, a room of dflog.world.generated
+_SEED = re.compile(r"[0-9]+")
 
 
 def shipped_environments() -> list[str]:
-    """Names of the environments that ship a blueprint (``env1`` ... ``env4``), sorted."""
+    """Names of the environments that ship a blueprint (``env1`` ... ``env6``), sorted."""
     if not RECORDINGS.is_dir():
         return []
     return sorted(d.name for d in RECORDINGS.iterdir() if (d / BLUEPRINT_FILE).is_file())
@@ -22,6 +30,30 @@ def shipped_environments() -> list[str]:
 
 def resolve_environment(name_or_path: str | os.PathLike[str]) -> Path:
     """The blueprint file of a shipped environment name, or a given .toml/.yaml blueprint path."""
+    return _blueprint_file(name_or_path, "")
+
+
+def environment_blueprint(name_or_path: str | os.PathLike[str]) -> tuple[Blueprint, str]:
+    """The blueprint of a shipped environment, of ``random:SEED`` (the generated room of SEED,
+    an integer >= 0) or of a .toml/.yaml file, and where it came from (the file, or the name of
+    a generated room) for messages. ConfigError for anything else."""
+    text = str(name_or_path)
+    if text.startswith(GENERATED_PREFIX):
+        seed = text[len(GENERATED_PREFIX):]
+        if not _SEED.fullmatch(seed):
+            raise ConfigError(f"environment {text!r}: expected {GENERATED_PREFIX}SEED with SEED "
+                              f"an integer >= 0 (a generated room), e.g. {GENERATED_PREFIX}7")
+        from dflog.world.generated import generated_blueprint  # numpy loads with a room
+
+        return generated_blueprint(int(seed)), text
+    path = _blueprint_file(name_or_path, f", {GENERATED_PREFIX}SEED (a generated room)")
+    from dflog.world.blueprint import load_blueprint
+
+    return load_blueprint(path), str(path)
+
+
+def _blueprint_file(name_or_path: str | os.PathLike[str], also: str) -> Path:
+    """The blueprint file of a shipped name or a path; ``also`` adds to what the error expects."""
     text = str(name_or_path)
     known = shipped_environments()
     if text in known:
@@ -33,4 +65,5 @@ def resolve_environment(name_or_path: str | os.PathLike[str]) -> Path:
         check_regular(path, "blueprint file")
         return path
     raise ConfigError(f"unknown environment {text!r}: expected one of "
-                      f"{', '.join(known) or '(none shipped)'} or a .toml/.yaml blueprint path")
+                      f"{', '.join(known) or '(none shipped)'}{also} or a .toml/.yaml "
+                      "blueprint path")

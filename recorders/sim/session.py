@@ -24,8 +24,8 @@ from dflog.recording import contract
 from dflog.recording.messages import INFO, ULTRASOUND, LaserScan, Message, PoseStamped, Range
 from dflog.recording.transforms import static_transforms
 from dflog.recording.writer import RecordingWriter, check_output, output_file
-from dflog.world.blueprint import Blueprint, load_blueprint
-from dflog.world.environments import resolve_environment
+from dflog.world.blueprint import Blueprint
+from dflog.world.environments import environment_blueprint
 from dflog.world.files import read_text
 from dflog.world.rig import LaserSpec, Rig, firing_spacing, load_rig
 from recorders.rigs import PAPER_ROBOT
@@ -84,9 +84,10 @@ def robot_radius(rig: Rig) -> float:
     return max((float(np.hypot(s.mount.x, s.mount.y)) for s in rig.sensors), default=0.0)
 
 
-def check_room(blueprint: Blueprint, source: Path, radius: float, stations: bool) -> None:
+def check_room(blueprint: Blueprint, source: str | os.PathLike[str], radius: float,
+               stations: bool) -> None:
     """Refuse a start, station or path leg where the robot of ``radius`` would stand in or
-    drive through a feature (DflogError naming the blueprint file and key)."""
+    drive through a feature (DflogError naming the blueprint's ``source`` and key)."""
     places = [("blueprint.start_cell", np.array([blueprint.start_pose()[:2]]))]
     if stations:
         places += [(f"station[{i}]", station[None, :2])
@@ -115,7 +116,8 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
              rig: str | os.PathLike[str] | None = None,
              progress: Callable[[int, int], None] | None = None,
              force: bool = False) -> Summary:
-    """Simulate the rig in ``environment`` and write the recording ``out``.
+    """Simulate the rig in ``environment`` (a shipped name, ``random:SEED`` or a blueprint file)
+    and write the recording ``out``, which carries the blueprint's TOML text as its attachment.
 
     ``stations``: stop-and-go through the blueprint's planned stations, readings only while
     stopped, ``/pose`` = the pose the operator enters. Otherwise a continuous drive along the
@@ -132,8 +134,7 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
     if duration is not None and duration > MAX_DURATION_S:
         raise DflogError(f"duration {duration:g} s: expected at most {MAX_DURATION_S:g} s (a "
                          "day); the simulator holds every reading time of the session in memory")
-    blueprint_path = resolve_environment(environment)
-    blueprint = load_blueprint(blueprint_path)
+    blueprint, source = environment_blueprint(environment)
     if not blueprint.features:
         raise ConfigError(f"blueprint {blueprint.name!r} has no vector features (a raster map): "
                           "the simulator needs walls to cast rays against")
@@ -148,7 +149,7 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
     if not stations and not blueprint.paths and len(blueprint.stations) == 0:
         raise ConfigError(f"blueprint {blueprint.name!r} has neither a [[path]] nor "
                           "[[station]]s to drive through")
-    check_room(blueprint, blueprint_path, robot_radius(rig_spec), stations)
+    check_room(blueprint, source, robot_radius(rig_spec), stations)
     if stations:
         motion = stop_and_go(start, blueprint.stations, motion_rng, world=world,
                              dwell=STATION_DWELL_S)

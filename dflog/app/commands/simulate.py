@@ -6,8 +6,14 @@ it drives the blueprint's path at 0.3 m/s (once, or back and forth for --duratio
 /pose from drifting odometry. /pose/truth always holds the true pose. The same seed gives the
 same bytes.
 
+ENV random:SEED is a generated room (dflog.world.generated): 4-10 m a side, a rectangle or an
+L, with glass windows, a mirror, absorbent panels and obstacles drawn from SEED, 6-12 stations
+and a tour. The room comes from SEED and the noise from --seed, independently. The recording
+carries the room's blueprint, so build and metrics score it without a file.
+
 examples:
   dflog simulate env1 --out env1.mcap --stations
+  dflog simulate random:7 --out room7.mcap --stations --seed 1
   dflog simulate env1 --out tour.mcap --duration 600 --seed 7
   dflog simulate my-room.toml --out room.mcap --rig my-robot.toml
 """
@@ -23,10 +29,12 @@ from recorders.rigs import PAPER_ROBOT
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("environment", metavar="ENV",
-                        help="a shipped environment (env1..env4) or a blueprint .toml/.yaml")
+                        help="a shipped environment (env1..env6), random:SEED (a generated "
+                             "room) or a blueprint .toml/.yaml")
     parser.add_argument("--out", required=True, type=Path, metavar="REC",
                         help="the recording to write (.mcap)")
-    parser.add_argument("--seed", type=int, default=1, help="random seed (default: 1)")
+    parser.add_argument("--seed", type=int, default=1,
+                        help="random seed of the sensor noise and placement (default: 1)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--duration", type=float, metavar="S",
                       help="drive the path back and forth for S seconds")
