@@ -4,6 +4,10 @@ For each sample block (a rectangle of blueprint reference cells, e.g. P1..P4 in 
 the number of cells, the mean probability sum(x_i)/n and the standard deviation, for the
 conventional ("Stepan approach") map and the DF map (the fused map of the filtered LGMs).
 
+Blocks the paper's Table 1 does not have (a blueprint's ``added = true``: env1's P1..P4,
+env2's G1, G2, G4 and env3's H1..H3 are the paper's, every other shipped block is dflog's) say
+so: ``added`` is true on their rows, and the Markdown table names them "K1 (added)".
+
 The paper prints the standard deviation as sqrt(sum (x - mean)^2) / (n - 1) (section 6), which is
 not a standard deviation; the default here is the sample standard deviation
 sqrt(sum (x - mean)^2 / (n - 1)). The printed form is kept as the named option "paper-misprint".
@@ -22,7 +26,7 @@ import numpy as np
 from analysis.align import Frame, Placed, map_block
 from analysis.readings import STD_FORMULAS
 from dflog.errors import ConfigError
-from dflog.world.blueprint import TRUTHS, SampleBlock
+from dflog.world.blueprint import SampleBlock, read_sample_block
 from dflog.world.files import read_text
 from dflog.world.rig import TomlChecker, parse_toml
 
@@ -34,8 +38,11 @@ if TYPE_CHECKING:
 CONVENTIONAL_GRID = "conventional"
 DF_GRID = "fused"
 
-COLUMNS = ("recording", "environment", "sample", "total_cells",
+COLUMNS = ("recording", "environment", "sample", "added", "total_cells",
            "conventional_mean", "conventional_std", "df_mean", "df_std")
+
+ADDED_MARK = " (added)"  # after the name of a block that is not the paper's, in Markdown
+_ADDED_NOTE = "(added): a sample block of dflog's, not one of the paper's Table 1."
 
 _HEADER = ("Environment", "Sample (position)", "Total cells",
            "Stepan approach: mean probability", "Stepan approach: standard deviation",
@@ -86,19 +93,20 @@ def table1_rows(recording: str, environment: str, conventional: np.ndarray, fuse
         total, conv_mean, conv_std = block_statistics(conventional, *placed, formula=formula)
         _, df_mean, df_std = block_statistics(fused, *placed, formula=formula)
         rows.append({"recording": recording, "environment": environment, "sample": block.name,
-                     "total_cells": total, "conventional_mean": conv_mean,
+                     "added": block.added, "total_cells": total, "conventional_mean": conv_mean,
                      "conventional_std": conv_std, "df_mean": df_mean, "df_std": df_std})
     return rows
 
 
 def table1_frame(rows: Sequence[dict[str, object]]) -> pl.DataFrame:
-    """Table 1 rows as a DataFrame with COLUMNS, in the given order."""
+    """Table 1 rows as a DataFrame with COLUMNS, in the given order; a row without ``added``
+    is one of the paper's blocks."""
     import polars as pl  # loads when a table is made, not when the command line parses
 
     schema = {"recording": pl.String, "environment": pl.String, "sample": pl.String,
-              "total_cells": pl.Int64, "conventional_mean": pl.Float64,
+              "added": pl.Boolean, "total_cells": pl.Int64, "conventional_mean": pl.Float64,
               "conventional_std": pl.Float64, "df_mean": pl.Float64, "df_std": pl.Float64}
-    return pl.DataFrame(list(rows), schema=schema, orient="row")
+    return pl.DataFrame([{"added": False, **row} for row in rows], schema=schema, orient="row")
 
 
 def _fmt(value: float) -> str:
@@ -116,16 +124,22 @@ def _environment_labels(table: pl.DataFrame) -> list[str]:
 
 
 def to_markdown(table: pl.DataFrame) -> str:
-    """The paper's layout: the environment on the first row of its group, then one row a sample."""
+    """The paper's layout: the environment on the first row of its group, then one row a sample.
+
+    A block that is not the paper's is named with ADDED_MARK, and a note under the table says
+    what the mark means."""
     lines = ["| " + " | ".join(_HEADER) + " |", "|" + "---|" * 2 + "---:|" * 5]
     previous = None
     for label, row in zip(_environment_labels(table), table.iter_rows(named=True), strict=True):
         shown = label if label != previous else ""
         previous = label
-        cells = [shown, row["sample"], str(row["total_cells"]),
+        sample = row["sample"] + (ADDED_MARK if row["added"] else "")
+        cells = [shown, sample, str(row["total_cells"]),
                  _fmt(row["conventional_mean"]), _fmt(row["conventional_std"]),
                  _fmt(row["df_mean"]), _fmt(row["df_std"])]
         lines.append("| " + " | ".join(cells) + " |")
+    if table["added"].any():
+        lines += ["", _ADDED_NOTE]
     return "\n".join(lines) + "\n"
 
 
@@ -138,23 +152,16 @@ def load_sample_blocks(path: str | os.PathLike[str]) -> list[SampleBlock]:
     """Sample blocks from a TOML file of ``[[sample]]`` tables, laid out as in a blueprint file.
 
     Each table: ``name``, ``row``, ``col``, ``rows``, ``cols`` (blueprint reference cells, row 0
-    at the blueprint origin) and ``truth`` ("occupied" or "free").
+    at the blueprint origin), ``truth`` ("occupied" or "free") and optionally ``added`` (true
+    for a block that is not one of the paper's).
     """
     text = read_text(Path(path), "sample blocks file")
     checker = TomlChecker(str(path))
     tables = checker.tables(parse_toml(text, str(path)), "sample")
     if not tables:
         raise checker.fail("sample", "expected one or more [[sample]] tables")
-    blocks = []
-    for index, table in enumerate(tables):
-        where = f"sample[{index}]"
-        checker.check_keys(table, where, {"name", "row", "col", "rows", "cols", "truth"})
-        blocks.append(SampleBlock(name=checker.string(table, "name", where),
-                                  row=checker.integer(table, "row", where),
-                                  col=checker.integer(table, "col", where),
-                                  rows=checker.integer(table, "rows", where, minimum=1),
-                                  cols=checker.integer(table, "cols", where, minimum=1),
-                                  truth=checker.choice(table, "truth", where, TRUTHS)))
+    blocks = [read_sample_block(checker, table, f"sample[{index}]")
+              for index, table in enumerate(tables)]
     names = [block.name for block in blocks]
     repeated = sorted({name for name in names if names.count(name) > 1})
     if repeated:

@@ -149,12 +149,16 @@ def test_samples_stations_and_paths_round_trip() -> None:
     document["blueprint"]["description"] = "a test room"
     document["blueprint"]["start_theta_deg"] = 12.5
     document["sample"] = [{"name": "Q1", "row": 3, "col": 3, "rows": 2, "cols": 4,
-                           "truth": "free"}]
+                           "truth": "free"},
+                          {"name": "Q2", "row": 1, "col": 1, "rows": 1, "cols": 2,
+                           "truth": "occupied", "added": True}]
     document["station"] = [{"x": 0.5, "y": 0.5, "theta_deg": 90.0},
                            {"x": 0.3, "y": 0.7, "theta_deg": -45}]
     document["path"] = [{"name": "loop", "waypoints": [[0.3, 0.3], [0.7, 0.3], [0.7, 0.7]]}]
     bp = parse(document)
-    assert bp.samples == [SampleBlock("Q1", 3, 3, 2, 4, "free")]
+    assert bp.samples == [SampleBlock("Q1", 3, 3, 2, 4, "free"),
+                          SampleBlock("Q2", 1, 1, 1, 2, "occupied", added=True)]
+    assert not bp.samples[0].added  # a block is the paper's unless it says otherwise
     assert bp.samples[0].size == 8
     assert bp.samples[0].cells == (slice(3, 5), slice(3, 7))
     assert bp.stations == pytest.approx(np.array([[0.5, 0.5, math.pi / 2],
@@ -166,6 +170,9 @@ def test_samples_stations_and_paths_round_trip() -> None:
     assert again.to_toml() == bp.to_toml()
     assert again.features == bp.features and again.paths == bp.paths
     assert np.array_equal(again.stations, bp.stations)
+    assert again.samples == bp.samples
+    # Only an added block writes the key.
+    assert bp.to_toml().count("added = true") == 1 and "added = false" not in bp.to_toml()
     assert (again.start_theta, again.description) == (bp.start_theta, "a test room")
 
 
@@ -293,6 +300,9 @@ SAMPLE = {"name": "Q", "row": 0, "col": 0, "rows": 2, "cols": 2, "truth": "free"
     ({"sample": [{**SAMPLE, "cols": 15}]}, r"sample\[0\]\.cols: cols 0\.\.14 leave the grid"),
     ({"sample": [{**SAMPLE, "truth": "wall"}]}, r"sample\[0\]\.truth: expected one of"),
     ({"sample": [SAMPLE, SAMPLE]}, r"sample\[1\]\.name: 'Q' is named twice"),
+    ({"sample": [{**SAMPLE, "added": 1}]}, r"sample\[0\]\.added: expected true or false, got 1"),
+    ({"sample": [{**SAMPLE, "paper": False}]},
+     r"sample\[0\]\.paper: unknown key \(expected one of: added, col, "),
     ({"station": [{"x": 0.5, "y": 0.5}]}, r"station\[0\]\.theta_deg: missing key"),
     ({"path": [{"name": "p", "waypoints": [[0, 0]]}]}, r"path\[0\]\.waypoints: expected a list"),
     ({"raster": {"rows": ["." * 14] * 14}}, r"raster: a blueprint is either"),

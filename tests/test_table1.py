@@ -45,14 +45,15 @@ def test_blocks_in_blueprint_cells_are_carried_onto_a_finer_grid() -> None:
     conventional = np.full((8, 8), 0.5)
     conventional[2:4, 2:4] = 0.9              # blueprint cell (row 1, col 1) = 2 x 2 grid cells
     fused = np.where(conventional > 0.5, 1.0, 0.5)
-    blocks = [SampleBlock("P1", 1, 1, 1, 1, "occupied"), SampleBlock("P2", 0, 0, 2, 2, "free")]
+    blocks = [SampleBlock("P1", 1, 1, 1, 1, "occupied"),
+              SampleBlock("P2", 0, 0, 2, 2, "free", added=True)]
     rows = table1_rows("r.mcap", "env1", conventional, fused, grid_frame, blocks,
                        blueprint_frame)
     assert rows[0] == {"recording": "r.mcap", "environment": "env1", "sample": "P1",
-                       "total_cells": 4, "conventional_mean": pytest.approx(0.9),
+                       "added": False, "total_cells": 4, "conventional_mean": pytest.approx(0.9),
                        "conventional_std": pytest.approx(0.0), "df_mean": 1.0, "df_std": 0.0}
     # P2: 16 cells, 4 of them 0.9 and 12 of them 0.5 -> mean 0.6; squares 4*.09 + 12*.01 = .48
-    assert rows[1]["total_cells"] == 16
+    assert rows[1]["total_cells"] == 16 and rows[1]["added"] is True
     assert rows[1]["conventional_mean"] == pytest.approx(0.6)
     assert rows[1]["conventional_std"] == pytest.approx(math.sqrt(0.48 / 15))
 
@@ -96,17 +97,33 @@ def test_an_environment_recorded_twice_names_its_recordings() -> None:
 
 def test_csv_keeps_every_column_at_full_precision() -> None:
     lines = to_csv(table1_frame(_table()[:1])).splitlines()
-    assert lines == ["recording,environment,sample,total_cells,conventional_mean,"
-                     "conventional_std,df_mean,df_std", "a.mcap,#1,P1,136,0.65,0.214,0.78,0.168"]
+    assert lines == ["recording,environment,sample,added,total_cells,conventional_mean,"
+                     "conventional_std,df_mean,df_std",
+                     "a.mcap,#1,P1,false,136,0.65,0.214,0.78,0.168"]
+
+
+def test_blocks_that_are_not_the_papers_are_marked() -> None:
+    rows = _table()
+    rows[2].update(environment="#5", sample="K1", added=True)
+    table = table1_frame(rows)
+    assert table["added"].to_list() == [False, False, True]
+    text = to_markdown(table)
+    assert "|  | P2 | 140 |" in text
+    assert "| #5 | K1 (added) | 126 | 0.720 |" in text
+    assert text.endswith("| n/a |\n\n(added): a sample block of dflog's, not one of the "
+                         "paper's Table 1.\n")
+    assert to_csv(table).splitlines()[3].startswith("b.mcap,#5,K1,true,126,")
+    # The paper's blocks alone: no mark and no note.
+    assert "added" not in to_markdown(table1_frame(_table()))
 
 
 def test_load_sample_blocks_from_toml(tmp_path: Path) -> None:
     path = tmp_path / "samples.toml"
     path.write_text('[[sample]]\nname = "P1"\nrow = 8\ncol = 30\nrows = 4\ncols = 34\n'
                     'truth = "occupied"\n\n[[sample]]\nname = "P2"\nrow = 1\ncol = 2\n'
-                    'rows = 3\ncols = 4\ntruth = "free"\n')
+                    'rows = 3\ncols = 4\ntruth = "free"\nadded = true\n')
     assert load_sample_blocks(path) == [SampleBlock("P1", 8, 30, 4, 34, "occupied"),
-                                        SampleBlock("P2", 1, 2, 3, 4, "free")]
+                                        SampleBlock("P2", 1, 2, 3, 4, "free", added=True)]
 
 
 @pytest.mark.parametrize(("text", "message"), [
@@ -116,6 +133,8 @@ def test_load_sample_blocks_from_toml(tmp_path: Path) -> None:
      r"sample\[0\]\.cols: missing key"),
     ('[[sample]]\nname = "P1"\nrow = 1\ncol = 3\nrows = 2\ncols = 2\ntruth = "wet"\n',
      r"sample\[0\]\.truth: expected one of 'occupied', 'free'"),
+    ('[[sample]]\nname = "P1"\nrow = 1\ncol = 3\nrows = 2\ncols = 2\ntruth = "free"\n'
+     'added = "yes"\n', r"sample\[0\]\.added: expected true or false, got 'yes'"),
     ('title = "nothing"\n', r"sample: expected one or more \[\[sample\]\] tables"),
     ('[[sample]\n', "TOML syntax error"),
 ])

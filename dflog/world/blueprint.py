@@ -32,6 +32,8 @@ and the planned stop-and-go stations and drives. TOML layout (lengths metres, an
     rows = 4
     cols = 34
     truth = "occupied"             # or "free"
+    added = true                   # optional, default false: a block dflog adds, not one of
+                                   # the paper's Table 1 (Table 1 output marks it)
 
     [[station]]                    # a stop-and-go station, in the order they are visited
     x = 3.125
@@ -103,6 +105,7 @@ class SampleBlock:
     rows: int
     cols: int
     truth: str  # "occupied" | "free"
+    added: bool = False  # a block dflog adds, not one of the paper's Table 1
 
     @property
     def cells(self) -> tuple[slice, slice]:
@@ -277,7 +280,9 @@ class Blueprint:
                                    for f in self.features]
         if self.samples:
             document["sample"] = [{"name": s.name, "row": s.row, "col": s.col, "rows": s.rows,
-                                   "cols": s.cols, "truth": s.truth} for s in self.samples]
+                                   "cols": s.cols, "truth": s.truth,
+                                   **({"added": True} if s.added else {})}
+                                  for s in self.samples]
         if len(self.stations):
             document["station"] = [{"x": float(x), "y": float(y),
                                     "theta_deg": file_degrees(theta)}
@@ -384,6 +389,22 @@ def blueprint_from_grid(grid: MapGrid, name: str) -> Blueprint:
                      start_cell=(int(cols[nearest]), int(rows[nearest])), raster=grid)
 
 
+def read_sample_block(checker: TomlChecker, table: dict[str, Any], path: str) -> SampleBlock:
+    """A ``[[sample]]`` table as a SampleBlock, checked key by key (ConfigError naming the file
+    and key); whether it lies in a grid is the caller's to check. Shared by blueprints and the
+    sample files of ``dflog metrics --samples``."""
+    checker.check_keys(table, path, {"name", "row", "col", "rows", "cols", "truth"}, {"added"})
+    added = table.get("added", False)
+    if not isinstance(added, bool):
+        raise checker.fail(f"{path}.added", f"expected true or false, got {added!r}")
+    return SampleBlock(name=checker.string(table, "name", path),
+                       row=checker.integer(table, "row", path),
+                       col=checker.integer(table, "col", path),
+                       rows=checker.integer(table, "rows", path, minimum=1),
+                       cols=checker.integer(table, "cols", path, minimum=1),
+                       truth=checker.choice(table, "truth", path, TRUTHS), added=added)
+
+
 class _BlueprintReader(TomlChecker):
     """Validates a parsed TOML document into a Blueprint."""
 
@@ -417,13 +438,7 @@ class _BlueprintReader(TomlChecker):
                          self.integer(table, "height", "frame", minimum=1))
 
     def sample(self, table: dict[str, Any], path: str, frame: GridFrame) -> SampleBlock:
-        self.check_keys(table, path, {"name", "row", "col", "rows", "cols", "truth"})
-        block = SampleBlock(name=self.string(table, "name", path),
-                            row=self.integer(table, "row", path),
-                            col=self.integer(table, "col", path),
-                            rows=self.integer(table, "rows", path, minimum=1),
-                            cols=self.integer(table, "cols", path, minimum=1),
-                            truth=self.choice(table, "truth", path, TRUTHS))
+        block = read_sample_block(self, table, path)
         if block.row + block.rows > frame.height:
             raise self.fail(f"{path}.rows", f"rows {block.row}..{block.row + block.rows - 1} "
                                             f"leave the grid (height {frame.height})")
