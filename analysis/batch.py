@@ -29,6 +29,7 @@ from analysis.align import blueprint_on
 from analysis.build import BASELINE_GRIDS, BuildConfig, check_config, iter_build
 from analysis.jobs import Evaluator, MetricsJob, RecordingResult, open_scored
 from analysis.metrics import blueprint_metrics
+from analysis.observable import observable, plan_views
 from analysis.table1 import (
     CONVENTIONAL_GRID,
     DF_GRID,
@@ -96,10 +97,12 @@ def collect_recordings(inputs: Sequence[str]) -> tuple[list[str], list[tuple[str
 
 def evaluate_grids(recording: str, environment: str, grids: Mapping[str, ProbabilityGrid],
                    blueprint: Blueprint, job: MetricsJob, step: int | None = None,
-                   truth_by_frame: dict[GridFrame, np.ndarray] | None = None
-                   ) -> list[dict[str, object]]:
+                   truth_by_frame: dict[GridFrame, np.ndarray] | None = None,
+                   faces: np.ndarray | None = None) -> list[dict[str, object]]:
     """Tidy metric rows of ``grids`` against the blueprint; ``truth_by_frame`` caches the
-    blueprint raster of each frame across calls (snapshots of one build share a frame)."""
+    blueprint raster of each frame across calls (snapshots of one build share a frame);
+    ``faces`` are the observable faces on the build's frame (``analysis.observable``), for the
+    boundary scores."""
     rows: list[dict[str, object]] = []
     truth_by_frame = {} if truth_by_frame is None else truth_by_frame
     for name in job.grids:
@@ -112,7 +115,9 @@ def evaluate_grids(recording: str, environment: str, grids: Mapping[str, Probabi
             truth = blueprint_on(blueprint, grid.frame)
             truth_by_frame[grid.frame] = truth
         values = blueprint_metrics(grid.prob, grid.known, truth, grid.frame.resolution,
-                                   job.options)
+                                   job.options,
+                                   faces if faces is not None and faces.shape == truth.shape
+                                   else None)
         for metric, value in values.items():
             row: dict[str, object] = {"recording": recording, "environment": environment,
                                       "grid": name, "metric": metric, "value": value}
@@ -150,6 +155,7 @@ def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
     build = iter_build(recording, BuildConfig(**options))
     # A blueprint that cannot be put on the grid fails the recording before it is built.
     truths = {build.frame: blueprint_on(blueprint, build.frame)}
+    faces = observable(truths[build.frame], build.frame, plan_views(build.plan)).faces
     skipped = build.report.skipped
     result.problems += [f"grid {name} not built ({skipped[name]})" for name in job.grids
                         if name in skipped]
@@ -161,10 +167,10 @@ def _evaluate_into(job: MetricsJob, result: RecordingResult) -> None:
         if job.per_step:
             result.metrics += evaluate_grids(job.recording, result.environment, grids,
                                              blueprint, scored, step=snapshot.step,
-                                             truth_by_frame=truths)
+                                             truth_by_frame=truths, faces=faces)
     if not job.per_step:
         result.metrics += evaluate_grids(job.recording, result.environment, grids, blueprint,
-                                         scored, truth_by_frame=truths)
+                                         scored, truth_by_frame=truths, faces=faces)
     blocks = blueprint.samples if job.sample_blocks is None else job.sample_blocks
     for block in blocks:
         try:

@@ -10,6 +10,9 @@ Every metric is evaluated over the *evaluation region*: the cells the blueprint 
 100). A map cell is *occupied* when its probability is above 0.5 and *free* when below. A metric
 that has nothing to measure (no occupied truth, no occupied map cell...) is NaN. The formulas are
 in docs/metrics.md.
+
+The boundary scores also need the *observable faces* (``analysis.observable``): the occupied
+cells the rig's sensors could have reached. Without them (``faces=None``) they are NaN.
 """
 
 from __future__ import annotations
@@ -32,9 +35,18 @@ class MetricOptions:
     near_wall_cells: float = 3.0          # occupied-thickness neighbourhood of a true wall
     double_boundary_min_cells: float = 2.0  # nearest a second boundary can be
     double_boundary_max_cells: float = 6.0  # farthest offset still counted as a double boundary
+    # One clamp every map's probabilities go through before the ``*_clamped`` scores, so that
+    # no map-maker's own clamp (a fusion's trust bounds) wins the log score by itself.
+    clamp: tuple[float, float] = (0.02, 0.98)
+
+
+BOUNDARY_TOLERANCES: tuple[int, ...] = (0, 1, 2, 3)  # cells
+BOUNDARY_NAMES: tuple[str, ...] = tuple(
+    f"boundary_{kind}_k{k}" for k in BOUNDARY_TOLERANCES for kind in ("precision", "recall", "f"))
 
 
 METRIC_NAMES: tuple[str, ...] = (
+    *BOUNDARY_NAMES, "match_bits_clamped", "brier_clamped",
     "match_bits", "brier", "cross_entropy_bits", "roc_auc",
     "precision", "recall", "f1", "iou",
     "chamfer_map_to_blueprint_mean_m", "chamfer_map_to_blueprint_p95_m",
@@ -45,6 +57,7 @@ METRIC_NAMES: tuple[str, ...] = (
 
 # For tuning: +1 when larger is better.
 METRIC_SENSE: dict[str, int] = {
+    **dict.fromkeys(BOUNDARY_NAMES, 1), "match_bits_clamped": 1, "brier_clamped": -1,
     "match_bits": 1, "brier": -1, "cross_entropy_bits": -1, "roc_auc": 1,
     "precision": 1, "recall": 1, "f1": 1, "iou": 1,
     "chamfer_map_to_blueprint_mean_m": -1, "chamfer_map_to_blueprint_p95_m": -1,
@@ -117,6 +130,47 @@ def occupancy_confusion(prob: np.ndarray, truth: np.ndarray) -> dict[str, float]
         "f1": _ratio(2 * tp, 2 * tp + fp + fn),
         "iou": _ratio(tp, tp + fp + fn),
     }
+
+
+def boundary_scores(prob: np.ndarray, truth: np.ndarray, faces: np.ndarray,
+                    tolerances: tuple[int, ...] = BOUNDARY_TOLERANCES) -> dict[str, float]:
+    """Precision, recall and F of the map's occupied cells against the observable faces ``F``,
+    each cell matched within ``k`` cells, for every ``k`` of ``tolerances``.
+
+    ``M`` are the map-occupied cells of the evaluation region, ``T`` the blueprint-occupied ones.
+    precision_k = #{c in M : d_F(c) <= k or c in T} / #M: an occupied mark is right on a truly
+    occupied cell (the inside of a wall no sensor sees is not an error) or within k cells of a
+    face; recall_k = #{f in F : d_M(f) <= k} / #F: a face no sensor could reach is not asked
+    for. F_k is their harmonic mean. Distances are between cell centres (Euclidean).
+    """
+    region = evaluation_region(truth)
+    mapped = (prob > OCCUPIED_THRESHOLD) & region
+    actual = truth == OCCUPIED
+    faces = faces & actual
+    out: dict[str, float] = {}
+    if not faces.any():
+        return {f"boundary_{kind}_k{k}": float("nan") for k in tolerances
+                for kind in ("precision", "recall", "f")}
+    to_face = _distance_to(faces)
+    to_map = _distance_to(mapped) if mapped.any() else np.full(truth.shape, np.inf)
+    for k in tolerances:
+        precision = _ratio(float(np.sum(mapped & ((to_face <= k) | actual))), float(mapped.sum()))
+        recall = _ratio(float(np.sum(faces & (to_map <= k))), float(faces.sum()))
+        out[f"boundary_precision_k{k}"] = precision
+        out[f"boundary_recall_k{k}"] = recall
+        # A map that marks nothing finds no face: F is 0 then, though its precision is NaN.
+        out[f"boundary_f_k{k}"] = (2 * precision * recall / (precision + recall)
+                                   if recall > 0 else 0.0)
+    return out
+
+
+def clamped_scores(prob: np.ndarray, truth: np.ndarray,
+                   clamp: tuple[float, float]) -> dict[str, float]:
+    """MATCH and Brier of the map with its probabilities clamped to ``clamp`` first: every map
+    judged through the same bounds."""
+    clamped = np.clip(prob, *clamp)
+    return {"match_bits_clamped": match_bits(clamped, truth),
+            "brier_clamped": brier_score(clamped, truth)}
 
 
 def _distance_to(cells: np.ndarray) -> np.ndarray:
@@ -214,14 +268,20 @@ def unknown_fraction(known: np.ndarray, truth: np.ndarray) -> float:
 
 
 def blueprint_metrics(prob: np.ndarray, known: np.ndarray, truth: np.ndarray, resolution: float,
-                      options: MetricOptions | None = None) -> dict[str, float]:
-    """Every metric of METRIC_NAMES for one grid against its aligned blueprint raster."""
+                      options: MetricOptions | None = None,
+                      faces: np.ndarray | None = None) -> dict[str, float]:
+    """Every metric of METRIC_NAMES for one grid against its aligned blueprint raster; the
+    boundary scores against ``faces`` (bool[H, W], ``analysis.observable``), NaN without."""
     options = options or MetricOptions()
     if prob.shape != truth.shape or known.shape != truth.shape:
         raise DflogError(f"metrics: grid {prob.shape}, known mask {known.shape} and blueprint "
                          f"{truth.shape}: expected one shape (put the blueprint on the grid's "
                          "frame first, analysis.align.blueprint_on)")
-    values: dict[str, float] = {
+    values: dict[str, float] = (
+        boundary_scores(prob, truth, faces) if faces is not None
+        else dict.fromkeys(BOUNDARY_NAMES, float("nan")))
+    values.update(clamped_scores(prob, truth, options.clamp))
+    values |= {
         "match_bits": match_bits(prob, truth),
         "brier": brier_score(prob, truth),
         "cross_entropy_bits": cross_entropy_bits(prob, truth),

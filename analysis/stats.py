@@ -39,13 +39,13 @@ Rules of ``clustered_difference(a, b, rooms, sense, margin)``:
   sorted p_(1) <= ... <= p_(m), p_(k) becomes max over j <= k of min(1, (m - j + 1) p_(j)).
   NaN entries stay NaN and are not counted in m. ``ClusteredDifference`` holds the unadjusted
   p; adjust across the family, then call ``verdict``.
-- Verdict. ``verdict(diff, p_adjusted, alpha)``, checked in this order: "a better" when the
-  cluster interval lies wholly on a's side of 0 in the metric's sense (low > 0 for sense +1,
-  high < 0 for sense -1) and p_adjusted < alpha; "b better" likewise on b's side; "equivalent"
-  when margin > 0 and the TOST p (unadjusted unless an adjusted one is given) < alpha;
-  otherwise "inconclusive". A metric with no sense is never "a better" or "b better". A
-  significant difference smaller than the margin is reported as a win ("a better"/"b
-  better"), not as "equivalent": the margin decides ties and equivalence, not the direction.
+- Verdict. ``verdict(diff, p_adjusted, alpha)``, checked in this order: "equivalent" when
+  margin > 0 and the TOST p (unadjusted unless an adjusted one is given) < alpha: the
+  difference is shown to lie within the margin, so it is a tie however consistently one side
+  leads; "a better" when the cluster interval lies wholly on a's side of 0 in the metric's
+  sense (low > 0 for sense +1, high < 0 for sense -1) and p_adjusted < alpha; "b better"
+  likewise on b's side; otherwise "inconclusive". A metric with no sense is never "a better"
+  or "b better".
 
 ``paired_difference(a, b, sense)`` treats the n recordings as independent: the mean of d, a
 percentile-bootstrap interval of that mean (resample the n recordings with replacement
@@ -296,13 +296,13 @@ def verdict(diff: ClusteredDifference, p_adjusted: float, alpha: float = ALPHA,
     ``tost_adjusted``: an adjusted TOST p to use instead of ``diff.tost_p``."""
     if not 0.0 < alpha < 1.0:
         raise DflogError(f"verdict: alpha {alpha!r}, expected 0 < alpha < 1")
+    tost_p = diff.tost_p if tost_adjusted is None else tost_adjusted
+    if diff.margin > 0.0 and tost_p < alpha:
+        return "equivalent"
     significant = p_adjusted < alpha  # False for NaN
     if significant and diff.sense != 0:
         if diff.low * diff.sense > 0.0 and diff.high * diff.sense > 0.0:
             return "a better"
         if diff.low * diff.sense < 0.0 and diff.high * diff.sense < 0.0:
             return "b better"
-    tost_p = diff.tost_p if tost_adjusted is None else tost_adjusted
-    if diff.margin > 0.0 and tost_p < alpha:
-        return "equivalent"
     return "inconclusive"

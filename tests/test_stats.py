@@ -169,5 +169,9 @@ def test_verdict() -> None:
     close = one_per_room([0.001, -0.002, 0.0015, 0.0005], sense=1, margin=0.01)
     assert verdict(close, close.p_value) == "equivalent"
     assert verdict(close, close.p_value, tost_adjusted=0.3) == "inconclusive"
+    # A consistent lead smaller than the margin is a tie, not a win: equivalence comes first.
+    small_lead = one_per_room([0.002, 0.003, 0.0025, 0.0035, 0.002], sense=1, margin=0.01)
+    assert small_lead.low > 0 and small_lead.p_value < 0.05
+    assert verdict(small_lead, small_lead.p_value) == "equivalent"
     straddling = one_per_room([1.0, -1.0, 0.5, -0.2], sense=1, margin=0.01)
     assert verdict(straddling, straddling.p_value) == "inconclusive"

@@ -79,6 +79,17 @@ def with_change(path: tuple[object, ...], value: object) -> dict:
     (("recordings", "rooms"), ["env9"], r"\[recordings\] rooms: unknown room 'env9'"),
     (("recordings", "seeds"), [1, 1], r"\[recordings\] seeds: \[1, 1\] repeats a seed"),
     (("base",), {"resolution": -1.0}, r"configuration 'df': build config: resolution -1.0"),
+    (("evaluation",), {"clamp": [0.6, 0.9]},
+     r"\[evaluation\] clamp: \[0.6, 0.9\], expected \[low, high\] with 0 <= low < 0.5"),
+    (("evaluation",), {"walls": "centre"}, r"\[evaluation\] walls: 'centre', expected one of"),
+    (("evaluation",), {"margins": {"f2": 0.1}}, r"\[evaluation\] margins: unknown key 'f2'"),
+    (("evaluation",), {"margins": {"f1": -0.1}}, r"\[evaluation\] margins f1: -0.1"),
+    (("evaluation",), {"sweep": {"clamp": []}}, r"\[evaluation\] sweep clamp: \[\]"),
+    (("evaluation",), {"alpha": 1.5}, r"\[evaluation\] alpha: 1.5"),
+    (("pair", 0, "primary"), "yes", r"pair\[0\] primary: 'yes', expected true or false"),
+    (("recordings", "generated_rooms"), -2, r"\[recordings\] generated_rooms: -2"),
+    (("recordings", "generated_seeds"), [], r"\[recordings\] generated_seeds: \[\]"),
+    (("recordings", "seeds"), [-1], r"\[recordings\] seeds: -1, expected integers >= 0"),
 ])
 def test_a_bad_spec_is_refused_naming_the_key(path: tuple[object, ...], value: object,
                                               message: str) -> None:
@@ -95,6 +106,27 @@ def test_the_command_refuses_a_bad_spec_before_anything_is_built(
     assert main(["study", str(spec), "--out", str(out)]) == 2
     assert "configuration[0]: unknown key 'fusoin'" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_evaluation_and_the_generated_rooms_are_read_as_written() -> None:
+    spec = parse_spec({**SPEC, "evaluation": {
+        "clamp": [0.05, 0.95], "walls": "faces", "alpha": 0.01, "margins": {"f1": 0.02},
+        "sweep": {"clamp": [[0.001, 0.999], [0.05, 0.95]], "walls": ["faces"]}},
+        "recordings": {"rooms": ["env1"], "seeds": [1, 2], "generated_rooms": 3,
+                       "generated_seeds": [4]},
+        "pair": [{"a": "df", "b": "ct", "primary": True}, {"a": "ct", "b": "df"}]},
+        "spec.toml")
+    evaluation = spec.evaluation
+    assert (evaluation.clamp, evaluation.walls, evaluation.alpha) == ((0.05, 0.95), "faces",
+                                                                      0.01)
+    assert (evaluation.margin("f1"), evaluation.margin("brier")) == (0.02, 0.0)
+    assert evaluation.sweep_clamps == ((0.001, 0.999), (0.05, 0.95))
+    assert evaluation.sweep_walls == ("faces",)
+    assert spec.generated == ("random:1", "random:2", "random:3")
+    assert spec.generated_seeds == (4,)
+    assert spec.primary == (("df", "ct"),) and spec.pairs == (("df", "ct"), ("ct", "df"))
+    jobs = plan_jobs(spec, ["a.mcap"])
+    assert jobs[0].options.clamp == (0.05, 0.95) and jobs[0].evaluation == evaluation
 
 
 def test_configurations_that_share_their_lgms_share_one_build() -> None:

@@ -1,0 +1,170 @@
+"""The part of the blueprint a rig could have observed: its observable faces and the cells seen.
+
+A map can only be asked to find the walls its sensors could reach. From every pose a reading was
+taken at, each sensor's field of view is swept with rays through the blueprint raster; a ray
+runs from the sensor to its maximum range or to the first occupied cell it enters, whichever
+comes first. Every occupied cell is opaque here, glass and mirrors included: they are
+boundaries the sonar echoes from, and a map is judged on boundaries, not on what a laser saw
+through a window. The cells a ray crosses, and the occupied cell it stops in, are *seen*; the
+occupied cells some ray stops in are the *observable faces* ``F``. The back of a wall, the
+inside of a thick wall and the far side of an obstacle no sensor faced are not in ``F``.
+
+Rays are spaced so that neighbours are at most half a cell apart at the sensor's maximum range
+and stepped half a cell at a time, so no wall of the raster (at least two cells thick) is
+jumped.
+Sensor poses are quantised (``POSE_QUANTUM_M``, ``HEADING_QUANTUM_RAD``) before sweeping: a
+stop-and-go station is then one view per sensor, and a long drive costs a view per few
+centimetres, not one per reading.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from analysis.sync import PLACED, Placement
+from dflog.world.blueprint import OCCUPIED, UNKNOWN, GridFrame
+from dflog.world.se2 import compose_arrays
+
+if TYPE_CHECKING:
+    from analysis.build.plan import BuildPlan, Sensor
+
+POSE_QUANTUM_M = 0.02
+HEADING_QUANTUM_RAD = math.radians(1.0)
+_RAY_SPACING_CELLS = 0.5   # neighbouring rays at most this far apart at maximum range
+# Samples along a ray: the raster draws every wall at least two cells thick, so a ray crossing
+# one has at least three samples in it.
+_STEP_CELLS = 0.5
+_STEPS_PER_BLOCK = 32      # samples marched at once before the stopped rays are dropped
+
+
+@dataclass(frozen=True)
+class View:
+    """A sensor at a pose: its position and heading in the map frame (m, rad), the half-width
+    of its field of view (rad; pi for all round) and its maximum range (m)."""
+
+    x: float
+    y: float
+    heading: float
+    half_fov: float
+    max_range: float
+
+
+@dataclass(frozen=True, eq=False)
+class Observable:
+    """``seen``: bool[H, W], the cells some ray crossed or stopped in; ``faces``: bool[H, W], the
+    occupied cells some ray stopped in (the observable faces)."""
+
+    seen: np.ndarray
+    faces: np.ndarray
+
+
+def observable(truth: np.ndarray, frame: GridFrame, views: Iterable[View]) -> Observable:
+    """Sweep every view through the blueprint raster ``truth`` (-1/0/100 on ``frame``)."""
+    opaque = truth == OCCUPIED
+    seen = np.zeros(truth.shape, bool)
+    faces = np.zeros(truth.shape, bool)
+    res = frame.resolution
+    for view in views:
+        count = max(2, math.ceil(2 * view.half_fov * view.max_range
+                                 / (_RAY_SPACING_CELLS * res)) + 1)
+        bearings = view.heading + np.linspace(-view.half_fov, view.half_fov, count)
+        steps = np.arange(1, math.ceil(view.max_range / (_STEP_CELLS * res)) + 1) \
+            * (_STEP_CELLS * res)
+        _sweep(np.cos(bearings), np.sin(bearings), steps, view, frame, opaque, seen, faces)
+    return Observable(seen, faces)
+
+
+def _sweep(cos: np.ndarray, sin: np.ndarray, steps: np.ndarray, view: View, frame: GridFrame,
+           opaque: np.ndarray, seen: np.ndarray, faces: np.ndarray) -> None:
+    """March the rays a block of steps at a time, carrying on only with the rays still going:
+    most stop at a wall long before their maximum range."""
+    alive = np.arange(cos.size)
+    for begin in range(0, steps.size, _STEPS_PER_BLOCK):
+        if alive.size == 0:
+            return
+        block = steps[begin:begin + _STEPS_PER_BLOCK]
+        cols, rows = frame.cell_of(view.x + cos[alive, None] * block[None, :],
+                                   view.y + sin[alive, None] * block[None, :])
+        inside = (cols >= 0) & (cols < frame.width) & (rows >= 0) & (rows < frame.height)
+        # A ray ends where it leaves the grid: nothing beyond the edge is known to be visible.
+        inside = np.logical_and.accumulate(inside, axis=1)
+        cols, rows = np.where(inside, cols, 0), np.where(inside, rows, 0)
+        blocked = opaque[rows, cols] & inside
+        hit = blocked.any(axis=1)
+        first = np.where(hit, blocked.argmax(axis=1), block.size)
+        keep = (np.arange(block.size)[None, :] <= first[:, None]) & inside
+        seen[rows[keep], cols[keep]] = True
+        ray = np.nonzero(hit)[0]
+        faces[rows[ray, first[ray]], cols[ray, first[ray]]] = True
+        alive = alive[~hit & inside[:, -1]]
+
+
+def faces_only(truth: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """The blueprint raster with only its observable faces as walls: every other occupied cell
+    (inside a wall, its back, an obstacle's unseen side) becomes unknown, so it is not scored.
+    The truth of the "faces" wall convention."""
+    out = truth.copy()
+    out[(truth == OCCUPIED) & ~faces] = UNKNOWN
+    return out
+
+
+def quantised_views(x: np.ndarray, y: np.ndarray, heading: np.ndarray, half_fov: float,
+                    max_range: float) -> list[View]:
+    """One view per distinct sensor pose (positions to ``POSE_QUANTUM_M``, headings to
+    ``HEADING_QUANTUM_RAD``) of a sensor of the given field of view and range."""
+    keys = np.column_stack([np.round(np.asarray(x) / POSE_QUANTUM_M),
+                            np.round(np.asarray(y) / POSE_QUANTUM_M),
+                            np.round(np.mod(heading, 2 * math.pi) / HEADING_QUANTUM_RAD)])
+    keys = keys[np.isfinite(keys).all(axis=1)]
+    unique = np.unique(keys.astype(np.int64), axis=0)
+    return [View(float(ix * POSE_QUANTUM_M), float(iy * POSE_QUANTUM_M),
+                 float(ih * HEADING_QUANTUM_RAD), half_fov, max_range)
+            for ix, iy, ih in unique]
+
+
+def sensor_views(placements: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, float, float]]
+                 ) -> list[View]:
+    """The views of several sensors: each placement is (x, y, heading arrays of the sensor's
+    poses in the map frame, half field of view, maximum range)."""
+    views: list[View] = []
+    for x, y, heading, half_fov, max_range in placements:
+        views += quantised_views(x, y, heading, half_fov, max_range)
+    return views
+
+
+def plan_views(plan: BuildPlan) -> list[View]:
+    """The views of a build: each sonar at the poses its readings were placed by (its cone's
+    half-angle, its maximum range) and the laser at its scans' poses (its first to last beam,
+    its maximum range). The views are the rig's, whatever the readings said: a no-echo reading
+    still looked."""
+    placements = []
+    track = plan.track
+    if plan.sonar_table is not None:
+        for frame_id, sensor in plan.sonars.items():
+            stamps = plan.sonar_table.filter(plan.sonar_table["frame_id"] == frame_id)["stamp_ns"]
+            placements.append(_placed(track.interpolate(stamps.to_numpy()), sensor,
+                                      sensor.model.beta if sensor.model else 0.0, 0.0))
+    if plan.laser_topic is not None and plan.laser is not None:
+        for scans in plan.recording.iter_scans(topic=plan.laser_topic):
+            sensor = plan.laser_for(scans)
+            if sensor is None:
+                continue
+            last = scans.angle_min + (scans.ranges.shape[1] - 1) * scans.angle_increment
+            placements.append(_placed(track.interpolate(scans.stamp_ns), sensor,
+                                      abs(last - scans.angle_min) / 2,
+                                      (scans.angle_min + last) / 2))
+    return sensor_views([p for p in placements if p[0].size])
+
+
+def _placed(placement: Placement, sensor: Sensor, half_fov: float, centre: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    placed = placement.status == PLACED
+    x, y, heading = compose_arrays(placement.x[placed], placement.y[placed],
+                                   placement.theta[placed], sensor.mount_x, sensor.mount_y,
+                                   sensor.mount_yaw + centre)
+    return x, y, heading, half_fov, sensor.max_range
