@@ -462,7 +462,7 @@ def _evaluate_into(job: StudyJob, result: StudyResult) -> None:
             values = grid.prob[row0:row0 + rows, col0:col0 + cols]
             result.blocks.append({"configuration": variant.name, "recording": job.recording,
                                   "environment": result.environment, "sample": block.name,
-                                  "truth": block.truth, "added": getattr(block, "added", False),
+                                  "truth": block.truth, "added": block.added,
                                   "cells": int(values.size),
                                   "mean": float(values.mean())})
         if job.keep_grids:

@@ -1,14 +1,17 @@
 """Run a declared experiment: configurations x recordings x metrics, with paired statistics.
 
 The spec (TOML, layout in analysis/study.py and docs/study.md) names the configurations (sets of
-build keys over a base), the recordings (files, folders, globs, and shipped simulator rooms with
-a list of seeds) and the metrics. Every (configuration, recording) pair is built through the
-batch engine, in parallel or on a Dask cluster; configurations that differ only after the LGMs
-share one build. DIR receives:
+build keys over a base), the recordings (files, folders, globs, shipped simulator rooms with a
+list of seeds, generated rooms random:1..N), the metrics and how they are scored ([evaluation]:
+clamp, wall convention, tie margins, the sensitivity sweep). Every (configuration, recording)
+pair is built through the batch engine, in parallel or on a Dask cluster; configurations that
+differ only after the LGMs share one build. Rooms are the unit of evidence: paired differences
+average each room's seeds first and resample rooms. DIR receives:
 
-  study.md                  one screen: what was compared, the headline table, paired results
+  study.md                  what was compared and how it was scored, the headline table, the
+                            paired verdicts, which verdicts hold across conventions, Table 1
   results.parquet, .csv     one row per configuration x recording x metric
-  blocks.csv, summary.csv, pairs.csv
+  blocks.csv, summary.csv, pairs.csv, conventions.csv, sensitivity.parquet
   figures/*.png             map panels, the paired differences, Table 1's block means
   recordings/               the simulated rooms (kept: the same seed gives the same bytes, so a
                             second run reuses them; delete the folder after changing the
@@ -68,11 +71,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def simulated_path(out: Path, room: str, seed: int) -> Path:
     """Where a room's recording of ``seed`` is: the shipped sample for seed 1 (REGENERATE.md:
-    it is exactly that simulation), else DIR/recordings/ROOM-seedN.mcap."""
+    it is exactly that simulation), else DIR/recordings/ROOM-seedN.mcap (a generated room
+    ``random:K`` as ``random-K``)."""
     shipped = RECORDINGS / room / f"{room}.mcap"
     if seed == 1 and shipped.is_file():
         return shipped
-    return out / "recordings" / f"{room}-seed{seed}.mcap"
+    return out / "recordings" / f"{room.replace(':', '-')}-seed{seed}.mcap"
 
 
 def _simulate(room: str, path: str, seed: int) -> str:
@@ -86,6 +90,8 @@ def simulate_rooms(spec: StudySpec, out: Path, workers: int) -> list[str]:
     """The rooms' recordings, simulated (stop-and-go, the default rig) where missing."""
     wanted = [(room, seed, simulated_path(out, room, seed))
               for room in spec.rooms for seed in spec.seeds]
+    wanted += [(room, seed, simulated_path(out, room, seed))
+               for room in spec.generated for seed in spec.generated_seeds]
     missing = [(room, seed, path) for room, seed, path in wanted if not path.is_file()]
     if missing:
         (out / "recordings").mkdir(parents=True, exist_ok=True)
@@ -109,9 +115,10 @@ def simulate_rooms(spec: StudySpec, out: Path, workers: int) -> list[str]:
 
 
 def figure_recordings(spec: StudySpec, rooms: list[str], files: list[str]) -> list[str]:
-    """One recording per room (its first seed), and the first file."""
-    per_room = len(spec.seeds) if spec.rooms else 1
-    return rooms[::per_room] + files[:1]
+    """One recording per shipped room (its first seed), the first generated room's and the
+    first file."""
+    shipped = len(spec.rooms) * len(spec.seeds)
+    return rooms[:shipped:len(spec.seeds) or 1] + rooms[shipped:shipped + 1] + files[:1]
 
 
 def write_figures(outcome: StudyOutcome, out: Path) -> list[str]:
