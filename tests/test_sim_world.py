@@ -7,7 +7,7 @@ import pytest
 
 from dflog.errors import ConfigError
 from dflog.world.blueprint import Feature, load_blueprint
-from dflog.world.environments import resolve_environment
+from dflog.world.environments import resolve_environment, shipped_environments
 from recorders.sim.world import ABSORBENT, GLASS, NO_MATERIAL, WALL, World
 
 
@@ -234,3 +234,52 @@ def test_clearance_is_measured_to_the_faces_as_the_blueprint_measures_it() -> No
     # Station 5, (2.4, 0.6), stands 0.6 m north of the south wall's centre line: 0.54 m from
     # its face, nearer than the crate's corner (1.6, 1.0), 0.89 m away.
     assert world.clearance(stations[5:6])[0] == pytest.approx(0.54)
+
+
+PAPERS_BLOCKS = {"P1", "P2", "P3", "P4", "G1", "G2", "G4", "H1", "H2", "H3"}  # its Table 1
+
+
+@pytest.mark.parametrize("environment", shipped_environments())
+def test_occupied_sample_blocks_hold_the_surface_the_sensors_see(environment: str) -> None:
+    # Rays every 0.1 deg from every station: the hits on the stretch of surface a block samples
+    # (within its length, and six cells either side across it) lie, on the median, within the
+    # block's extent across: the block is neither wholly in front of what the sensors see nor
+    # wholly behind it. The blocks that are not the paper's Table 1 say so.
+    blueprint = load_blueprint(resolve_environment(environment))
+    world, frame = World.from_blueprint(blueprint), blueprint.frame
+    angles = np.linspace(-np.pi, np.pi, 3600, endpoint=False)
+    points = []
+    for x, y, _ in blueprint.stations:
+        hits = world.cast(x, y, angles, 10.0)
+        seen = np.isfinite(hits.distance)
+        points.append(np.column_stack([x + hits.distance[seen] * np.cos(angles[seen]),
+                                       y + hits.distance[seen] * np.sin(angles[seen])]))
+    xy = np.vstack(points)
+    col, row = frame.cell_of(xy[:, 0], xy[:, 1])
+    for block in blueprint.samples:
+        assert block.added == (block.name not in PAPERS_BLOCKS), block.name
+        if block.truth != "occupied":
+            continue
+        across_rows = block.cols >= block.rows  # the block lies along x: its rows go across
+        along, across, coordinate, origin = ((col, row, xy[:, 1], frame.origin_y) if across_rows
+                                             else (row, col, xy[:, 0], frame.origin_x))
+        first, length = (block.col, block.cols) if across_rows else (block.row, block.rows)
+        low, width = (block.row, block.rows) if across_rows else (block.col, block.cols)
+        near = ((along >= first) & (along < first + length)
+                & (across >= low - 6) & (across < low + width + 6))
+        seen_at = float(np.median(coordinate[near]))
+        extent = origin + np.array([low, low + width]) * frame.resolution
+        assert extent[0] - 1e-9 <= seen_at <= extent[1] + 1e-9, (block.name, seen_at, extent)
+
+
+def test_the_south_wall_of_env1_is_seen_in_the_row_of_p1_it_was_not_seen_in() -> None:
+    # From station 5, (2.4, 0.6), straight down: the wall on y = 0 is 0.12 m thick, its face
+    # y = 0.06 is 0.54 m away and lies in row 11 (y 0.05..0.10), the inner row of P1 (rows 10-11);
+    # the centre line the old world cast against is the boundary of rows 9 and 10.
+    blueprint = load_blueprint(resolve_environment("env1"))
+    x, y, _ = blueprint.stations[5]
+    hit = World.from_blueprint(blueprint).cast(x, y, np.array([-np.pi / 2]), 10.0)
+    assert hit.distance[0] == pytest.approx(0.54)
+    _, row = blueprint.frame.cell_of(x, y - hit.distance[0])
+    p1 = next(block for block in blueprint.samples if block.name == "P1")
+    assert row == 11 and p1.row <= row < p1.row + p1.rows
