@@ -24,6 +24,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
 from analysis.sync import PLACED, Placement
@@ -39,7 +40,6 @@ _RAY_SPACING_CELLS = 0.5   # neighbouring rays at most this far apart at maximum
 # Samples along a ray: the raster draws every wall at least two cells thick, so a ray crossing
 # one has at least three samples in it.
 _STEP_CELLS = 0.5
-_STEPS_PER_BLOCK = 32      # samples marched at once before the stopped rays are dropped
 
 
 @dataclass(frozen=True)
@@ -65,43 +65,38 @@ class Observable:
 
 def observable(truth: np.ndarray, frame: GridFrame, views: Iterable[View]) -> Observable:
     """Sweep every view through the blueprint raster ``truth`` (-1/0/100 on ``frame``)."""
-    opaque = truth == OCCUPIED
-    seen = np.zeros(truth.shape, bool)
-    faces = np.zeros(truth.shape, bool)
+    opaque = np.ascontiguousarray(truth == OCCUPIED)
+    seen = np.zeros(truth.shape, np.bool_)
+    faces = np.zeros(truth.shape, np.bool_)
     res = frame.resolution
+    step = _STEP_CELLS * res
     for view in views:
         count = max(2, math.ceil(2 * view.half_fov * view.max_range
                                  / (_RAY_SPACING_CELLS * res)) + 1)
         bearings = view.heading + np.linspace(-view.half_fov, view.half_fov, count)
-        steps = np.arange(1, math.ceil(view.max_range / (_STEP_CELLS * res)) + 1) \
-            * (_STEP_CELLS * res)
-        _sweep(np.cos(bearings), np.sin(bearings), steps, view, frame, opaque, seen, faces)
+        _sweep(view.x, view.y, np.cos(bearings), np.sin(bearings),
+               math.ceil(view.max_range / step), step, frame.origin_x, frame.origin_y, res,
+               opaque, seen, faces)
     return Observable(seen, faces)
 
 
-def _sweep(cos: np.ndarray, sin: np.ndarray, steps: np.ndarray, view: View, frame: GridFrame,
-           opaque: np.ndarray, seen: np.ndarray, faces: np.ndarray) -> None:
-    """March the rays a block of steps at a time, carrying on only with the rays still going:
-    most stop at a wall long before their maximum range."""
-    alive = np.arange(cos.size)
-    for begin in range(0, steps.size, _STEPS_PER_BLOCK):
-        if alive.size == 0:
-            return
-        block = steps[begin:begin + _STEPS_PER_BLOCK]
-        cols, rows = frame.cell_of(view.x + cos[alive, None] * block[None, :],
-                                   view.y + sin[alive, None] * block[None, :])
-        inside = (cols >= 0) & (cols < frame.width) & (rows >= 0) & (rows < frame.height)
-        # A ray ends where it leaves the grid: nothing beyond the edge is known to be visible.
-        inside = np.logical_and.accumulate(inside, axis=1)
-        cols, rows = np.where(inside, cols, 0), np.where(inside, rows, 0)
-        blocked = opaque[rows, cols] & inside
-        hit = blocked.any(axis=1)
-        first = np.where(hit, blocked.argmax(axis=1), block.size)
-        keep = (np.arange(block.size)[None, :] <= first[:, None]) & inside
-        seen[rows[keep], cols[keep]] = True
-        ray = np.nonzero(hit)[0]
-        faces[rows[ray, first[ray]], cols[ray, first[ray]]] = True
-        alive = alive[~hit & inside[:, -1]]
+@numba.njit(cache=True, nogil=True)
+def _sweep(x: float, y: float, cos: np.ndarray, sin: np.ndarray, steps: int, step: float,
+           origin_x: float, origin_y: float, res: float, opaque: np.ndarray, seen: np.ndarray,
+           faces: np.ndarray) -> None:
+    # Compiled: a shipped room's views march some two million samples, which numpy's
+    # whole-array steps made a third of a study's time per recording.
+    height, width = opaque.shape
+    for ray in range(cos.shape[0]):
+        for i in range(1, steps + 1):
+            col = math.floor((x + cos[ray] * i * step - origin_x) / res)
+            row = math.floor((y + sin[ray] * i * step - origin_y) / res)
+            if col < 0 or col >= width or row < 0 or row >= height:
+                break  # nothing beyond the grid's edge is known to be visible
+            seen[row, col] = True
+            if opaque[row, col]:
+                faces[row, col] = True
+                break
 
 
 def faces_only(truth: np.ndarray, faces: np.ndarray) -> np.ndarray:
