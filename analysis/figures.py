@@ -87,9 +87,16 @@ def map_panel(grids: Mapping[str, ProbabilityGrid], truth: np.ndarray, out: Path
     return _save(figure, out)
 
 
+# The colour of each verdict of analysis.stats: green a better, red b better, blue a tie
+# shown within the margin, grey nothing shown.
+VERDICT_COLOURS = {"a better": "#2ca02c", "b better": "#d62728", "equivalent": "#1f77b4",
+                   "inconclusive": "#7f7f7f"}
+
+
 def paired_plot(pairs: pl.DataFrame, out: Path) -> Path:
-    """One row per (pair, metric): the mean a - b and its interval, signed by the metric's sense
-    so that right of zero always means a is better."""
+    """One row per (pair, metric): the mean a - b of the room means and its room-clustered
+    interval, signed by the metric's sense so that right of zero always means a is better, and
+    coloured by the pair's verdict (``VERDICT_COLOURS``); exploratory pairs marked "(expl.)"."""
     plt = _pyplot()
     rows = list(pairs.iter_rows(named=True))
     if not rows:
@@ -105,16 +112,21 @@ def paired_plot(pairs: pl.DataFrame, out: Path) -> Path:
         mean = np.array([r["mean"] for r in mine]) * sense
         bounds = np.array([[r["low"], r["high"]] for r in mine]) * sense
         low, high = bounds.min(axis=1), bounds.max(axis=1)
-        colours = ["#2ca02c" if lo > 0 else "#d62728" if hi < 0 else "#7f7f7f"
-                   for lo, hi in zip(low, high, strict=True)]
+        colours = [VERDICT_COLOURS[r["verdict"]] for r in mine]
         for yi, m, lo, hi, colour in zip(y, mean, low, high, colours, strict=True):
             ax.errorbar([m], [yi], xerr=[[m - lo], [hi - m]], fmt="o", color=colour,
                         capsize=3, markersize=4)
         ax.axvline(0.0, color="black", linewidth=0.6)
         ax.set_title(metric + ("" if sense > 0 else " (sign flipped)"), fontsize=9)
-        ax.set_yticks(y, [f"{r['a']} - {r['b']}" for r in mine], fontsize=8)
+        ax.set_yticks(y, [f"{r['a']} - {r['b']}" + ("" if r["primary"] else " (expl.)")
+                          for r in mine], fontsize=8)
         ax.tick_params(axis="x", labelsize=8)
-    figure.suptitle("paired difference, 95% bootstrap interval (right of 0: a better)",
+    handles = [plt.Line2D([], [], marker="o", linestyle="", color=colour, label=name)
+               for name, colour in VERDICT_COLOURS.items()]
+    figure.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
+                  frameon=False)
+    figure.suptitle("paired difference of room means, 95% room-clustered interval (right of 0: "
+                    "a better)",
                     fontsize=10, y=1.0 + 0.5 / figure.get_figheight())
     return _save(figure, out)
 

@@ -44,8 +44,22 @@ def test_map_panel_outlines_the_blueprint_walls_in_red(tmp_path: Path) -> None:
 
 def test_paired_and_block_figures(tmp_path: Path) -> None:
     pairs = pl.DataFrame({"a": ["x", "x"], "b": ["y", "y"], "metric": ["f1", "brier"],
-                          "mean": [0.1, -0.02], "low": [0.05, -0.03], "high": [0.15, 0.01]})
-    assert paired_plot(pairs, tmp_path / "p.png").read_bytes()[:8] == PNG
+                          "mean": [0.1, -0.002], "low": [0.05, -0.003], "high": [0.15, 0.001],
+                          "primary": [True, True], "verdict": ["a better", "equivalent"]})
+    out = paired_plot(pairs, tmp_path / "p.png")
+    assert out.read_bytes()[:8] == PNG
+    pixels = np.asarray(Image.open(out).convert("RGB")).astype(int)
+
+    def near(colour: str) -> int:
+        rgb = np.array([int(colour[i:i + 2], 16) for i in (1, 3, 5)])
+        return int((np.abs(pixels - rgb).sum(axis=2) < 30).sum())
+
+    # Each verdict in its colour: the win in green, the tie in blue; red is in the legend
+    # alone, one marker.
+    legend_marker = near("#d62728")
+    assert legend_marker > 0
+    assert near("#2ca02c") > legend_marker + 20
+    assert near("#1f77b4") > legend_marker + 20
     blocks = pl.DataFrame({"configuration": ["x", "y"], "recording": ["r", "r"],
                            "environment": ["env1", "env1"], "sample": ["P1", "P1"],
                            "truth": ["occupied", "occupied"], "cells": [4, 4],
