@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from dflog.app import cli
+from dflog.recording.reader import open_recording
 from dflog.world.blueprint import Feature
 from dflog.world.rig import LaserSpec, Mount, SonarSpec
 from recorders.sim.devices import (
@@ -34,6 +37,7 @@ LASER = LaserSpec(name="hokuyo", topic="/scan", frame_id="laser", mount=Mount(0.
 SONAR = SonarSpec(name="s4", topic="/sonar/s4", frame_id="sonar_s4", mount=Mount(0.2, 0.0, 0.0),
                   beta=math.radians(15.0), min_range=0.1524, max_range=6.4516)
 EXACT_SONAR = SonarPhysics(range_sigma=0.0)
+MULTIPATH_SONAR = SonarPhysics(range_sigma=0.0, multipath=True)
 NO_STRAYS = LaserPhysics(spurious=0.0)
 FRONT = LASER.front_step - LASER.first_step  # index of the straight-ahead step
 
@@ -51,9 +55,9 @@ def laser(*features: Feature, physics: LaserPhysics = NO_STRAYS, seed: int = 0,
 
 
 def sonar(*features: Feature, spec: SonarSpec = SONAR, seed: int = 0,
-          thickness: float = 0.0) -> SimulatedSonar:
+          thickness: float = 0.0, physics: SonarPhysics = EXACT_SONAR) -> SimulatedSonar:
     return SimulatedSonar(spec, World.from_features(features, thickness=thickness),
-                          np.random.default_rng(seed), EXACT_SONAR)
+                          np.random.default_rng(seed), physics)
 
 
 def step_angles() -> np.ndarray:
@@ -280,3 +284,91 @@ def test_thick_surfaces_echo_and_mirror_from_their_faces() -> None:
     folded = 0.95 + 3.0
     scan = laser(wall_at(1.1, "mirror"), wall_at(-2.0), thickness=0.1).measure(0.0, 0.0, 0.0)
     assert abs(scan[FRONT] - 1000 * folded) <= laser_accuracy(folded) * 1000 + 0.5
+
+
+def unit(degrees: float) -> np.ndarray:
+    return np.array([math.cos(math.radians(degrees)), math.sin(math.radians(degrees))])
+
+
+def grazing_fold(folded: float, first: str = "wall", plate: str = "obstacle",
+                 plate_tilt_deg: float = 0.0) -> tuple[Feature, Feature]:
+    """A long wall the sonar's axis meets at 60 deg incidence, and a 0.2 m plate its specular
+    reflection meets head-on ``folded`` metres after the bounce (unless ``plate_tilt_deg``).
+
+    The transducer S = (0.2, 0) looks along +x. The wall passes through P = (1.2, 0) at -30 deg,
+    its normal at 60 deg: the cone's rays (-15..15 deg) meet it at 60 - alpha = 45..75 deg
+    incidence, all beyond the 35 deg critical angle, so none echoes directly. The axis ray
+    mirrored about the wall leaves P at 2 (-30) - 0 = -60 deg and meets the plate, square to
+    -60 deg, at Q = P + folded (cos -60, sin -60). The plate is seen from S at -16..-23 deg,
+    outside the cone, so only the folded rays reach it.
+    """
+    p = np.array([1.2, 0.0])
+    wall = Feature("segment", first, np.array([p - 20.0 * unit(-30.0), p + 20.0 * unit(-30.0)]),
+                   "grazed")
+    q = p + folded * unit(-60.0)
+    along = 0.1 * unit(30.0 + plate_tilt_deg)
+    return wall, Feature("segment", plate, np.array([q - along, q + along]), "plate")
+
+
+@pytest.mark.parametrize("first", ["wall", "glass", "mirror", "obstacle"])
+def test_sonar_multipath_reads_the_folded_path_off_a_grazed_surface(first: str) -> None:
+    # |SP| = 1.0 m, |PQ| = 0.5 m. The echo from Q retraces Q -> P -> S, a round trip of
+    # 2 (1.0 + 0.5) m, so the reading is 1.5 m = 59.06 in -> 59. The other rays that reach the
+    # plate are the lines from S's image in the wall (0.7, 0.866) to the plate at alpha off its
+    # normal: 1.5 / cos(alpha) m, longer; the axis ray's fold is the nearest echo.
+    world = grazing_fold(0.5, first)
+    assert sonar(*world, physics=MULTIPATH_SONAR).measure(0.0, 0.0, 0.0) == 59
+    # Without multipath every ray grazes the wall and is lost: no echo.
+    assert sonar(*world).measure(0.0, 0.0, 0.0) == SONAR_MAX_INCHES
+
+
+def test_sonar_multipath_stays_within_the_range() -> None:
+    # |SP| + |PQ| = 1.0 + 5.2 = 6.2 m = 244.09 in -> 244, inside the EZ1's 254 in (6.4516 m);
+    # 1.0 + 5.5 = 6.5 m is beyond it: no echo.
+    assert sonar(*grazing_fold(5.2), physics=MULTIPATH_SONAR).measure(0.0, 0.0, 0.0) == 244
+    assert sonar(*grazing_fold(5.5), physics=MULTIPATH_SONAR).measure(0.0, 0.0, 0.0) \
+        == SONAR_MAX_INCHES
+
+
+def test_sonar_multipath_needs_a_second_surface_that_echoes() -> None:
+    # An absorbent plate at Q returns nothing.
+    assert sonar(*grazing_fold(0.5, plate="absorbent"),
+                 physics=MULTIPATH_SONAR).measure(0.0, 0.0, 0.0) == SONAR_MAX_INCHES
+    # A plate turned 50 deg meets the folded rays that reach it (alpha within 2.25 deg of the
+    # axis) at 50 -+ alpha deg incidence: it would send them on specularly a second time, which
+    # is not followed.
+    assert sonar(*grazing_fold(0.5, plate_tilt_deg=-50.0),
+                 physics=MULTIPATH_SONAR).measure(0.0, 0.0, 0.0) == SONAR_MAX_INCHES
+    # An absorbent first surface swallows the ray: nothing to fold.
+    assert sonar(*grazing_fold(0.5, first="absorbent"),
+                 physics=MULTIPATH_SONAR).measure(0.0, 0.0, 0.0) == SONAR_MAX_INCHES
+
+
+def test_sonar_multipath_leaves_direct_echoes_and_the_noise_as_they_were() -> None:
+    # The 45 deg oblique wall: the rays at 30..35 deg incidence echo directly, the nearest at
+    # 1 / cos(30 deg) = 1.1547 m = 45.46 in -> 45; its grazing rays fold away into nothing.
+    normal = unit(45.0)
+    foot = np.array([0.2, 0.0]) + normal
+    oblique = Feature("segment", "wall", np.array([foot - 20.0 * unit(135.0),
+                                                   foot + 20.0 * unit(135.0)]), "oblique")
+    assert sonar(oblique, physics=MULTIPATH_SONAR).measure(0.0, 0.0, 0.0) == 45
+    # Head on, with timing noise: multipath draws nothing of its own, so where every reading
+    # has its direct echo a seed gives the same readings with it on or off.
+    world = World.from_features([wall_at(0.2 + 40.5 * 0.0254)])
+
+    def readings(physics: SonarPhysics) -> list[int]:
+        device = SimulatedSonar(SONAR, world, np.random.default_rng(3), physics)
+        return [device.measure(0.0, 0.0, 0.0) for _ in range(30)]
+
+    assert readings(SonarPhysics(multipath=True)) == readings(SonarPhysics())
+
+
+def test_cli_sonar_multipath_is_recorded_in_the_session(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    on, off = tmp_path / "on.mcap", tmp_path / "off.mcap"
+    assert cli.main(["simulate", "env1", "--out", str(on), "--duration", "1",
+                     "--sonar-multipath"]) == 0
+    assert "  sonar multipath: on\n" in capsys.readouterr().out
+    assert cli.main(["simulate", "env1", "--out", str(off), "--duration", "1"]) == 0
+    assert open_recording(on).session["sonar_multipath"] == "true"
+    assert "sonar_multipath" not in open_recording(off).session

@@ -53,6 +53,22 @@ def to_scan_ranges(millimetres: np.ndarray) -> np.ndarray:
     return metres
 
 
+def specular_bounce(world: World, x: float, y: float, angle: float, distance: float,
+                    segment: int) -> tuple[float, float, float]:
+    """Where a ray from (x, y) at world-frame ``angle`` goes on after it hit ``segment`` of
+    ``world`` ``distance`` metres away and reflected specularly: the hit point and the mirrored
+    direction (x_hit, y_hit, angle). The angle of reflection equals the angle of incidence: the
+    ray's component along the surface is kept and its component along the normal reversed."""
+    ax, ay, bx, by = world.segments[segment]
+    tx, ty = bx - ax, by - ay
+    norm = np.hypot(tx, ty)
+    tx, ty = tx / norm, ty / norm
+    dx, dy = np.cos(angle), np.sin(angle)
+    along = dx * tx + dy * ty
+    reflected = np.arctan2(2.0 * along * ty - dy, 2.0 * along * tx - dx)
+    return x + distance * dx, y + distance * dy, reflected
+
+
 class _MountedDevice:
     """A sensor of the rig measuring ``world`` from where it is mounted; every random draw comes
     from ``rng``."""
@@ -157,14 +173,7 @@ class SimulatedLaser(_MountedDevice):
     def _bounce(self, i: int, sx: float, sy: float, angle: float, segment: int, reach: float,
                 distance: np.ndarray, material: np.ndarray, incidence: np.ndarray) -> None:
         """Ray ``i`` hit a mirror: continue it, reflected about the mirror's line, from the hit."""
-        ax, ay, bx, by = self.world.segments[segment]
-        tx, ty = bx - ax, by - ay
-        norm = np.hypot(tx, ty)
-        tx, ty = tx / norm, ty / norm
-        dx, dy = np.cos(angle), np.sin(angle)
-        along = dx * tx + dy * ty
-        reflected = np.arctan2(2.0 * along * ty - dy, 2.0 * along * tx - dx)
-        hx, hy = sx + distance[i] * dx, sy + distance[i] * dy
+        hx, hy, reflected = specular_bounce(self.world, sx, sy, angle, distance[i], segment)
         after = self.world.cast(hx, hy, np.array([reflected]), reach - distance[i],
                                 skip=(MIRROR,))
         distance[i] += after.distance[0]
@@ -173,20 +182,39 @@ class SimulatedLaser(_MountedDevice):
 
 @dataclass(frozen=True)
 class SonarPhysics:
-    """How the EZ1's wide beam meets surfaces."""
+    """How the EZ1's wide beam meets surfaces.
+
+    Every surface but an absorbent one is hard and smooth to a 42 kHz wave (wall, obstacle,
+    glass, mirror alike): met below the critical incidence it scatters part of the sound back
+    to the transducer (an echo), met beyond it it reflects the sound specularly away.
+    ``multipath`` follows such a specular ray for one bounce (see ``SimulatedSonar``).
+    """
 
     rays: int = 41  # rays sampled evenly over the cone [-beta, beta]
     critical_incidence: float = np.radians(35.0)  # beyond it a smooth surface echoes elsewhere
     range_sigma: float = 0.01  # metres of timing noise before the 1-inch quantisation
+    multipath: bool = False  # a grazing ray's specular reflection may echo off a second surface
 
 
 class SimulatedSonar(_MountedDevice):
     """An LV-MaxSonar-EZ1: the nearest echo within its cone of half-angle beta.
 
-    Every ray of the cone that meets a reflecting surface (wall, obstacle, glass) at an incidence
-    below the critical angle echoes; the reading is the nearest such echo, which is why a wide
-    beam thickens and doubles boundaries. Absorbent surfaces and specular (grazing) hits return
-    nothing from that ray. Multipath echoes are not modelled.
+    Every ray of the cone that meets a reflecting surface (wall, obstacle, glass, mirror) at an
+    incidence below the critical angle echoes; the reading is the nearest such echo, which is
+    why a wide beam thickens and doubles boundaries. Absorbent surfaces return nothing from that
+    ray, and neither does a reflecting surface met beyond the critical angle: it sends the ray
+    on specularly.
+
+    Multipath (``SonarPhysics.multipath``): a ray sent on specularly from P is followed, mirrored
+    about P's surface, to the next surface Q. If Q echoes (reflecting, met below the critical
+    angle), its echo retraces Q -> P -> S to the transducer at S: a round trip of
+    2 (|SP| + |PQ|), so the ray reads |SP| + |PQ|, farther than the surface at P. A ray Q sends
+    on specularly again is lost (one bounce only), as is a folded path longer than the range.
+    The bounce costs no echo: air's acoustic impedance is thousands of times below a solid's, so
+    a hard surface reflects nearly all the sound, and the longer path is what weakens the echo,
+    which the range limit covers. Multipath draws nothing of its own; a reading it gives an echo
+    where there was none draws that echo's timing noise, as every echo does. Off (the default),
+    the readings are those of the direct echoes alone, draw for draw.
     """
 
     spec: SonarSpec
@@ -201,14 +229,32 @@ class SimulatedSonar(_MountedDevice):
     def measure(self, x: float, y: float, theta: float) -> int:
         """One reading from robot pose (x, y, theta): whole inches, 6..254 (254: no echo)."""
         sx, sy, stheta = self.sensor_pose(x, y, theta)
-        hits = self.world.cast(sx, sy, stheta + self.cone, self.reach)
-        echoes = ((hits.material != NO_MATERIAL) & (hits.material != ABSORBENT)
-                  & (hits.incidence <= self.physics.critical_incidence))
-        if not echoes.any():
+        angles = stheta + self.cone
+        hits = self.world.cast(sx, sy, angles, self.reach)
+        critical = self.physics.critical_incidence
+        reflecting = (hits.material != NO_MATERIAL) & (hits.material != ABSORBENT)
+        echoes = hits.distance[reflecting & (hits.incidence <= critical)]
+        if self.physics.multipath:  # the rays a reflecting surface sent on specularly
+            folded = [self._folded_echo(sx, sy, angles[i], hits.distance[i], hits.segment[i])
+                      for i in np.flatnonzero(reflecting & (hits.incidence > critical))]
+            echoes = np.append(echoes, folded)
+        nearest = echoes.min(initial=np.inf)
+        if not np.isfinite(nearest):
             return SONAR_MAX_INCHES
-        distance = hits.distance[echoes].min() + self.rng.normal(0.0, self.physics.range_sigma)
+        distance = nearest + self.rng.normal(0.0, self.physics.range_sigma)
         inches = int(np.rint(distance / METRES_PER_INCH))
         return min(max(inches, SONAR_MIN_INCHES), SONAR_MAX_INCHES)
+
+    def _folded_echo(self, sx: float, sy: float, angle: float, first: float,
+                     segment: int) -> float:
+        """The reading (m) of a ray that reflected specularly off ``segment`` at ``first`` metres:
+        |SP| + |PQ| when the next surface Q echoes within the range, +inf when nothing does."""
+        hx, hy, reflected = specular_bounce(self.world, sx, sy, angle, first, segment)
+        after = self.world.cast(hx, hy, np.array([reflected]), self.reach - first)
+        if (after.material[0] in (NO_MATERIAL, ABSORBENT)
+                or after.incidence[0] > self.physics.critical_incidence):
+            return np.inf
+        return first + after.distance[0]
 
 
 class Odometry:

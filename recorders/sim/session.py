@@ -34,6 +34,7 @@ from recorders.sim.devices import (
     Odometry,
     SimulatedLaser,
     SimulatedSonar,
+    SonarPhysics,
     to_scan_ranges,
 )
 from recorders.sim.motion import Motion, follow_path, stop_and_go
@@ -115,7 +116,7 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
              duration: float | None = None, stations: bool = False,
              rig: str | os.PathLike[str] | None = None,
              progress: Callable[[int, int], None] | None = None,
-             force: bool = False) -> Summary:
+             force: bool = False, sonar_multipath: bool = False) -> Summary:
     """Simulate the rig in ``environment`` (a shipped name, ``random:SEED`` or a blueprint file)
     and write the recording ``out``, which carries the blueprint's TOML text as its attachment.
 
@@ -125,6 +126,8 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
     along it), ``/pose`` = drifting odometry. ``/pose/truth`` always carries the true pose.
     ``progress(done, total)`` is called now and then with counts of messages. ``out`` appears
     only when the whole session is written; an existing file is replaced only with ``force``.
+    ``sonar_multipath``: the sonars also hear echoes folded by one specular bounce
+    (``SonarPhysics.multipath``); the session metadata then says ``sonar_multipath = true``.
     """
     if seed < 0:
         raise DflogError(f"seed {seed}: expected an integer >= 0")
@@ -166,7 +169,8 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
         sources.append(_scans(timeline, rig_spec.laser,
                               SimulatedLaser(rig_spec.laser, world, laser_rng), jitter))
     if rig_spec.sonars:
-        devices = {spec.name: SimulatedSonar(spec, world, rng)
+        physics = SonarPhysics(multipath=sonar_multipath)
+        devices = {spec.name: SimulatedSonar(spec, world, rng, physics)
                    for spec, rng in zip(rig_spec.sonars, sonar_rngs, strict=True)}
         sources.append(_sonar_ring(timeline, rig_spec, devices, jitter))
     total = sum(count for count, _ in sources) + 2 * len(motion.stops)
@@ -178,6 +182,8 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
                "start_time": str(np.datetime64(t0, "ns").astype("datetime64[ms]")) + "Z",
                "duration_s": f"{motion.duration:.3f}", "source": "simulator",
                "rig": rig_spec.name}
+    if sonar_multipath:  # only when on, so that a default session's bytes stay as they were
+        session["sonar_multipath"] = "true"
     out = Path(out)
     check_output(out, force)  # before the work, not after it
     counts: dict[str, int] = {}

@@ -43,6 +43,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", type=Path, metavar="RIG.toml",
                         help=f"rig description (default: {PAPER_ROBOT.parent.name}/"
                              f"{PAPER_ROBOT.name})")
+    parser.add_argument("--sonar-multipath", action="store_true",
+                        help="the sonars also hear multipath echoes: a ray glancing off a "
+                             "smooth surface reads its whole path to the next surface that "
+                             "echoes it back (one bounce; off by default, as in the shipped "
+                             "recordings; the session metadata says when it was on)")
     parser.add_argument("--force", action="store_true", help="replace REC if it exists")
 
 
@@ -60,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         task = bar.add_task("simulating", total=None)
         summary = simulate(args.environment, args.out, seed=args.seed, duration=args.duration,
                            stations=args.stations, rig=args.rig, force=args.force,
+                           sonar_multipath=args.sonar_multipath,
                            progress=lambda done, total: bar.update(task, completed=done,
                                                                    total=total))
     elapsed = time.perf_counter() - started
@@ -68,6 +74,8 @@ def run(args: argparse.Namespace) -> int:
           f"{summary.size_bytes / 1e6:.2f} MB")
     if summary.stations:
         print(f"  stations: {summary.stations}")
+    if args.sonar_multipath:
+        print("  sonar multipath: on")
     print("  messages per topic:")
     width = max(len(topic) for topic in summary.messages)
     for topic, count in sorted(summary.messages.items()):
