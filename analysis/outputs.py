@@ -1,6 +1,13 @@
 """What a build produces, and writing it: map_server YAML + PGM, NumPy arrays, a derived MCAP
 with one ``nav_msgs/msg/OccupancyGrid`` channel per grid, and a summary JSON.
 
+The map_server files are trinary by dflog's own decision rule, the one the metrics use: a known
+cell is free when P < 0.5 and occupied when P > 0.5; P = 0.5 and cells without evidence are
+unknown. Percent thresholds (map_server's 0.196 and 0.65 applied to P) would call every free
+cell of a grid only the sonar saw unknown, since the sonar's trust bounds keep it at 0.2 or
+more; the rule here does not depend on the bounds a grid's probabilities live in
+(docs/python-api.md, "The files of a build").
+
 Every writer here is deterministic: the same grids give the same bytes (no wall clock, no
 machine paths).
 """
@@ -19,12 +26,14 @@ from dflog.errors import DflogError
 from dflog.recording.contract import grid_topic
 from dflog.recording.messages import OccupancyGrid
 from dflog.recording.writer import RecordingWriter, check_output
-from dflog.world.blueprint import UNKNOWN, GridFrame, MapGrid, save_map_server
+from dflog.world.blueprint import FREE, OCCUPIED, UNKNOWN, GridFrame, MapGrid, save_map_server
 
 GRIDS_MCAP = "grids.mcap"
 GRID_SUFFIXES = (".yaml", ".pgm", ".prob.npy", ".known.npy")  # the files of one grid
 SUMMARY_JSON = "summary.json"
 MAP_FRAME = "map"
+# A known cell above this probability is occupied, below it free (analysis.metrics' rule).
+DECISION_THRESHOLD = 0.5
 
 
 @dataclass(frozen=True)
@@ -42,9 +51,19 @@ class ProbabilityGrid:
         return np.where(self.known, percent, np.int8(UNKNOWN))
 
     def to_map_grid(self) -> MapGrid:
-        """The grid as a ``MapGrid`` (percent occupied, -1 unknown) for map_server files."""
+        """The grid as a ``MapGrid`` of percentages (percent occupied, -1 unknown)."""
         f = self.frame
         return MapGrid(self.occupancy(), f.resolution, f.origin_x, f.origin_y)
+
+    def trinary(self) -> MapGrid:
+        """The grid decided cell by cell, as the map_server files hold it: ``FREE`` where known
+        and P < 0.5, ``OCCUPIED`` where known and P > 0.5, ``UNKNOWN`` elsewhere (P = 0.5
+        decides nothing)."""
+        data = np.full(self.prob.shape, UNKNOWN, np.int8)
+        data[self.known & (self.prob < DECISION_THRESHOLD)] = FREE
+        data[self.known & (self.prob > DECISION_THRESHOLD)] = OCCUPIED
+        f = self.frame
+        return MapGrid(data, f.resolution, f.origin_x, f.origin_y)
 
     def message(self, stamp_ns: int) -> OccupancyGrid:
         """The grid as a ``nav_msgs/msg/OccupancyGrid`` in the map frame at ``stamp_ns``."""
@@ -81,7 +100,9 @@ def grid_files(out_dir: Path, name: str) -> list[Path]:
 def write_grid_files(out_dir: Path, name: str, grid: ProbabilityGrid) -> list[Path]:
     """Write the ``grid_files`` of ``grid``; returns them."""
     yaml_path, _, prob_path, known_path = files = grid_files(out_dir, name)
-    save_map_server(grid.to_map_grid(), yaml_path)
+    # Pixels 254 / 0 / 205 with map_server's default thresholds (0.196, 0.65), which read
+    # them back as free / occupied / unknown exactly (p = 1/255, 1 and 50/255 = 0.19608).
+    save_map_server(grid.trinary(), yaml_path)
     for path, array in ((prob_path, grid.prob.astype(np.float32)),
                         (known_path, grid.known.astype(bool))):
         try:

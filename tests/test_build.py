@@ -330,9 +330,9 @@ def test_dflog_build_writes_every_output_deterministically(tmp_path: Path,
     assert (last.width, last.resolution) == (prob.shape[1], pytest.approx(0.1))  # float32
     trinary = load_map_server(out / "fused.yaml")
     assert trinary.data.shape == prob.shape
-    # map_server: occupied above 65 %, free below 19.6 % of the rounded percentages
-    np.testing.assert_array_equal(trinary.data == 100, expected_data > 65)
-    np.testing.assert_array_equal(trinary.data == 0, (expected_data >= 0) & (expected_data < 19.6))
+    # map_server reads back dflog's decision: known and above 0.5 occupied, below 0.5 free
+    np.testing.assert_array_equal(trinary.data == 100, known & (prob > 0.5))
+    np.testing.assert_array_equal(trinary.data == 0, known & (prob < 0.5))
 
 
 def test_a_simulated_station_session_end_to_end(tmp_path: Path) -> None:

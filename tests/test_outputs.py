@@ -1,6 +1,7 @@
 """Nothing lost: outputs appear whole or not at all, an earlier output survives an interrupted
 or failed run, two runs on one output are refused, --force is the same rule everywhere, and
-hostile inputs (FIFOs, folders, binary files, non-finite numbers) are refused by name."""
+hostile inputs (FIFOs, folders, binary files, non-finite numbers) are refused by name; and the
+map_server files of a build read back, by map_server's own rule, as the grids they hold."""
 
 from __future__ import annotations
 
@@ -9,12 +10,15 @@ import shutil
 import threading
 from pathlib import Path
 
+import numpy as np
 import pytest
+import yaml
 
 from dflog.app.cli import main
 from dflog.errors import DflogError
 from dflog.recording.reader import open_recording
-from dflog.recording.writer import output_file, output_folder, output_lock
+from dflog.recording.writer import RecordingWriter, output_file, output_folder, output_lock
+from dflog.world.blueprint import load_map_server
 from recorders.importers.carmen import import_carmen
 from recorders.session import EMULATED_RIG
 
@@ -246,3 +250,70 @@ def test_an_interrupted_build_leaves_the_earlier_build_exactly_as_it_was(tmp_pat
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["maps"]
     shutil.rmtree(out)
+
+
+# -- map_server exports read back as their grids mean --------------------------------------------
+
+
+def read_as_map_server(yaml_path: Path) -> np.ndarray:
+    """int8 [H, W] (row 0 at the bottom) of a trinary map as map_server reads it: p = (255 -
+    pixel) / 255 (pixel / 255 with negate), occupied (100) above occupied_thresh, free (0) below
+    free_thresh, unknown (-1) between."""
+    keys = yaml.safe_load(yaml_path.read_text())
+    assert keys["mode"] == "trinary"
+    magic, size, depth, pixels = (yaml_path.parent / keys["image"]).read_bytes().split(b"\n", 3)
+    assert (magic, depth) == (b"P5", b"255")
+    width, height = map(int, size.split())
+    value = np.frombuffer(pixels, np.uint8).reshape(height, width).astype(np.float64)
+    p = value / 255.0 if keys["negate"] else (255.0 - value) / 255.0
+    data = np.full(value.shape, -1, np.int8)
+    data[p > keys["occupied_thresh"]] = 100
+    data[p < keys["free_thresh"]] = 0
+    return data[::-1]
+
+
+def assert_exports_read_back(out: Path, grids: dict) -> None:
+    for name, grid in grids.items():
+        read = read_as_map_server(out / f"{name}.yaml")
+        free = grid.known & (grid.prob < 0.5)
+        occupied = grid.known & (grid.prob > 0.5)
+        np.testing.assert_array_equal(read == 0, free, err_msg=name)
+        np.testing.assert_array_equal(read == 100, occupied, err_msg=name)
+        np.testing.assert_array_equal(read == -1, ~(free | occupied), err_msg=name)
+        keys = yaml.safe_load((out / f"{name}.yaml").read_text())
+        f = grid.frame
+        assert keys["resolution"] == f.resolution and read.shape == (f.height, f.width)
+        assert keys["origin"] == [f.origin_x, f.origin_y, 0.0]
+
+
+def test_a_sonar_only_build_exports_its_free_cells_as_free(tmp_path: Path) -> None:
+    from analysis.build import BuildConfig, build_maps
+
+    sonar_only = tmp_path / "sonar-only.mcap"
+    rec = open_recording(SHIPPED)
+    with RecordingWriter(sonar_only, session=rec.session, rig_text=rec.rig.to_toml(),
+                         blueprint=rec.blueprint) as writer:
+        for topic, log_time_ns, message in rec.messages():
+            if topic != "/scan":  # the laser never was
+                writer.write(topic, message, log_time_ns)
+    out = tmp_path / "maps"
+    result = build_maps(sonar_only, BuildConfig(snapshot="end"), out)
+    assert set(result.grids) == {"sonar", "conventional", "df_sonar", "fused"}
+    fused = result.grids["fused"]
+    # the sonar's trust floor keeps every fused cell at 0.2 or more: a percent threshold of
+    # 0.196 would have called none of them free
+    assert fused.prob[fused.known].min() == pytest.approx(0.2)
+    assert (fused.known & (fused.prob < 0.5)).sum() > 1000
+    assert_exports_read_back(out, result.grids)
+    assert (read_as_map_server(out / "fused.yaml") == 0).sum() > 1000
+
+
+def test_every_grid_of_a_build_reads_back_as_its_grid(tmp_path: Path) -> None:
+    from analysis.build import BuildConfig, build_maps
+
+    result = build_maps(SHIPPED, BuildConfig(snapshot="end"), tmp_path / "maps")
+    assert set(result.grids) == {"sonar", "laser", "conventional", "df_sonar", "df_laser",
+                                 "fused"}
+    assert_exports_read_back(tmp_path / "maps", result.grids)
+    assert load_map_server(tmp_path / "maps" / "fused.yaml").data.tolist() == \
+        result.grids["fused"].trinary().data.tolist()
