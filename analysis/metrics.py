@@ -298,14 +298,22 @@ def blueprint_metrics(prob: np.ndarray, known: np.ndarray, truth: np.ndarray, re
 
 
 def path_corridor_share(prob: np.ndarray, truth: np.ndarray, frame: GridFrame, xs: np.ndarray,
-                        ys: np.ndarray, radius_m: float = 0.5) -> float:
-    """Share of the cells within ``radius_m`` of the driven path (x, y samples, map frame) that
-    the blueprint calls free and the map calls occupied (P > 0.5): free by construction, since
-    the robot drove there. NaN when no such cell lies on the grid."""
+                        ys: np.ndarray, radius_m: float) -> float:
+    """Share of the corridor cells that the map calls occupied (P > 0.5).
+
+    The corridor: every cell the blueprint calls free whose centre lies within ``radius_m``
+    (centre to centre) of a cell holding one of the path's samples (``xs``, ``ys``, map frame;
+    samples off the grid are dropped). Only with ``radius_m`` at most the robot's own radius
+    (``recorders.sim.session.robot_radius`` of its rig: the sonar ring's) is the corridor the
+    floor the robot swept, free by construction since it drove there; a wider radius also counts
+    the free cells in front of the walls it passed, where a sensor's range tolerance thickens a
+    wall onto free floor. NaN when no corridor cell lies on the grid.
+    """
     cols = np.floor((np.asarray(xs) - frame.origin_x) / frame.resolution).astype(np.int64)
     rows = np.floor((np.asarray(ys) - frame.origin_y) / frame.resolution).astype(np.int64)
     on = (cols >= 0) & (cols < frame.width) & (rows >= 0) & (rows < frame.height)
     path = np.zeros(truth.shape, bool)
     path[rows[on], cols[on]] = True
-    near = (_distance_to(path) * frame.resolution <= radius_m) & (truth == FREE)
+    # in cells, with a hair of slack: 0.15 m / 0.05 m is 2.9999999999999996 in floating point
+    near = (_distance_to(path) <= radius_m / frame.resolution + 1e-9) & (truth == FREE)
     return _ratio(float(np.sum(prob[near] > OCCUPIED_THRESHOLD)), float(near.sum()))

@@ -6,9 +6,11 @@
    OctoMap's at 0 and 1 cell (``analysis.octomap_reference``) for the default options, the
    ``paper-v1`` recipe and the variants the defaults were chosen among; a side-by-side PNG of
    dflog's default map and OctoMap's per log.
-2. Simulated continuous drives of env1-env4 (seed 1): the share of the blueprint-free cells within
-   0.5 m of the true path that the sonar LGM calls occupied, and F1 and MATCH of the sonar, laser
-   and fused maps against the blueprint.
+2. Simulated continuous drives of env1-env4 (seed 1): the share of the blueprint-free cells that
+   the sonar LGM calls occupied within the robot's radius of the true path (the floor it swept,
+   ``robot_radius`` of the recording's rig) and within 0.5 m of it (which also holds the free
+   cells in front of the walls it passed), and F1 and MATCH of the sonar, laser and fused maps
+   against the blueprint.
 """
 
 from __future__ import annotations
@@ -33,10 +35,12 @@ from analysis.octomap_reference import (
 )
 from dflog.recording.reader import open_recording
 from recorders.importers.carmen import import_carmen
-from recorders.sim.session import simulate
+from recorders.sim.session import robot_radius, simulate
 
 CARMEN = Path("recordings/carmen")
 LOGS = ("intel", "aces", "seattle", "orebro", "belgioioso", "fhw")
+ROOMS = ("env1", "env2", "env3", "env4")
+CORRIDOR_M = 0.5  # the wide corridor: the swept floor and the free cells in front of the walls
 DEFAULT = BuildConfig(snapshot="end")
 LASER_VARIANTS = {
     "default": DEFAULT,
@@ -113,25 +117,40 @@ def carmen_study(out: Path, folder: Path) -> None:
 
 
 def sonar_study(folder: Path, duration: float) -> None:
-    print("\n| options | env | corridor occupied | F1 sonar | F1 laser | F1 fused | "
-          "MATCH sonar | MATCH fused |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
-    for env in ("env1", "env2", "env3", "env4"):
+    print("\n| options | env | swept floor occupied | corridor occupied (0.5 m) | F1 sonar | "
+          "F1 laser | F1 fused | MATCH sonar | MATCH fused |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    rows: dict[str, list[tuple[float, ...]]] = {variant: [] for variant in SONAR_VARIANTS}
+    for env in ROOMS:
         path = folder / f"{env}-drive.mcap"
         simulate(env, path, seed=1, duration=duration)
         rec = open_recording(path)
         track = rec.poses("/pose/truth")
+        xs, ys = track["x"].to_numpy(), track["y"].to_numpy()
+        swept_m = robot_radius(rec.rig)
         for variant, config in SONAR_VARIANTS.items():
             result = build_maps(rec, config)
             frame = result.report.frame
             truth = blueprint_on(rec.blueprint, frame)
-            share = path_corridor_share(result.grids["sonar"].prob, truth, frame,
-                                        track["x"].to_numpy(), track["y"].to_numpy())
+            sonar = result.grids["sonar"].prob
+            swept = path_corridor_share(sonar, truth, frame, xs, ys, swept_m)
+            corridor = path_corridor_share(sonar, truth, frame, xs, ys, CORRIDOR_M)
             f1 = {g: occupancy_confusion(result.grids[g].prob, truth)["f1"]
                   for g in ("sonar", "laser", "fused")}
-            print(f"| {variant} | {env} | {share:.2%} | {f1['sonar']:.3f} | {f1['laser']:.3f} | "
-                  f"{f1['fused']:.3f} | {result.match['sonar']:.3f} | "
-                  f"{result.match['fused']:.3f} |")
+            rows[variant].append((swept, corridor, f1["sonar"], f1["laser"], f1["fused"],
+                                  result.match["sonar"], result.match["fused"]))
+            print(f"| {variant} | {env} | {swept:.2%} | {corridor:.2%} | {f1['sonar']:.3f} | "
+                  f"{f1['laser']:.3f} | {f1['fused']:.3f} | {result.match['sonar']:+.3f} | "
+                  f"{result.match['fused']:+.3f} |")
+    print(f"\n| options | swept floor occupied {' / '.join(ROOMS)} | corridor occupied (0.5 m) "
+          f"{' / '.join(ROOMS)} | F1 sonar | F1 laser | F1 fused | MATCH sonar | MATCH fused |")
+    print("|---|---|---|---:|---:|---:|---:|---:|")
+    for variant, scores in rows.items():
+        swept = " / ".join(f"{row[0]:.2%}" for row in scores)
+        corridor = " / ".join(f"{row[1]:.2%}" for row in scores)
+        f1s = " | ".join(f"{np.mean([row[k] for row in scores]):.3f}" for k in (2, 3, 4))
+        matches = " | ".join(f"{np.mean([row[k] for row in scores]):+.3f}" for k in (5, 6))
+        print(f"| {variant} | {swept} | {corridor} | {f1s} | {matches} |")
 
 
 def main() -> None:
