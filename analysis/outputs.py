@@ -14,8 +14,10 @@ machine paths).
 
 from __future__ import annotations
 
+import io
 import json
 import os
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,7 +31,7 @@ from dflog.recording.writer import RecordingWriter, check_output
 from dflog.world.blueprint import FREE, OCCUPIED, UNKNOWN, GridFrame, MapGrid, save_map_server
 
 GRIDS_MCAP = "grids.mcap"
-GRID_SUFFIXES = (".yaml", ".pgm", ".prob.npy", ".known.npy")  # the files of one grid
+GRID_SUFFIXES = (".yaml", ".pgm", ".prob.npy", ".known.npy", ".npz")  # the files of one grid
 SUMMARY_JSON = "summary.json"
 MAP_FRAME = "map"
 # A known cell above this probability is occupied, below it free (analysis.metrics' rule).
@@ -93,13 +95,40 @@ def prepare_output_file(path: Path, force: bool) -> None:
 
 def grid_files(out_dir: Path, name: str) -> list[Path]:
     """The files of grid ``name`` in ``out_dir``: ``<name>.yaml`` + ``.pgm`` (map_server),
-    ``<name>.prob.npy`` (float32 probabilities) and ``<name>.known.npy`` (bool mask)."""
+    ``<name>.prob.npy`` (float32 probabilities), ``<name>.known.npy`` (bool mask) and
+    ``<name>.npz`` (``grid_arrays``)."""
     return [out_dir / f"{name}{suffix}" for suffix in GRID_SUFFIXES]
+
+
+def grid_arrays(grid: ProbabilityGrid) -> dict[str, np.ndarray]:
+    """What ``<grid>.npz`` holds: ``prob`` float64 [H, W], ``known`` bool [H, W] and the frame,
+    each a 0-d array: ``origin_x``, ``origin_y``, ``resolution`` (m), ``width``, ``height``
+    (cells) and ``row0`` = ``"bottom"`` (row 0 lies at ``origin_y``, y grows with the row)."""
+    f = grid.frame
+    return {"prob": np.asarray(grid.prob, np.float64), "known": np.asarray(grid.known, bool),
+            "origin_x": np.float64(f.origin_x), "origin_y": np.float64(f.origin_y),
+            "resolution": np.float64(f.resolution), "width": np.int64(f.width),
+            "height": np.int64(f.height), "row0": np.str_("bottom")}
+
+
+def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``arrays`` as an uncompressed ``.npz`` that ``numpy.load`` reads without pickles.
+    ``numpy.savez`` stamps each member with the wall clock; here every member has the zip
+    format's earliest date, so the same arrays give the same bytes."""
+    try:
+        with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED) as archive:
+            for key, array in arrays.items():
+                buffer = io.BytesIO()
+                np.lib.format.write_array(buffer, np.asanyarray(array), allow_pickle=False)
+                archive.writestr(zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0)),
+                                 buffer.getvalue())
+    except OSError as error:
+        raise DflogError(f"{path}: cannot write the grid ({error.strerror})") from error
 
 
 def write_grid_files(out_dir: Path, name: str, grid: ProbabilityGrid) -> list[Path]:
     """Write the ``grid_files`` of ``grid``; returns them."""
-    yaml_path, _, prob_path, known_path = files = grid_files(out_dir, name)
+    yaml_path, _, prob_path, known_path, npz_path = files = grid_files(out_dir, name)
     # Pixels 254 / 0 / 205 with map_server's default thresholds (0.196, 0.65), which read
     # them back as free / occupied / unknown exactly (p = 1/255, 1 and 50/255 = 0.19608).
     save_map_server(grid.trinary(), yaml_path)
@@ -109,6 +138,7 @@ def write_grid_files(out_dir: Path, name: str, grid: ProbabilityGrid) -> list[Pa
             np.save(path, array)
         except OSError as error:
             raise DflogError(f"{path}: cannot write the grid ({error.strerror})") from error
+    write_npz(npz_path, grid_arrays(grid))
     return files
 
 

@@ -300,7 +300,7 @@ def test_dflog_build_writes_every_output_deterministically(tmp_path: Path,
     assert rec.read_bytes() == source_bytes
     grids = ("sonar", "laser", "conventional", "df_sonar", "df_laser", "fused")
     expected = {f"{g}{ext}" for g in grids
-                for ext in (".yaml", ".pgm", ".prob.npy", ".known.npy")}
+                for ext in (".yaml", ".pgm", ".prob.npy", ".known.npy", ".npz")}
     assert set(outputs[0]) == expected | {"grids.mcap", "summary.json"}
 
     out = tmp_path / "a"

@@ -317,3 +317,19 @@ def test_every_grid_of_a_build_reads_back_as_its_grid(tmp_path: Path) -> None:
     assert_exports_read_back(tmp_path / "maps", result.grids)
     assert load_map_server(tmp_path / "maps" / "fused.yaml").data.tolist() == \
         result.grids["fused"].trinary().data.tolist()
+    for name, grid in result.grids.items():  # the .npz: the grid itself, with plain numpy
+        with np.load(tmp_path / "maps" / f"{name}.npz") as arrays:  # no pickles allowed
+            assert sorted(arrays.files) == ["height", "known", "origin_x", "origin_y", "prob",
+                                            "resolution", "row0", "width"]
+            assert arrays["prob"].dtype == np.float64 and arrays["known"].dtype == bool
+            np.testing.assert_array_equal(arrays["prob"], grid.prob)
+            np.testing.assert_array_equal(arrays["known"], grid.known)
+            f = grid.frame
+            assert (float(arrays["origin_x"]), float(arrays["origin_y"]),
+                    float(arrays["resolution"]), int(arrays["width"]), int(arrays["height"])) \
+                == (f.origin_x, f.origin_y, f.resolution, f.width, f.height)
+            assert arrays["prob"].shape == (f.height, f.width) and str(arrays["row0"]) == "bottom"
+    # row 0 at the bottom: the blueprint's start cell (col, row) is a cell the robot stood in
+    col, row = open_recording(SHIPPED).blueprint.start_cell
+    with np.load(tmp_path / "maps" / "laser.npz") as arrays:
+        assert arrays["known"][row, col] and arrays["prob"][row, col] < 0.5

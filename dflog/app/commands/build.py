@@ -1,10 +1,12 @@
 """Rebuild the maps of a recording: the sonar and laser LGMs, the conventional (thresholding)
 baseline, the dedicated-filter grids and their fusion.
 
-Writes into DIR, for each grid: <grid>.yaml + <grid>.pgm (ROS map_server), <grid>.prob.npy
-(float32 probabilities) and <grid>.known.npy (bool mask); grids.mcap, a derived recording with
-one nav_msgs/msg/OccupancyGrid channel per grid (/grid/<grid>) at every snapshot; and
-summary.json. The source recording is never modified; the same input gives the same bytes.
+Writes into DIR, for each grid: <grid>.yaml + <grid>.pgm (ROS map_server, trinary: known and
+below 0.5 free, above 0.5 occupied, otherwise unknown), <grid>.prob.npy (float32 probabilities),
+<grid>.known.npy (bool mask) and <grid>.npz (float64 prob, known and the grid's frame, for
+numpy.load); grids.mcap, a derived recording with one nav_msgs/msg/OccupancyGrid channel per
+grid (/grid/<grid>) at every snapshot; and summary.json. The source recording is never
+modified; the same input gives the same bytes.
 
 Prints each grid's MATCH score against the recording's blueprint, when it has one: the mean over
 the blueprint's known cells of 1 + log2 of the probability the map gives to the true state

@@ -109,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
 
     _heading(f"done in {time.perf_counter() - started:.0f} s; files in {out}/")
     files = [(str(recording), "the recording (ROS 2 MCAP: opens in Foxglove, Rerun, ROS 2)"),
-             (f"{maps_dir}/", "each grid as map_server YAML + PGM and .npy; grids.mcap over time"),
+             (f"{maps_dir}/", "each grid as map_server YAML + PGM, .npy and .npz; grids.mcap "
+                              "over time"),
              (str(rrd), "the Rerun view")]
     steps = [(f"uv run rerun {rrd}", "open the view in the native viewer"),
              (f"uv run dflog view {recording} --serve", "or in a browser"),
