@@ -81,6 +81,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "metrics": ("dflog.app.commands.metrics", "Table 1 and blueprint metrics over many recordings"),
     "study": ("dflog.app.commands.study", "a declared experiment: paired statistics, figures"),
     "figure": ("dflog.app.commands.figure", "the map panel of one recording as a PNG"),
+    "score": ("dflog.app.commands.score", "score any map (map_server, build) against a blueprint"),
+    "compare": ("dflog.app.commands.compare", "two maps cell by cell: IoU, agreement, figure"),
     "tune": ("dflog.app.commands.tune", "search dedicated-filter presets against blueprints"),
     "bench": ("dflog.app.commands.bench", "speed and memory benchmarks against named baselines"),
 }
