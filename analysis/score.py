@@ -7,8 +7,9 @@ A map comes from one of three places (``read_maps``):
   (``dflog.world.blueprint.load_map_server``: mode, negate, thresholds); its probability is the
   occupancy it gives, percent / 100 (trinary: 1, 0, and 0.5 for unknown; scale: the scaled
   value; raw: the pixel's value when 0..100), unknown cells 0.5 and not known;
-- a ``dflog build`` folder: every grid's ``<name>.prob.npy`` and ``<name>.known.npy`` (the
-  build's own float32 probabilities, not its thresholded PGM) on the frame of its summary;
+- a ``dflog build`` folder: every grid's ``<name>.npz`` (the build's own float64
+  probabilities and known mask, not its thresholded PGM; an older build's float32
+  ``<name>.prob.npy`` and ``<name>.known.npy``) on the frame of its summary;
 - a build's ``grids.mcap``: the last snapshot of every ``/grid/<name>`` channel (percent, so
   rounded to 0.01).
 
@@ -163,15 +164,22 @@ def read_build_folder(folder: Path, source: str) -> list[MapInput]:
         frame = GridFrame(**report["frame"])
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise DflogError(f"{summary_path}: not a build summary ({error})") from None
-    names = sorted(p.name[:-len(".prob.npy")] for p in folder.glob("*.prob.npy"))
+    names = sorted({p.name[:-len(".prob.npy")] for p in folder.glob("*.prob.npy")}
+                   | {p.stem for p in folder.glob("*.npz")})
     if not names:
-        raise DflogError(f"{source}: a build folder without grids (no <grid>.prob.npy)")
+        raise DflogError(f"{source}: a build folder without grids (no <grid>.npz or "
+                         "<grid>.prob.npy)")
     maps = []
     for name in names:
         try:
-            prob = np.load(folder / f"{name}.prob.npy").astype(np.float64)
-            known = np.load(folder / f"{name}.known.npy").astype(bool)
-        except (OSError, ValueError) as error:
+            if (folder / f"{name}.npz").is_file():  # float64, as the build made them
+                with np.load(folder / f"{name}.npz") as arrays:
+                    prob, known = arrays["prob"].astype(np.float64), arrays["known"]
+            else:  # an older build: float32 probabilities
+                prob = np.load(folder / f"{name}.prob.npy").astype(np.float64)
+                known = np.load(folder / f"{name}.known.npy")
+            known = known.astype(bool)
+        except (OSError, ValueError, KeyError) as error:
             raise DflogError(f"{folder / name}: cannot read the grid ({error})") from None
         if prob.shape != (frame.height, frame.width) or known.shape != prob.shape:
             raise DflogError(f"{folder / name}.prob.npy: {prob.shape} cells, the build's frame "

@@ -178,13 +178,6 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(
     assert not out.exists()
 
 
-# Metrics of probabilities, not of decisions: a build folder keeps its grids as float32, so
-# these agree to float32's precision; ROC AUC also counts the ties float32 rounding makes
-# (a laser LGM's 0.9999999 and 0.99999999 are one value there).
-PROBABILISTIC = ("match_bits_clamped", "brier_clamped", "match_bits", "brier",
-                 "cross_entropy_bits")
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("room", ROOMS)
 def test_a_build_scores_as_dflog_metrics_scores_it(tmp_path: Path, room: str) -> None:
@@ -197,14 +190,10 @@ def test_a_build_scores_as_dflog_metrics_scores_it(tmp_path: Path, room: str) ->
     scored, measured = scores(tmp_path / "s.csv"), scores(tmp_path / "m.csv")
     assert {grid for grid, _ in scored} == {"conventional", "df_laser", "df_sonar", "fused",
                                            "laser", "sonar"}
+    # the build folder's .npz holds the build's own float64 probabilities: exactly equal
     for key, value in scored.items():
         reference = measured[key]
-        if key[1] in PROBABILISTIC:
-            assert value == pytest.approx(reference, abs=1e-6), key
-        elif key[1] == "roc_auc":
-            assert value == pytest.approx(reference, abs=0.02), key
-        else:
-            assert value == reference or (math.isnan(value) and math.isnan(reference)), key
+        assert value == reference or (math.isnan(value) and math.isnan(reference)), key
     assert not any(math.isnan(scored["fused", name]) for name in BOUNDARY_NAMES)
 
 
