@@ -1,10 +1,16 @@
-"""Figures a paper would print, as PNG (matplotlib, Agg backend, imported when a figure is drawn):
+"""Figures a paper would print, as matplotlib ``Figure`` objects (matplotlib imported when a
+figure is drawn); ``save_figure`` writes one, as the ``dflog study`` and ``dflog figure``
+commands do:
 
+- ``grid_figure``: one grid on metric axes (x and y in metres), for a notebook;
 - ``map_panel``: the grids of one recording side by side, each with the blueprint's occupied
   cells outlined over it (the paper's Figures 4 and 5);
 - ``paired_plot``: per pair and metric, the mean paired difference with its 95% bootstrap
   interval, signed so that right of zero means a is better;
 - ``block_means``: Table 1's sample blocks, the mean probability of each configuration's map.
+
+The figures are made without pyplot: they belong to no window and no global figure list, so
+drawing one never opens a window, never changes a notebook's backend and needs no closing.
 """
 
 from __future__ import annotations
@@ -22,24 +28,27 @@ from dflog.world.blueprint import OCCUPIED
 
 if TYPE_CHECKING:
     import polars as pl
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
     from analysis.outputs import ProbabilityGrid
+    from dflog.world.blueprint import Blueprint
 
 DPI = 110
+UNKNOWN_COLOUR = "#c8d0dc"
+WALL_COLOUR = "#d62728"
 
 
-def _pyplot() -> Any:
-    import matplotlib
+def _new_figure(width: float, height: float) -> Figure:
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")  # files only: never a window, works without a display
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figure(figsize=(width, height))
 
 
-def _save(figure: Any, out: Path) -> Path:
-    """Write ``figure`` to ``out`` (it appears only when complete; the caller has checked that
-    ``out`` may be replaced)."""
+def save_figure(figure: Figure, out: Path) -> Path:
+    """Write ``figure`` to ``out`` in the format its suffix names (PNG without one); the file
+    appears only when complete, and replaces an earlier one (the caller has checked that it
+    may)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         with output_file(out, force=True) as partial:
@@ -47,36 +56,60 @@ def _save(figure: Any, out: Path) -> Path:
                            bbox_inches="tight", metadata={"Software": None})
     except OSError as error:
         raise DflogError(f"{out}: cannot write the figure ({error.strerror})") from None
-    finally:
-        _pyplot().close(figure)
     return out
 
 
-def map_panel(grids: Mapping[str, ProbabilityGrid], truth: np.ndarray, out: Path,
-              title: str = "") -> Path:
+def _draw_grid(ax: Axes, grid: ProbabilityGrid, truth: np.ndarray | None) -> Any:
+    """``grid`` on ``ax`` in metres (P(occupied): white free, black occupied, grey unknown),
+    the walls of ``truth`` (a blueprint raster on the grid's frame) outlined in red; returns
+    the image."""
+    from matplotlib import colormaps
+
+    shown = np.where(grid.known, grid.prob, np.nan)
+    cmap = colormaps["gray_r"].with_extremes(bad=UNKNOWN_COLOUR)  # unknown cells
+    image = ax.imshow(shown, origin="lower", cmap=cmap, vmin=0.0, vmax=1.0, extent=grid.extent,
+                      interpolation="nearest")
+    if truth is not None and truth.shape == shown.shape and (truth == OCCUPIED).any():
+        ax.contour((truth == OCCUPIED).astype(float), levels=[0.5], colors=WALL_COLOUR,
+                   linewidths=0.6, origin="lower", extent=grid.extent)
+    return image
+
+
+def grid_figure(grid: ProbabilityGrid, title: str = "",
+                blueprint: Blueprint | None = None) -> Figure:
+    """One grid on axes in metres of the map frame (``grid.extent``), with a P(occupied)
+    colour bar; the walls of ``blueprint`` outlined in red when one is given."""
+    truth = None
+    if blueprint is not None:
+        from analysis.align import blueprint_on
+
+        truth = blueprint_on(blueprint, grid.frame)
+    f = grid.frame
+    aspect = (f.height / f.width) if f.width else 1.0
+    figure = _new_figure(6.0, min(12.0, max(2.5, 5.0 * aspect + 0.6)))
+    ax = figure.subplots()
+    image = _draw_grid(ax, grid, truth)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    if title:
+        ax.set_title(title, fontsize=10)
+    figure.colorbar(image, ax=ax, label="P(occupied)", shrink=0.8)
+    return figure
+
+
+def map_panel(grids: Mapping[str, ProbabilityGrid], truth: np.ndarray,
+              title: str = "") -> Figure:
     """The grids side by side (P(occupied), white free, black occupied, grey unknown), the
-    blueprint's walls outlined in red over each."""
-    plt = _pyplot()
+    blueprint's walls (``truth``, its raster on the grids' frame) outlined in red over each."""
     names = list(grids)
     if not names:
-        raise DflogError(f"{out}: no grid to draw")
+        raise DflogError("map panel: no grid to draw")
     columns = min(4, len(names))
     rows = -(-len(names) // columns)
-    figure, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 3.0 * rows + 0.4),
-                                squeeze=False)
-    walls = (truth == OCCUPIED).astype(float)
+    figure = _new_figure(3.2 * columns, 3.0 * rows + 0.4)
+    axes = figure.subplots(rows, columns, squeeze=False)
     for ax, name in zip(axes.flat, names, strict=False):
-        grid = grids[name]
-        shown = np.where(grid.known, grid.prob, np.nan)
-        f = grid.frame
-        extent = (f.origin_x, f.origin_x + f.width * f.resolution, f.origin_y,
-                  f.origin_y + f.height * f.resolution)
-        cmap = plt.get_cmap("gray_r").with_extremes(bad="#c8d0dc")  # unknown cells
-        ax.imshow(shown, origin="lower", cmap=cmap, vmin=0.0, vmax=1.0, extent=extent,
-                  interpolation="nearest")
-        if walls.shape == shown.shape and walls.any():
-            ax.contour(walls, levels=[0.5], colors="#d62728", linewidths=0.6, origin="lower",
-                       extent=extent)
+        _draw_grid(ax, grids[name], truth)
         ax.set_title(name, fontsize=9)
         ax.set_xticks([])
         ax.set_yticks([])
@@ -84,7 +117,7 @@ def map_panel(grids: Mapping[str, ProbabilityGrid], truth: np.ndarray, out: Path
         ax.axis("off")
     if title:
         figure.suptitle(title, fontsize=10)
-    return _save(figure, out)
+    return figure
 
 
 # The colour of each verdict of analysis.stats: green a better, red b better, blue a tie
@@ -93,18 +126,18 @@ VERDICT_COLOURS = {"a better": "#2ca02c", "b better": "#d62728", "equivalent": "
                    "inconclusive": "#7f7f7f"}
 
 
-def paired_plot(pairs: pl.DataFrame, out: Path) -> Path:
+def paired_plot(pairs: pl.DataFrame) -> Figure:
     """One row per (pair, metric): the mean a - b of the room means and its room-clustered
     interval, signed by the metric's sense so that right of zero always means a is better, and
     coloured by the pair's verdict (``VERDICT_COLOURS``); exploratory pairs marked "(expl.)"."""
-    plt = _pyplot()
+    from matplotlib.lines import Line2D
+
     rows = list(pairs.iter_rows(named=True))
     if not rows:
-        raise DflogError(f"{out}: the study names no pair to plot")
+        raise DflogError("paired plot: the study names no pair to plot")
     metrics = list(dict.fromkeys(r["metric"] for r in rows))
-    figure, axes = plt.subplots(1, len(metrics), figsize=(2.6 * len(metrics) + 2.2,
-                                                          0.42 * len(rows) / len(metrics) + 1.2),
-                                squeeze=False, sharey=True)
+    figure = _new_figure(2.6 * len(metrics) + 2.2, 0.42 * len(rows) / len(metrics) + 1.2)
+    axes = figure.subplots(1, len(metrics), squeeze=False, sharey=True)
     for ax, metric in zip(axes.flat, metrics, strict=True):
         mine = [r for r in rows if r["metric"] == metric]
         sense = METRIC_SENSE.get(metric, 1) or 1
@@ -121,26 +154,25 @@ def paired_plot(pairs: pl.DataFrame, out: Path) -> Path:
         ax.set_yticks(y, [f"{r['a']} - {r['b']}" + ("" if r["primary"] else " (expl.)")
                           for r in mine], fontsize=8)
         ax.tick_params(axis="x", labelsize=8)
-    handles = [plt.Line2D([], [], marker="o", linestyle="", color=colour, label=name)
+    handles = [Line2D([], [], marker="o", linestyle="", color=colour, label=name)
                for name, colour in VERDICT_COLOURS.items()]
     figure.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
                   frameon=False)
     figure.suptitle("paired difference of room means, 95% room-clustered interval (right of 0: "
                     "a better)",
                     fontsize=10, y=1.0 + 0.5 / figure.get_figheight())
-    return _save(figure, out)
+    return figure
 
 
-def block_means(blocks: pl.DataFrame, configurations: list[str], out: Path) -> Path:
+def block_means(blocks: pl.DataFrame, configurations: list[str]) -> Figure:
     """Table 1's blocks: per block, the mean probability of each configuration's map averaged
     over the recordings (bars) with the truth marked (occupied 1, free 0)."""
-    plt = _pyplot()
     if blocks.height == 0:
-        raise DflogError(f"{out}: no sample block to plot")
+        raise DflogError("block means: no sample block to plot")
     keys = list(dict.fromkeys(zip(blocks["environment"], blocks["sample"], strict=True)))
     width = 0.8 / max(1, len(configurations))
-    figure, ax = plt.subplots(figsize=(max(6.0, 0.55 * len(keys) * len(configurations) / 2),
-                                       3.4))
+    figure = _new_figure(max(6.0, 0.55 * len(keys) * len(configurations) / 2), 3.4)
+    ax = figure.subplots()
     x = np.arange(len(keys))
     for index, name in enumerate(configurations):
         part = blocks.filter(blocks["configuration"] == name)
@@ -160,4 +192,4 @@ def block_means(blocks: pl.DataFrame, configurations: list[str], out: Path) -> P
     ax.legend(fontsize=7, ncol=min(4, len(configurations) + 1), loc="upper center",
               bbox_to_anchor=(0.5, -0.18))
     ax.set_title("Table 1 sample blocks: mean probability per map", fontsize=10)
-    return _save(figure, out)
+    return figure

@@ -47,6 +47,12 @@ class ProbabilityGrid:
     known: np.ndarray
     frame: GridFrame
 
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """(left, right, bottom, top) in metres, for ``imshow(grid.prob, origin="lower",
+        extent=grid.extent)``: row 0 at the bottom, every cell its true size."""
+        return self.frame.extent
+
     def occupancy(self) -> np.ndarray:
         """int8 [H, W] in ROS terms: percent occupied (0..100), -1 where nothing is known."""
         percent = np.rint(np.clip(self.prob, 0.0, 1.0) * 100.0).astype(np.int8)

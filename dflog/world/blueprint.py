@@ -129,6 +129,13 @@ class GridFrame:
     width: int
     height: int
 
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """(left, right, bottom, top) in metres, the outer edges of the grid's cells: what
+        matplotlib's ``imshow(data, origin="lower", extent=frame.extent)`` takes."""
+        return (self.origin_x, self.origin_x + self.width * self.resolution,
+                self.origin_y, self.origin_y + self.height * self.resolution)
+
     def cell_centre(self, col: Any, row: Any) -> tuple[Any, Any]:
         """Centre (x, y) of cell (col, row); works element-wise on arrays."""
         return (self.origin_x + (np.asarray(col) + 0.5) * self.resolution,

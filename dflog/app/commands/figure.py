@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
 
     from analysis.align import blueprint_on
     from analysis.build.run import iter_build
-    from analysis.figures import map_panel
+    from analysis.figures import map_panel, save_figure
     from analysis.outputs import prepare_output_file
     from dflog.recording.reader import open_recording
 
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     panel = {name: grids[name] for name in PANEL if name in grids}
     truth = (blueprint_on(rec.blueprint, build.frame) if rec.blueprint is not None
              else np.full((build.frame.height, build.frame.width), -1, np.int8))
-    map_panel(panel, truth, args.out,
-              title=f"{rec.path.name}: fusion {config.fusion}, preset {config.filter_preset}")
+    save_figure(map_panel(panel, truth, title=f"{rec.path.name}: fusion {config.fusion}, "
+                                              f"preset {config.filter_preset}"), args.out)
     print(f"{args.out}: {len(panel)} grids of {rec.path.name}")
     return 0

@@ -129,15 +129,16 @@ def write_figures(outcome: StudyOutcome, out: Path) -> list[str]:
     written = []
     for recording, (grids, truth) in outcome.grids.items():
         name = Path(recording).stem
-        written.append(figures.map_panel(grids, truth, folder / f"maps-{name}.png",
-                                         title=f"{name}: the map of each configuration, "
-                                               "blueprint walls in red"))
+        panel = figures.map_panel(grids, truth, title=f"{name}: the map of each "
+                                  "configuration, blueprint walls in red")
+        written.append(figures.save_figure(panel, folder / f"maps-{name}.png"))
     if outcome.pairs.height:
-        written.append(figures.paired_plot(outcome.pairs, folder / "paired.png"))
+        written.append(figures.save_figure(figures.paired_plot(outcome.pairs),
+                                           folder / "paired.png"))
     if outcome.blocks.height:
-        written.append(figures.block_means(outcome.blocks,
-                                           [c.name for c in outcome.spec.configurations],
-                                           folder / "table1-blocks.png"))
+        blocks = figures.block_means(outcome.blocks,
+                                     [c.name for c in outcome.spec.configurations])
+        written.append(figures.save_figure(blocks, folder / "table1-blocks.png"))
     return [str(path.relative_to(out)) for path in written]
 
 
