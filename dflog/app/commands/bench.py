@@ -15,11 +15,13 @@ import time
 # Each module exposes ``run(quick: bool) -> dict[str, float]``: raw figures and their ratios.
 SUITES: dict[str, str] = {
     "cli": "dflog.app.bench.cli",
+    "api": "dflog.app.bench.api",
     "format": "dflog.app.bench.format",
     "analysis": "dflog.app.bench.lgm",
     "build": "dflog.app.bench.build",
     "view": "dflog.app.bench.view",
     "metrics": "dflog.app.bench.metrics",
+    "score": "dflog.app.bench.score",
     "study": "dflog.app.bench.study",
     "record": "dflog.app.bench.record",
     "import": "dflog.app.bench.importer",
