@@ -17,7 +17,6 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.special import expit
 
 from analysis import kernels
 from analysis.sensor_model import ConeModel, LaserModel
@@ -135,7 +134,11 @@ class LogOddsGrid:
 
     def probability(self) -> np.ndarray:
         """P(occupied) per cell, float64 [H, W]; 0.5 where never updated."""
-        return expit(self.logodds)
+        # The logistic function as scipy.special.expit computes it, bit for bit, without
+        # loading scipy.special for it; exp overflows to inf for log-odds below -709, and
+        # 1 / inf is the 0 expit gives there.
+        with np.errstate(over="ignore"):
+            return 1.0 / (1.0 + np.exp(-self.logodds))
 
     def known(self) -> np.ndarray:
         """Cells touched by at least one reading, bool [H, W]."""

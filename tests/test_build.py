@@ -357,7 +357,8 @@ def test_a_simulated_station_session_end_to_end(tmp_path: Path) -> None:
 def test_the_python_api_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                      capsys: pytest.CaptureFixture) -> None:
     doc = (Path(__file__).resolve().parents[1] / "docs" / "python-api.md").read_text()
-    example = doc.split("```python\n", 1)[1].split("```", 1)[0]
+    session = doc.split("## A longer session", 1)[1]  # the five lines: tests/test_python_api.py
+    example = session.split("```python\n", 1)[1].split("```", 1)[0]
     monkeypatch.chdir(tmp_path)
     exec(compile(example, "docs/python-api.md", "exec"), {})
     assert "MATCH" in capsys.readouterr().out
