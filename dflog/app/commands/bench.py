@@ -15,6 +15,7 @@ import time
 # Each module exposes ``run(quick: bool) -> dict[str, float]``: raw figures and their ratios.
 SUITES: dict[str, str] = {
     "cli": "dflog.app.bench.cli",
+    "api": "dflog.app.bench.api",
     "format": "dflog.app.bench.format",
     "analysis": "dflog.app.bench.lgm",
     "build": "dflog.app.bench.build",
