@@ -6,13 +6,14 @@ map's points (cell centres in the map's own frame, metres) onto the occupied cel
 of the reference grid on ``frame``: a point ``p`` of the map lies at ``R(yaw) p + (x, y)``.
 
 1. **Coarse, correlative** (Olson's correlative scan matching, on grids): both sides at a
-   coarse cell ``c`` (the reference's longer side over ``COARSE_CELLS``, a whole number of
-   fine cells); the reference's cells max-pooled (a thin wall survives) and dilated by one
-   coarse cell. For every rotation, ``yaw`` in steps of ``2 c / r`` (``r`` the farthest point
-   from the map's centroid, so no point lies more than one coarse cell from where the nearest
-   step puts it, which the dilation absorbs), the rotated points are binned and
-   cross-correlated with the reference by FFT: every translation at once, ``O(n log n)`` a
-   rotation where a brute force over a distance transform is ``O(n * shifts)``.
+   coarse cell ``c`` (the longer of the reference's side and the map's span over
+   ``COARSE_CELLS``, a whole number of fine cells); the reference's cells max-pooled (a thin
+   wall survives) and dilated by one coarse cell. For every rotation, ``yaw`` in steps of
+   ``2 c / r`` (``r`` the farthest point from the map's centroid, so no point lies more than
+   one coarse cell from where the nearest step puts it, which the dilation absorbs), the
+   rotated points are binned and cross-correlated with the reference by FFT: every
+   translation at once, ``O(n log n)`` a rotation where a brute force over a distance
+   transform is ``O(n * shifts)``.
 2. **Refined on the chamfer distance**: from the best few rotations (``CANDIDATES``, at least
    three steps apart), Nelder-Mead (``scipy.optimize``) on the mean distance of the points to
    the reference's nearest occupied cell (``scipy.ndimage.distance_transform_edt``, bilinear
@@ -89,10 +90,13 @@ def register(points: np.ndarray, target: np.ndarray, frame: GridFrame) -> Transf
     rng = np.random.default_rng(_SEED)
     coarse = _subsample(points, COARSE_POINTS, rng)
     fine = _subsample(points, REFINE_POINTS, rng)
-    factor = max(1, math.ceil(max(target.shape) / COARSE_CELLS))
-    cell = factor * frame.resolution
     centroid = coarse.mean(axis=0)
-    reach = float(np.max(np.hypot(*(coarse - centroid).T))) + cell
+    spread = float(np.max(np.hypot(*(coarse - centroid).T)))
+    # the larger of the two sides sets the coarse cell, so that neither makes the search slow
+    factor = max(1, math.ceil(max(*target.shape, 2 * spread / frame.resolution)
+                              / COARSE_CELLS))
+    cell = factor * frame.resolution
+    reach = spread + cell
     candidates = _correlate(coarse, centroid, reach, _pooled(target, factor), frame, cell)
     distance = _distance_field(target, frame.resolution)
     refined = [_refine(distance, frame, coarse, start, reach, 2 * cell, cell)

@@ -61,6 +61,7 @@ def test_a_given_transform_moves_b_onto_a() -> None:
     assert values["transform_y_m"] == 0.1 and values["align_within_one_cell"] == 1.0
 
 
+@pytest.mark.slow  # matplotlib loads
 def test_the_command_prints_the_table_and_draws_the_figure(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     for name, wall_row in (("a", 2), ("b", 3)):
