@@ -31,8 +31,13 @@ def read_bytes(path: Path, what: str, error: type[DflogError] = ConfigError) -> 
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except OSError as failure:
         raise error(f"{path}: cannot read {what} ({failure.strerror})") from None
-    with os.fdopen(fd, "rb") as file:
+    try:
+        # before fdopen, which refuses a folder with IsADirectoryError of its own
         _check_mode(path, os.fstat(fd).st_mode, what, error)
+    except BaseException:
+        os.close(fd)
+        raise
+    with os.fdopen(fd, "rb") as file:
         try:
             return file.read()
         except OSError as failure:
