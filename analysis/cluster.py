@@ -39,6 +39,23 @@ def _distributed() -> ModuleType:
     return distributed
 
 
+def check_reachable(address: str, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Connect to the scheduler at ``address`` and leave again: DflogError when it cannot be
+    reached, so a command can refuse before it writes anything."""
+    _connect(address, connect_timeout_s)[1].close()
+
+
+def _connect(address: str, connect_timeout_s: float) -> tuple[ModuleType, Client]:
+    check_address(address)
+    distributed = _distributed()
+    try:
+        return distributed, distributed.Client(address, timeout=connect_timeout_s)
+    except (OSError, TimeoutError) as error:
+        raise DflogError(f"cannot reach the Dask scheduler at {address} within "
+                         f"{connect_timeout_s:g} s ({error}): expected a running "
+                         "'dask scheduler' there") from error
+
+
 def cluster_results(address: str, jobs: Sequence[MetricsJob],
                     evaluate: Callable[[MetricsJob], RecordingResult],
                     connect_timeout_s: float = CONNECT_TIMEOUT_S
@@ -48,14 +65,7 @@ def cluster_results(address: str, jobs: Sequence[MetricsJob],
     Connects at the call: a bad address or an unreachable scheduler is a DflogError before any
     job is sent. A job that raises on a worker (or whose worker dies) becomes a failed result.
     """
-    check_address(address)
-    distributed = _distributed()
-    try:
-        client = distributed.Client(address, timeout=connect_timeout_s)
-    except (OSError, TimeoutError) as error:
-        raise DflogError(f"cannot reach the Dask scheduler at {address} within "
-                         f"{connect_timeout_s:g} s ({error}): expected a running "
-                         "'dask scheduler' there") from error
+    distributed, client = _connect(address, connect_timeout_s)
     return _results(distributed, client, jobs, evaluate)
 
 

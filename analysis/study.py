@@ -85,6 +85,7 @@ from analysis.stats import (
 )
 from dflog.errors import DflogError
 from dflog.world.environments import shipped_environments
+from dflog.world.files import read_text
 
 SECTIONS = {"study", "base", "configuration", "recordings", "pair", "evaluation"}
 STUDY_KEYS = {"name", "description", "metrics", "resamples", "seed"}
@@ -171,11 +172,11 @@ def load_spec(path: str | Path, base: dict[str, Any] | None = None) -> StudySpec
     ``base``: BuildConfig keyword arguments under the spec's ``[base]`` (which overrides them;
     ``dflog study --config BUILD.toml``)."""
     path = Path(path)
+    # read_text refuses a FIFO, a device or a folder instead of waiting on it.
+    text = read_text(path, "study spec", DflogError)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DflogError(f"{path}: study spec not found") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
         raise DflogError(f"{path}: not a readable TOML study spec ({error})") from None
     return parse_spec(data, str(path), path.parent, base)
 
@@ -564,6 +565,20 @@ def study_recordings(spec: StudySpec) -> tuple[list[str], list[tuple[str, str]]]
     if not spec.files:
         return [], []
     return collect_recordings(spec.files)
+
+
+def check_recordings(spec: StudySpec, files: Sequence[str]) -> None:
+    """Refuse the study before anything is simulated, built or written when one of its
+    recording files cannot be scored: unreadable, cut or corrupt, without a blueprint, or one
+    the first configuration cannot plan (no range channel, no poses). A study is a declared
+    experiment, so a bad input is a mistake in the declaration, not a recording to leave out
+    (DflogError naming the file)."""
+    from analysis.build.plan import plan_build
+
+    options = dict(spec.configurations[0].options)
+    for path in files:
+        recording, _, _ = open_scored(path)
+        plan_build(recording, BuildConfig(**options))
 
 
 def summarise(spec: StudySpec, recordings: list[str],

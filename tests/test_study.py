@@ -243,3 +243,90 @@ files = ["{ENV1}"]
                      "--no-progress", "--no-figures"]) == 2
     assert "another dflog run" in capsys.readouterr().err
     assert list(out.iterdir()) == []
+
+
+def one_file_spec(tmp_path: Path, files: list[str]) -> Path:
+    spec = tmp_path / "one.toml"
+    names = ", ".join(f'"{f}"' for f in files)
+    spec.write_text(f'[study]\nname = "one"\nmetrics = ["f1"]\n[[configuration]]\nname = "df"\n'
+                    f'[recordings]\nfiles = [{names}]\n')
+    return spec
+
+
+def earlier_study(tmp_path: Path) -> Path:
+    out = tmp_path / "study"
+    out.mkdir()
+    (out / "study.md").write_text("earlier")
+    (out / "results.csv").write_text("earlier")
+    return out
+
+
+def cut_recording(tmp_path: Path) -> Path:
+    cut = tmp_path / "cut.mcap"
+    data = ENV1.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    return cut
+
+
+@pytest.mark.parametrize(("case", "status"), [
+    ("cut", 4), ("no blueprint", 4), ("empty folder", 2), ("missing", 2), ("glob", 2)])
+def test_a_study_with_a_bad_recording_is_refused_and_the_earlier_results_stay(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], case: str, status: int) -> None:
+    if case == "cut":
+        files, message = [str(cut_recording(tmp_path))], "cut.mcap"
+    elif case == "no blueprint":  # an imported CARMEN log has no floor plan
+        plain = tmp_path / "intel.mcap"
+        log = REPO / "recordings" / "carmen" / "intel-corrected.log.gz"
+        assert main(["import", "carmen", str(log), "--out", str(plain)]) == 0
+        files, message = [str(plain)], "no blueprint attached"
+    elif case == "empty folder":
+        (tmp_path / "none").mkdir()
+        files, message = [str(tmp_path / "none")], "holds no .mcap recording"
+    elif case == "missing":
+        files, message = [str(tmp_path / "gone.mcap")], "no such file or directory"
+    else:
+        files, message = [str(tmp_path / "*.nothing")], "no recording matches"
+    capsys.readouterr()
+    out = earlier_study(tmp_path)
+    spec = one_file_spec(tmp_path, files)
+    assert main(["study", str(spec), "--out", str(out), "--workers", "1", "--no-progress",
+                 "--no-figures"]) == status
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert sorted(p.name for p in out.iterdir()) == ["results.csv", "study.md"]
+    assert (out / "study.md").read_text() == "earlier"
+
+
+def test_a_refused_study_creates_no_output_folder(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    spec = one_file_spec(tmp_path, [str(tmp_path / "gone.mcap")])
+    out = tmp_path / "new"
+    assert main(["study", str(spec), "--out", str(out), "--no-progress"]) == 2
+    assert not out.exists() and not (tmp_path / ".new.lock").exists()
+
+
+def test_a_spec_that_is_a_fifo_is_refused_without_waiting(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import os
+
+    fifo = tmp_path / "spec.toml"
+    os.mkfifo(fifo)
+    out = tmp_path / "out"
+    assert main(["study", str(fifo), "--out", str(out)]) == 2
+    assert "FIFO" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_an_unreachable_scheduler_is_refused_before_the_output_folder_exists(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    with socket.socket() as probe:  # a port nobody listens on: bound, never listening
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+        spec = one_file_spec(tmp_path, [str(ENV1)])
+        out = tmp_path / "out"
+        assert main(["study", str(spec), "--out", str(out), "--no-progress",
+                     "--cluster", f"tcp://127.0.0.1:{port}"]) == 2
+    assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+    assert not out.exists()

@@ -143,8 +143,8 @@ def write_figures(outcome: StudyOutcome, out: Path) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.cluster import check_address
-    from analysis.study import load_spec
+    from analysis.cluster import check_address, check_reachable
+    from analysis.study import check_recordings, load_spec, study_recordings
     from dflog.recording.writer import output_lock
 
     base = load_build_options(args.config) if args.config else None
@@ -153,19 +153,25 @@ def run(args: argparse.Namespace) -> int:
         raise DflogError(f"--workers {args.workers}: expected at least 1")
     if args.cluster is not None:
         check_address(args.cluster)
+    # Every input is checked before the output folder is touched, so a refused study leaves
+    # the folder (and an earlier study's results in it) exactly as it was.
+    files, problems = study_recordings(spec)
+    check_recordings(spec, files)
+    if args.cluster is not None:
+        check_reachable(args.cluster)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise DflogError(f"{args.out}: cannot create the output folder ({error.strerror})") \
             from None
     with output_lock(args.out):
-        return _run(args, spec)
+        return _run(args, spec, files, problems)
 
 
-def _run(args: argparse.Namespace, spec: StudySpec) -> int:
-    from analysis.study import run_study, study_markdown, study_recordings, write_tables
+def _run(args: argparse.Namespace, spec: StudySpec, files: list[str],
+         problems: list[tuple[str, str]]) -> int:
+    from analysis.study import run_study, study_markdown, write_tables
 
-    files, problems = study_recordings(spec)
     for _, message in problems:
         print(f"dflog study: {message}", file=sys.stderr)
     started = time.perf_counter()
@@ -177,6 +183,9 @@ def _run(args: argparse.Namespace, spec: StudySpec) -> int:
                         else figure_recordings(spec, rooms, files))
     for recording, message in outcome.failures:
         print(f"dflog study: {recording}: {message}", file=sys.stderr)
+    if not outcome.recordings:
+        raise DflogError("no recording of the study could be scored (each is named above); "
+                         "the earlier results, if any, are left as they were")
     command = f"uv run dflog study {shlex.quote(str(args.spec))} --out {shlex.quote(str(args.out))}"
 
     def write(folder: Path) -> None:
