@@ -5,6 +5,9 @@ bad mapping or a bad row is refused naming the key or the line."""
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -235,3 +238,23 @@ def test_the_command_line_imports_a_table(tmp_path: Path,
     assert "written: 25 /pose, 12 /sonar/s1" in printed and printed.endswith(f"wrote {out}\n")
     import_table(EXAMPLE, tmp_path / "python.mcap")
     assert out.read_bytes() == (tmp_path / "python.mcap").read_bytes()
+
+
+@pytest.mark.parametrize("which", ["sonar", "pose"])
+def test_a_log_file_that_is_a_fifo_is_refused_at_once(tmp_path: Path, which: str) -> None:
+    """A FIFO would block open() until a writer comes: refused by name, in a process of its own
+    so that a hang fails the test instead of stopping the suite."""
+    pose_block = SAME_FILE_POSES.replace("[pose]\n", '[pose]\nfile = "poses.txt"\n')
+    path = write_log(tmp_path, mapping_text(pose=pose_block),
+                     "1700000000000, 120, 100, 0, 0, 0\n", poses="1700000000000 0 0 0 0 0\n")
+    fifo = tmp_path / ("sonar.csv" if which == "sonar" else "poses.txt")
+    fifo.unlink()
+    os.mkfifo(fifo)
+    done = subprocess.run([sys.executable, "-m", "dflog.app.cli", "import", "table", str(path),
+                           "--out", str(tmp_path / "out.mcap")], capture_output=True, text=True,
+                          timeout=300, cwd=REPO)  # the timeout is a hang, not a speed bound
+    assert (done.returncode, done.stdout) == (DflogError.exit_code, "")
+    assert done.stderr == (f"dflog import: error: {fifo}: a named pipe (FIFO), expected a text "
+                           "log (named in the mapping) (a regular file)\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mapping.toml", "poses.txt",
+                                                          "sonar.csv"]

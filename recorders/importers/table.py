@@ -40,6 +40,7 @@ from dflog.recording.writer import (
     RecordingWriter,
     output_file,
 )
+from dflog.world.files import check_regular
 from dflog.world.rig import (
     Mount,
     OdometrySpec,
@@ -289,6 +290,10 @@ def load_table_mapping(path: str | os.PathLike[str]) -> TableMapping:
 def rows(source: TextFile, needed: int, summary: ImportSummary,
          ) -> Iterator[tuple[int, list[str]]]:
     """(line number, fields) of the data lines that have at least ``needed`` fields."""
+    if not source.path.exists():
+        raise DflogError(f"{source.path}: no such file (named in the mapping)")
+    # a FIFO or a device named by mistake would block the import forever at open()
+    check_regular(source.path, "text log (named in the mapping)", DflogError)
     try:
         with open(source.path, encoding="utf-8", errors="replace") as text:
             for number, line in enumerate(text, start=1):
