@@ -46,3 +46,36 @@ def test_a_folder_given_as_a_file_is_one_line(tmp_path: Path, capsys: pytest.Cap
     assert err == f"dflog {argv[0]}: error: {folder}: a folder, expected a {what} (a regular " \
                   "file)\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["given"]
+
+
+def closed_stdout(argv: list[str], folder: Path) -> tuple[int, str]:
+    """``dflog argv`` whose stdout is a pipe nobody reads (closed before the command prints, as
+    ``| head -1`` closes it after one line): its exit status and stderr."""
+    process = subprocess.Popen([sys.executable, "-m", "dflog.app.cli", *argv], cwd=folder,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "PYTHONPATH": str(REPO)})
+    process.stdout.close()  # type: ignore[union-attr]
+    try:
+        _, err = process.communicate(timeout=PATIENCE_S)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    return process.returncode, err
+
+
+def test_a_closed_stdout_ends_info_quietly_with_its_status(tmp_path: Path) -> None:
+    assert closed_stdout(["info", str(SHIPPED)], tmp_path) == (0, "")
+    missing = tmp_path / "missing.mcap"
+    assert closed_stdout(["info", str(missing)], tmp_path) == (
+        4, f"dflog info: error: {missing}: no such recording\n")
+
+
+def test_a_closed_stdout_loses_no_result_of_metrics(tmp_path: Path) -> None:
+    """dflog metrics prints Table 1 before it writes its files: the files are still written."""
+    status, err = closed_stdout(["metrics", str(SHIPPED), "--out", "m.csv", "--no-progress",
+                                 "--workers", "1", "--grids", "fused"], tmp_path)
+    assert (status, err) == (0, "1 recording(s), 31 metric rows, 4 Table 1 rows -> m.csv\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv", "m.table1.csv",
+                                                          "m.table1.md"]
+    assert (tmp_path / "m.table1.md").read_text().startswith("|")

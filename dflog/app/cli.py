@@ -57,6 +57,7 @@ try:
     # after the hooks, which cover their loading time
     import argparse
     import importlib
+    from typing import Any
 
     from dflog.app import interrupts
     from dflog.app.interrupts import Terminated
@@ -166,15 +167,57 @@ def _main(argv: list[str]) -> int:
         return error.exit_code
 
 
+class _ClosedPipeQuiet:
+    """The process's stdout: once the reader of its pipe has gone (``dflog info REC | head -1``),
+    the rest of what is printed goes to /dev/null, so the command still finishes its work (a
+    result printed before it is written is not lost) and exits with its own status, without a
+    BrokenPipeError. Everything else is the stream's own."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            _stdout_to_devnull()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            _stdout_to_devnull()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+def _stdout_to_devnull() -> None:
+    """Point the stdout descriptor at /dev/null: what is still buffered or printed is dropped,
+    and Python's own flush at exit cannot fail on the closed pipe any more."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.__stdout__.fileno())  # type: ignore[union-attr]
+    os.close(devnull)
+
+
 def entry() -> None:
     """The process's entry (the ``dflog`` script, ``python -m dflog.app.cli``): ``main``, then
     exit with its status. ``main`` handles SIGINT and SIGTERM while it runs; after it, one that
     comes while Python tears down (numba, polars' pool: a second or so) ends the process at
-    once with the command's own status: no traceback after the command's line, and no hang."""
+    once with the command's own status: no traceback after the command's line, and no hang.
+    A closed stdout ends the command quietly with its status; a write that reaches the pipe
+    some other way than ``sys.stdout`` ends it with 141 (128 + SIGPIPE, as the shell says)."""
     for number in (signal.SIGINT, signal.SIGTERM):
         signal.signal(number, signal.SIG_IGN)  # until main sets its handlers
-    status = main()
-    sys.stdout.flush()
+    if sys.stdout is not None and sys.stdout is sys.__stdout__:
+        sys.stdout = _ClosedPipeQuiet(sys.stdout)
+    try:
+        status = main()
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _stdout_to_devnull()
+        status = 128 + signal.SIGPIPE
     sys.stderr.flush()
     for number in (signal.SIGINT, signal.SIGTERM):
         signal.signal(number, lambda _number, _frame: os._exit(status))
