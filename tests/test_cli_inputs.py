@@ -6,6 +6,7 @@ stdout ends a command quietly with its own status."""
 from __future__ import annotations
 
 import os
+import resource
 import subprocess
 import sys
 from pathlib import Path
@@ -79,3 +80,18 @@ def test_a_closed_stdout_loses_no_result_of_metrics(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv", "m.table1.csv",
                                                           "m.table1.md"]
     assert (tmp_path / "m.table1.md").read_text().startswith("|")
+
+
+def _small_files() -> None:
+    """No file of this process may grow beyond 64 kB (a full disk, for root as for anyone):
+    a write beyond fails with EFBIG (Python ignores SIGXFSZ)."""
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64_000, 64_000))
+
+
+def test_a_build_that_cannot_be_written_is_one_line_and_leaves_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "build"
+    done = dflog(["build", str(SHIPPED), "--out", str(out)], tmp_path, preexec_fn=_small_files)
+    assert (done.returncode, done.stdout) == (2, "")
+    assert done.stderr == (f"dflog build: error: {out}: cannot write the build (File too "
+                           "large); the output is as it was\n")
+    assert list(tmp_path.iterdir()) == []

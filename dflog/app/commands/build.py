@@ -24,6 +24,7 @@ from analysis.build.config import BuildConfig
 from analysis.readings import REGION_TWO
 from dflog.app import interrupts
 from dflog.app.commands.options import add_map_options, config_from_args, snapshot_argument
+from dflog.errors import DflogError
 
 if TYPE_CHECKING:
     from analysis.build.result import BuildResult
@@ -108,6 +109,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         result = build_maps(args.recording, config, args.out, progress, force=args.force)
+    except OSError as error:  # a full disk, a quota, a folder that refuses the files
+        raise DflogError(f"{args.out}: cannot write the build ({error.strerror}); the output "
+                         "is as it was") from None
     finally:
         bar.stop()
     _print_result(result, args.out, time.perf_counter() - started, config.conventional_baseline)
