@@ -258,3 +258,57 @@ def test_a_log_file_that_is_a_fifo_is_refused_at_once(tmp_path: Path, which: str
                            "log (named in the mapping) (a regular file)\n")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mapping.toml", "poses.txt",
                                                           "sonar.csv"]
+
+
+def test_poses_that_are_no_finite_number_are_skipped_and_counted(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    log = ("1700000000000, 120, 100, 0, 0, 0\n"
+           "1700000000100, 120, 100, nan, 0, 0\n"
+           "1700000000200, 120, 100, 0.2, inf, -inf\n"
+           "1700000000300, 120, 100, 0.3, 0, 0\n")
+    path = write_log(tmp_path, mapping_text(), log)
+    out = tmp_path / "out.mcap"
+    assert main(["import", "table", str(path), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    rec = open_recording(out)
+    assert rec.poses()["x"].to_list() == [0.0, 0.3]
+    assert rec.sonar().height == 8  # every reading of the four rows
+    reason = "sonar.csv poses that are no finite number"
+    assert f"skipped: 2 {reason}\n" in printed
+    assert f"  {path.parent / 'sonar.csv'}:2: x 'nan': expected finite numbers\n" in printed
+    assert f"  {path.parent / 'sonar.csv'}:3: y 'inf', theta '-inf': expected finite " \
+           "numbers\n" in printed
+    assert "read: 2 sonar.csv poses, 4 sonar.csv rounds\n" in printed
+    assert main(["info", str(out)]) == 0
+    assert f"skipped: 2 {reason}" in capsys.readouterr().out
+    assert rec.metadata["dflog.import"][f"skipped.{reason}"] == "2"
+
+
+def test_sonar_readings_that_are_no_finite_number_are_skipped_and_counted(
+        tmp_path: Path) -> None:
+    log = ("1700000000000, 120, nan, 0, 0, 0\n"
+           "1700000000100, inf, 100, 0, 0, 0\n")
+    path = write_log(tmp_path, mapping_text(), log)
+    summary = import_table(path, tmp_path / "out.mcap")
+    sonar = open_recording(tmp_path / "out.mcap").sonar()
+    # column 2 is "right", column 3 is s1: row 1 keeps right, row 2 keeps s1
+    assert list(zip(sonar["topic"], sonar["range_m"], strict=True)) == [
+        ("/sonar/right", pytest.approx(1.2)), ("/sonar/s1", pytest.approx(1.0))]
+    assert summary.skipped == {"sonar.csv sonar readings that are no finite number": 2}
+    assert summary.problems == [
+        f"{tmp_path / 'sonar.csv'}:1: sonar s1 reads 'nan': expected a finite range",
+        f"{tmp_path / 'sonar.csv'}:2: sonar right reads 'inf': expected a finite range"]
+
+
+def test_a_log_whose_every_sonar_reading_is_nan_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    log = "1700000000000, nan, NaN, 0, 0, 0\n1700000000100, nan, nan, 0, 0, 0\n"
+    path = write_log(tmp_path, mapping_text(), log)
+    out = tmp_path / "out.mcap"
+    assert main(["import", "table", str(path), "--out", str(out)]) == DflogError.exit_code
+    printed = capsys.readouterr()
+    assert printed.out == "" and printed.err == (
+        f"dflog import: error: {tmp_path / 'sonar.csv'}: no sonar reading is a finite number "
+        f"(4 NaN or inf in 2 rows); expected ranges in the mapping's range_unit (see the "
+        f"mapping {path})\n")
+    assert not out.exists()

@@ -15,7 +15,9 @@ Choices, each a key of the mapping:
   ``"relative"`` adds them to ``start``. Times before 2000 are noted: they are almost surely a
   relative clock.
 - A malformed row (too few columns, a field that is no number, a time going backwards) is listed
-  with its file and line and skipped.
+  with its file and line and skipped; so is a pose row whose x, y or heading is no finite number
+  (nan, inf), and a single sonar reading that is none (the text's no-echo is ``no_echo`` or a
+  range at or beyond ``max_range``). A log with no finite sonar reading at all is refused.
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ import numpy as np
 
 from dflog.errors import DflogError
 from dflog.recording import contract
-from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range
+from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range, TFMessage
+from dflog.recording.transforms import pose_transform
 from dflog.recording.writer import (
     IMPORTED_CHUNK_BYTES,
     IMPORTED_CHUNK_SPAN_NS,
@@ -60,6 +63,7 @@ TIME_UNITS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
 TIME_BASES = ("absolute", "relative")
 WHITESPACE = "whitespace"
 YEAR_2000_NS = 946_684_800 * 1_000_000_000
+POSE_FIELDS = ("x", "y", "theta")  # the pose columns, in the order timed_rows reads them
 
 
 @dataclass(frozen=True)
@@ -326,8 +330,12 @@ def _numbers(source: TextFile, number: int, fields: list[str], columns: list[int
 
 
 def timed_rows(source: TextFile, columns: list[int], mapping: TableMapping,
-               summary: ImportSummary) -> tuple[np.ndarray, np.ndarray]:
-    """Times (ns) and the values of ``columns`` of each good row; times never go back."""
+               summary: ImportSummary, poses: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Times (ns) and the values of ``columns`` of each good row; times never go back.
+
+    ``poses``: the columns are x, y, heading, and a row where one is no finite number (nan,
+    inf) is skipped. Otherwise they are sonar readings, and each one that is no finite number
+    is counted as skipped here and kept as it is, for ``import_table`` to leave out."""
     times: list[int] = []
     values: list[list[float]] = []
     needed = max([*columns, source.time_column]) + 1
@@ -339,6 +347,16 @@ def timed_rows(source: TextFile, columns: list[int], mapping: TableMapping,
             summary.skip(f"{source.path.name} lines with no time",
                          f"{source.path}:{number}: time {fields[source.time_column]!r}")
             continue
+        bad = [i for i, value in enumerate(parsed[1:]) if not math.isfinite(value)]
+        if bad and poses:
+            shown = ", ".join(f"{POSE_FIELDS[i]} {fields[columns[i]]!r}" for i in bad)
+            summary.skip(f"{source.path.name} poses that are no finite number",
+                         f"{source.path}:{number}: {shown}: expected finite numbers")
+            continue
+        for i in bad:
+            summary.skip(f"{source.path.name} sonar readings that are no finite number",
+                         f"{source.path}:{number}: sonar {mapping.sonars[i].spec.name} reads "
+                         f"{fields[columns[i]]!r}: expected a finite range")
         # Decimal: seconds since 1970 with decimals lose whole microseconds as a float64.
         time = int((Decimal(fields[source.time_column]) * source.time_scale_ns)
                    .to_integral_value()) + (mapping.start_ns or 0)
@@ -385,11 +403,17 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
     if sonar_times.size == 0:
         raise DflogError(f"{mapping.sonar_file.path}: no sonar row could be read "
                          f"({summary.problem_count} malformed; see the mapping {mapping_path})")
+    usable = np.isfinite(raw)  # the others are counted as skipped by timed_rows
+    if not usable.any():
+        raise DflogError(f"{mapping.sonar_file.path}: no sonar reading is a finite number "
+                         f"({raw.size} NaN or inf in {sonar_times.size} rows); expected ranges "
+                         f"in the mapping's range_unit (see the mapping {mapping_path})")
     pose_times = np.zeros(0, dtype=np.int64)
     poses = np.zeros((0, 3))
     if mapping.poses is not None:
         p = mapping.poses
-        pose_times, poses = timed_rows(p.source, [p.x, p.y, p.theta], mapping, summary)
+        pose_times, poses = timed_rows(p.source, [p.x, p.y, p.theta], mapping, summary,
+                                       poses=True)
         summary.read[f"{p.source.path.name} poses"] += pose_times.size
         poses = poses * [p.length_scale, p.length_scale, p.angle_scale]
     _note_times(mapping, sonar_times, pose_times, summary)
@@ -408,27 +432,33 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
         for note in summary.notes:
             writer.event(start, INFO, contract.IMPORT_EVENT, note)
             summary.written[contract.EVENTS] += 1
-        for topic, message, time in _messages(rig, sonar_times, ranges, spacing_ns, pose_times,
-                                              poses, mapping):
+        for topic, message, time in _messages(rig, sonar_times, ranges, usable, spacing_ns,
+                                              pose_times, poses, mapping):
             writer.write(topic, message, time)
             summary.written[topic] += 1
         writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
 
 
-def _messages(rig: Rig, sonar_times: np.ndarray, ranges: np.ndarray, spacing_ns: int,
-              pose_times: np.ndarray, poses: np.ndarray, mapping: TableMapping,
-              ) -> Iterator[tuple[str, Range | PoseStamped, int]]:
-    """Range and pose messages merged in time order (poses first at equal times)."""
+def _messages(rig: Rig, sonar_times: np.ndarray, ranges: np.ndarray, usable: np.ndarray,
+              spacing_ns: int, pose_times: np.ndarray, poses: np.ndarray,
+              mapping: TableMapping,
+              ) -> Iterator[tuple[str, Range | PoseStamped | TFMessage, int]]:
+    """Range and pose messages merged in time order (poses first at equal times), each pose
+    followed by its ``/tf`` (pose frame -> the rig's base frame); a reading that is not
+    ``usable`` (no finite number in the file) is left out."""
     frame = mapping.poses.frame_id if mapping.poses else "odom"
     events: list[tuple[int, int, int]] = [(int(t), 0, i) for i, t in enumerate(pose_times)]
     events += [(int(t) + slot * spacing_ns, 1, i * len(rig.sonars) + slot)
-               for i, t in enumerate(sonar_times) for slot in range(len(rig.sonars))]
+               for i, t in enumerate(sonar_times) for slot in range(len(rig.sonars))
+               if usable[i, slot]]
     events.sort()
     for time, kind, index in events:
         if kind == 0:
             x, y, theta = poses[index]
-            yield contract.POSE, PoseStamped.planar(time, frame, x, y, theta), time
+            pose = PoseStamped.planar(time, frame, x, y, theta)
+            yield contract.POSE, pose, time
+            yield contract.TF, pose_transform(pose, rig.base_frame), time
         else:
             row, slot = divmod(index, len(rig.sonars))
             spec = rig.sonars[slot]
