@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.writer import Writer as McapWriter
-from support.format import NS, T0, scan, sonar, write_sample
+from support.format import NS, RIG_TEXT, T0, pose, scan, sonar, write_sample
 
 from dflog.app.cli import main
 from dflog.app.commands.info import render, summarise
@@ -131,6 +131,22 @@ def test_a_rig_without_sonars_says_so(tmp_path):
         writer.write("/scan", scan(T0, beams=10), T0)
     text = render(summarise(open_recording(path)))
     assert "rig          bare: no sonars, laser none, odometry fixed\n" in text
+
+
+def test_a_recording_without_range_readings_names_the_missing_sensors(tmp_path, capsys):
+    path = tmp_path / "poses-only.mcap"
+    with RecordingWriter(path, rig_text=RIG_TEXT) as writer:
+        for k in range(3):
+            writer.write("/pose", pose(T0 + k * NS, k / 10, 0.0, 0.0), T0 + k * NS)
+    sensors = ", ".join([f"sonar s{i} (/sonar/s{i})" for i in range(1, 8)]
+                        + ["laser hokuyo (/scan)"])
+    problem = ("no range channel: no sonar (sensor_msgs/Range) or laser (sensor_msgs/LaserScan) "
+               f"reading, nothing a build can map; the rig's sensors without readings: {sensors}")
+    assert summarise(open_recording(path))["problems"] == [problem]
+    assert main(["info", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "problems     none" not in text
+    assert " ".join(text.split("\nproblems ")[1].split()) == problem
 
 
 def test_cli_prints_text_or_json(sample, capsys, tmp_path):

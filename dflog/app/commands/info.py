@@ -11,7 +11,8 @@ it read, repaired and skipped.
 Problems are what would spoil an analysis: channels without messages, log times going
 backwards, laser steps mostly unmappable (invalid or too close), header stamps far from log
 times, times before 2000 (a relative clock read as absolute), a channel that ends long before
-the recording does (a sensor that stopped), a rig or blueprint that does not parse.
+the recording does (a sensor that stopped), a rig or blueprint that does not parse, no range
+reading at all (no sonar, no laser: the rig's sensors without readings are named).
 """
 
 from __future__ import annotations
@@ -78,6 +79,9 @@ def summarise(rec: Recording) -> dict[str, Any]:
     if start_ns is not None and end_ns is not None:
         _stopped_channels(channels, start_ns, end_ns, problems)
     sonar = _sonar_summary(rec)
+    rig = _rig_summary(rec, problems)
+    blueprint = _blueprint_name(rec, problems)
+    _missing_sensors(rec, problems)
     return {
         "path": str(rec.path),
         "bytes": rec.path.stat().st_size,
@@ -87,8 +91,8 @@ def summarise(rec: Recording) -> dict[str, Any]:
         "channels": channels,
         "sonar": sonar,
         "poses": _poses_summary(rec, channels),
-        "rig": _rig_summary(rec, problems),
-        "blueprint": _blueprint_name(rec, problems),
+        "rig": rig,
+        "blueprint": blueprint,
         "session": rec.session,
         "attachments": {name: len(data) for name, data in rec.attachments.items()},
         "events": dict(Counter(log.name for _, _, log in rec.messages([EVENTS])).most_common()
@@ -112,6 +116,27 @@ def _stopped_channels(channels: list[dict[str, Any]], start_ns: int, end_ns: int
         if tail > STOPPED_FRACTION * duration and tail > STOPPED_MIN_S * _NS:
             problems.append(f"{channel['topic']}: ends {tail / _NS:.1f} s before the recording "
                             f"does ({tail / duration:.0%} of it): a sensor that stopped?")
+
+
+def _missing_sensors(rec: Recording, problems: list[str]) -> None:
+    """A recording without any range reading (no sonar, no laser: nothing a build could map),
+    with the rig's sensors that have no channel."""
+    if any(info.message_count and (same_type(info.schema_name, RANGE_SCHEMA)
+                                   or same_type(info.schema_name, SCAN_SCHEMA))
+           for info in rec.channels.values()):
+        return
+    try:
+        rig = rec.rig
+    except DflogError:
+        rig = None  # _rig_summary reports it
+    sensors = [] if rig is None else [("sonar", sonar) for sonar in rig.sonars]
+    sensors += [("laser", rig.laser)] if rig is not None and rig.laser is not None else []
+    missing = [f"{kind} {sensor.name} ({sensor.topic})" for kind, sensor in sensors
+               if not (sensor.topic in rec.channels and rec.channels[sensor.topic].message_count)]
+    problems.append("no range channel: no sonar (sensor_msgs/Range) or laser "
+                    "(sensor_msgs/LaserScan) reading, nothing a build can map"
+                    + (f"; the rig's sensors without readings: {', '.join(missing)}"
+                       if missing else ""))
 
 
 def _range_fractions(codes: np.ndarray) -> dict[str, float]:
