@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from dflog.app.cli import main
-from dflog.errors import ConfigError
+from dflog.errors import ConfigError, RecordingError
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "recordings" / "env1" / "env1.mcap"
@@ -95,3 +95,34 @@ def test_a_build_that_cannot_be_written_is_one_line_and_leaves_nothing(tmp_path:
     assert done.stderr == (f"dflog build: error: {out}: cannot write the build (File too "
                            "large); the output is as it was\n")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", [["metrics", "--out", "m.csv"],
+                                     ["tune", "--sensor", "sonar", "--out", "t.toml"]])
+def test_a_fifo_among_the_recordings_is_called_what_it_is(
+        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch,
+        command: list[str]) -> None:
+    fifo = tmp_path / "pipe.mcap"
+    os.mkfifo(fifo)
+    monkeypatch.chdir(tmp_path)
+    assert main([command[0], str(fifo), *command[1:]]) == RecordingError.exit_code
+    printed = capsys.readouterr()
+    assert printed.out == "" and printed.err == (
+        f"dflog {command[0]}: error: {fifo}: a named pipe (FIFO), expected a recording (.mcap "
+        "file) (a regular file)\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe.mcap"]
+
+
+def test_tune_checks_every_recording_before_it_builds_one(
+        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(SHIPPED.read_bytes()[:-100])
+    monkeypatch.chdir(tmp_path)
+    assert main(["tune", str(SHIPPED), str(cut), "--sensor", "sonar",
+                 "--out", "t.toml"]) == RecordingError.exit_code
+    printed = capsys.readouterr()
+    assert printed.out == "" and printed.err == (
+        f"dflog tune: error: {cut}: truncated recording: no MCAP footer at the end (the writer "
+        f"did not finish, e.g. it crashed); run `dflog recover {cut} FIXED.mcap` to rebuild "
+        "it\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap"]

@@ -24,6 +24,17 @@ def check_regular(path: Path, what: str, error: type[DflogError] = ConfigError) 
     _check_mode(path, mode, what, error)
 
 
+def check_not_special(path: Path, what: str, error: type[DflogError] = ConfigError) -> None:
+    """Refuse ``path`` with ``error`` when it exists and is neither a regular file nor a folder
+    (a FIFO, a device, a socket): an input that may name a file, a folder or a glob."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return  # nothing there (a glob, a missing file): the caller says what it names
+    if not stat.S_ISDIR(mode):
+        _check_mode(path, mode, what, error)
+
+
 def read_bytes(path: Path, what: str, error: type[DflogError] = ConfigError) -> bytes:
     """The bytes of the regular file ``path``; opened without blocking, so a FIFO that appears
     between a check and the read is refused too."""

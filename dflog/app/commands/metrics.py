@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 from analysis.build.config import REPORT_GRIDS
 from analysis.readings import STD_FORMULAS
 from dflog.app import interrupts
-from dflog.app.commands.options import add_map_options, build_options
+from dflog.app.commands.options import add_map_options, build_options, check_recording_inputs
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
@@ -73,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
                          f"{', '.join(OUTPUT_SUFFIXES)}")
     if args.cluster is not None:
         check_address(args.cluster)
+    check_recording_inputs(args.recordings)
     for path in output_paths(args.out):
         prepare_output_file(path, args.force)
     paths, problems = collect_recordings(args.recordings)

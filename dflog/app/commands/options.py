@@ -20,7 +20,8 @@ from typing import Any
 
 from analysis.build.config import DEFAULT_BASELINE, SNAPSHOT_MODES, BuildConfig, check_config
 from analysis.readings import BASELINES, DEFAULT_FUSION, DEFAULT_PRESET, FUSION_RULES
-from dflog.errors import ConfigError, DflogError
+from dflog.errors import ConfigError, DflogError, RecordingError
+from dflog.world.files import check_not_special
 from dflog.world.rig import parse_toml, read_text
 
 
@@ -64,6 +65,13 @@ def snapshot_argument(text: str) -> str | float:
         raise argparse.ArgumentTypeError(
             f"{text!r}: expected {', '.join(SNAPSHOT_MODES)} or a period in seconds (> 0)")
     return seconds
+
+
+def check_recording_inputs(items: list[str]) -> None:
+    """Refuse a FIFO, device or socket named among the recordings of ``metrics`` or ``tune``
+    (RecordingError, naming what it is) before anything is searched or built."""
+    for item in items:
+        check_not_special(Path(item), "recording (.mcap file)", RecordingError)
 
 
 # ---------------------------------------------------------------------------------------------

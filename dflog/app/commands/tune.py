@@ -23,7 +23,7 @@ from analysis.readings import (
     SENSORS,
     TUNING_METRIC_NAMES,
 )
-from dflog.app.commands.options import add_config_options, build_options
+from dflog.app.commands.options import add_config_options, build_options, check_recording_inputs
 from dflog.errors import DflogError
 
 
@@ -64,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
         preset_toml,
         tune_with_validation,
     )
+    from dflog.recording.reader import open_recording
     from dflog.recording.writer import output_file
 
     if args.out.suffix != ".toml":
@@ -75,9 +76,14 @@ def run(args: argparse.Namespace) -> int:
     if args.base is not None or "filter_preset" not in options:
         options["filter_preset"] = args.base or DEFAULT_PRESET
     base = check_config(BuildConfig(**options))  # the base preset, loaded
+    check_recording_inputs(args.recordings)
     prepare_output_file(args.out, args.force)
     paths, problems = collect_recordings(args.recordings)
     check_folds(len(paths), args.folds)
+    for path in paths:  # every recording readable and with a blueprint before any is built
+        if open_recording(path).blueprint is None:
+            raise DflogError(f"{path}: no blueprint attached (blueprint.toml): nothing to tune "
+                             "against")
     for _, message in problems:
         print(f"dflog tune: {message}", file=sys.stderr)
     cases = []
