@@ -211,9 +211,10 @@ def test_continuous_channels_run_at_their_nominal_rates(continuous: Path) -> Non
     rec = open_recording(continuous)
     t0 = start_time_ns(3)
     # 10 s: scans every 28 ms whose 28 ms fit (357), one sonar every 49 ms (204: s1 fires 30
-    # times, the others 29), poses at 50 Hz from 0 to 10 s inclusive (501).
+    # times, the others 29), poses at 50 Hz from 0 to 10 s inclusive (501), each with its /tf.
     counts = {topic: info.message_count for topic, info in rec.channels.items()}
-    assert counts == {"/scan": 357, "/pose": 501, "/pose/truth": 501, "/tf_static": 1,
+    assert counts == {"/scan": 357, "/pose": 501, "/pose/truth": 501, "/tf": 501,
+                      "/tf_static": 1,
                       "/sonar/s1": 30, **{f"/sonar/s{k}": 29 for k in range(2, 8)}}
     scans = rec.scans()
     np.testing.assert_array_equal(scans.stamp_ns, t0 + 28_000_000 * np.arange(357))
@@ -256,6 +257,35 @@ def test_glass_seen_by_sonar_and_missed_by_laser(continuous: Path) -> None:
     assert abs(s4[0] / 0.0254 - 68) <= 1
     front = rec.scans().ranges[0, 384 - 44 - 20:384 - 44 + 21]
     assert np.isposinf(front).mean() > 0.75
+
+
+@pytest.mark.parametrize("mode", ["continuous", "stations"])
+def test_every_pose_has_its_tf_at_the_same_times(mode: str, request: pytest.FixtureRequest,
+                                                 ) -> None:
+    rec = open_recording(request.getfixturevalue(mode))
+    poses = rec.poses()
+    tfs = [(log_ns, message) for topic, log_ns, message in rec.messages(["/tf"])]
+    assert len(tfs) == len(poses) == rec.channels["/pose"].message_count > 0
+    assert all(len(tf.transforms) == 1 for _, tf in tfs)
+    transforms = [tf.transforms[0] for _, tf in tfs]
+    # map -> base_link: the pose's own frame (that of the grids dflog build writes) to the
+    # rig's base frame, whose /tf_static carries every sensor
+    assert {(t.frame_id, t.child_frame_id) for t in transforms} == {("map", "base_link")}
+    assert set(poses["frame_id"].to_list()) == {"map"}
+    assert [log_ns for log_ns, _ in tfs] == poses["log_time_ns"].to_list()
+    assert [t.stamp_ns for t in transforms] == poses["stamp_ns"].to_list()
+    assert [t.x for t in transforms] == poses["x"].to_list()
+    assert [t.y for t in transforms] == poses["y"].to_list()
+    assert [quaternion_to_yaw(t.qx, t.qy, t.qz, t.qw) for t in transforms] == \
+        poses["theta"].to_list()
+    assert all(t.z == 0.0 for t in transforms)
+    # the operator's station (or the odometry) drives /tf, not the simulator's truth
+    truth = rec.poses("/pose/truth")
+    if mode == "stations":
+        at_poses = np.isin(truth["stamp_ns"].to_numpy(), poses["stamp_ns"].to_numpy())
+        assert [t.x for t in transforms] != truth["x"].to_numpy()[at_poses].tolist()
+    assert {t.child_frame_id for t in rec.transforms()} >= {"laser", "sonar_s1"}
+    assert {t.frame_id for t in rec.transforms()} == {"base_link"}
 
 
 def test_tf_static_and_file_records(continuous: Path) -> None:
@@ -358,7 +388,7 @@ def test_another_rig_gives_its_own_channels(room: Path, tmp_path: Path) -> None:
     rig.write_text(TWO_SONARS, encoding="utf-8")
     summary = simulate(room, tmp_path / "pair.mcap", seed=2, duration=1.0, rig=rig)
     # Slots every 0.1 s whose 0.1 s fit in 1 s: 10, fired right, left, right, ...
-    assert summary.messages == {"/tf_static": 1, "/pose": 51, "/pose/truth": 51,
+    assert summary.messages == {"/tf_static": 1, "/pose": 51, "/tf": 51, "/pose/truth": 51,
                                 "/sonar/right": 5, "/sonar/left": 5}
     sonar = open_recording(summary.path).sonar()
     assert sonar["frame_id"].to_list()[:2] == ["sonar_right", "sonar_left"]
@@ -462,7 +492,7 @@ def test_rerun_mcap_check_finds_no_problem_in_a_shipped_recording(environment: s
     assert result.returncode == 0, result.stderr
     rows = [line.split() for line in result.stdout.splitlines()
             if line.startswith(("ok ", "warn", "error", "fail"))]
-    assert len(rows) == len(open_recording(path).channels) == 12
+    assert len(rows) == len(open_recording(path).channels) == 13
     assert all(row[0] == "ok" and row[-1] == "—" for row in rows), result.stdout
 
 
@@ -534,6 +564,11 @@ def test_mcap_ros2_decodes_a_shipped_recording_to_what_the_reader_returns(
     events = rec.events()
     assert events["msg"].to_list() == [ros.msg for _, ros in by_topic["/events"]]
     assert events["name"].to_list() == [ros.name for _, ros in by_topic["/events"]]
+    poses, theirs = rec.poses(), by_topic["/tf"]
+    assert poses["log_time_ns"].to_list() == [log_time for log_time, _ in theirs]
+    assert [[(t.header.frame_id, t.child_frame_id, stamp(t), t.transform.translation.x,
+              t.transform.translation.y) for t in ros.transforms] for _, ros in theirs] == [
+        [("map", "base_link", *row)] for row in poses.select("stamp_ns", "x", "y").iter_rows()]
     ((_, tf),) = by_topic["/tf_static"]
     assert [(t.frame_id, t.child_frame_id, t.x, t.y, t.qz, t.qw) for t in rec.transforms()] == [
         (t.header.frame_id, t.child_frame_id, t.transform.translation.x,

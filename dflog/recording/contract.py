@@ -21,6 +21,9 @@ SCAN = DEFAULT_LASER_TOPIC
 POSE = DEFAULT_POSE_TOPIC
 TRUE_POSE = "/pose/truth"
 TF_STATIC = "/tf_static"
+# The robot's pose as a transform, pose frame -> the rig's base frame, one per pose of the
+# channel the analysis maps with, so that players chain every reading into the pose's frame.
+TF = "/tf"
 EVENTS = "/events"
 SONAR_PREFIX = SONAR_TOPIC_PREFIX
 GRID_PREFIX = "/grid/"
@@ -28,6 +31,7 @@ GRID_PREFIX = "/grid/"
 RANGE_SCHEMA = "sensor_msgs/msg/Range"
 SCAN_SCHEMA = "sensor_msgs/msg/LaserScan"
 POSE_SCHEMA = "geometry_msgs/msg/PoseStamped"
+TF_SCHEMA = "tf2_msgs/msg/TFMessage"
 
 RIG_METADATA = "dflog.rig"          # {"toml": the rig file's text}
 SESSION_METADATA = "dflog.session"  # str -> str: environment, seed, source, ...

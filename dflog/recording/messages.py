@@ -99,7 +99,8 @@ class TransformStamped(_Pose, _TransformHeader):
 
 @dataclass
 class TFMessage:
-    """tf2_msgs/msg/TFMessage: the rig's static transforms."""
+    """tf2_msgs/msg/TFMessage: the rig's static transforms (``/tf_static``) or the robot's pose
+    (``/tf``)."""
 
     TYPE = "tf2_msgs/msg/TFMessage"
     transforms: list[TransformStamped]

@@ -21,8 +21,16 @@ import numpy as np
 from dflog import __version__
 from dflog.errors import ConfigError, DflogError
 from dflog.recording import contract
-from dflog.recording.messages import INFO, ULTRASOUND, LaserScan, Message, PoseStamped, Range
-from dflog.recording.transforms import static_transforms
+from dflog.recording.messages import (
+    INFO,
+    ULTRASOUND,
+    LaserScan,
+    Message,
+    PoseStamped,
+    Range,
+    TFMessage,
+)
+from dflog.recording.transforms import pose_transform, static_transforms
 from dflog.recording.writer import RecordingWriter, check_output, output_file
 from dflog.world.blueprint import Blueprint
 from dflog.world.environments import environment_blueprint
@@ -163,8 +171,9 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
     t0 = start_time_ns(seed)
     timeline = _Timeline(motion, t0, stations)
     sources = [_tf_static(rig_spec, t0), _truth(timeline)]
-    sources.append(_entered_poses(timeline, rig_spec) if stations
-                   else _odometry(timeline, rig_spec, Odometry(start, odometry_rng), jitter))
+    sources.append(_with_tf(_entered_poses(timeline, rig_spec) if stations
+                            else _odometry(timeline, rig_spec, Odometry(start, odometry_rng),
+                                           jitter), rig_spec.base_frame))
     if rig_spec.laser is not None:
         sources.append(_scans(timeline, rig_spec.laser,
                               SimulatedLaser(rig_spec.laser, world, laser_rng), jitter))
@@ -213,6 +222,8 @@ Source = tuple[int, Iterator[Item]]  # (number of items, the items in log-time o
 
 
 def _stamp(message: Message, log_ns: int) -> int:
+    if isinstance(message, TFMessage) and message.transforms:
+        return message.transforms[0].stamp_ns  # /tf is published at its pose's stamp
     return getattr(message, "stamp_ns", log_ns)
 
 
@@ -245,6 +256,20 @@ class _Timeline:
 
 def _tf_static(rig: Rig, t0_ns: int) -> Source:
     return 1, iter([(t0_ns, contract.TF_STATIC, static_transforms(rig, t0_ns))])
+
+
+def _with_tf(poses: Source, base_frame: str) -> Source:
+    """The poses the analysis maps with (``/pose``), each followed by its ``/tf`` (pose frame
+    -> ``base_frame``) at the same log time, so a player places every reading with them. The
+    true pose drives no ``/tf``: a real session has none to give."""
+    count, items = poses
+
+    def with_tf() -> Iterator[Item]:
+        for log_ns, topic, pose in items:
+            yield log_ns, topic, pose
+            yield log_ns, contract.TF, pose_transform(pose, base_frame)
+
+    return 2 * count, with_tf()
 
 
 def _pose_slots(timeline: _Timeline) -> np.ndarray:
