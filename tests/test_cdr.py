@@ -27,6 +27,7 @@ from dflog.recording.messages import (
     TFMessage,
     TransformStamped,
 )
+from dflog.recording.transforms import pose_transform
 
 # int32 seconds of builtin_interfaces/Time, as whole nanoseconds
 stamps = st.integers(min_value=-(2**31) * 10**9, max_value=(2**31 - 1) * 10**9 + 999_999_999)
@@ -77,6 +78,34 @@ def test_decode_reads_what_mcap_ros2_wrote(msg):
 def test_mcap_ros2_reads_what_encode_wrote(msg):
     decoded = oracle_decoder(msg.TYPE)(cdr.encode(msg))
     assert canonical(from_ros(msg.TYPE, decoded)) == canonical(msg)
+
+
+@settings(max_examples=200, deadline=None)
+@given(poses, texts)
+def test_a_pose_as_tf_is_byte_identical_with_mcap_ros2(pose, base_frame):
+    # /tf from /pose, against the TFMessage mcap_ros2 writes from the pose's own ROS fields
+    # (header -> header, position -> translation, orientation -> rotation)
+    ros = to_ros(pose)
+    expected = oracle_encoder(TFMessage.TYPE)({"transforms": [{
+        "header": ros["header"], "child_frame_id": base_frame,
+        "transform": {"translation": ros["pose"]["position"],
+                      "rotation": ros["pose"]["orientation"]}}]})
+    assert cdr.encode(pose_transform(pose, base_frame)) == expected
+
+
+def test_a_planar_pose_as_tf_by_hand():
+    # 1.5 s, "map" -> "base_link" at (1, 2) facing +y: qz = qw = sqrt(1/2)
+    data = cdr.encode(pose_transform(PoseStamped.planar(1_500_000_000, "map", 1.0, 2.0,
+                                                        np.pi / 2), "base_link"))
+    assert data[:24] == bytes.fromhex(
+        "00010000" "01000000"             # header, one transform
+        "01000000" "0065cd1d"             # sec 1, nanosec 500 000 000
+        "04000000" "6d617000")            # "map" + NUL
+    assert data[24:38] == bytes.fromhex("0a000000") + b"base_link\0"
+    # byte 38 is 34 after the header: the float64s are padded to 40 after it (44 here)
+    assert data[38:44] == bytes(6) and len(data) == 44 + 7 * 8
+    assert np.frombuffer(data[44:], "<f8").tolist() == pytest.approx(
+        [1.0, 2.0, 0.0, 0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5)])
 
 
 def test_range_bytes_by_hand():
