@@ -213,11 +213,11 @@ def test_metrics_command_tidy_parquet_with_table1_beside(env1_recording: Path,
     out = tmp_path / "m.parquet"
     samples = tmp_path / "samples.toml"
     samples.write_text('[[sample]]\nname = "S1"\nrow = 60\ncol = 70\nrows = 3\ncols = 4\n'
-                       'truth = "free"\n\n[[sample]]\nname = "OUT"\nrow = 139\ncol = 0\n'
-                       'rows = 5\ncols = 2\ntruth = "free"\n')
+                       'truth = "free"\n')
+    # (a block outside the grid is refused before any build: tests/test_cli_inputs.py)
     status = main(["metrics", str(env1_recording), "--out", str(out), "--workers", "1",
                    "--no-progress", "--grids", "laser", "--samples", str(samples)])
-    assert status == 1   # the block OUT leaves the grid: reported, S1 still measured
+    assert status == 0
     metrics = pl.read_parquet(out)
     assert metrics.columns == ["recording", "environment", "grid", "metric", "value"]
     assert metrics["metric"].to_list() == list(METRIC_NAMES)

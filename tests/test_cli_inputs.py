@@ -126,3 +126,20 @@ def test_tune_checks_every_recording_before_it_builds_one(
         f"did not finish, e.g. it crashed); run `dflog recover {cut} FIXED.mcap` to rebuild "
         "it\n")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap"]
+
+
+def test_a_sample_block_outside_the_grid_is_refused_before_a_build(
+        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    samples = tmp_path / "samples.toml"
+    samples.write_text('[[sample]]\nname = "P1"\nrow = 10\ncol = 40\nrows = 2\ncols = 68\n'
+                       'truth = "occupied"\n\n[[sample]]\nname = "far"\nrow = 135\ncol = 10\n'
+                       'rows = 10\ncols = 4\ntruth = "free"\n')
+    monkeypatch.chdir(tmp_path)
+    assert main(["metrics", str(SHIPPED), "--out", "m.csv", "--samples", str(samples),
+                 "--workers", "1", "--no-progress"]) == 2
+    printed = capsys.readouterr()
+    assert printed.out == "" and printed.err == (
+        f"dflog metrics: error: {samples}: sample far (row 135, col 10, 10 x 4 cells) lies "
+        f"outside the blueprint grid of {SHIPPED}: expected rows 0..139 and cols 0..159 "
+        "(x -0.5..7.5 m, y -0.5..6.5 m)\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["samples.toml"]

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     import polars as pl
 
     from analysis.batch import BatchResult
+    from dflog.world.blueprint import SampleBlock
 
 OUTPUT_SUFFIXES = (".parquet", ".csv", ".md")
 
@@ -80,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
     for _, message in problems:
         print(f"dflog metrics: {message}", file=sys.stderr)
     blocks = None if args.samples is None else tuple(load_sample_blocks(args.samples))
+    if blocks is not None:
+        check_blocks(blocks, paths, args.samples)
     options = tuple(sorted(build_options(args).items()))
     jobs = [MetricsJob(path, grids=tuple(args.grids), per_step=args.per_step,
                        std_formula=args.std_formula, sample_blocks=blocks,
@@ -100,6 +103,32 @@ def run(args: argparse.Namespace) -> int:
           f"{result.table1.height} Table 1 rows -> {args.out}"
           + (f"; {failed} problem(s)" if failed else ""), file=sys.stderr)
     return 1 if failed else 0
+
+
+def check_blocks(blocks: tuple[SampleBlock, ...], paths: list[str], source: Path) -> None:
+    """Refuse a --samples block that does not lie wholly inside the blueprint grid of every
+    recording, before any recording is built: it would only give a partial Table 1. A recording
+    that cannot be opened or has no blueprint is left to its job, which reports it."""
+    from dflog.recording.reader import open_recording
+
+    for path in paths:
+        try:
+            blueprint = open_recording(path).blueprint
+        except DflogError:
+            continue
+        if blueprint is None:
+            continue
+        frame = blueprint.frame
+        for block in blocks:
+            if (block.row >= 0 and block.col >= 0 and block.row + block.rows <= frame.height
+                    and block.col + block.cols <= frame.width):
+                continue
+            left, right, bottom, top = frame.extent
+            raise DflogError(
+                f"{source}: sample {block.name} (row {block.row}, col {block.col}, {block.rows} x "
+                f"{block.cols} cells) lies outside the blueprint grid of {path}: expected rows "
+                f"0..{frame.height - 1} and cols 0..{frame.width - 1} (x {left:g}..{right:g} m, "
+                f"y {bottom:g}..{top:g} m)")
 
 
 def output_paths(out: Path) -> list[Path]:
