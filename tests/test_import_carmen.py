@@ -179,6 +179,18 @@ def test_corrected_log_maps_with_the_laser_poses(tmp_path: Path) -> None:
     assert rec.session["poses"] == "laser lines (corrected)"
 
 
+@pytest.mark.parametrize(("log", "frame"), [(RAW_LOG, "odom"), (CORRECTED_LOG, "map")])
+def test_whichever_poses_drive_pose_drive_tf(tmp_path: Path, log: str, frame: str) -> None:
+    # raw odometry: the ODOM lines in odom; a corrected log: the laser lines' poses in map
+    summary, rec = imported(tmp_path, log)
+    poses = rec.poses()
+    tfs = [(log_ns, tf.transforms) for _, log_ns, tf in rec.messages(["/tf"])]
+    assert summary.written["/tf"] == len(tfs) == len(poses)
+    assert [log_ns for log_ns, _ in tfs] == poses["log_time_ns"].to_list()
+    assert [(t.frame_id, t.child_frame_id, t.stamp_ns, t.x, t.y) for _, (t,) in tfs] == [
+        (frame, "base_link", *row) for row in poses.select("stamp_ns", "x", "y").rows()]
+
+
 def test_laser_poses_off_the_odometry_count_as_corrected_without_echo_lines(
         tmp_path: Path) -> None:
     log = CORRECTED_LOG.replace("ODOM 0.5 0.1 0.0 0 0 0 0 pippo 0\n", "")
@@ -351,6 +363,7 @@ def test_shipped_logs_import(shipped: dict, name: str, scans: int, no_returns: i
     assert summary.skipped["ODOM echo lines (repeat the laser line's pose)"] == scans
     assert rec.channels["/scan"].message_count == scans
     assert rec.channels["/pose"].message_count == scans
+    assert rec.channels["/tf"].message_count == scans
     laser = rec.scans()
     assert laser.ranges.shape == (scans, 180)
     assert int(np.isposinf(laser.ranges).sum()) == no_returns  # readings >= 50 m

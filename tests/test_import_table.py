@@ -14,6 +14,7 @@ import pytest
 
 from dflog.app.cli import main
 from dflog.errors import DflogError
+from dflog.recording.messages import quaternion_to_yaw
 from dflog.recording.reader import open_recording
 from recorders.importers.table import import_table, load_table_mapping, parse_table_mapping
 
@@ -312,3 +313,17 @@ def test_a_log_whose_every_sonar_reading_is_nan_is_refused(
         f"(4 NaN or inf in 2 rows); expected ranges in the mapping's range_unit (see the "
         f"mapping {path})\n")
     assert not out.exists()
+
+
+def test_each_pose_is_followed_by_its_tf(example: tuple) -> None:
+    summary, rec = example
+    assert summary.written["/tf"] == rec.channels["/tf"].message_count == 25
+    poses = rec.poses()
+    tfs = [(log_ns, tf.transforms) for _, log_ns, tf in rec.messages(["/tf"])]
+    assert [log_ns for log_ns, _ in tfs] == poses["log_time_ns"].to_list()
+    assert [(t.frame_id, t.child_frame_id, t.stamp_ns, t.x, t.y) for _, (t,) in tfs] == [
+        ("odom", rec.rig.base_frame, *row) for row in poses.select("stamp_ns", "x", "y").rows()]
+    # poses.txt line "1.15 1100 0 15": the transform turns as the pose does
+    (turned,) = [t for _, (t,) in tfs if t.stamp_ns == START_NS + 1_150_000_000]
+    assert quaternion_to_yaw(turned.qx, turned.qy, turned.qz, turned.qw) == pytest.approx(
+        math.radians(1.5))

@@ -55,7 +55,7 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.recording import contract
 from dflog.recording.messages import INFO, ULTRASOUND, LaserScan, Message, PoseStamped, Range
-from dflog.recording.transforms import static_transforms
+from dflog.recording.transforms import pose_transform, static_transforms
 from dflog.recording.writer import (
     IMPORTED_CHUNK_BYTES,
     IMPORTED_CHUNK_SPAN_NS,
@@ -638,7 +638,8 @@ def carmen_messages(log: CarmenLog, records: list[LaserLine | PoseLine | SonarLi
             laser = laser_of[id(record)]
             yield laser.topic, _scan(record, laser), t
             if not odometry_poses:
-                yield contract.POSE, PoseStamped.planar(t, pose_frame, *record.robot_pose), t
+                yield from _pose_and_tf(PoseStamped.planar(t, pose_frame, *record.robot_pose),
+                                        rig.base_frame)
         elif isinstance(record, SonarLine):
             for spec, reading in zip(rig.sonars, record.ranges.tolist(), strict=True):
                 echo = reading if reading < spec.max_range else math.inf
@@ -647,7 +648,16 @@ def carmen_messages(log: CarmenLog, records: list[LaserLine | PoseLine | SonarLi
         elif id(record) in truth:
             yield contract.TRUE_POSE, PoseStamped.planar(t, "map", *record.pose), t
         elif odometry_poses:
-            yield contract.POSE, PoseStamped.planar(t, pose_frame, *record.pose), t
+            yield from _pose_and_tf(PoseStamped.planar(t, pose_frame, *record.pose),
+                                    rig.base_frame)
+
+
+def _pose_and_tf(pose: PoseStamped, base_frame: str) -> Iterator[tuple[str, Message, int]]:
+    """``/pose`` and its ``/tf`` (the pose's frame, ``map`` or ``odom``, -> ``base_frame``),
+    both at the pose's time: whichever poses drive ``/pose`` drive ``/tf``; TRUEPOS lines
+    drive neither."""
+    yield contract.POSE, pose, pose.stamp_ns
+    yield contract.TF, pose_transform(pose, base_frame), pose.stamp_ns
 
 
 def built_rig(log: CarmenLog, lasers: list[_Laser], log_path: Path) -> Rig:
