@@ -143,3 +143,18 @@ def test_a_sample_block_outside_the_grid_is_refused_before_a_build(
         f"outside the blueprint grid of {SHIPPED}: expected rows 0..139 and cols 0..159 "
         "(x -0.5..7.5 m, y -0.5..6.5 m)\n")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["samples.toml"]
+
+
+def test_metrics_refuses_a_bad_recording_alone_in_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(SHIPPED.read_bytes()[:-100])
+    monkeypatch.chdir(tmp_path)
+    assert main(["metrics", str(cut), "--out", "m.csv", "--workers", "1",
+                 "--no-progress"]) == RecordingError.exit_code
+    printed = capsys.readouterr()
+    assert printed.out == "" and printed.err == (
+        f"dflog metrics: error: {cut}: truncated recording: no MCAP footer at the end (the "
+        f"writer did not finish, e.g. it crashed); run `dflog recover {cut} FIXED.mcap` to "
+        "rebuild it\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap"]

@@ -132,9 +132,9 @@ def test_metrics_writes_nothing_when_no_recording_succeeds(tmp_path, capsys):
     broken = tmp_path / "broken.mcap"
     broken.write_bytes(SHIPPED.read_bytes()[:-100])  # no footer
     out = tmp_path / "m.csv"
-    assert main(["metrics", str(broken), "--out", str(out), "--workers", "1",
-                 "--no-progress"]) == 1
-    assert "no recording succeeded (1 problem(s)): nothing written" in capsys.readouterr().err
+    assert main(["metrics", str(broken), str(broken.with_name("gone.mcap")), "--out", str(out),
+                 "--workers", "1", "--no-progress"]) == 1
+    assert "no recording succeeded (2 problem(s)): nothing written" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.mcap"]
 
 

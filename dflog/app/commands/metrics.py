@@ -64,6 +64,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.batch import collect_recordings, run_batch
+    from analysis.build.config import BuildConfig, check_config
     from analysis.cluster import check_address
     from analysis.jobs import MetricsJob
     from analysis.outputs import prepare_output_file
@@ -78,12 +79,14 @@ def run(args: argparse.Namespace) -> int:
     for path in output_paths(args.out):
         prepare_output_file(path, args.force)
     paths, problems = collect_recordings(args.recordings)
+    options = tuple(sorted(build_options(args).items()))
+    check_config(BuildConfig(**dict(options)))  # the same for every recording: refused first
+    paths = readable(paths, problems)
     for _, message in problems:
         print(f"dflog metrics: {message}", file=sys.stderr)
     blocks = None if args.samples is None else tuple(load_sample_blocks(args.samples))
     if blocks is not None:
         check_blocks(blocks, paths, args.samples)
-    options = tuple(sorted(build_options(args).items()))
     jobs = [MetricsJob(path, grids=tuple(args.grids), per_step=args.per_step,
                        std_formula=args.std_formula, sample_blocks=blocks,
                        build_options=options) for path in paths]
@@ -91,7 +94,9 @@ def run(args: argparse.Namespace) -> int:
     result = run_batch(jobs, workers=args.workers, cluster=args.cluster,
                        progress=not args.no_progress, step=interrupts.raise_noted)
     for recording, message in result.problems:
-        print(f"dflog metrics: {recording}: {message}", file=sys.stderr)
+        # most messages name their recording already (a RecordingError's do)
+        shown = message if message.startswith(f"{recording}: ") else f"{recording}: {message}"
+        print(f"dflog metrics: {shown}", file=sys.stderr)
     failed = len(problems) + len(result.problems)
     if not result.succeeded:
         print(f"dflog metrics: no recording succeeded ({failed} problem(s)): nothing written to "
@@ -103,6 +108,27 @@ def run(args: argparse.Namespace) -> int:
           f"{result.table1.height} Table 1 rows -> {args.out}"
           + (f"; {failed} problem(s)" if failed else ""), file=sys.stderr)
     return 1 if failed else 0
+
+
+def readable(paths: list[str], problems: list[tuple[str, str]]) -> list[str]:
+    """The recordings that open; each one that does not is a problem (its one line), and when
+    none opens, the refusal is the error itself: a bad recording alone is one line and its own
+    exit status, before any worker starts."""
+    from dflog.recording.reader import open_recording
+
+    kept: list[str] = []
+    refusals: list[DflogError] = []
+    for path in paths:
+        try:
+            open_recording(path)
+        except DflogError as error:
+            refusals.append(error)
+            problems.append((path, str(error)))
+        else:
+            kept.append(path)
+    if not kept and len(refusals) == 1 and len(problems) == 1:
+        raise refusals[0]
+    return kept
 
 
 def check_blocks(blocks: tuple[SampleBlock, ...], paths: list[str], source: Path) -> None:
