@@ -103,7 +103,13 @@ def test_the_shipped_sample_imports_as_itself(tmp_path: Path) -> None:
         assert original.poses(topic).equals(back.poses(topic))
     assert original.sonar().equals(back.sonar())
     assert np.array_equal(original.scans().ranges, back.scans().ranges, equal_nan=True)
-    assert original.events().equals(back.events())  # stations and all: nothing to note
+    # stations and all; the one note says the recording's own /tf was kept, as it was
+    events = back.events()
+    noted = events["name"] == "dflog.import"
+    assert events.filter(noted)["msg"].to_list() == [
+        "/tf: the bag's own (/tf), kept as it is; /pose drives no /tf"]
+    assert original.events().equals(events.filter(~noted))
+    assert list(original.messages(["/tf"])) == list(back.messages(["/tf"]))
     assert back.rig.firing == original.rig.firing
     assert not summary.skipped
 

@@ -198,6 +198,41 @@ def test_the_three_storages_give_the_same_recording(imported: dict) -> None:
         assert rec.transforms() == ros1.transforms()
 
 
+def test_a_bag_without_tf_gets_one_from_its_poses(imported: dict) -> None:
+    for kind, (summary, rec) in imported.items():
+        poses = rec.poses()
+        tfs = [(log_ns, tf.transforms) for _, log_ns, tf in rec.messages(["/tf"])]
+        assert summary.written["/tf"] == len(tfs) == 2 * TICKS + 1, kind
+        assert [log_ns for log_ns, _ in tfs] == poses["log_time_ns"].to_list()
+        # the odometry's own frame (odom) -> base_link, at the odometry's stamps and values
+        assert [(t.frame_id, t.child_frame_id, t.stamp_ns, t.x, t.y) for _, (t,) in tfs] == [
+            ("odom", "base_link", *row) for row in poses.select("stamp_ns", "x", "y").rows()]
+
+
+def test_a_bag_with_tf_keeps_its_own(imported: dict, tmp_path: Path) -> None:
+    # a ROS 1-era bag: the mounts are published on /tf, as tf (not tf2) did
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    path = tmp_path / "tf"
+    with Writer2(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        write_robot(typestore, False,
+                    lambda topic, kind: writer.add_connection(
+                        "/tf" if topic == "/tf_static" else topic, kind, typestore=typestore),
+                    lambda c, t, m: writer.write(c, t, typestore.serialize_cdr(m, c.msgtype)))
+    summary = import_rosbag(path, tmp_path / "tf.mcap")
+    rec = open_recording(tmp_path / "tf.mcap")
+    ((log_ns, transforms),) = [(t, tf.transforms) for _, t, tf in rec.messages(["/tf"])]
+    assert log_ns == T0_S * 10**9 and summary.written["/tf"] == 1
+    assert [(t.frame_id, t.child_frame_id, t.z) for t in transforms] == [
+        ("base_link", child, 0.2) for child in ("laser", "sonar", "us_left", "us_front",
+                                                "us_right")]
+    assert any(note.startswith("/tf: the bag's own (/tf), kept as it is; /pose drives no /tf")
+               for note in summary.notes)
+    # the mounts still come from the bag's transforms, as they did from its /tf_static
+    _, plain = imported["mcap"]
+    assert rec.transforms() == plain.transforms()
+    assert rec.poses().equals(plain.poses())
+
+
 def test_the_rig_comes_from_the_transforms_and_the_ring(imported: dict) -> None:
     _, rec = imported["mcap"]
     rig = rec.rig

@@ -11,6 +11,7 @@ definitions the bag carries, so any ROS 1 or ROS 2 definition of a type works. W
 | ``sensor_msgs/PointCloud(2)`` (a ring: RosAria's) | ``/sonar/s1`` ... ``/sonar/sN`` |
 | ``nav_msgs/Odometry``, ``geometry_msgs/PoseStamped`` | ``/pose`` (or ``/pose/<name>``) |
 | ``tf2_msgs/TFMessage``, ``tf/tfMessage`` (``/tf``, ``/tf_static``) | the rig, and ``/tf_static`` |
+| the bag's ``/tf`` (or a topic ``--map``-ped to it) | also ``/tf``, as it is |
 | ``rcl_interfaces/Log`` on ``/events`` | ``/events`` |
 
 Topics are matched in this order: ``--map TOPIC=CHANNEL`` first; then a topic already named as
@@ -38,6 +39,11 @@ value; a farthest echo seldom repeats), else the maximum lies just beyond it. Ei
 reading within ``NO_ECHO_TOLERANCE_M`` of the maximum is a no-echo (+inf, REP 117) and a reading
 of zero is invalid (NaN).
 
+``/tf``: a bag that has one keeps it (every message, every transform, frame ids without a
+leading slash), so a player sees the bag's own tree; then the poses drive no ``/tf`` and a note
+says so. Otherwise each pose on the rig's pose channel is followed by its ``/tf`` (the pose's
+frame -> the base frame), as every dflog recording has.
+
 Times: log times from the bag, stamps from the headers (publish time = stamp).
 """
 
@@ -64,11 +70,13 @@ from dflog.recording.messages import (
     Message,
     PoseStamped,
     Range,
+    TFMessage,
+    TransformStamped,
     quaternion_to_yaw,
 )
 from dflog.recording.reader import CorruptRecordingError, Recording
 from dflog.recording.schemas import short_type
-from dflog.recording.transforms import static_transforms
+from dflog.recording.transforms import pose_transform, static_transforms
 from dflog.recording.writer import (
     IMPORTED_CHUNK_BYTES,
     IMPORTED_CHUNK_SPAN_NS,
@@ -557,6 +565,7 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
         kinds = {t.topic: t.kind for t in topics}
         plan = plan_topics(topics, mapping or {}, summary)
         sensor_topics = [by_name[topic] for topic in plan if kinds[topic] != TF]
+        kept_tf = _bag_tf(plan, kinds, mapping or {})
         if not sensor_topics:
             listed = ", ".join(f"{t.topic} ({t.msgtype})" for t in topics) or "none"
             raise DflogError(f"{bag_path}: no topic to import (its topics: {listed}); expected "
@@ -579,6 +588,9 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
         extra = _extra_lasers(rig, tree, first, plan)
         pose_topics = [f"{t} ({by_name[t].msgtype})" for t, c in plan.items()
                        if c == contract.POSE]
+        if kept_tf:
+            summary.notes.append(f"/tf: the bag's own ({', '.join(kept_tf)}), kept as it is; "
+                                 f"{rig.odometry.topic} drives no /tf")
         session = {"environment": bag_path.stem, "source": "ros1" if bag.ros1 else "ros2",
                    "source_file": bag_path.name, "poses": ", ".join(pose_topics) or "none"}
         with output_file(out_path, force) as partial, \
@@ -586,7 +598,8 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
                             chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
                             chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
             started = False
-            for topic, ros, log_time in bag.decoded(sensor_topics):
+            for topic, ros, log_time in bag.decoded(
+                    sensor_topics + [by_name[topic] for topic in kept_tf]):
                 if not started:
                     writer.write(contract.TF_STATIC, static_transforms(rig, log_time, extra),
                                  log_time)
@@ -595,15 +608,45 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
                         writer.event(log_time, INFO, contract.IMPORT_EVENT, note)
                         summary.written[contract.EVENTS] += 1
                     started = True
+                if kinds[topic] == TF:  # the bag's /tf: read into the rig's tree already
+                    writer.write(contract.TF, bag_transforms(ros), log_time)
+                    summary.written[contract.TF] += 1
+                    continue
                 summary.read[f"{topic} ({kinds[topic]})"] += 1
                 if kinds[topic] == RING:
                     assert ring is not None
                     _write_ring(writer, ring, ros, log_time, summary)
                     continue
-                writer.write(plan[topic], convert(kinds[topic], ros), log_time)
+                message = convert(kinds[topic], ros)
+                writer.write(plan[topic], message, log_time)
                 summary.written[plan[topic]] += 1
+                if plan[topic] == rig.odometry.topic and not kept_tf:
+                    assert isinstance(message, PoseStamped)
+                    writer.write(contract.TF, pose_transform(message, rig.base_frame), log_time,
+                                 publish_time_ns=message.stamp_ns)
+                    summary.written[contract.TF] += 1
             writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
+
+
+def _bag_tf(plan: dict[str, str], kinds: dict[str, str | None],
+            mapping: dict[str, str]) -> list[str]:
+    """The bag's transform topics that are its ``/tf``: a topic named ``/tf`` that ``--map``
+    sends nowhere else, and any topic ``--map``-ped to ``/tf``."""
+    return [topic for topic, channel in plan.items() if kinds[topic] == TF
+            and (channel == contract.TF or (topic == contract.TF and topic not in mapping))]
+
+
+def bag_transforms(ros: Any) -> TFMessage:
+    """A decoded ROS ``TFMessage`` (ROS 1 or 2) as dflog's: every transform, in 3D as it is,
+    frame ids without the leading slash ROS 1 allowed (tf2 refuses it)."""
+    return TFMessage([
+        TransformStamped(_stamp_ns(tf.header), tf.header.frame_id.lstrip("/"),
+                         tf.child_frame_id.lstrip("/"), tf.transform.translation.x,
+                         tf.transform.translation.y, tf.transform.translation.z,
+                         tf.transform.rotation.x, tf.transform.rotation.y,
+                         tf.transform.rotation.z, tf.transform.rotation.w)
+        for tf in ros.transforms])
 
 
 def _ring(bag: Bag, by_name: dict[str, BagTopic], plan: dict[str, str], tree: TransformTree,
