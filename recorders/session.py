@@ -43,9 +43,9 @@ from rich.table import Table
 
 from dflog import __version__
 from dflog.errors import DflogError
-from dflog.recording.contract import EVENTS, RECORDER_EVENT, TF_STATIC, driver_event
-from dflog.recording.messages import ERROR, INFO, WARN, Message
-from dflog.recording.transforms import static_transforms
+from dflog.recording.contract import EVENTS, RECORDER_EVENT, TF, TF_STATIC, driver_event
+from dflog.recording.messages import ERROR, INFO, WARN, Message, PoseStamped
+from dflog.recording.transforms import pose_transform, static_transforms
 from dflog.recording.writer import RecordingWriter, output_file
 from dflog.world.files import read_text
 from dflog.world.rig import Rig, load_rig
@@ -102,16 +102,24 @@ class SessionSink:
 class WriterThread(threading.Thread):
     """Drains the sink into the recording; remembers a write failure instead of raising it.
 
+    Each pose on ``pose_topic`` (the rig's odometry channel, the pose the analysis maps with)
+    is followed by its ``/tf`` (pose frame -> ``base_frame``) at the same log time. It is made
+    here, in the one thread that writes, rather than by the drivers: it costs no queue item,
+    and it takes the pose's log time after that is kept from going backwards.
+
     ``written`` counts what reached the recording, per topic."""
 
     _END = object()
 
     def __init__(self, writer: RecordingWriter, sink: SessionSink,
-                 on_failure: Callable[[str], None]) -> None:
+                 on_failure: Callable[[str], None], pose_topic: str | None = None,
+                 base_frame: str = "base_link") -> None:
         super().__init__(name="recording writer", daemon=True)
         self.writer = writer
         self.sink = sink
         self.on_failure = on_failure
+        self.pose_topic = pose_topic
+        self.base_frame = base_frame
         self.failure: str | None = None
         self.written: Counter[str] = Counter()
         self._last: dict[str, int] = {}
@@ -131,6 +139,10 @@ class WriterThread(threading.Thread):
                 else:
                     self.writer.write(topic, payload, log_time)
                 self.written[topic] += 1
+                if topic == self.pose_topic and isinstance(payload, PoseStamped):
+                    self.writer.write(TF, pose_transform(payload, self.base_frame), log_time,
+                                      publish_time_ns=payload.stamp_ns)
+                    self.written[TF] += 1
             except (OSError, DflogError) as error:
                 self.failure = _describe_write_failure(error)
                 self.on_failure(self.failure)
@@ -423,7 +435,7 @@ def _record(rig: Rig, rig_text: str, rig_path: Path, out: Path, duration: float 
 
     start_ns = host_time_ns()
     guard = DiskGuard(out, reserve_bytes)
-    writer_thread = WriterThread(writer, sink, stopper)
+    writer_thread = WriterThread(writer, sink, stopper, rig.odometry.topic, rig.base_frame)
     writer_thread.start()
     sink.publish(TF_STATIC, static_transforms(rig, start_ns), start_ns)
     sink.log(RECORDER, f"session started: {', '.join(d.name for d in devices)}")
