@@ -109,9 +109,17 @@ def test_problems_and_gaps_are_found(faulty):
     assert len(problems) == 7
 
 
+def assert_fits(text: str, *paths: Path) -> None:
+    """Every line fits 80 columns but those naming one of ``paths``, which hold it whole (the
+    temporary folder's name depends on the user and the machine, its length on both)."""
+    for line in text.splitlines():
+        assert len(line) <= 80 or any(str(path) in line for path in paths), line
+
+
 def test_text_fits_80_columns_and_says_what_matters(faulty, sample):
     text = render(summarise(open_recording(faulty)))
-    assert max(len(line) for line in text.splitlines()) <= 80
+    assert_fits(text, faulty)
+    assert text.startswith(f"recording    {faulty} (")
     assert "gaps         /sonar/s1: 1 over 2 x 0.100 s, longest 0.60 s after 0.40 s" in text
     assert "problems     /scan: 100% of laser steps cannot be mapped" in text
     assert "\n             /sonar/s2: no messages\n" in text
@@ -119,7 +127,7 @@ def test_text_fits_80_columns_and_says_what_matters(faulty, sample):
     channel_rows = [line.split() for line in text.splitlines() if line.startswith("/")]
     assert ["/sonar/s2", "Range", "0", "0.00", "-", "-"] in channel_rows
     sample_text = render(summarise(open_recording(sample[0])))
-    assert max(len(line) for line in sample_text.splitlines()) <= 80
+    assert_fits(sample_text, sample[0])
     assert "problems     none" in sample_text
     assert "events       1 x dflog.station" in sample_text
 
@@ -202,5 +210,6 @@ def test_what_the_build_needs_to_know(tmp_path, capsys):
     assert "sonar        6 readings on 2 channels: 83.3% echo, 16.7% no-echo" in text
     assert "poses        /pose: 30 in frame odom\n             from p.txt; rig odometry source " \
         "imported" in text
-    assert "import       from " in text and "skipped: 27 s.txt lines with a field" in text
-    assert max(len(line) for line in text.splitlines()) <= 80
+    assert f"\nimport       from {tmp_path / 'm.toml'}\n" in text
+    assert "skipped: 27 s.txt lines with a field" in text
+    assert_fits(text, tmp_path)

@@ -279,12 +279,17 @@ def _size(count: int) -> str:
     return f"{count:.1f} GB"
 
 
-def _field(label: str, lines: list[str]) -> list[str]:
-    """``label`` then ``lines`` wrapped to the terminal width, continuation lines indented."""
+def _field(label: str, lines: list[str], whole: int | None = None) -> list[str]:
+    """``label`` then ``lines`` wrapped to 80 columns, continuation lines indented; line
+    ``whole`` (one naming a file) is never wrapped, so a path is printed in one piece beside its
+    words, however long it is."""
     indent = " " * 13
     out = []
     for i, line in enumerate(lines or ["none"]):
         first = f"{label:<12} " if i == 0 else indent
+        if i == whole:
+            out.append(first + line)
+            continue
         out += textwrap.wrap(line, _WIDTH, initial_indent=first, subsequent_indent=indent,
                              break_on_hyphens=False) or [first.rstrip()]
     return out
@@ -318,9 +323,10 @@ def _rig_line(rig: dict[str, Any]) -> str:
 
 
 def render(summary: dict[str, Any]) -> str:
-    """The summary as text that fits an 80-column terminal."""
+    """The summary as text that fits an 80-column terminal, but for the lines that name a file
+    (the recording, an import's source), which hold its path whole."""
     start = summary["start_ns"]
-    lines = _field("recording", [f"{summary['path']} ({_size(summary['bytes'])})"])
+    lines = _field("recording", [f"{summary['path']} ({_size(summary['bytes'])})"], whole=0)
     if start is not None:
         when = datetime.fromtimestamp(start / _NS, UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
         lines += _field("start", [f"{when} UTC"])
@@ -360,6 +366,6 @@ def render(summary: dict[str, Any]) -> str:
                                     for name, size in summary["attachments"].items()])
     lines += _field("events", [f"{count} x {name}" for name, count in summary["events"].items()])
     if summary["import"] is not None:
-        lines += _field("import", _import_lines(summary["import"]))
+        lines += _field("import", _import_lines(summary["import"]), whole=0)
     lines += _field("problems", summary["problems"])
     return "\n".join(lines)
