@@ -84,19 +84,15 @@ class ProbabilityGrid:
 
 
 def prepare_output_file(path: Path, force: bool) -> None:
-    """Create the folder of ``path`` and check that the file can be written there (and that an
-    existing one may be replaced: ``force``), so that work that ends in writing it is refused
-    before it starts."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise DflogError(f"{path}: cannot create its folder {path.parent} "
-                         f"({error.strerror})") from None
+    """Check that the file ``path`` can be written (its folder exists and is writable, an
+    existing file may be replaced: ``force``), so that work that ends in writing it is refused
+    before it starts. Every command follows one rule: the output it names may be created, the
+    folder it goes in must exist already (a mistyped path is refused, not created)."""
     if path.is_dir():
         raise DflogError(f"{path}: a directory, expected a file to write")
+    check_output(path, force)
     if not os.access(path.parent, os.W_OK):
         raise DflogError(f"{path}: its folder {path.parent} is not writable")
-    check_output(path, force)
 
 
 def grid_files(out_dir: Path, name: str) -> list[Path]:

@@ -15,6 +15,8 @@ from dflog.app.cli import main
 from dflog.world.blueprint import GridFrame
 
 REPO = Path(__file__).resolve().parents[1]
+ENV1_REC = REPO / "recordings" / "env1" / "env1.mcap"
+ENV1_BLUEPRINT = REPO / "recordings" / "env1" / "blueprint.toml"
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -108,3 +110,17 @@ def test_the_study_command_saves_every_figure_it_draws(tmp_path: Path) -> None:
     assert written == ["figures/maps-env1-s1.png", "figures/paired.png",
                        "figures/table1-blocks.png"]
     assert all((tmp_path / name).read_bytes()[:8] == PNG for name in written)
+
+
+@pytest.mark.parametrize("command", [
+    ["figure", str(ENV1_REC)],
+    ["metrics", str(ENV1_REC), "--workers", "1", "--no-progress"],
+    ["score", str(ENV1_BLUEPRINT), "--blueprint", str(ENV1_BLUEPRINT)],
+])
+def test_an_output_in_a_missing_folder_is_refused_not_created(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], command: list[str]) -> None:
+    # One rule for every command: the output may be created, its folder must exist.
+    out = tmp_path / "no-such-folder" / ("f.png" if command[0] == "figure" else "t.md")
+    assert main([*command, "--out", str(out)]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert not out.parent.exists()

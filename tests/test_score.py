@@ -169,13 +169,14 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(
     make, extra, message = BAD[case]
     path = make(tmp_path)
     out = tmp_path / "out" / "s.csv"
+    out.parent.mkdir()
     assert main(["score", str(path), "--blueprint", str(ENV1), "--out", str(out),
                  *extra]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1
     assert lines[0].startswith("dflog score: error: ") and message in lines[0]
     assert str(path.name) in lines[0] or case == "not PGM or PNG"
-    assert not out.exists()
+    assert list(out.parent.iterdir()) == []
 
 
 @pytest.mark.slow
