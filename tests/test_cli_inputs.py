@@ -1,11 +1,19 @@
 """Bad input over the command line: a folder, a FIFO, an empty file, random bytes or a missing
 file where a command expects a file is one line on stderr and a bad-input exit status, with
 nothing written, no traceback and no hang; a full disk under an output is one line too; a closed
-stdout ends a command quietly with its own status."""
+stdout ends a command quietly with its own status.
+
+The table of bad inputs runs over every command of ``dflog.app.cli.COMMANDS`` (each sub-command
+of one that has them), so a command is covered the day it is added; each run is a process of
+its own, so a hang fails its case instead of stopping the suite."""
 
 from __future__ import annotations
 
+import argparse
+import importlib
 import os
+import random
+import re
 import resource
 import subprocess
 import sys
@@ -13,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from dflog.app.cli import main
+from dflog.app.cli import COMMANDS, main
 from dflog.errors import ConfigError, RecordingError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -158,3 +166,104 @@ def test_metrics_refuses_a_bad_recording_alone_in_one_line(
         f"writer did not finish, e.g. it crashed); run `dflog recover {cut} FIXED.mcap` to "
         "rebuild it\n")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap"]
+
+
+# --- one table of bad inputs over every command the command line registers -----------------
+
+# commands without a file argument, by name, with why
+NO_FILE_ARGUMENT = {
+    "demo": "runs on the shipped sample data, takes no input file",
+    "bench": "times named suites on generated data, takes no input file",
+}
+# commands whose first file argument is an option (no positional names a file)
+FILE_OPTION = {"record": "--rig"}
+SUFFIX = re.compile(r"\.(mcap|toml|yaml|parquet|csv|md|png|rrd|log)\b")
+GOOD_FILES = {".toml": REPO / "recordings" / "env1" / "blueprint.toml", ".mcap": SHIPPED}
+RANDOM_BYTES = random.Random(23).randbytes(4096)  # the same bytes on every run
+
+
+def _suffix(action: argparse.Action) -> str:
+    """The file suffix an argument's metavar or help names first ("" for none)."""
+    found = SUFFIX.search(f"{action.metavar or ''} {action.help or ''}")
+    return found.group(0) if found else ""
+
+
+def _invocations() -> list[tuple[list[str], argparse.Action, list[argparse.Action]]]:
+    """(the command words, its first file argument, the other arguments it requires) of every
+    command in the registry, a command with sub-commands (dflog import FORMAT) once for each."""
+    found = []
+
+    def visit(words: list[str], parser: argparse.ArgumentParser) -> None:
+        subcommands = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        for action in subcommands:
+            for name, sub in action.choices.items():
+                visit([*words, name], sub)
+        if subcommands:
+            return
+        needed = [a for a in parser._actions
+                  if not a.option_strings or (a.required and a.option_strings)]
+        option = FILE_OPTION.get(words[0])
+        first = next(a for a in needed if option in a.option_strings) if option else \
+            next((a for a in needed if not a.option_strings), None)
+        assert first is not None, f"dflog {' '.join(words)}: no file argument; name it in " \
+                                  "NO_FILE_ARGUMENT with the reason, or in FILE_OPTION"
+        found.append((words, first, [a for a in needed if a is not first]))
+
+    for name, (module_name, _) in COMMANDS.items():
+        if name in NO_FILE_ARGUMENT:
+            continue
+        parser = argparse.ArgumentParser(prog=f"dflog {name}")
+        importlib.import_module(module_name).configure(parser)
+        visit([name], parser)
+    return found
+
+
+def _argv(words: list[str], first: argparse.Action, others: list[argparse.Action],
+          bad: Path, folder: Path) -> list[str]:
+    """The command line: the bad input as ``first``, a good value for every other argument it
+    requires (outputs inside ``folder``, the first of a choice, a shipped file)."""
+    def value(action: argparse.Action) -> str:
+        if action is first:
+            return str(bad)
+        if action.dest.startswith("out"):
+            return str(folder / f"out{_suffix(action)}")
+        if action.choices:
+            return str(next(iter(action.choices)))
+        return str(GOOD_FILES.get(_suffix(action), SHIPPED))
+
+    argv = list(words)
+    for action in [first, *others]:
+        argv += [value(action)] if not action.option_strings else \
+            [action.option_strings[0], value(action)]
+    return argv
+
+
+BAD_INPUTS = ("fifo", "folder", "empty", "random", "missing")
+
+
+def _make_bad(kind: str, path: Path) -> None:
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "folder":
+        path.mkdir()
+    elif kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "random":
+        path.write_bytes(RANDOM_BYTES)
+
+
+@pytest.mark.parametrize("kind", BAD_INPUTS)
+@pytest.mark.parametrize(("words", "first", "others"),
+                         [pytest.param(*case, id=" ".join(case[0])) for case in _invocations()])
+def test_every_command_refuses_a_bad_first_file_in_one_line(
+        tmp_path: Path, words: list[str], first: argparse.Action,
+        others: list[argparse.Action], kind: str) -> None:
+    bad = tmp_path / f"input{_suffix(first)}"
+    _make_bad(kind, bad)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    done = dflog(_argv(words, first, others, bad, tmp_path), tmp_path)
+    # a bad-input status of the error tree: 2, or 3 to 5 for a rig, a recording, a device
+    assert done.returncode in (2, 3, 4, 5), done.stderr
+    assert "Traceback" not in done.stderr and len(done.stderr.splitlines()) == 1, done.stderr
+    assert done.stderr.startswith(f"dflog {words[0]}: ")
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
