@@ -1,7 +1,8 @@
 """Soak fuzzing: the properties of tests/test_fuzz.py (damaged recordings through the reader,
 info, recover and import ros2; random bytes through the CARMEN, SCIP 2.0 and line-protocol
-parsers) with many more examples, round after round with a fresh seed, until a round fails or
-the time is up. A failure prints hypothesis' smallest failing example and the seed to rerun.
+parsers; random number rows, NaN and inf among them, through import table) with many more
+examples, round after round with a fresh seed, until a round fails or the time is up. A failure
+prints hypothesis' smallest failing example and the seed to rerun.
 
     uv run python scripts/fuzz.py                        # 30 minutes, 2000 examples a round
     uv run python scripts/fuzz.py --minutes 5 --examples 500 -k carmen

@@ -1,6 +1,7 @@
 """Fuzzing: random cuts and byte flips of a recording through the reader, `dflog info`,
-`dflog recover` and `dflog import ros2`, and random bytes through the CARMEN, SCIP 2.0 and
-line-protocol (sonar multiplexer, odometry board, MaxSonar EZ1) parsers. Every outcome is a
+`dflog recover` and `dflog import ros2`, random bytes through the CARMEN, SCIP 2.0 and
+line-protocol (sonar multiplexer, odometry board, MaxSonar EZ1) parsers, and random rows of
+numbers (NaN, inf, huge and tiny among them) through `dflog import table`. Every outcome is a
 clean refusal (the documented error) or the right values; never another exception, never a
 hang (every input is finite and nothing here waits on anything).
 
@@ -336,3 +337,36 @@ def test_line_protocol_and_maxsonar_random_bytes_are_refused_cleanly(noise, chun
         with contextlib.suppress(lineproto.LineFormatError):
             inches, garbage = parse_reading(frame + b"\r")
             assert 6 <= inches <= 254 and 0 <= garbage <= len(frame)
+
+
+TABLE_MAPPING = ('[time]\nunit = "s"\n[sonar]\nfile = "s.txt"\ntime_column = 1\n'
+                 'range_unit = "m"\nmax_range = 5.0\nbeta_deg = 15.0\n'
+                 '[[sonar.channel]]\ncolumn = 2\nbearing_deg = 0\n'
+                 '[pose]\ntime_column = 1\nx_column = 3\ny_column = 4\ntheta_column = 5\n'
+                 'length_unit = "m"\nangle_unit = "rad"\n')
+
+
+@FUZZ
+@given(rows=st.lists(st.lists(NUMBERS, min_size=0, max_size=6).map(" ".join), max_size=20))
+@reseeded
+def test_a_text_table_imports_finite_poses_and_readings_or_is_refused(rows, tmp_path):
+    (tmp_path / "s.txt").write_text("\n".join(rows) + "\n", encoding="utf-8")
+    (tmp_path / "m.toml").write_text(TABLE_MAPPING, encoding="utf-8")
+    from recorders.importers.table import import_table
+
+    out = tmp_path / "out.mcap"
+    out.unlink(missing_ok=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a numpy RuntimeWarning counts as a failure too
+        try:
+            summary = import_table(tmp_path / "m.toml", out)
+        except DflogError:
+            assert not out.exists()
+            return
+    rec = open_recording(out)
+    if "/pose" in rec.channels:  # no pose row may be readable at all: noted, not refused
+        assert np.isfinite(rec.poses()[["x", "y", "theta"]].to_numpy()).all()
+    ranges = rec.sonar()["range_m"].to_numpy()
+    # a reading is a range, a no-echo (+inf) or invalid (NaN: zero or below in the file)
+    assert ranges.size and ((ranges > 0) | np.isnan(ranges)).all()
+    assert summary.written["/sonar/s1"] == ranges.size

@@ -327,3 +327,16 @@ def test_each_pose_is_followed_by_its_tf(example: tuple) -> None:
     (turned,) = [t for _, (t,) in tfs if t.stamp_ns == START_NS + 1_150_000_000]
     assert quaternion_to_yaw(turned.qx, turned.qy, turned.qz, turned.qw) == pytest.approx(
         math.radians(1.5))
+
+
+def test_a_time_beyond_2262_is_skipped_and_a_range_stored_as_zero_is_invalid(
+        tmp_path: Path) -> None:
+    """Found by tests/test_fuzz.py: ns since 1970 beyond int64 overflowed, and a range so small
+    that Range's float32 holds 0 was written as an echo at 0 m."""
+    log = ("1700000000000, 1e-60, 100, 0, 0, 0\n"
+           "9223372036855, 120, 100, 0, 0, 0\n")
+    path = write_log(tmp_path, mapping_text(), log)
+    summary = import_table(path, tmp_path / "out.mcap")
+    assert summary.skipped == {"sonar.csv lines after 2262": 2}  # the sonar and the pose row
+    right = open_recording(tmp_path / "out.mcap").sonar().filter(topic="/sonar/right")
+    assert math.isnan(right["range_m"][0])

@@ -63,6 +63,9 @@ TIME_UNITS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
 TIME_BASES = ("absolute", "relative")
 WHITESPACE = "whitespace"
 YEAR_2000_NS = 946_684_800 * 1_000_000_000
+# the largest range a float32 (Range's range) stores as 0: half its smallest positive value
+FLOAT32_ZERO = float(np.finfo(np.float32).smallest_subnormal) / 2
+LAST_NS = 2**63 - 1  # the last log time a recording can hold (int64 ns since 1970)
 POSE_FIELDS = ("x", "y", "theta")  # the pose columns, in the order timed_rows reads them
 
 
@@ -369,6 +372,11 @@ def timed_rows(source: TextFile, columns: list[int], mapping: TableMapping,
             summary.skip(f"{source.path.name} lines before 1970",
                          f"{source.path}:{number}: time {fields[source.time_column]}")
             continue
+        if time > LAST_NS:
+            summary.skip(f"{source.path.name} lines after 2262",
+                         f"{source.path}:{number}: time {fields[source.time_column]} is beyond "
+                         "what a recording stamps (int64 ns since 1970)")
+            continue
         times.append(time)
         values.append(parsed[1:])
     return (np.array(times, dtype=np.int64),
@@ -384,7 +392,8 @@ def readings(raw: np.ndarray, mapping: TableMapping) -> np.ndarray:
     if mapping.no_echo is not None:
         no_echo |= raw == mapping.no_echo
     out[no_echo] = np.inf
-    out[(raw <= 0) & ~no_echo] = np.nan
+    # a range that is 0 once stored (Range holds float32) is as invalid as 0 itself
+    out[(metres <= FLOAT32_ZERO) & ~no_echo] = np.nan
     return out
 
 
