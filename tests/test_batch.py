@@ -300,8 +300,8 @@ def test_metrics_command_refuses_an_unwritable_output_before_the_batch(
     assert main(["metrics", str(env1_recording), "--out", str(blocker / "t.md"), "--workers", "1",
                  "--no-progress"]) == 2
     error = capsys.readouterr().err
-    assert error.startswith(f"dflog metrics: error: {blocker / 't.md'}: cannot create its "
-                            f"folder {blocker} (")
+    assert error == (f"dflog metrics: error: {blocker / 't.md'}: the output's folder "
+                     f"{blocker} is not a folder\n")
     assert error.count("\n") == 1
     (tmp_path / "t.md").mkdir()
     assert main(["metrics", str(env1_recording), "--out", str(tmp_path / "t.md")]) == 2

@@ -103,7 +103,7 @@ def test_commands_refuse_a_corrupt_recording_and_point_at_recover(command, tmp_p
     spoiled = flipped(SHIPPED, tmp_path / "spoiled.mcap",
                       chunk.chunk_start_offset + chunk.chunk_length // 3)
     argv = [part.format(rec=spoiled, tmp=tmp_path) for part in command]
-    assert main(argv) == (1 if command[0] == "metrics" else 4)  # a RecordingError: 4
+    assert main(argv) == 4  # a RecordingError, metrics' lone recording included
     err = capsys.readouterr().err
     assert f"corrupt chunk at byte {chunk.chunk_start_offset}" in err
     assert f"dflog recover {spoiled} FIXED.mcap" in err

@@ -324,7 +324,8 @@ def check_output(path: Path, force: bool, what: str = "file") -> None:
     if what == "folder" and path.exists() and not path.is_dir():
         raise DflogError(f"{path}: the output is a file, expected a folder")
     if not path.parent.is_dir():
-        raise DflogError(f"{path}: the output's folder {path.parent} does not exist")
+        state = "is not a folder" if path.parent.exists() else "does not exist"
+        raise DflogError(f"{path}: the output's folder {path.parent} {state}")
     if path.exists() and not force and not (what == "folder" and not any(path.iterdir())):
         raise DflogError(f"{path}: the output exists; pass --force to replace it")
 
