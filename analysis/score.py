@@ -43,6 +43,7 @@ from analysis.outputs import SUMMARY_JSON, ProbabilityGrid
 from analysis.register import Transform, register, residual
 from dflog.errors import DflogError
 from dflog.world.blueprint import FREE, OCCUPIED, Blueprint, GridFrame
+from dflog.world.files import check_regular
 
 # The views of a station: all round, as far as the paper rig's laser reaches (Hokuyo
 # UBG-04LX-F01, 5.6 m): the robot turns on the spot at a stop-and-go station.
@@ -115,8 +116,8 @@ def read_maps(path: str) -> list[MapInput]:
 def _read_maps(path: Path, source: str) -> list[MapInput]:
     if path.is_dir():
         return read_build_folder(path, source)
-    if not path.is_file():
-        raise DflogError(f"{source}: no such file or directory")
+    # A FIFO or a device is named for what it is, a missing path as missing.
+    check_regular(path, "map file", DflogError)
     if path.suffix in (".yaml", ".yml"):
         return [MapInput(source, path.stem, read_map_server(path))]
     if path.suffix == ".mcap":

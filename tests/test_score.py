@@ -204,3 +204,15 @@ def test_a_grid_placed_by_identity_is_itself() -> None:
                            np.array([[True, True, False], [True, True, True]]), frame)
     placed = place(grid, Transform(), frame)
     assert np.array_equal(placed.prob, grid.prob) and np.array_equal(placed.known, grid.known)
+
+
+def test_a_map_that_is_a_fifo_is_named_for_what_it_is(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import os
+
+    fifo = tmp_path / "map.yaml"
+    os.mkfifo(fifo)
+    assert main(["score", str(fifo), "--blueprint", str(ENV1), "--out",
+                 str(tmp_path / "s.md")]) == 2
+    assert capsys.readouterr().err == (f"dflog score: error: {fifo}: a named pipe (FIFO), "
+                                       "expected a map file (a regular file)\n")
