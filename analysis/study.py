@@ -288,7 +288,7 @@ def parse_spec(data: dict[str, Any], source: str, folder: Path = Path("."),
         where = f"pair[{index}]"
         check_keys(table, PAIR_KEYS, where)
         for key in ("a", "b"):
-            if table.get(key) not in names:
+            if not isinstance(table.get(key), str) or table[key] not in names:
                 raise fail(f"{where} {key}", f"{table.get(key)!r}, expected a configuration "
                                              f"name: {', '.join(sorted(names))}")
         if table["a"] == table["b"]:

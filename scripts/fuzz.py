@@ -1,6 +1,7 @@
 """Soak fuzzing: the properties of tests/test_fuzz.py (damaged recordings through the reader,
 info, recover and import ros2; random bytes through the CARMEN, SCIP 2.0 and line-protocol
-parsers; random number rows, NaN and inf among them, through import table) with many more
+parsers; random number rows, NaN and inf among them, through import table; any value at any
+key of a study spec or a map_server YAML, the inputs of study and score) with many more
 examples, round after round with a fresh seed, until a round fails or the time is up. A failure
 prints hypothesis' smallest failing example and the seed to rerun.
 

@@ -1,7 +1,9 @@
 """Fuzzing: random cuts and byte flips of a recording through the reader, `dflog info`,
 `dflog recover` and `dflog import ros2`, random bytes through the CARMEN, SCIP 2.0 and
 line-protocol (sonar multiplexer, odometry board, MaxSonar EZ1) parsers, and random rows of
-numbers (NaN, inf, huge and tiny among them) through `dflog import table`. Every outcome is a
+numbers (NaN, inf, huge and tiny among them) through `dflog import table`, and any value at
+any key of a study spec or a map_server YAML (the declared inputs of `dflog study` and `dflog
+score`). Every outcome is a
 clean refusal (the documented error) or the right values; never another exception, never a
 hang (every input is finite and nothing here waits on anything).
 
@@ -370,3 +372,69 @@ def test_a_text_table_imports_finite_poses_and_readings_or_is_refused(rows, tmp_
     # a reading is a range, a no-echo (+inf) or invalid (NaN: zero or below in the file)
     assert ranges.size and ((ranges > 0) | np.isnan(ranges)).all()
     assert summary.written["/sonar/s1"] == ranges.size
+
+
+# --- the declared inputs of study and score -----------------------------------------------------
+
+TOML_VALUE = st.recursive(
+    st.one_of(st.booleans(), st.integers(-10**12, 10**12), st.floats(allow_nan=True),
+              st.text(max_size=12)),
+    lambda inner: st.one_of(st.lists(inner, max_size=4),
+                            st.dictionaries(st.text(max_size=8), inner, max_size=4)),
+    max_leaves=12)
+SPEC = {"study": {"name": "t", "metrics": ["boundary_f_k1", "f1"]},
+        "configuration": [{"name": "df", "fusion": "bayes-trust"},
+                          {"name": "ct", "grid": "conventional"}],
+        "recordings": {"rooms": ["env1"], "seeds": [1, 2], "generated_rooms": 2},
+        "evaluation": {"clamp": [0.02, 0.98], "margins": {"f1": 0.01},
+                       "sweep": {"walls": ["drawn", "faces"]}},
+        "pair": [{"a": "df", "b": "ct", "primary": True}]}
+SPEC_PLACES = [("study", "metrics"), ("study", "resamples"), ("configuration", 0, "fusion"),
+               ("configuration", 1, "conventional"), ("recordings", "seeds"),
+               ("recordings", "generated_rooms"), ("recordings", "generated_seeds"),
+               ("evaluation", "clamp"), ("evaluation", "walls"), ("evaluation", "margins"),
+               ("evaluation", "alpha"), ("evaluation", "sweep"), ("pair", 0, "primary"),
+               ("pair", 0, "a"), ("base",), ("evaluation",)]
+
+
+@FUZZ
+@reseeded
+@given(place=st.sampled_from(SPEC_PLACES), value=TOML_VALUE)
+def test_a_study_spec_with_any_value_anywhere_is_read_or_refused_by_name(place, value):
+    import copy
+
+    from analysis.study import parse_spec
+
+    spec = copy.deepcopy(SPEC)
+    target = spec
+    for step in place[:-1]:
+        target = target[step]
+    target[place[-1]] = value
+    try:
+        parse_spec(spec, "spec.toml")
+    except DflogError as error:
+        assert str(error).startswith("spec.toml: ") and "\n" not in str(error)
+
+
+MAP_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode")
+
+
+@FUZZ
+@reseeded
+@given(values=st.fixed_dictionaries({}, optional={key: TOML_VALUE for key in MAP_KEYS}),
+       pixels=st.binary(max_size=64))
+def test_a_map_server_yaml_with_any_values_is_read_or_refused_by_name(values, pixels, tmp_path):
+    import yaml
+
+    from analysis.score import read_maps
+
+    (tmp_path / "m.pgm").write_bytes(b"P5\n3 2\n255\n" + pixels[:6].ljust(6, b"\0"))
+    (tmp_path / "m.yaml").write_text(yaml.safe_dump(values, allow_unicode=True))
+    try:
+        maps = read_maps(str(tmp_path / "m.yaml"))
+    except DflogError as error:
+        assert "\n" not in str(error)
+    else:
+        for found in maps:
+            prob = found.grid.prob
+            assert np.all((prob >= 0) & (prob <= 1) | np.isnan(prob))
