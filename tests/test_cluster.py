@@ -68,7 +68,8 @@ def test_scheduler_address_must_be_tcp_host_port(address: str) -> None:
 @pytest.mark.slow  # measured over 3 s (pytest --durations)
 def test_a_study_on_the_cluster_equals_the_local_study(recordings: list[str],
                                                         tmp_path: Path) -> None:
-    from analysis.study import parse_spec, run_study
+    from analysis.study import run_study
+    from analysis.study_spec import parse_spec
 
     spec = parse_spec({"study": {"metrics": ["f1", "match_bits"]},
                        "configuration": [{"name": "df"},

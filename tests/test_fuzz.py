@@ -403,7 +403,7 @@ SPEC_PLACES = [("study", "metrics"), ("study", "resamples"), ("configuration", 0
 def test_a_study_spec_with_any_value_anywhere_is_read_or_refused_by_name(place, value):
     import copy
 
-    from analysis.study import parse_spec
+    from analysis.study_spec import parse_spec
 
     spec = copy.deepcopy(SPEC)
     target = spec

@@ -9,7 +9,8 @@ import polars as pl
 import pytest
 
 from analysis.stats import bootstrap_interval, paired_difference
-from analysis.study import parse_spec, plan_jobs
+from analysis.study import plan_jobs
+from analysis.study_spec import parse_spec
 from dflog.app.cli import main
 from dflog.errors import DflogError
 
@@ -184,7 +185,7 @@ b = "ct"
 
 
 def test_a_build_config_file_is_the_base_under_the_specs_own(tmp_path: Path) -> None:
-    from analysis.study import load_spec
+    from analysis.study_spec import load_spec
 
     spec = tmp_path / "s.toml"
     spec.write_text('[base]\nfusion = "max"\n[[configuration]]\nname = "a"\n'

@@ -7,7 +7,8 @@ two workers.
 
 from __future__ import annotations
 
-from analysis.study import StudySpec, parse_spec, run_study
+from analysis.study import run_study
+from analysis.study_spec import StudySpec, parse_spec
 from dflog.app.bench.workers import one_and_two_workers, shipped_recordings
 
 SPEC = {"study": {"name": "bench"}, "configuration": [{"name": "df"}],

@@ -50,7 +50,8 @@ from dflog.errors import DflogError
 from dflog.world.environments import RECORDINGS
 
 if TYPE_CHECKING:
-    from analysis.study import StudyOutcome, StudySpec
+    from analysis.study import StudyOutcome
+    from analysis.study_spec import StudySpec
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -144,7 +145,8 @@ def write_figures(outcome: StudyOutcome, out: Path) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.cluster import check_address, check_reachable
-    from analysis.study import check_recordings, load_spec, study_recordings
+    from analysis.study import check_recordings, study_recordings
+    from analysis.study_spec import load_spec
     from dflog.recording.writer import output_lock
 
     base = load_build_options(args.config) if args.config else None
@@ -170,7 +172,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, spec: StudySpec, files: list[str],
          problems: list[tuple[str, str]]) -> int:
-    from analysis.study import run_study, study_markdown, write_tables
+    from analysis.study import run_study, write_tables
+    from analysis.study_report import study_markdown
 
     for _, message in problems:
         print(f"dflog study: {message}", file=sys.stderr)

@@ -1,0 +1,344 @@
+"""The spec of a declared experiment (``dflog study SPEC.toml``), read and checked before
+anything is simulated, built or written.
+
+The spec (TOML; paths are relative to the spec's folder; docs/study.md has every key)::
+
+    [study]
+    name = "paper-study"
+    description = "..."                       # optional
+    metrics = ["boundary_f_k1", "f1", "match_bits_clamped"]   # of analysis.metrics
+    resamples = 10000                         # bootstrap resamples (optional)
+    seed = 0                                  # bootstrap seed (optional)
+
+    [evaluation]                              # how the maps are scored (optional)
+    clamp = [0.02, 0.98]
+    walls = "drawn"                           # or "faces"
+    margins = { boundary_f_k1 = 0.01 }
+    sweep = { walls = ["drawn", "faces"], clamp = [[0.001, 0.999], [0.02, 0.98]] }
+
+    [base]                                    # BuildConfig keys every configuration starts from
+    resolution = 0.05
+
+    [[configuration]]                         # one per map-making reading
+    name = "paper"
+    grid = "fused"                            # the grid judged (default fused), REPORT_GRIDS
+    fusion = "bayes-trust"                    # any BuildConfig key, over [base]
+
+    [recordings]
+    files = ["../runs/"]                      # .mcap files, folders, globs (optional)
+    rooms = ["env1", "env2"]                  # shipped simulator rooms (optional)...
+    seeds = [1, 2, 3]                         # ...each simulated with every seed
+    generated_rooms = 30                      # rooms random:1..30 (optional)...
+    generated_seeds = [1]                     # ...each simulated with every one of these
+
+    [[pair]]                                  # a paired comparison: a - b
+    a = "paper"
+    b = "common-threshold"
+    primary = true                            # declared before the results (not adjusted)
+
+An unknown key, configuration, grid, metric or room, or a configuration ``check_config``
+refuses, is a DflogError naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from analysis.build import REPORT_GRIDS, BuildConfig, check_config
+from analysis.metrics import METRIC_NAMES
+from analysis.readings import ConventionalParams
+from analysis.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
+from dflog.errors import DflogError
+from dflog.world.environments import shipped_environments
+from dflog.world.files import read_text
+
+SECTIONS = {"study", "base", "configuration", "recordings", "pair", "evaluation"}
+STUDY_KEYS = {"name", "description", "metrics", "resamples", "seed"}
+RECORDING_KEYS = {"files", "rooms", "seeds", "generated_rooms", "generated_seeds"}
+PAIR_KEYS = {"a", "b", "primary"}
+EVALUATION_KEYS = {"clamp", "walls", "alpha", "margins", "sweep"}
+SWEEP_KEYS = {"clamp", "walls"}
+DEFAULT_METRICS = ("boundary_f_k1", "f1", "chamfer_m", "brier_clamped", "match_bits_clamped")
+WALL_CONVENTIONS = ("drawn", "faces")
+GENERATED_PREFIX = "random:"
+DEFAULT_GRID = "fused"
+CONFIG_KEYS = tuple(f.name for f in dataclasses.fields(BuildConfig))
+# Keys that change only what is derived from the LGMs, not the LGMs themselves.
+POST_LGM_KEYS = frozenset({"filter_preset", "fusion", "conventional", "conventional_baseline",
+                           "sonar_trust", "laser_trust"})
+# A study scores final maps; the snapshot schedule is not a reading of the paper.
+FIXED_KEYS = {"snapshot": "end"}
+
+Options = tuple[tuple[str, Any], ...]
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """A named reading: BuildConfig keyword arguments (over the base) and the grid judged."""
+
+    name: str
+    grid: str
+    options: Options
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """How the maps are scored (the spec's ``[evaluation]``), every choice named.
+
+    ``clamp``: the bounds every map's probabilities go through before ``match_bits_clamped`` and
+    ``brier_clamped``; ``walls``: the truth of the exact-cell and probabilistic metrics,
+    ``drawn`` (every cell of the blueprint's walls) or ``faces`` (only the observable faces are
+    walls, the cells behind them unscored); ``alpha``: the tests' level; ``margins``: metric ->
+    the difference within which two configurations tie (wins, equivalence tests; 0 when not
+    given); ``sweep_clamps``, ``sweep_walls``: the conventions of the sensitivity table (each
+    boundary tolerance k = 0..3 is swept too: those scores are always computed).
+    """
+
+    clamp: tuple[float, float] = (0.02, 0.98)
+    walls: str = "drawn"
+    alpha: float = 0.05
+    margins: tuple[tuple[str, float], ...] = ()
+    sweep_clamps: tuple[tuple[float, float], ...] = ((0.001, 0.999), (0.02, 0.98), (0.2, 0.8))
+    sweep_walls: tuple[str, ...] = WALL_CONVENTIONS
+
+    def margin(self, metric: str) -> float:
+        """The tie margin of ``metric`` (0 when the spec gives none)."""
+        return dict(self.margins).get(metric, 0.0)
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """A checked spec (``load_spec``)."""
+
+    source: str
+    name: str
+    description: str
+    metrics: tuple[str, ...]
+    configurations: tuple[Configuration, ...]
+    files: tuple[str, ...]          # as given, resolved against the spec's folder
+    rooms: tuple[str, ...]          # shipped simulator rooms, each simulated with every seed
+    seeds: tuple[int, ...]
+    pairs: tuple[tuple[str, str], ...]
+    resamples: int = DEFAULT_RESAMPLES
+    seed: int = DEFAULT_SEED
+    generated_rooms: int = 0        # rooms random:1..N (dflog.world.generated)...
+    generated_seeds: tuple[int, ...] = ()   # ...each simulated with every one of these seeds
+    primary: tuple[tuple[str, str], ...] = ()   # the pairs declared primary (not Holm-adjusted)
+    evaluation: Evaluation = field(default_factory=Evaluation)
+
+    @property
+    def generated(self) -> tuple[str, ...]:
+        """The generated rooms' names, ``random:1`` ... ``random:N``."""
+        return tuple(f"{GENERATED_PREFIX}{n}" for n in range(1, self.generated_rooms + 1))
+
+
+def load_spec(path: str | Path, base: dict[str, Any] | None = None) -> StudySpec:
+    """Read and check a study spec; DflogError naming the file and the key on bad input.
+    ``base``: BuildConfig keyword arguments under the spec's ``[base]`` (which overrides them;
+    ``dflog study --config BUILD.toml``)."""
+    path = Path(path)
+    # read_text refuses a FIFO, a device or a folder instead of waiting on it.
+    text = read_text(path, "study spec", DflogError)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise DflogError(f"{path}: not a readable TOML study spec ({error})") from None
+    return parse_spec(data, str(path), path.parent, base)
+
+
+def parse_spec(data: dict[str, Any], source: str, folder: Path = Path("."),
+               base: dict[str, Any] | None = None) -> StudySpec:
+    """A checked spec from parsed TOML; ``source`` names the file in errors; ``base`` as for
+    ``load_spec``."""
+    given_base = {k: v for k, v in (base or {}).items() if k not in FIXED_KEYS}
+    def fail(where: str, message: str) -> DflogError:
+        return DflogError(f"{source}: {where}: {message}")
+
+    def check_keys(table: object, allowed: set[str] | tuple[str, ...], where: str) -> dict:
+        if not isinstance(table, dict):
+            raise fail(where, "expected a table")
+        unknown = sorted(set(table) - set(allowed))
+        if unknown:
+            raise fail(where, f"unknown key {unknown[0]!r}, expected one of "
+                              f"{', '.join(sorted(allowed))}")
+        return table
+
+    check_keys(data, SECTIONS, "the spec")
+    study = check_keys(data.get("study", {}), STUDY_KEYS, "[study]")
+    name = study.get("name", Path(source).stem)
+    description = study.get("description", "")
+    for key, value in (("name", name), ("description", description)):
+        if not isinstance(value, str):
+            raise fail(f"[study] {key}", f"{value!r}, expected a string")
+    metrics = study.get("metrics", list(DEFAULT_METRICS))
+    if not (isinstance(metrics, list) and metrics):
+        raise fail("[study] metrics", f"{metrics!r}, expected a list of metric names")
+    for metric in metrics:
+        if metric not in METRIC_NAMES:
+            raise fail("[study] metrics", f"unknown metric {metric!r}, expected one of "
+                                          f"{', '.join(METRIC_NAMES)}")
+    resamples, seed = study.get("resamples", DEFAULT_RESAMPLES), study.get("seed", DEFAULT_SEED)
+    for key, value, least in (("resamples", resamples, 1), ("seed", seed, 0)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise fail(f"[study] {key}", f"{value!r}, expected an integer >= {least}")
+
+    base = {**given_base, **dict(_config_options(
+        check_keys(data.get("base", {}), CONFIG_KEYS, "[base]"), "[base]", fail))}
+    tables = data.get("configuration", [])
+    if not (isinstance(tables, list) and tables):
+        raise fail("[[configuration]]", "expected at least one configuration table")
+    configurations: list[Configuration] = []
+    for index, table in enumerate(tables):
+        where = f"configuration[{index}]"
+        check_keys(table, {"name", "grid", *CONFIG_KEYS}, where)
+        config_name = table.get("name")
+        if not isinstance(config_name, str) or not config_name:
+            raise fail(f"{where} name", f"{config_name!r}, expected a non-empty string")
+        where = f"configuration {config_name!r}"
+        if config_name in {c.name for c in configurations}:
+            raise fail(where, "named twice, expected unique configuration names")
+        grid = table.get("grid", DEFAULT_GRID)
+        if grid not in REPORT_GRIDS:
+            raise fail(f"{where} grid", f"{grid!r}, expected one of {', '.join(REPORT_GRIDS)}")
+        own = _config_options({k: v for k, v in table.items() if k not in ("name", "grid")},
+                              where, fail)
+        options = {**base, **dict(own), **FIXED_KEYS}
+        try:
+            check_config(BuildConfig(**options))
+        except DflogError as error:
+            raise fail(where, str(error)) from None
+        except (TypeError, ValueError, IndexError) as error:
+            raise fail(where, f"a key of the wrong type ({error})") from None
+        configurations.append(Configuration(config_name, grid, tuple(sorted(options.items()))))
+
+    recordings = check_keys(data.get("recordings", {}), RECORDING_KEYS, "[recordings]")
+    files = recordings.get("files", [])
+    rooms = recordings.get("rooms", [])
+    seeds = recordings.get("seeds", [1])
+    for key, value, kind in (("files", files, str), ("rooms", rooms, str), ("seeds", seeds, int)):
+        if not (isinstance(value, list)
+                and all(isinstance(v, kind) and not isinstance(v, bool) for v in value)):
+            raise fail(f"[recordings] {key}", f"{value!r}, expected a list of "
+                                              f"{'strings' if kind is str else 'integers'}")
+    known_rooms = shipped_environments()
+    for room in rooms:
+        if room not in known_rooms:
+            raise fail("[recordings] rooms", f"unknown room {room!r}, expected one of "
+                                             f"{', '.join(known_rooms)}")
+    if rooms and not seeds:
+        raise fail("[recordings] seeds", "empty, expected at least one seed for the rooms")
+    if len(set(seeds)) != len(seeds):
+        raise fail("[recordings] seeds", f"{seeds!r} repeats a seed")
+    generated = recordings.get("generated_rooms", 0)
+    if isinstance(generated, bool) or not isinstance(generated, int) or generated < 0:
+        raise fail("[recordings] generated_rooms", f"{generated!r}, expected an integer >= 0")
+    generated_seeds = recordings.get("generated_seeds", [1])
+    if not (isinstance(generated_seeds, list) and generated_seeds and all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in generated_seeds)):
+        raise fail("[recordings] generated_seeds", f"{generated_seeds!r}, expected a non-empty "
+                                                   "list of integers >= 0")
+    if len(set(generated_seeds)) != len(generated_seeds):
+        raise fail("[recordings] generated_seeds", f"{generated_seeds!r} repeats a seed")
+    for seed_value in seeds:
+        if seed_value < 0:
+            raise fail("[recordings] seeds", f"{seed_value!r}, expected integers >= 0")
+    if not files and not rooms and not generated:
+        raise fail("[recordings]", "expected files, rooms or generated_rooms to study")
+    resolved = tuple(str(folder / f) if not Path(f).is_absolute() else f for f in files)
+
+    names = {c.name for c in configurations}
+    pairs: list[tuple[str, str]] = []
+    primary: list[tuple[str, str]] = []
+    for index, table in enumerate(data.get("pair", [])):
+        where = f"pair[{index}]"
+        check_keys(table, PAIR_KEYS, where)
+        for key in ("a", "b"):
+            if not isinstance(table.get(key), str) or table[key] not in names:
+                raise fail(f"{where} {key}", f"{table.get(key)!r}, expected a configuration "
+                                             f"name: {', '.join(sorted(names))}")
+        if table["a"] == table["b"]:
+            raise fail(where, f"compares {table['a']!r} with itself")
+        if (table["a"], table["b"]) in pairs:
+            raise fail(where, f"compares {table['a']!r} with {table['b']!r} a second time")
+        if not isinstance(table.get("primary", False), bool):
+            raise fail(f"{where} primary", f"{table['primary']!r}, expected true or false")
+        pairs.append((table["a"], table["b"]))
+        if table.get("primary", False):
+            primary.append(pairs[-1])
+    evaluation = _evaluation(data.get("evaluation", {}), check_keys, fail)
+    return StudySpec(source, name, description, tuple(metrics), tuple(configurations), resolved,
+                     tuple(rooms), tuple(seeds) if rooms else (), tuple(pairs), resamples,
+                     seed, generated, tuple(generated_seeds) if generated else (),
+                     tuple(primary), evaluation)
+
+
+def _evaluation(table: object, check_keys: Any, fail: Any) -> Evaluation:
+    """The ``[evaluation]`` table, checked."""
+    table = check_keys(table, EVALUATION_KEYS, "[evaluation]")
+    defaults = Evaluation()
+
+    def clamp(value: object, where: str) -> tuple[float, float]:
+        if not (isinstance(value, list) and len(value) == 2 and all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+                and 0.0 <= value[0] < 0.5 < value[1] <= 1.0):
+            raise fail(where, f"{value!r}, expected [low, high] with 0 <= low < 0.5 < high <= 1")
+        return float(value[0]), float(value[1])
+
+    def walls(value: object, where: str) -> str:
+        if value not in WALL_CONVENTIONS:
+            raise fail(where, f"{value!r}, expected one of {', '.join(WALL_CONVENTIONS)}")
+        return str(value)
+
+    alpha = table.get("alpha", defaults.alpha)
+    if isinstance(alpha, bool) or not isinstance(alpha, int | float) or not 0.0 < alpha < 1.0:
+        raise fail("[evaluation] alpha", f"{alpha!r}, expected a number between 0 and 1")
+    margins = check_keys(table.get("margins", {}), METRIC_NAMES, "[evaluation] margins")
+    for metric, value in margins.items():
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+            raise fail(f"[evaluation] margins {metric}", f"{value!r}, expected a number >= 0")
+    sweep = check_keys(table.get("sweep", {}), SWEEP_KEYS, "[evaluation] sweep")
+    clamps = sweep.get("clamp", [list(c) for c in defaults.sweep_clamps])
+    wall_sweep = sweep.get("walls", list(defaults.sweep_walls))
+    for key, value in (("clamp", clamps), ("walls", wall_sweep)):
+        if not (isinstance(value, list) and value):
+            raise fail(f"[evaluation] sweep {key}", f"{value!r}, expected a non-empty list")
+    return Evaluation(
+        clamp=clamp(table["clamp"], "[evaluation] clamp") if "clamp" in table
+        else defaults.clamp,
+        walls=walls(table.get("walls", defaults.walls), "[evaluation] walls"),
+        alpha=float(alpha),
+        margins=tuple(sorted((m, float(v)) for m, v in margins.items())),
+        sweep_clamps=tuple(dict.fromkeys(clamp(c, "[evaluation] sweep clamp") for c in clamps)),
+        sweep_walls=tuple(dict.fromkeys(walls(w, "[evaluation] sweep walls")
+                                        for w in wall_sweep)))
+
+
+def _config_options(table: dict[str, Any], where: str, fail: Any) -> Options:
+    """BuildConfig keyword arguments from TOML values: arrays become tuples, the
+    ``conventional`` table a ConventionalParams."""
+    options: dict[str, Any] = {}
+    for key, value in table.items():
+        if key in FIXED_KEYS:
+            raise fail(f"{where} {key}", f"a study scores the final maps ({key} = "
+                                         f"{FIXED_KEYS[key]!r}); remove the key")
+        if key == "conventional":
+            if not isinstance(value, dict):
+                raise fail(f"{where} conventional", "expected a table of t_occ, t_free, "
+                                                    "neighbourhood, output")
+            allowed = {f.name for f in dataclasses.fields(ConventionalParams)}
+            unknown = sorted(set(value) - allowed)
+            if unknown:
+                raise fail(f"{where} conventional", f"unknown key {unknown[0]!r}, expected one "
+                                                    f"of {', '.join(sorted(allowed))}")
+            try:
+                value = ConventionalParams(**value)
+            except DflogError as error:
+                raise fail(f"{where} conventional", str(error)) from None
+        elif isinstance(value, list):
+            value = tuple(value)
+        options[key] = value
+    return tuple(sorted(options.items()))
