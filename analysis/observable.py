@@ -145,7 +145,10 @@ def plan_views(plan: BuildPlan) -> list[View]:
             placements.append(_placed(track.interpolate(stamps.to_numpy()), sensor,
                                       sensor.model.beta if sensor.model else 0.0, 0.0))
     if plan.laser_topic is not None and plan.laser is not None:
-        for scans in plan.recording.iter_scans(topic=plan.laser_topic):
+        # The plan keeps a small recording's scans from its extent pass: read them only once.
+        batches = (plan.laser_scans if plan.laser_scans is not None
+                   else plan.recording.iter_scans(topic=plan.laser_topic))
+        for scans in batches:
             sensor = plan.laser_for(scans)
             if sensor is None:
                 continue
