@@ -105,6 +105,16 @@ def test_a_build_that_cannot_be_written_is_one_line_and_leaves_nothing(tmp_path:
     assert list(tmp_path.iterdir()) == []
 
 
+def assert_refused(argv: list[str], status: int, error: str, capsys: pytest.CaptureFixture,
+                   folder: Path, kept: list[str]) -> None:
+    """``dflog argv`` ends with ``status``, prints nothing but the one ``error`` line and leaves
+    ``folder`` holding only ``kept``."""
+    assert main(argv) == status
+    printed = capsys.readouterr()
+    assert printed.out == "" and printed.err == error
+    assert sorted(p.name for p in folder.iterdir()) == kept
+
+
 @pytest.mark.parametrize("command", [["metrics", "--out", "m.csv"],
                                      ["tune", "--sensor", "sonar", "--out", "t.toml"]])
 def test_a_fifo_among_the_recordings_is_called_what_it_is(
@@ -113,12 +123,9 @@ def test_a_fifo_among_the_recordings_is_called_what_it_is(
     fifo = tmp_path / "pipe.mcap"
     os.mkfifo(fifo)
     monkeypatch.chdir(tmp_path)
-    assert main([command[0], str(fifo), *command[1:]]) == RecordingError.exit_code
-    printed = capsys.readouterr()
-    assert printed.out == "" and printed.err == (
-        f"dflog {command[0]}: error: {fifo}: a named pipe (FIFO), expected a recording (.mcap "
-        "file) (a regular file)\n")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe.mcap"]
+    assert_refused([command[0], str(fifo), *command[1:]], RecordingError.exit_code,
+                   f"dflog {command[0]}: error: {fifo}: a named pipe (FIFO), expected a "
+                   "recording (.mcap file) (a regular file)\n", capsys, tmp_path, ["pipe.mcap"])
 
 
 def test_tune_checks_every_recording_before_it_builds_one(
@@ -126,14 +133,11 @@ def test_tune_checks_every_recording_before_it_builds_one(
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(SHIPPED.read_bytes()[:-100])
     monkeypatch.chdir(tmp_path)
-    assert main(["tune", str(SHIPPED), str(cut), "--sensor", "sonar",
-                 "--out", "t.toml"]) == RecordingError.exit_code
-    printed = capsys.readouterr()
-    assert printed.out == "" and printed.err == (
-        f"dflog tune: error: {cut}: truncated recording: no MCAP footer at the end (the writer "
-        f"did not finish, e.g. it crashed); run `dflog recover {cut} FIXED.mcap` to rebuild "
-        "it\n")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap"]
+    assert_refused(["tune", str(SHIPPED), str(cut), "--sensor", "sonar", "--out", "t.toml"],
+                   RecordingError.exit_code,
+                   f"dflog tune: error: {cut}: truncated recording: no MCAP footer at the end "
+                   f"(the writer did not finish, e.g. it crashed); run `dflog recover {cut} "
+                   "FIXED.mcap` to rebuild it\n", capsys, tmp_path, ["cut.mcap"])
 
 
 def test_a_sample_block_outside_the_grid_is_refused_before_a_build(
@@ -143,14 +147,12 @@ def test_a_sample_block_outside_the_grid_is_refused_before_a_build(
                        'truth = "occupied"\n\n[[sample]]\nname = "far"\nrow = 135\ncol = 10\n'
                        'rows = 10\ncols = 4\ntruth = "free"\n')
     monkeypatch.chdir(tmp_path)
-    assert main(["metrics", str(SHIPPED), "--out", "m.csv", "--samples", str(samples),
-                 "--workers", "1", "--no-progress"]) == 2
-    printed = capsys.readouterr()
-    assert printed.out == "" and printed.err == (
-        f"dflog metrics: error: {samples}: sample far (row 135, col 10, 10 x 4 cells) lies "
-        f"outside the blueprint grid of {SHIPPED}: expected rows 0..139 and cols 0..159 "
-        "(x -0.5..7.5 m, y -0.5..6.5 m)\n")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["samples.toml"]
+    assert_refused(["metrics", str(SHIPPED), "--out", "m.csv", "--samples", str(samples),
+                    "--workers", "1", "--no-progress"], 2,
+                   f"dflog metrics: error: {samples}: sample far (row 135, col 10, 10 x 4 "
+                   f"cells) lies outside the blueprint grid of {SHIPPED}: expected rows 0..139 "
+                   "and cols 0..159 (x -0.5..7.5 m, y -0.5..6.5 m)\n", capsys, tmp_path,
+                   ["samples.toml"])
 
 
 def test_metrics_refuses_a_bad_recording_alone_in_one_line(
@@ -158,14 +160,11 @@ def test_metrics_refuses_a_bad_recording_alone_in_one_line(
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(SHIPPED.read_bytes()[:-100])
     monkeypatch.chdir(tmp_path)
-    assert main(["metrics", str(cut), "--out", "m.csv", "--workers", "1",
-                 "--no-progress"]) == RecordingError.exit_code
-    printed = capsys.readouterr()
-    assert printed.out == "" and printed.err == (
-        f"dflog metrics: error: {cut}: truncated recording: no MCAP footer at the end (the "
-        f"writer did not finish, e.g. it crashed); run `dflog recover {cut} FIXED.mcap` to "
-        "rebuild it\n")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap"]
+    assert_refused(["metrics", str(cut), "--out", "m.csv", "--workers", "1", "--no-progress"],
+                   RecordingError.exit_code,
+                   f"dflog metrics: error: {cut}: truncated recording: no MCAP footer at the "
+                   f"end (the writer did not finish, e.g. it crashed); run `dflog recover {cut} "
+                   "FIXED.mcap` to rebuild it\n", capsys, tmp_path, ["cut.mcap"])
 
 
 # --- one table of bad inputs over every command the command line registers -----------------
