@@ -5,9 +5,11 @@ commands do:
 - ``grid_figure``: one grid on metric axes (x and y in metres), for a notebook;
 - ``map_panel``: the grids of one recording side by side, each with the blueprint's occupied
   cells outlined over it (the paper's Figures 4 and 5);
-- ``paired_plot``: per pair and metric, the mean paired difference with its 95% bootstrap
-  interval, signed so that right of zero means a is better;
-- ``block_means``: Table 1's sample blocks, the mean probability of each configuration's map.
+- ``paired_plot``: per pair and metric, the mean of the room means of the paired difference
+  with its 95% room-clustered interval, coloured by the verdict, signed so that right of zero
+  means a is better;
+- ``block_means``: Table 1's sample blocks, the mean probability of each configuration's map;
+- ``comparison_figure``: two maps on one frame and their differences (``dflog compare``).
 
 The figures are made without pyplot: they belong to no window and no global figure list, so
 drawing one never opens a window, never changes a notebook's backend and needs no closing.
@@ -32,6 +34,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from analysis.outputs import ProbabilityGrid
+    from analysis.score import Comparison
     from dflog.world.blueprint import Blueprint
 
 DPI = 110
@@ -192,4 +195,34 @@ def block_means(blocks: pl.DataFrame, configurations: list[str]) -> Figure:
     ax.legend(fontsize=7, ncol=min(4, len(configurations) + 1), loc="upper center",
               bbox_to_anchor=(0.5, -0.18))
     ax.set_title("Table 1 sample blocks: mean probability per map", fontsize=10)
+    return figure
+
+
+def comparison_figure(comparison: Comparison, labels: tuple[str, str]) -> Figure:
+    """Both maps of ``dflog compare`` on the first one's frame and their differences: occupied
+    in both black, only in A red, only in B blue, free or known to one white, unknown to both
+    grey."""
+    from matplotlib.colors import ListedColormap
+
+    a, b = comparison.a, comparison.b
+    occupied_a, occupied_b = a.trinary().data == OCCUPIED, b.trinary().data == OCCUPIED
+    # 0 unknown to both, 1 free in both or a free/unknown mix, 2 both, 3 only A, 4 only B
+    classes = np.where(a.known | b.known, 1, 0)
+    classes[occupied_a & occupied_b] = 2
+    classes[occupied_a & ~occupied_b] = 3
+    classes[occupied_b & ~occupied_a] = 4
+    colours = ListedColormap([UNKNOWN_COLOUR, "#ffffff", "#000000", WALL_COLOUR, "#1f77b4"])
+    figure = _new_figure(11, 3.9)
+    axes = figure.subplots(1, 3)
+    for ax, grid, label in ((axes[0], a, labels[0]), (axes[1], b, labels[1])):
+        _draw_grid(ax, grid, None)
+        ax.set_title(label, fontsize=9)
+    axes[2].imshow(classes, origin="lower", cmap=colours, vmin=-0.5, vmax=4.5,
+                   extent=a.extent, interpolation="nearest")
+    iou = comparison.values["occupied_iou_k1"]
+    axes[2].set_title(f"black both, red A only, blue B only (IoU k=1 {iou:.3f})", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("x (m)")
+        ax.set_aspect("equal")
+    axes[0].set_ylabel("y (m)")
     return figure

@@ -39,9 +39,10 @@ import numpy as np
 from analysis.align import blueprint_on
 from analysis.metrics import MetricOptions, blueprint_metrics, evaluation_region
 from analysis.observable import View, observable
-from analysis.outputs import SUMMARY_JSON, ProbabilityGrid
+from analysis.outputs import DECISION_THRESHOLD, SUMMARY_JSON, ProbabilityGrid
 from analysis.register import Transform, register, residual
 from dflog.errors import DflogError
+from dflog.recording.contract import GRID_PREFIX
 from dflog.world.blueprint import FREE, OCCUPIED, Blueprint, GridFrame
 from dflog.world.files import check_regular
 
@@ -173,18 +174,23 @@ def read_build_folder(folder: Path, source: str) -> list[MapInput]:
     maps = []
     for name in names:
         try:
-            if (folder / f"{name}.npz").is_file():  # float64, as the build made them
-                with np.load(folder / f"{name}.npz") as arrays:
+            npz = folder / f"{name}.npz"
+            read = npz if npz.exists() else folder / f"{name}.prob.npy"
+            # np.load would wait on a FIFO: every grid file is checked to be a regular file.
+            check_regular(read, "grid file", DflogError)
+            if read == npz:  # float64, as the build made them
+                with np.load(npz) as arrays:
                     prob, known = arrays["prob"].astype(np.float64), arrays["known"]
             else:  # an older build: float32 probabilities
-                prob = np.load(folder / f"{name}.prob.npy").astype(np.float64)
+                prob = np.load(read).astype(np.float64)
+                check_regular(folder / f"{name}.known.npy", "grid file", DflogError)
                 known = np.load(folder / f"{name}.known.npy")
             known = known.astype(bool)
         except (OSError, ValueError, KeyError) as error:
             raise DflogError(f"{folder / name}: cannot read the grid ({error})") from None
         if prob.shape != (frame.height, frame.width) or known.shape != prob.shape:
-            raise DflogError(f"{folder / name}.prob.npy: {prob.shape} cells, the build's frame "
-                             f"is {frame.height} x {frame.width}")
+            raise DflogError(f"{read}: {prob.shape} cells, the build's frame is "
+                             f"{frame.height} x {frame.width}")
         maps.append(MapInput(source, name, ProbabilityGrid(prob, known, frame),
                              report.get("source"), summary.get("config")))
     return maps
@@ -195,15 +201,18 @@ def read_grids_mcap(path: Path, source: str) -> list[MapInput]:
     from dflog.recording.reader import open_recording
 
     recording = open_recording(path)
-    topics = sorted(topic for topic in recording.channels if topic.startswith("/grid/"))
+    topics = sorted(topic for topic in recording.channels if topic.startswith(GRID_PREFIX))
     if not topics:
-        raise DflogError(f"{source}: no /grid/ channel: expected a build's grids.mcap (a "
+        raise DflogError(f"{source}: no {GRID_PREFIX} channel: expected a build's grids.mcap (a "
                          "recording is scored by dflog metrics, or built first with dflog build)")
     last: dict[str, Any] = {}
     for topic, _, message in recording.messages(topics=topics):
         last[topic] = message
     session = recording.session
-    config = json.loads(session["config"]) if "config" in session else None
+    try:
+        config = json.loads(session["config"]) if "config" in session else None
+    except ValueError as error:
+        raise DflogError(f"{source}: the session's build config is not JSON ({error})") from None
     maps = []
     for topic, message in last.items():
         if (message.origin_qx, message.origin_qy, message.origin_qz) != (0.0, 0.0, 0.0):
@@ -213,7 +222,7 @@ def read_grids_mcap(path: Path, source: str) -> list[MapInput]:
         prob = np.where(known, data.astype(np.float64) / 100.0, 0.5)
         frame = GridFrame(message.origin_x, message.origin_y, message.resolution,
                           message.width, message.height)
-        maps.append(MapInput(source, topic.removeprefix("/grid/"),
+        maps.append(MapInput(source, topic.removeprefix(GRID_PREFIX),
                              ProbabilityGrid(prob, known, frame), session.get("source"), config))
     return maps
 
@@ -244,9 +253,9 @@ def build_config(values: dict[str, Any]) -> Any:
 
     keys = {key: tuple(value) if isinstance(value, list) else value
             for key, value in values.items() if value is not None}
-    if isinstance(keys.get("conventional"), dict):
-        keys["conventional"] = ConventionalParams(**keys["conventional"])
     try:
+        if isinstance(keys.get("conventional"), dict):
+            keys["conventional"] = ConventionalParams(**keys["conventional"])
         return BuildConfig(**keys)
     except TypeError as error:
         raise DflogError(f"build configuration: {error}") from None
@@ -298,11 +307,11 @@ def occupied_points(grid: ProbabilityGrid, cells: np.ndarray) -> np.ndarray:
 
 
 def _occupied(grid: ProbabilityGrid) -> np.ndarray:
-    return grid.known & (grid.prob > 0.5)
+    return grid.known & (grid.prob > DECISION_THRESHOLD)
 
 
 def _free(grid: ProbabilityGrid) -> np.ndarray:
-    return grid.known & (grid.prob < 0.5)
+    return grid.known & (grid.prob < DECISION_THRESHOLD)
 
 
 def align(grid: ProbabilityGrid, reference: ProbabilityGrid) -> Transform:
@@ -454,49 +463,3 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
     union = int((a | b).sum())
     return float((a & b).sum() / union) if union else float("nan")
 
-
-def comparison_figure(comparison: Comparison, out: Path, labels: tuple[str, str]) -> Path:
-    """Both maps on the first one's frame and their differences: occupied in both black, only
-    in A red, only in B blue, free in both white, unknown to either grey."""
-    import matplotlib
-
-    matplotlib.use("Agg")  # files only: never a window
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import ListedColormap
-
-    from dflog.recording.writer import output_file
-
-    a, b = comparison.a, comparison.b
-    f = a.frame
-    extent = (f.origin_x, f.origin_x + f.width * f.resolution, f.origin_y,
-              f.origin_y + f.height * f.resolution)
-    occupied_a, occupied_b = _occupied(a), _occupied(b)
-    # 0 unknown to either, 1 free in both or a free/unknown mix, 2 both, 3 only A, 4 only B
-    classes = np.where(a.known | b.known, 1, 0)
-    classes[occupied_a & occupied_b] = 2
-    classes[occupied_a & ~occupied_b] = 3
-    classes[occupied_b & ~occupied_a] = 4
-    colours = ListedColormap(["#c8d0dc", "#ffffff", "#000000", "#d62728", "#1f77b4"])
-    figure, axes = plt.subplots(1, 3, figsize=(11, 3.9))
-    cmap = plt.get_cmap("gray_r").with_extremes(bad="#c8d0dc")
-    for ax, grid, label in ((axes[0], a, labels[0]), (axes[1], b, labels[1])):
-        ax.imshow(np.where(grid.known, grid.prob, np.nan), origin="lower", cmap=cmap,
-                  vmin=0.0, vmax=1.0, extent=extent, interpolation="nearest")
-        ax.set_title(label, fontsize=9)
-    axes[2].imshow(classes, origin="lower", cmap=colours, vmin=-0.5, vmax=4.5, extent=extent,
-                   interpolation="nearest")
-    iou = comparison.values["occupied_iou_k1"]
-    axes[2].set_title(f"black both, red A only, blue B only (IoU k=1 {iou:.3f})", fontsize=9)
-    for ax in axes:
-        ax.set_xlabel("x (m)")
-        ax.set_aspect("equal")
-    axes[0].set_ylabel("y (m)")
-    try:
-        with output_file(out, force=True) as partial:
-            figure.savefig(partial, format="png", dpi=110, bbox_inches="tight",
-                           metadata={"Software": None})
-    except OSError as error:
-        raise DflogError(f"{out}: cannot write the figure ({error.strerror})") from None
-    finally:
-        plt.close(figure)
-    return out

@@ -39,9 +39,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from analysis.figures import comparison_figure, save_figure
     from analysis.outputs import prepare_output_file
     from analysis.register import Transform
-    from analysis.score import compare, comparison_figure, read_maps
+    from analysis.score import compare, read_maps
     from dflog.app.commands.score import describe_alignment
 
     if args.figure is not None:
@@ -62,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     for name, value in comparison.values.items():
         print(f"| {name} | {value:.4g} |")
     if args.figure is not None:
-        comparison_figure(comparison, args.figure, (args.a, f"{args.b} on A"))
+        save_figure(comparison_figure(comparison, (args.a, f"{args.b} on A")), args.figure)
         print(f"figure -> {args.figure}", file=sys.stderr)
     return 0
 
