@@ -21,8 +21,10 @@ from pathlib import Path
 
 import pytest
 
+from analysis.metrics import METRIC_NAMES
 from dflog.app.cli import COMMANDS, main
 from dflog.errors import ConfigError, RecordingError
+from dflog.world.blueprint import load_blueprint
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "recordings" / "env1" / "env1.mcap"
@@ -84,7 +86,9 @@ def test_a_closed_stdout_loses_no_result_of_metrics(tmp_path: Path) -> None:
     """dflog metrics prints Table 1 before it writes its files: the files are still written."""
     status, err = closed_stdout(["metrics", str(SHIPPED), "--out", "m.csv", "--no-progress",
                                  "--workers", "1", "--grids", "fused"], tmp_path)
-    assert (status, err) == (0, "1 recording(s), 31 metric rows, 4 Table 1 rows -> m.csv\n")
+    blocks = len(load_blueprint(SHIPPED.parent / "blueprint.toml").samples)
+    assert (status, err) == (0, f"1 recording(s), {len(METRIC_NAMES)} metric rows, {blocks} "
+                                "Table 1 rows -> m.csv\n")  # one grid: a row per metric
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv", "m.table1.csv",
                                                           "m.table1.md"]
     assert (tmp_path / "m.table1.md").read_text().startswith("|")

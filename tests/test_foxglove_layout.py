@@ -50,8 +50,10 @@ def test_every_topic_and_frame_it_names_is_in_a_shipped_recording(layout: dict) 
     shown = {topic for topic, settings in three_d["topics"].items() if settings["visible"]}
     assert shown >= {"/scan", "/pose", *SONARS}
     assert set(three_d["topics"]) <= set(rec.channels) | derived
-    frames = {t.child_frame_id for t in rec.transforms()} | {"base_link"}
-    frames |= {t.frame_id for _, _, tf in rec.messages(["/tf"]) for t in tf.transforms}
+    static = rec.transforms()
+    frames = {t.child_frame_id for t in static} | {t.frame_id for t in static}
+    frames |= {f for _, _, tf in rec.messages(["/tf"]) for t in tf.transforms
+               for f in (t.frame_id, t.child_frame_id)}
     assert three_d["followTf"] in frames
     assert {key.removeprefix("frame:") for key in three_d["transforms"]} <= frames
 

@@ -340,3 +340,14 @@ def test_a_time_beyond_2262_is_skipped_and_a_range_stored_as_zero_is_invalid(
     assert summary.skipped == {"sonar.csv lines after 2262": 2}  # the sonar and the pose row
     right = open_recording(tmp_path / "out.mcap").sonar().filter(topic="/sonar/right")
     assert math.isnan(right["range_m"][0])
+
+
+def test_a_dropped_line_counts_once_whatever_its_readings(tmp_path: Path) -> None:
+    # Row 3 goes back in time and has a NaN reading: it is one line dropped, not also a reading.
+    log = ("1700000000000, 120, 100, 0, 0, 0\n"
+           "1700000000200, 120, 100, 0, 0, 0\n"
+           "1700000000100, nan, 100, 0, 0, 0\n")
+    path = write_log(tmp_path, mapping_text(), log)
+    summary = import_table(path, tmp_path / "out.mcap")
+    assert "sonar.csv sonar readings that are no finite number" not in summary.skipped
+    assert summary.skipped["sonar.csv lines whose time goes backwards"] >= 1

@@ -356,10 +356,6 @@ def timed_rows(source: TextFile, columns: list[int], mapping: TableMapping,
             summary.skip(f"{source.path.name} poses that are no finite number",
                          f"{source.path}:{number}: {shown}: expected finite numbers")
             continue
-        for i in bad:
-            summary.skip(f"{source.path.name} sonar readings that are no finite number",
-                         f"{source.path}:{number}: sonar {mapping.sonars[i].spec.name} reads "
-                         f"{fields[columns[i]]!r}: expected a finite range")
         # Decimal: seconds since 1970 with decimals lose whole microseconds as a float64.
         time = int((Decimal(fields[source.time_column]) * source.time_scale_ns)
                    .to_integral_value()) + (mapping.start_ns or 0)
@@ -377,6 +373,11 @@ def timed_rows(source: TextFile, columns: list[int], mapping: TableMapping,
                          f"{source.path}:{number}: time {fields[source.time_column]} is beyond "
                          "what a recording stamps (int64 ns since 1970)")
             continue
+        # counted only for a line that is kept: a dropped line is counted once, as dropped
+        for i in bad:
+            summary.skip(f"{source.path.name} sonar readings that are no finite number",
+                         f"{source.path}:{number}: sonar {mapping.sonars[i].spec.name} reads "
+                         f"{fields[columns[i]]!r}: expected a finite range")
         times.append(time)
         values.append(parsed[1:])
     return (np.array(times, dtype=np.int64),
