@@ -228,3 +228,17 @@ def test_a_bad_room_seed_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixtu
         "dflog simulate: error: environment 'random:x': expected random:SEED with SEED an "
         "integer >= 0 (a generated room), e.g. random:7\n")
     assert not out.exists()
+
+
+def test_an_emulated_rig_may_see_a_generated_room() -> None:
+    from dflog.world.rig import parse_rig
+    from recorders.emulators.runner import emulation_blueprint
+
+    text = (Path(__file__).resolve().parents[1] / "recorders" / "rigs" / "emulated.toml"
+            ).read_text()
+    assert 'environment = "env1"' in text
+    rig = parse_rig(text.replace('environment = "env1"', 'environment = "random:7"'))
+    assert emulation_blueprint(rig).to_toml() == generated_blueprint(7).to_toml()
+    bad = parse_rig(text.replace('environment = "env1"', 'environment = "random:x"'))
+    with pytest.raises(ConfigError, match="expected random:SEED"):
+        emulation_blueprint(bad)

@@ -37,19 +37,32 @@ def environment_blueprint(name_or_path: str | os.PathLike[str]) -> tuple[Bluepri
     """The blueprint of a shipped environment, of ``random:SEED`` (the generated room of SEED,
     an integer >= 0) or of a .toml/.yaml file, and where it came from (the file, or the name of
     a generated room) for messages. ConfigError for anything else."""
+    where = _resolve(name_or_path)
+    if isinstance(where, int):
+        from dflog.world.generated import generated_blueprint  # numpy loads with a room
+
+        return generated_blueprint(where), str(name_or_path)
+    from dflog.world.blueprint import load_blueprint
+
+    return load_blueprint(where), str(where)
+
+
+def check_environment(name_or_path: str | os.PathLike[str]) -> None:
+    """Refuse (ConfigError) what ``environment_blueprint`` refuses, without drawing a room or
+    reading a blueprint, so a rig's check stays light."""
+    _resolve(name_or_path)
+
+
+def _resolve(name_or_path: str | os.PathLike[str]) -> int | Path:
+    """The seed of a generated room, or the blueprint file of a shipped name or a path."""
     text = str(name_or_path)
     if text.startswith(GENERATED_PREFIX):
         seed = text[len(GENERATED_PREFIX):]
         if not _SEED.fullmatch(seed):
             raise ConfigError(f"environment {text!r}: expected {GENERATED_PREFIX}SEED with SEED "
                               f"an integer >= 0 (a generated room), e.g. {GENERATED_PREFIX}7")
-        from dflog.world.generated import generated_blueprint  # numpy loads with a room
-
-        return generated_blueprint(int(seed)), text
-    path = _blueprint_file(name_or_path, f", {GENERATED_PREFIX}SEED (a generated room)")
-    from dflog.world.blueprint import load_blueprint
-
-    return load_blueprint(path), str(path)
+        return int(seed)
+    return _blueprint_file(name_or_path, f", {GENERATED_PREFIX}SEED (a generated room)")
 
 
 def _blueprint_file(name_or_path: str | os.PathLike[str], also: str) -> Path:

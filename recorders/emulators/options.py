@@ -14,7 +14,7 @@ import math
 from typing import Any
 
 from dflog.errors import ConfigError
-from dflog.world.environments import resolve_environment
+from dflog.world.environments import check_environment
 from dflog.world.rig import Rig
 from recorders.emulators.device import FaultPlan
 from recorders.emulators.scip2 import START_MODES
@@ -66,9 +66,9 @@ def emulation_options(rig: Rig) -> dict[str, Any]:
                           f"got {trajectory!r}")
     environment = options.get("environment", "env1")
     if not isinstance(environment, str):
-        raise ConfigError(f"{where}.environment: expected a shipped environment or a "
-                          f"blueprint path, got {environment!r}")
-    resolve_environment(environment)
+        raise ConfigError(f"{where}.environment: expected a shipped environment, random:SEED "
+                          f"or a blueprint path, got {environment!r}")
+    check_environment(environment)
     _check_laser(options.get("laser", {}), f"{where}.laser")
     faults = options.get("faults", {})
     if not isinstance(faults, dict):

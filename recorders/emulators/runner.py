@@ -37,8 +37,8 @@ from typing import Any
 import numpy as np
 
 from dflog.errors import DflogError
-from dflog.world.blueprint import Blueprint, load_blueprint
-from dflog.world.environments import resolve_environment
+from dflog.world.blueprint import Blueprint
+from dflog.world.environments import environment_blueprint
 from dflog.world.rig import Rig, load_rig
 from recorders.drivers.maxsonar import sonar_wiring
 from recorders.emulators.device import EmulatedDevice, FaultPlan
@@ -56,7 +56,7 @@ TRAJECTORY_HOURS = 1.0  # a continuous drive goes back and forth along the path 
 
 def emulation_blueprint(rig: Rig) -> Blueprint:
     """The blueprint of the environment the rig's emulators see."""
-    return load_blueprint(resolve_environment(emulation_options(rig).get("environment", "env1")))
+    return environment_blueprint(emulation_options(rig).get("environment", "env1"))[0]
 
 
 def emulation_metadata(rig: Rig, blueprint: Blueprint) -> dict[str, str]:

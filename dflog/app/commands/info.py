@@ -129,9 +129,8 @@ def _missing_sensors(rec: Recording, problems: list[str]) -> None:
         rig = rec.rig
     except DflogError:
         rig = None  # _rig_summary reports it
-    sensors = [] if rig is None else [("sonar", sonar) for sonar in rig.sonars]
-    sensors += [("laser", rig.laser)] if rig is not None and rig.laser is not None else []
-    missing = [f"{kind} {sensor.name} ({sensor.topic})" for kind, sensor in sensors
+    missing = [f"{'laser' if sensor is rig.laser else 'sonar'} {sensor.name} ({sensor.topic})"
+               for sensor in (rig.sensors if rig is not None else ())
                if not (sensor.topic in rec.channels and rec.channels[sensor.topic].message_count)]
     problems.append("no range channel: no sonar (sensor_msgs/Range) or laser "
                     "(sensor_msgs/LaserScan) reading, nothing a build can map"
