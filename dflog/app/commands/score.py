@@ -2,8 +2,9 @@
 
 MAP is a ROS map_server map (.yaml beside its PGM or PNG: mode trinary/scale/raw, negate and
 the thresholds read as map_server reads them), a dflog build folder (every grid, from its
-<grid>.npz; an older build's .prob.npy) or a build's grids.mcap (every grid's last snapshot). One row per map x grid x
-metric in --out (FILE.md, FILE.csv or FILE.parquet, the tidy layout of dflog metrics).
+<grid>.npz; an older build's .prob.npy) or a build's grids.mcap (every grid's last snapshot).
+One row per map x grid x metric in --out (FILE.md, FILE.csv or FILE.parquet, the tidy layout
+of dflog metrics).
 
 A map in another frame than the blueprint: --transform X,Y,YAW_DEG gives its pose on the
 blueprint (a map point p lies at R(yaw) p + (x, y)); --align finds it (a coarse correlative
