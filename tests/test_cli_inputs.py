@@ -177,6 +177,7 @@ def test_metrics_refuses_a_bad_recording_alone_in_one_line(
 NO_FILE_ARGUMENT = {
     "demo": "runs on the shipped sample data, takes no input file",
     "bench": "times named suites on generated data, takes no input file",
+    "rigs": "lists the built-in rigs, takes no input file",
 }
 # commands whose first file argument is an option (no positional names a file)
 FILE_OPTION = {"record": "--rig"}

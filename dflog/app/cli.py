@@ -77,6 +77,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("dflog.app.commands.record", "record a field session from the real sensors"),
     "emulate": ("dflog.app.commands.emulate", "run device emulators on pseudo-terminals"),
     "import": ("dflog.app.commands.importer", "convert CARMEN logs, ROS bags or text tables"),
+    "rigs": ("dflog.app.commands.rigs", "the built-in rigs (Pioneer, PeopleBot) for --rig NAME"),
     "build": ("dflog.app.commands.build", "rebuild LGMs, conventional, DF and fused maps"),
     "view": ("dflog.app.commands.view", "scrub through the mapping in Rerun"),
     "metrics": ("dflog.app.commands.metrics", "Table 1 and blueprint metrics over many recordings"),

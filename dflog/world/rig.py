@@ -69,6 +69,7 @@ import tomli_w
 
 from dflog.errors import ConfigError
 from dflog.world.files import read_text
+from dflog.world.robots import builtin_rig_text
 
 # The topics a sensor publishes on unless the rig names another; the recording contract
 # (dflog.recording.contract) takes its defaults from here.
@@ -238,8 +239,12 @@ def firing_spacing(rig: Rig, what: str) -> float:
 
 
 def load_rig(path: str | os.PathLike[str]) -> Rig:
-    """Read and validate a rig file."""
+    """Read and validate a rig file, or a built-in rig by name (``pioneer-3dx``; ``dflog rigs``
+    lists them). A value is a name when it names no existing file and has neither a folder nor
+    a suffix, so a file always wins and ``my-robot.toml`` is never taken for a name."""
     path = Path(path)
+    if len(path.parts) == 1 and not path.suffix and not path.exists():
+        return parse_rig(builtin_rig_text(path.name), source=f"built-in rig {path.name}")
     return parse_rig(read_text(path, "rig file"), source=str(path))
 
 

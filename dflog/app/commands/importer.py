@@ -50,7 +50,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         sub.add_argument("--out", type=Path, required=True, metavar="REC",
                          help="the recording to write (.mcap)")
         if sub is not table:
-            sub.add_argument("--rig", type=Path, help="use this rig instead of building one")
+            sub.add_argument("--rig", type=Path, help="use this rig (a file, or a built-in rig's "
+                                                       "name: dflog rigs) instead of building one")
         sub.add_argument("--force", action="store_true", help="replace REC if it exists")
 
 

@@ -21,7 +21,8 @@ from pathlib import Path
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", required=True, type=Path, metavar="RIG.toml",
-                        help="the rig: sensors, mounts and their ports")
+                        help="the rig: sensors, mounts and their ports (a file, or a built-in "
+                             "rig's name: dflog rigs)")
     parser.add_argument("--out", required=True, type=Path, metavar="REC",
                         help="the recording to write (.mcap)")
     parser.add_argument("--duration", type=float, metavar="S",

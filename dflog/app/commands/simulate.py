@@ -41,8 +41,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     mode.add_argument("--stations", action="store_true",
                       help="stop and go through the blueprint's stations")
     parser.add_argument("--rig", type=Path, metavar="RIG.toml",
-                        help=f"rig description (default: {PAPER_ROBOT.parent.name}/"
-                             f"{PAPER_ROBOT.name})")
+                        help=f"rig description, or a built-in rig's name (dflog rigs) "
+                             f"(default: {PAPER_ROBOT.parent.name}/{PAPER_ROBOT.name})")
     parser.add_argument("--sonar-multipath", action="store_true",
                         help="the sonars also hear multipath echoes: a ray glancing off a "
                              "smooth surface reads its whole path to the next surface that "
