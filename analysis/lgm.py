@@ -31,6 +31,15 @@ def logit(p: float) -> float:
     return math.log(p / (1.0 - p))
 
 
+def probability(logodds: np.ndarray) -> np.ndarray:
+    """P(occupied) of log-odds, element-wise (the inverse of ``logit``)."""
+    # The logistic function as scipy.special.expit computes it, bit for bit, without loading
+    # scipy.special for it; exp overflows to inf for log-odds below -709, and 1 / inf is the 0
+    # expit gives there.
+    with np.errstate(over="ignore"):
+        return 1.0 / (1.0 + np.exp(-logodds))
+
+
 def _check_pose(x: float, y: float, yaw: float) -> None:
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
         raise DflogError(f"sensor pose (x, y, yaw) = ({x}, {y}, {yaw}): expected finite numbers")
@@ -134,11 +143,7 @@ class LogOddsGrid:
 
     def probability(self) -> np.ndarray:
         """P(occupied) per cell, float64 [H, W]; 0.5 where never updated."""
-        # The logistic function as scipy.special.expit computes it, bit for bit, without
-        # loading scipy.special for it; exp overflows to inf for log-odds below -709, and
-        # 1 / inf is the 0 expit gives there.
-        with np.errstate(over="ignore"):
-            return 1.0 / (1.0 + np.exp(-self.logodds))
+        return probability(self.logodds)
 
     def known(self) -> np.ndarray:
         """Cells touched by at least one reading, bool [H, W]."""

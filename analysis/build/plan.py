@@ -37,9 +37,10 @@ from dflog.recording.contract import (
     TF_STATIC,
     parse_station,
 )
-from dflog.recording.messages import quaternion_to_yaw
+from dflog.recording.messages import TransformStamped, quaternion_to_yaw
 from dflog.recording.reader import LaserScans, Recording, open_recording
 from dflog.world.blueprint import GridFrame
+from dflog.world.rig import Rig
 from dflog.world.se2 import compose_arrays
 
 SCAN_BATCH = 2048
@@ -131,7 +132,7 @@ def plan_build(recording: Recording | str | os.PathLike[str],
     track = PoseTrack.from_frame(rec.poses(pose_topic), gap_ns)
     mounts = _mounts(rec)
     sonar_table = rec.sonar() if has_sonar else None
-    sonars = _sonar_sensors(rec, sonar_table, mounts, config)
+    sonars = sonar_sensors(rec, sonar_table, mounts, config)
     first_scan = (next(iter(rec.iter_scans(batch=1, topic=laser_topic)), None)
                   if laser_topic else None)
     laser = laser_sensor(rec, first_scan, mounts, config)
@@ -190,17 +191,23 @@ def _laser_topic(rec: Recording) -> str | None:
 
 def _mounts(rec: Recording) -> dict[str, tuple[float, float, float]]:
     """Sensor frame -> mount (x, y, yaw) in the base frame: the rig's, else /tf_static's."""
+    return sensor_mounts(rec.transforms() if TF_STATIC in rec.channels else [], rec.rig)
+
+
+def sensor_mounts(static: list[TransformStamped],
+                  rig: Rig | None) -> dict[str, tuple[float, float, float]]:
+    """Sensor frame -> mount (x, y, yaw) in the base frame: the rig's, else the static
+    transforms'."""
     mounts: dict[str, tuple[float, float, float]] = {}
-    if TF_STATIC in rec.channels:
-        for t in rec.transforms():
-            mounts[t.child_frame_id] = (t.x, t.y, quaternion_to_yaw(t.qx, t.qy, t.qz, t.qw))
-    if rec.rig:
-        for spec in rec.rig.sensors:
+    for t in static:
+        mounts[t.child_frame_id] = (t.x, t.y, quaternion_to_yaw(t.qx, t.qy, t.qz, t.qw))
+    if rig:
+        for spec in rig.sensors:
             mounts[spec.frame_id] = tuple(spec.mount)
     return mounts
 
 
-def _sonar_sensors(rec: Recording, table: pl.DataFrame | None,
+def sonar_sensors(rec: Recording, table: pl.DataFrame | None,
                    mounts: dict[str, tuple[float, float, float]],
                    config: BuildConfig) -> dict[str, Sensor]:
     """Sonar frame -> sensor, for the frames with a mount. Cone half-angle and ranges come from
