@@ -73,6 +73,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("dflog.app.commands.demo", "run the whole pipeline on the shipped sample data"),
     "info": ("dflog.app.commands.info", "a recording's channels, rates, gaps, rig, problems"),
     "recover": ("dflog.app.commands.recover", "turn a cut or crashed recording into a valid file"),
+    "cut": ("dflog.app.commands.cut", "a recording's messages in a time window, on chosen topics"),
     "simulate": ("dflog.app.commands.simulate", "simulate the rig in a shipped environment"),
     "record": ("dflog.app.commands.record", "record a field session from the real sensors"),
     "emulate": ("dflog.app.commands.emulate", "run device emulators on pseudo-terminals"),

@@ -36,6 +36,7 @@ TF_SCHEMA = "tf2_msgs/msg/TFMessage"
 RIG_METADATA = "dflog.rig"          # {"toml": the rig file's text}
 SESSION_METADATA = "dflog.session"  # str -> str: environment, seed, source, ...
 IMPORT_METADATA = "dflog.import"    # str -> str: an importer's counts (ImportSummary.metadata)
+CUT_METADATA = "dflog.cut"          # str -> str: the source and selection of a `dflog cut`
 RIG_ATTACHMENT = "rig.toml"
 BLUEPRINT_ATTACHMENT = "blueprint.toml"
 
