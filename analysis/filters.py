@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from dflog.errors import ConfigError, DflogError
-from dflog.world.files import read_text
+from dflog.world.files import package_path, read_text
 
-PRESET_DIR = Path(__file__).resolve().parent / "presets"
+PRESET_DIR = package_path("analysis", "presets")
 _BAND_KEYS = {"lower", "upper", "output"}
 _PRESET_KEYS = {"name", "description", "sonar", "laser"}
 

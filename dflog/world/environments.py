@@ -1,5 +1,14 @@
-"""The shipped environments (``recordings/<name>/blueprint.toml`` in the repository), and the
-names the simulator takes for a room: a shipped name, ``random:SEED`` or a blueprint file."""
+"""The shipped environments (``recordings/<name>/blueprint.toml``), and the names the simulator
+takes for a room: a shipped name, ``random:SEED`` or a blueprint file.
+
+The repository's top-level ``recordings/`` folder is the source of truth for the blueprints, the
+sample recordings beside them and ``paper-study.toml``. A wheel carries copies of the blueprints
+and the study spec only, as this package's ``recordings/`` resource (pyproject.toml maps them
+there), so the megabytes of sample recordings stay out of it. ``RECORDINGS`` is the one place
+every command finds these files: the package's copy when installed from a wheel, else the
+repository's folder (a checkout, where the package has no copy). Whatever reads a sample
+recording from it must do without one when installed.
+"""
 
 from __future__ import annotations
 
@@ -9,16 +18,30 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from dflog.errors import ConfigError
-from dflog.world.files import check_regular
+from dflog.world.files import check_regular, package_path
 
 if TYPE_CHECKING:
     from dflog.world.blueprint import Blueprint
 
-RECORDINGS = Path(__file__).resolve().parents[2] / "recordings"
 BLUEPRINT_FILE = "blueprint.toml"
 BLUEPRINT_SUFFIXES = (".toml", ".yaml", ".yml")
 GENERATED_PREFIX = "random:"  # random:SEED, a room of dflog.world.generated
 _SEED = re.compile(r"[0-9]+")
+_FOLDER = "recordings"
+
+
+def _recordings_folder() -> tuple[Path, bool]:
+    """The folder of the shipped blueprints and study spec, and whether it is the wheel's copy
+    inside this package rather than the checkout's top-level folder."""
+    packaged = package_path("dflog.world", _FOLDER)
+    if packaged.is_dir():
+        return packaged, True
+    return Path(__file__).resolve().parents[2] / _FOLDER, False
+
+
+# PACKAGED: dflog runs from an installed wheel, whose RECORDINGS has no sample recordings.
+RECORDINGS, PACKAGED = _recordings_folder()
+STUDY_SPEC = RECORDINGS / "paper-study.toml"  # the study behind the README's results
 
 
 def shipped_environments() -> list[str]:

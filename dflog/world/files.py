@@ -1,10 +1,12 @@
 """Reading input files: only regular files are read, so a FIFO, a device or a folder given by
-mistake is refused by name at once instead of blocking a command forever."""
+mistake is refused by name at once instead of blocking a command forever. And where the files
+shipped inside dflog's packages are."""
 
 from __future__ import annotations
 
 import os
 import stat
+from importlib.resources import files
 from pathlib import Path
 
 from dflog.errors import ConfigError, DflogError
@@ -64,6 +66,18 @@ def read_text(path: Path, what: str, error: type[DflogError] = ConfigError) -> s
     except UnicodeDecodeError as failure:
         raise error(f"{path}: {what} is not UTF-8 text (byte {failure.start}); expected a "
                     "text file") from None
+
+
+def package_path(package: str, name: str) -> Path:
+    """The path of ``name``, a data file or folder shipped inside ``package`` (its rigs, presets,
+    blueprints), found through importlib.resources, so an installed wheel and a checkout are read
+    alike. Installers unpack a wheel, so the resource is on disk and the readers here, which take
+    paths, can check it like any input; ``ConfigError`` if it is not (a zipped package)."""
+    resource = files(package).joinpath(name)
+    if not isinstance(resource, Path):
+        raise ConfigError(f"{resource}: package data of {package} is not a file on disk; "
+                          "expected dflog installed unpacked (pip or uv)")
+    return resource
 
 
 def _check_mode(path: Path, mode: int, what: str, error: type[DflogError]) -> None:

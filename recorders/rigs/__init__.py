@@ -1,6 +1,6 @@
-"""The shipped rig descriptions (see docs/rig.md for the format)."""
+"""The shipped rig descriptions (see docs/rig.md for the format), package data of this package."""
 
-from pathlib import Path
+from dflog.world.files import package_path
 
-PAPER_ROBOT = Path(__file__).resolve().parent / "paper-robot.toml"  # the paper's robot, real ports
-EMULATED = PAPER_ROBOT.with_name("emulated.toml")  # the same robot on device emulators
+PAPER_ROBOT = package_path(__name__, "paper-robot.toml")  # the paper's robot, real ports
+EMULATED = package_path(__name__, "emulated.toml")  # the same robot on device emulators

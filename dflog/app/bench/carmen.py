@@ -24,8 +24,9 @@ import tempfile
 import time
 from pathlib import Path
 
-REPOSITORY = Path(__file__).resolve().parents[3]
-INTEL = REPOSITORY / "recordings" / "carmen" / "intel-corrected.log.gz"
+from dflog.world.environments import RECORDINGS
+
+INTEL = RECORDINGS / "carmen" / "intel-corrected.log.gz"  # in a checkout: wheels leave it out
 
 
 def _measure(log: str, folder: str, turns: int) -> dict[str, float]:
