@@ -53,6 +53,30 @@ def _print_table1(grids: dict, blueprint: Blueprint, recording: str) -> None:
               f"{row['df_mean']:>6.2f} / {row['df_std']:<6.3f}")
 
 
+def _next_steps(recording: Path, rrd: Path) -> list[tuple[str, str]]:
+    """What to run next, and what each does. In a checkout the commands go through ``uv run``
+    and read the repository's sample recordings; an installed wheel has neither, so its steps
+    use ``dflog`` and the viewer it brings, and the study spec inside the package, whose rooms
+    the study simulates."""
+    from dflog.world.environments import PACKAGED, STUDY_SPEC
+
+    if PACKAGED:
+        return [(f"dflog view {recording} --spawn", "open the view in the native viewer"),
+                (f"dflog view {recording} --serve", "or in a browser"),
+                (f"dflog study {STUDY_SPEC} --out study/",
+                 "the paired study behind the README's results (simulates its rooms)"),
+                ("dflog simulate env2 --out env2.mcap --duration 600", "a 10-minute drive"),
+                ("dflog --help", "every command")]
+    return [(f"uv run rerun {rrd}", "open the view in the native viewer"),
+            (f"uv run dflog view {recording} --serve", "or in a browser"),
+            ("uv run dflog metrics recordings/ --out table1.md",
+             "Table 1 and blueprint metrics, all six rooms"),
+            ("uv run dflog study recordings/paper-study.toml --out study/",
+             "the paired study behind the README's results"),
+            ("uv run dflog simulate env2 --out env2.mcap --duration 600", "a 10-minute drive"),
+            ("uv run dflog --help", "every command")]
+
+
 def run(args: argparse.Namespace) -> int:
     from analysis.build import BuildConfig, build_maps
     from dflog.app.commands import info
@@ -112,14 +136,7 @@ def run(args: argparse.Namespace) -> int:
              (f"{maps_dir}/", "each grid as map_server YAML + PGM, .npy and .npz; grids.mcap "
                               "over time"),
              (str(rrd), "the Rerun view")]
-    steps = [(f"uv run rerun {rrd}", "open the view in the native viewer"),
-             (f"uv run dflog view {recording} --serve", "or in a browser"),
-             ("uv run dflog metrics recordings/ --out table1.md",
-              "Table 1 and blueprint metrics, all six rooms"),
-             ("uv run dflog study recordings/paper-study.toml --out study/",
-              "the paired study behind the README's results"),
-             ("uv run dflog simulate env2 --out env2.mcap --duration 600", "a 10-minute drive"),
-             ("uv run dflog --help", "every command")]
+    steps = _next_steps(recording, rrd)
     width = max(len(path) for path, _ in files)
     for path, what in files:
         print(f"  {path:<{width}}  {what}")
