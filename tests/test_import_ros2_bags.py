@@ -103,10 +103,13 @@ def test_the_shipped_sample_imports_as_itself(tmp_path: Path) -> None:
         assert original.poses(topic).equals(back.poses(topic))
     assert original.sonar().equals(back.sonar())
     assert np.array_equal(original.scans().ranges, back.scans().ranges, equal_nan=True)
-    # stations and all; the one note says the recording's own /tf was kept, as it was
+    # stations and all; the notes name the pose sources and say the recording's own /tf was
+    # kept, as it was
     events = back.events()
     noted = events["name"] == "dflog.import"
     assert events.filter(noted)["msg"].to_list() == [
+        "/pose: /pose (geometry_msgs/PoseStamped in map: corrected)",
+        "/pose/truth: /pose/truth (geometry_msgs/PoseStamped in map: corrected)",
         "/tf: the bag's own (/tf), kept as it is; /pose drives no /tf"]
     assert original.events().equals(events.filter(~noted))
     assert list(original.messages(["/tf"])) == list(back.messages(["/tf"]))

@@ -53,7 +53,7 @@ import math
 import os
 import struct
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -87,17 +87,34 @@ from dflog.world.files import check_regular
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import compose, compose_arrays
 from recorders.importers import ImportSummary
+from recorders.importers.bag_poses import (
+    POSE_TYPES,
+    TfPoses,
+    assign_pose_channels,
+    describe_sources,
+    pose_frame,
+    pose_kind,
+    pose_message,
+)
+from recorders.importers.bag_rings import (
+    SONAR_ARRAY_TYPE,
+    array_ranges,
+    array_sonars,
+    at_origin,
+    fitting_rings,
+)
 
-SCAN, SONAR, RING, POSE, TF, EVENTS = (
-    "laser scans", "sonar readings", "sonar rings", "poses", "transforms", "events")
+SCAN, SONAR, RING, ARRAY, POSE, TF, EVENTS = (
+    "laser scans", "sonar readings", "sonar rings", "sonar arrays", "poses", "transforms",
+    "events")
 # Normalised type name (no "/msg/") -> kind of reading.
 KIND_OF_TYPE = {
     "sensor_msgs/LaserScan": SCAN,
     "sensor_msgs/Range": SONAR,
     "sensor_msgs/PointCloud": RING,
     "sensor_msgs/PointCloud2": RING,
-    "nav_msgs/Odometry": POSE,
-    "geometry_msgs/PoseStamped": POSE,
+    SONAR_ARRAY_TYPE: ARRAY,
+    **dict.fromkeys(POSE_TYPES, POSE),
     "tf2_msgs/TFMessage": TF,
     "tf/tfMessage": TF,
     "rcl_interfaces/Log": EVENTS,
@@ -157,10 +174,14 @@ def parse_mapping(items: Iterable[str]) -> dict[str, str]:
     return mapping
 
 
-def plan_topics(topics: list[BagTopic], mapping: dict[str, str],
-                summary: ImportSummary) -> dict[str, str]:
+def plan_topics(topics: list[BagTopic], mapping: dict[str, str], summary: ImportSummary,
+                pose_frames: dict[str, str] | None = None,
+                pose_taken: bool = False) -> dict[str, str]:
     """{bag topic: dflog channel} of the readings to import (TF topics map to /tf_static, a
-    ring to ``/sonar``). Skipped topics are counted in ``summary`` and named in its notes."""
+    ring to ``/sonar``). Pose topics left by the first two rules are placed by their frames
+    (``pose_frames``, corrected over raw: ``assign_pose_channels``); ``pose_taken``: ``/pose``
+    is another source's (the /tf chain's). Skipped topics are counted in ``summary`` and named
+    in its notes."""
     by_name = {t.topic: t for t in topics}
     plan: dict[str, str] = {}
     for topic, channel in mapping.items():
@@ -173,11 +194,11 @@ def plan_topics(topics: list[BagTopic], mapping: dict[str, str],
             raise DflogError(f"--map {topic}={channel}: {channel} is no dflog channel (expected "
                              f"/scan[/name], /sonar/<name>, /sonar (a PointCloud ring), "
                              f"/pose[/name], /tf_static or /events)")
-        if wanted != kind:
+        if wanted != kind and not (wanted == RING and kind == ARRAY):
             raise DflogError(f"--map {topic}={channel}: {topic} carries "
                              f"{by_name[topic].msgtype}, but {channel} takes {wanted}")
         plan[topic] = channel
-    taken: set[str] = set()
+    taken: set[str] = {contract.POSE} if pose_taken else set()
     for channel in plan.values():
         if channel in taken and channel != contract.TF_STATIC:
             raise DflogError(f"--map: two topics map to {channel}")
@@ -190,6 +211,8 @@ def plan_topics(topics: list[BagTopic], mapping: dict[str, str],
             plan[bag_topic.topic] = (contract.TF_STATIC if bag_topic.kind == TF
                                      else bag_topic.topic)
             taken.add(bag_topic.topic)
+    poses = [t.topic for t in rest if t.topic not in plan and t.kind == POSE]
+    plan |= assign_pose_channels(poses, pose_frames or {}, taken)
     unmapped = []
     for bag_topic in rest:
         if bag_topic.topic in plan:
@@ -219,7 +242,8 @@ def _default_channel(bag_topic: BagTopic, taken: set[str]) -> str | None:
             if contract.sonar_topic(name) not in taken:
                 return contract.sonar_topic(name)
         return None
-    first_choice = {SCAN: contract.SCAN, POSE: contract.POSE, RING: RING_CHANNEL}.get(kind or "")
+    first_choice = {SCAN: contract.SCAN, RING: RING_CHANNEL, ARRAY: RING_CHANNEL}.get(
+        kind or "")
     return first_choice if first_choice not in taken else None
 
 
@@ -236,8 +260,9 @@ def _stamp_ns(header: Any) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def convert(kind: str, ros: Any) -> Message:
-    """A decoded ROS message as the dflog message of its kind (not for transforms or rings)."""
+def convert(kind: str, ros: Any, log_time_ns: int) -> Message:
+    """A decoded ROS message as the dflog message of its kind (not for transforms or rings);
+    ``log_time_ns`` stamps what has no header (a Pose2D)."""
     if kind == SCAN:
         return LaserScan(_stamp_ns(ros.header), ros.header.frame_id, ros.angle_min,
                          ros.angle_max, ros.angle_increment, ros.time_increment, ros.scan_time,
@@ -247,10 +272,7 @@ def convert(kind: str, ros: Any) -> Message:
         return Range(_stamp_ns(ros.header), ros.header.frame_id, ros.radiation_type,
                      ros.field_of_view, ros.min_range, ros.max_range, ros.range)
     if kind == POSE:
-        pose = ros.pose.pose if hasattr(ros.pose, "pose") else ros.pose  # Odometry nests it
-        p, q = pose.position, pose.orientation
-        return PoseStamped(_stamp_ns(ros.header), ros.header.frame_id, p.x, p.y, p.z,
-                           q.x, q.y, q.z, q.w)
+        return pose_message(ros, log_time_ns)
     if kind == EVENTS:
         return Log(int(ros.stamp.sec) * 1_000_000_000 + int(ros.stamp.nanosec), ros.level,
                    ros.name, ros.msg, ros.file, ros.function, ros.line)
@@ -345,8 +367,9 @@ def fit_ring(points: np.ndarray, topic: str) -> tuple[list[Mount], list[str]]:
         own = points[:, index, :]
         own = own[np.isfinite(own).all(axis=1) & (np.hypot(own[:, 0], own[:, 1]) > 0)]
         if own.shape[0] == 0:
-            raise DflogError(f"{topic}: sonar {index + 1} has no point to place it by; give the "
-                             f"ring with --rig")
+            raise DflogError(f"{topic}: sonar {index + 1} has no point to place it by (none "
+                             f"but at the origin: disabled) and the ring fits no built-in rig; "
+                             f"give the ring with --rig")
         centre = own.mean(axis=0)
         _, spread, axes = np.linalg.svd(own - centre, full_matrices=False)
         if own.shape[0] < 2 or spread[0] / math.sqrt(own.shape[0]) < RING_MIN_SPREAD_M:
@@ -370,22 +393,23 @@ def fit_ring(points: np.ndarray, topic: str) -> tuple[list[Mount], list[str]]:
 
 def ring_ranges(points: np.ndarray, sonars: tuple[SonarSpec, ...]) -> np.ndarray:
     """Each sonar's reading from its point (n, 2, base frame): the distance from its mount;
-    +inf within ``NO_ECHO_TOLERANCE_M`` of its maximum range, NaN at zero."""
+    +inf within ``NO_ECHO_TOLERANCE_M`` of its maximum range."""
     mounts = np.array([(s.mount.x, s.mount.y) for s in sonars])
     ranges = np.hypot(points[:, 0] - mounts[:, 0], points[:, 1] - mounts[:, 1])
     maxima = np.array([s.max_range for s in sonars])
     ranges[ranges >= maxima - NO_ECHO_TOLERANCE_M] = np.inf
-    ranges[np.hypot(points[:, 0], points[:, 1]) == 0] = np.nan
     return ranges
 
 
 @dataclass
 class Ring:
-    """The PointCloud ring being imported: its topic, its frame's mount, its sonars."""
+    """The ring being imported: its topic, its frame's mount, its sonars; ``array``: a
+    SonarArray of ranges, not a PointCloud of echoes."""
 
     topic: str
     frame_mount: Mount
     sonars: tuple[SonarSpec, ...] = ()
+    array: bool = False
 
 
 # ---------------------------------------------------------------------------------------------
@@ -555,15 +579,23 @@ def _refuse_corrupt(path: Path) -> None:
 
 def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[str],
                   mapping: dict[str, str] | None = None, rig: Rig | None = None,
-                  base_frame: str = DEFAULT_BASE_FRAME, force: bool = False) -> ImportSummary:
-    """Convert a ROS 1 or ROS 2 bag into a recording at ``out_path``; returns what was done."""
+                  base_frame: str = DEFAULT_BASE_FRAME, force: bool = False,
+                  pose_from_tf: str | None = None) -> ImportSummary:
+    """Convert a ROS 1 or ROS 2 bag into a recording at ``out_path``; returns what was done.
+    ``pose_from_tf``: ``/pose`` is the base frame's pose in that frame through the bag's
+    ``/tf`` (as it is, without the flag, when the bag has no pose topic)."""
     bag_path, out_path = Path(bag_path), Path(out_path)
     summary = ImportSummary(str(bag_path))
     with Bag(bag_path) as bag:
         topics = bag.topics()
         by_name = {t.topic: t for t in topics}
         kinds = {t.topic: t.kind for t in topics}
-        plan = plan_topics(topics, mapping or {}, summary)
+        frames = {t.topic: pose_frame(ros) for t in topics if t.kind == POSE
+                  for _, ros, _ in bag.decoded([t], limit=1)}
+        if pose_from_tf and contract.POSE in (mapping or {}).values():
+            raise DflogError(f"--pose-from-tf {pose_from_tf}: /pose would be the /tf chain's, "
+                             f"but --map sends a topic to /pose")
+        plan = plan_topics(topics, mapping or {}, summary, frames, bool(pose_from_tf))
         sensor_topics = [by_name[topic] for topic in plan if kinds[topic] != TF]
         kept_tf = _bag_tf(plan, kinds, mapping or {})
         if not sensor_topics:
@@ -571,9 +603,15 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
             raise DflogError(f"{bag_path}: no topic to import (its topics: {listed}); expected "
                              f"LaserScan, Range, PointCloud, Odometry or PoseStamped topics")
         tree = TransformTree()
-        for topic, ros, _ in bag.decoded([by_name[t] for t in plan if kinds[t] == TF]):
+        # the /tf chain gives /pose when asked, or when no pose topic does
+        chain = TfPoses(base_frame) if pose_from_tf or contract.POSE not in plan.values() \
+            else None
+        for topic, ros, log_time in bag.decoded([by_name[t] for t in plan if kinds[t] == TF]):
             tree.add(ros)
             summary.read[f"{topic} ({TF})"] += 1
+            if chain is not None:
+                chain.add(topic, ros, log_time, tree)
+        tf_poses = _tf_poses(chain, tree, pose_from_tf, summary)
         first: dict[str, list[Any]] = {}
         for topic, channel in plan.items():
             if channel_kind(channel) in (SCAN, SONAR):
@@ -584,22 +622,34 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
             if ring is not None:  # the parsed rig's own specs (the ring's are its last sonars)
                 ring.sonars = rig.sonars[len(rig.sonars) - len(ring.sonars):]
         else:
+            rig = _with_bag_laser(rig, tree, first, plan, summary)
             _check_frames(rig, first, plan)
         extra = _extra_lasers(rig, tree, first, plan)
-        pose_topics = [f"{t} ({by_name[t].msgtype})" for t, c in plan.items()
-                       if c == contract.POSE]
+        sources = [(channel, topic, short_type(by_name[topic].msgtype), frames[topic])
+                   for topic, channel in plan.items() if kinds[topic] == POSE]
+        if tf_poses is not None:
+            sources.insert(0, (contract.POSE, tf_poses[2], "/tf", tf_poses[0]))
+        for channel, source, msgtype, frame in sources:
+            summary.notes.append(f"{channel}: {source} ({msgtype} in {frame}: "
+                                 f"{pose_kind(frame)})")
         if kept_tf:
             summary.notes.append(f"/tf: the bag's own ({', '.join(kept_tf)}), kept as it is; "
                                  f"{rig.odometry.topic} drives no /tf")
         session = {"environment": bag_path.stem, "source": "ros1" if bag.ros1 else "ros2",
-                   "source_file": bag_path.name, "poses": ", ".join(pose_topics) or "none"}
+                   "source_file": bag_path.name, "poses": describe_sources(sources)}
         with output_file(out_path, force) as partial, \
                 RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
                             chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
                             chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
             started = False
+            pending = iter(tf_poses[1] if tf_poses is not None else ())
+            chain_pose = next(pending, None)
             for topic, ros, log_time in bag.decoded(
                     sensor_topics + [by_name[topic] for topic in kept_tf]):
+                while chain_pose is not None and chain_pose[0] <= log_time:  # in log-time order
+                    _write_pose(writer, rig, chain_pose[1], chain_pose[0], bool(kept_tf),
+                                summary)
+                    chain_pose = next(pending, None)
                 if not started:
                     writer.write(contract.TF_STATIC, static_transforms(rig, log_time, extra),
                                  log_time)
@@ -613,20 +663,48 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
                     summary.written[contract.TF] += 1
                     continue
                 summary.read[f"{topic} ({kinds[topic]})"] += 1
-                if kinds[topic] == RING:
+                if kinds[topic] in (RING, ARRAY):
                     assert ring is not None
                     _write_ring(writer, ring, ros, log_time, summary)
                     continue
-                message = convert(kinds[topic], ros)
+                message = convert(kinds[topic], ros, log_time)
+                if isinstance(message, PoseStamped):
+                    _write_pose(writer, rig, message, log_time, bool(kept_tf), summary,
+                                plan[topic])
+                    continue
                 writer.write(plan[topic], message, log_time)
                 summary.written[plan[topic]] += 1
-                if plan[topic] == rig.odometry.topic and not kept_tf:
-                    assert isinstance(message, PoseStamped)
-                    writer.write(contract.TF, pose_transform(message, rig.base_frame), log_time,
-                                 publish_time_ns=message.stamp_ns)
-                    summary.written[contract.TF] += 1
+            for log_time, pose in ([chain_pose] if chain_pose else []) + list(pending):
+                _write_pose(writer, rig, pose, log_time, bool(kept_tf), summary)
             writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
+
+
+def _tf_poses(chain: TfPoses | None, tree: TransformTree, asked: str | None,
+              summary: ImportSummary) -> tuple[str, list[tuple[int, PoseStamped]], str] | None:
+    """The /tf chain's poses for ``/pose`` (its frame, the poses, the chain as text), None when
+    they are not wanted or, unasked, no chain connects (noted)."""
+    if chain is None:
+        return None
+    found = chain.poses(tree, asked)
+    if found is None:
+        summary.notes.append(f"no pose topic, and the bag's /tf connects none of "
+                             f"{', '.join(chain.fixed_frames)} to {chain.base_frame}: no /pose")
+        return None
+    summary.read[f"{found[2]} (the /tf chain's poses)"] += len(found[1])
+    return found
+
+
+def _write_pose(writer: RecordingWriter, rig: Rig, pose: PoseStamped, log_time: int,
+                kept_tf: bool, summary: ImportSummary, channel: str = contract.POSE) -> None:
+    """One pose on ``channel``; on the rig's pose channel followed by its /tf (pose frame ->
+    base frame) unless the bag's own /tf is kept."""
+    writer.write(channel, pose, log_time)
+    summary.written[channel] += 1
+    if channel == rig.odometry.topic and not kept_tf:
+        writer.write(contract.TF, pose_transform(pose, rig.base_frame), log_time,
+                     publish_time_ns=pose.stamp_ns)
+        summary.written[contract.TF] += 1
 
 
 def _bag_tf(plan: dict[str, str], kinds: dict[str, str | None],
@@ -658,9 +736,19 @@ def _ring(bag: Bag, by_name: dict[str, BagTopic], plan: dict[str, str], tree: Tr
     first = next(bag.decoded([by_name[topic]], limit=1), None)
     if first is None:
         return None
+    if not hasattr(first[1], "points") and not hasattr(first[1], "data"):  # a SonarArray
+        ring = Ring(topic, Mount(0.0, 0.0, 0.0), array=True)
+        ring.sonars = array_sonars(topic, len(first[1].ranges), _rig_ring(
+            rig, bag, by_name, plan) if rig else (), rig.name if rig else None)
+        summary.notes.append(f"{topic}: range i of each {SONAR_ARRAY_TYPE} is the rig's sonar "
+                             f"i ({', '.join(s.name for s in ring.sonars)})")
+        return ring
     cloud_frame = first[1].header.frame_id
     ring = Ring(topic, mount_of(tree, base_frame, cloud_frame, topic, summary))
     size = cloud_size(first[1])
+    raws = [cloud_points(ros) for _, ros, _ in bag.decoded([by_name[topic]])
+            if cloud_size(ros) == size]
+    _note_disabled(topic, np.stack(raws), summary)
     if rig is not None:
         ring.sonars = _rig_ring(rig, bag, by_name, plan)
         if len(ring.sonars) != size:
@@ -670,9 +758,16 @@ def _ring(bag: Bag, by_name: dict[str, BagTopic], plan: dict[str, str], tree: Tr
                              f"({', '.join(s.name for s in ring.sonars)}); a reading is the "
                              f"distance from its mount")
         return ring
-    clouds = [_in_base(cloud_points(ros), ring.frame_mount)
-              for _, ros, _ in bag.decoded([by_name[topic]]) if cloud_size(ros) == size]
-    points = np.stack(clouds)
+    points = np.stack([_in_base(raw, ring.frame_mount) for raw in raws])
+    points[at_origin(np.stack(raws))] = np.nan  # a disabled sonar's point is no echo
+    fitting = fitting_rings(points)
+    if fitting:
+        name, ring.sonars = fitting[0]
+        summary.notes.append(
+            f"{topic}: a ring of {size} sonars that fits the built-in rig {name} (ARIA's "
+            f"geometry; also: {', '.join(n for n, _ in fitting[1:]) or 'none'}): every point "
+            f"lies on its sonar's ray; its mounts, beta and ranges are used")
+        return ring
     mounts, notes = fit_ring(points, topic)
     summary.notes += notes
     sonars = []
@@ -694,6 +789,32 @@ def _ring(bag: Bag, by_name: dict[str, BagTopic], plan: dict[str, str], tree: Tr
         f"--rig); beta {RING_BETA_DEG:g} deg; a sonar's largest reading, when it repeats, is "
         f"its maximum range and a no-echo")
     return ring
+
+
+def _note_disabled(topic: str, raws: np.ndarray, summary: ImportSummary) -> None:
+    """Note once which sonars of the ring (``raws``: messages, sonars, 2) report the origin."""
+    off = at_origin(raws).sum(axis=0)
+    if off.any():
+        named = ", ".join(f"{i + 1}" for i in np.flatnonzero(off))
+        summary.notes.append(f"{topic}: points at (0, 0, 0), as RosAria publishes a disabled "
+                             f"sonar, are no readings and skipped ({int(off.sum())} points, "
+                             f"of sonars {named})")
+
+
+def _with_bag_laser(rig: Rig, tree: TransformTree, first: dict[str, list[Any]],
+                    plan: dict[str, str], summary: ImportSummary) -> Rig:
+    """A given rig without a laser (a built-in one) takes the bag's ``/scan`` laser as the bag
+    describes it: its mount from the transforms, its steps from its first scan."""
+    topic = next((t for t, c in plan.items() if c == contract.SCAN and first.get(t)), None)
+    if rig.laser is not None or topic is None:
+        return rig
+    ros = first[topic][0]
+    laser = _laser_spec(ros, first[topic], ros.header.frame_id,
+                        mount_of(tree, rig.base_frame, ros.header.frame_id, topic, summary))
+    summary.notes.append(f"rig {rig.name!r} has no laser: {topic}'s (frame "
+                         f"{ros.header.frame_id}) is taken from the bag, mounted by its /tf")
+    return parse_rig(replace(rig, laser=laser).to_toml(), source=f"rig {rig.name!r} with the "
+                                                                 f"bag's laser")
 
 
 def _rig_ring(rig: Rig, bag: Bag, by_name: dict[str, BagTopic],
@@ -719,14 +840,25 @@ def _ring_maximum(reach: np.ndarray, name: str, summary: ImportSummary) -> float
 
 def _write_ring(writer: RecordingWriter, ring: Ring, ros: Any, log_time: int,
                 summary: ImportSummary) -> None:
-    """One Range reading per sonar from one PointCloud of the ring."""
-    if cloud_size(ros) != len(ring.sonars):
-        summary.skip(f"{ring.topic} messages with other than {len(ring.sonars)} points",
-                     f"{ring.topic} at log time {log_time}: {cloud_size(ros)} points")
+    """One Range reading per sonar from one PointCloud (or SonarArray) of the ring; a disabled
+    sonar's point (at the origin) is skipped, counted."""
+    size = len(ros.ranges) if ring.array else cloud_size(ros)
+    if size != len(ring.sonars):
+        summary.skip(f"{ring.topic} messages with other than {len(ring.sonars)} "
+                     f"{'ranges' if ring.array else 'points'}",
+                     f"{ring.topic} at log time {log_time}: {size}")
         return
     stamp = _stamp_ns(ros.header)
-    ranges = ring_ranges(_in_base(cloud_points(ros), ring.frame_mount), ring.sonars)
-    for spec, reading in zip(ring.sonars, ranges.tolist(), strict=True):
+    if ring.array:
+        ranges, disabled = array_ranges(ros.ranges), np.zeros(size, bool)
+    else:
+        raw = cloud_points(ros)
+        ranges, disabled = ring_ranges(_in_base(raw, ring.frame_mount), ring.sonars), \
+            at_origin(raw)
+    for spec, reading, off in zip(ring.sonars, ranges.tolist(), disabled, strict=True):
+        if off:
+            summary.skipped[f"{ring.topic} points at (0, 0, 0) (disabled sonars)"] += 1
+            continue
         writer.write(spec.topic, Range(stamp, spec.frame_id, ULTRASOUND, spec.field_of_view,
                                        spec.min_range, spec.max_range, reading), log_time)
         summary.written[spec.topic] += 1

@@ -42,6 +42,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         bag.add_argument("--base-frame", default="base_link",
                          help="the robot frame the sensor mounts are taken from (default "
                               "base_link)")
+        bag.add_argument("--pose-from-tf", metavar="FRAME",
+                         help="/pose is the base frame's pose in FRAME (map or odom) through "
+                              "the bag's /tf, the pose topics become /pose/<name> (without "
+                              "it, /tf gives /pose only to a bag without a pose topic)")
     table = formats.add_parser(
         "table", help="a text log described by a TOML mapping (docs/rig.md)",
         description="Convert a text sonar/pose log into a recording, as MAPPING.toml says.")
@@ -70,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
 
         rig = load_rig(args.rig) if args.rig else None
         summary = import_rosbag(args.bag, args.out, parse_mapping(args.map), rig=rig,
-                                base_frame=args.base_frame, force=args.force)
+                                base_frame=args.base_frame, force=args.force,
+                                pose_from_tf=args.pose_from_tf)
     print(summary.report())
     print(f"wrote {args.out}")
     return 0

@@ -5,7 +5,8 @@ median time between its messages). Ranges are named as the build names them
 (``analysis.sync.classify_ranges``): an echo, a no-echo (at or beyond the maximum range, or
 +inf: a no-return the build maps as free space), too close (below the minimum) or invalid (NaN).
 Poses: each pose channel with its frames, and where the poses come from (the session's
-``poses``, the rig's odometry source). An importer's counts (metadata ``dflog.import``): what
+``poses``: for a bag, each pose channel's source and whether it is raw odometry or corrected;
+the rig's odometry source). An importer's counts (metadata ``dflog.import``): what
 it read, repaired and skipped.
 
 Problems are what would spoil an analysis: channels without messages, log times going
@@ -297,7 +298,10 @@ def _field(label: str, lines: list[str], whole: int | None = None) -> list[str]:
 def _poses_lines(poses: dict[str, Any]) -> list[str]:
     lines = [f"{topic}: {info['messages']} in frame {', '.join(info['frames'])}"
              for topic, info in poses["topics"].items()]
-    origin = [f"from {poses['from']}"] if poses["from"] else []
+    # a bag's import names each pose channel's source, raw or corrected, "; " between them
+    sources = poses["from"].split("; ") if poses["from"] else []
+    lines += [f"from {source}" for source in sources[:-1]]
+    origin = [f"from {sources[-1]}"] if sources else []
     if poses["rig_odometry"]:
         origin.append(f"rig odometry source {poses['rig_odometry']}")
     return [*lines, "; ".join(origin)] if origin else lines
