@@ -332,3 +332,41 @@ def test_a_sonar_array_needs_a_rig_of_its_count(tmp_path: Path,
     assert main(["import", "rosbag", str(bag), "--out", str(out), "--rig", "pioneer-9"]) == 3
     assert "known" not in capsys.readouterr().err  # the rig's own line, tested with the rigs
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p2os.bag"]
+
+
+def test_pose2d_is_stamped_at_its_log_time(tmp_path: Path) -> None:
+    store = get_typestore(Stores.ROS1_NOETIC)
+    path = tmp_path / "pose2d.bag"
+    with Writer1(path) as writer:
+        pose = writer.add_connection("/pose2d", "geometry_msgs/msg/Pose2D", typestore=store)
+        scan = writer.add_connection("/scan", "sensor_msgs/msg/LaserScan", typestore=store)
+        for k in range(3):
+            t = T0 + k * 100_000_000
+            writer.write(pose, t + 7, store.serialize_ros1(store.types["geometry_msgs/msg/Pose2D"](
+                x=0.1 * k, y=0.0, theta=0.2 * k), "geometry_msgs/msg/Pose2D"))
+            header = store.types["std_msgs/msg/Header"](
+                seq=0, stamp=store.types["builtin_interfaces/msg/Time"](sec=t // 10**9,
+                                                                        nanosec=t % 10**9),
+                frame_id="laser")
+            writer.write(scan, t + 9, store.serialize_ros1(store.types["sensor_msgs/msg/LaserScan"](
+                header=header, angle_min=-0.1, angle_max=0.1, angle_increment=0.1,
+                time_increment=0.0, scan_time=0.1, range_min=0.02, range_max=8.0,
+                ranges=np.ones(3, np.float32), intensities=np.zeros(0, np.float32)),
+                "sensor_msgs/msg/LaserScan"))
+    summary = import_rosbag(path, tmp_path / "pose2d.mcap")
+    poses = open_recording(tmp_path / "pose2d.mcap").poses()
+    assert poses["stamp_ns"].to_list() == [T0 + k * 100_000_000 + 7 for k in range(3)]
+    assert poses["theta"].to_list() == pytest.approx([0.0, 0.2, 0.4])
+    assert "/pose: /pose2d (geometry_msgs/Pose2D in odom: raw odometry)" in summary.notes
+
+
+def test_dflog_info_names_each_pose_source(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    bag = Robot(tmp_path / "both.bag", ROSARIA | {"/RosAria/pose"}).write()
+    import_rosbag(bag, tmp_path / "both.mcap")
+    assert main(["info", str(tmp_path / "both.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert ("             from /pose = /amcl_pose (geometry_msgs/PoseWithCovarianceStamped in\n"
+            "             map: corrected)\n"
+            "             from /pose/pose = /RosAria/pose (nav_msgs/Odometry in odom: raw\n"
+            "             odometry); rig odometry source imported\n") in out
