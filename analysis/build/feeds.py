@@ -62,8 +62,9 @@ class SonarFeed:
         self.lgm, self.next_row = lgm, 0
         self.stamp_ns = table["stamp_ns"].to_numpy()
         self.range_m = table["range_m"].to_numpy().astype(np.float64)
-        frames, self.which = np.unique(table["frame_id"].to_numpy().astype(str),
-                                       return_inverse=True)
+        self.frames, self.which = np.unique(table["frame_id"].to_numpy().astype(str),
+                                            return_inverse=True)
+        frames = self.frames
         unmounted = Sensor(0.0, 0.0, 0.0, math.nan, math.nan, None)
         self.sensors = [sonars.get(f, unmounted) for f in frames]
         per_row = {key: np.array([getattr(s, key) for s in self.sensors])[self.which]

@@ -117,6 +117,9 @@ class LiveMapper:
         self._scans: list[tuple[int, LaserScan]] = []
         self.track: PoseTrack | None = None
         self.mapped = 0  # readings (sonar readings and laser scans) through the feeds
+        # what the last advance fed, for a view to draw: sonar feeds, and (scans, laser) pairs
+        self.fed_sonar: list[SonarFeed] = []
+        self.fed_scans: list[tuple[LaserScans, Sensor]] = []
         self.last_stamp_ns: int | None = None
         self.finished = False
 
@@ -165,6 +168,7 @@ class LiveMapper:
     def _map(self, final: bool) -> int:
         if self.finished or not self._poses:
             return 0
+        self.fed_sonar, self.fed_scans = [], []
         stamps, x, y, theta = (np.array(column) for column in zip(*self._poses, strict=True))
         self.track = track = PoseTrack(stamps.astype(np.int64), x, y, theta, self._gap_ns)
         updates: list[tuple[int, int, Any]] = []
@@ -196,6 +200,7 @@ class LiveMapper:
         feed = SonarFeed(self._step(track, table), self.sonar_lgm, counts)
         for reason, count in counts.items():
             self.counts.sonar[reason] += count
+        self.fed_sonar.append(feed)
         return [(stamp, 0, apply) for stamp, apply in feed.until(table.height)]
 
     def _laser_updates(self, track: PoseTrack, final: bool) -> list[tuple[int, int, Any]]:
@@ -215,6 +220,8 @@ class LiveMapper:
             for j in feed.load(scans):
                 if feed.placed[j]:
                     updates.append((int(scans.stamp_ns[j]), 1, feed.updater(j)))
+            if feed.sensor is not None:
+                self.fed_scans.append((scans, feed.sensor))
         return updates
 
     # -- out -------------------------------------------------------------------------------
@@ -223,6 +230,11 @@ class LiveMapper:
     def waiting(self) -> int:
         """Readings received that the pose track does not cover yet."""
         return len(self._sonar_rows) + len(self._scans)
+
+    @property
+    def mounts(self) -> dict[str, tuple[float, float, float]]:
+        """Sensor frame -> mount in the base frame, as known so far (rig, /tf_static)."""
+        return self._mounts
 
     def frame(self) -> GridFrame | None:
         """The frame holding every tile of both LGMs, None before the first mapped reading."""

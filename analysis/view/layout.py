@@ -17,6 +17,7 @@ Entity tree (every metric quantity in metres, in the map frame, under ``/world``
     /metrics/match/<grid>       MATCH score of each grid as the map grows
     /metrics/table1/<block>/<map>  Table 1 block means, conventional and DF
     /log/events, /log/notes     the recording's events, and what the view could not show
+    /health/<channel>           messages per second of each channel (the live view)
 
 Timelines: ``time`` (the measurement time, header stamps) and ``step`` (the station number in a
 stop-and-go recording, else the number of range readings so far).
@@ -49,6 +50,7 @@ FUSED_3D_BLUEPRINT = "/world/fused_3d/blueprint"
 SONAR_RANGES = "/sonar_range"
 MATCH = "/metrics/match"
 TABLE1 = "/metrics/table1"
+HEALTH = "/health"
 EVENTS = "/log/events"
 NOTES = "/log/notes"
 
@@ -96,6 +98,10 @@ def sonar_cone(name: str) -> str:
 
 def sonar_range(name: str) -> str:
     return f"{SONAR_RANGES}/{name}"
+
+
+def health_series(channel: str) -> str:
+    return f"{HEALTH}{channel}"
 
 
 def match_series(grid: str) -> str:
@@ -155,6 +161,7 @@ class Contents:
     has_blueprint: bool
     has_table1: bool
     has_log: bool                   # events or notes
+    has_health: bool = False        # channel rates (the live view)
 
 
 def world_to_view() -> rr.Transform3D:
@@ -236,6 +243,10 @@ def default_layout(contents: Contents) -> rrb.Blueprint:
                                         origin=TABLE1, axis_x=_whole_recording(),
                                         axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
                                         plot_legend=rrb.PlotLegend("RightBottom")))
+    if contents.has_health:
+        plots.append(rrb.TimeSeriesView(name="Channel rates (messages/s)", origin=HEALTH,
+                                        axis_x=_whole_recording(),
+                                        plot_legend=rrb.PlotLegend("LeftTop")))
     if contents.has_log:
         plots.append(rrb.TextLogView(name="Events and notes", origin="/log",
                                      columns=_log_columns()))

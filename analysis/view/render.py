@@ -8,9 +8,11 @@ from __future__ import annotations
 import os
 import sys
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from urllib.parse import urlparse
 
 import numpy as np
 import rerun as rr
@@ -213,9 +215,9 @@ def write_view(recording: Recording | str | os.PathLike[str], out: str | os.Path
     return replace(report, out=path)
 
 
-def spawn_view(recording: Recording | str | os.PathLike[str], config: BuildConfig | None = None,
-               progress: ProgressCallback | None = None) -> ViewReport:
-    """Stream the view into a native viewer on SPAWN_PORT (started if none is running there).
+def spawn_viewer(stream: rr.RecordingStream, layout: rr.blueprint.Blueprint | None = None,
+                 ) -> None:
+    """Point ``stream`` at a native viewer on SPAWN_PORT (started if none is running there).
 
     DflogError when no viewer can run: a native viewer needs a display, and the SDK would
     otherwise wait for one forever.
@@ -225,18 +227,47 @@ def spawn_view(recording: Recording | str | os.PathLike[str], config: BuildConfi
         raise DflogError("no display for the native viewer (DISPLAY and WAYLAND_DISPLAY are "
                          "unset): expected a desktop session; write an .rrd (--out) or serve "
                          "the web viewer (--serve) instead")
-    plan = ViewPlan(recording, config, progress)
-    stream = rr.RecordingStream(APP_ID, recording_id=plan.recording_id())
-    rr.spawn(port=SPAWN_PORT, default_blueprint=plan.layout(), recording=stream,
+    rr.spawn(port=SPAWN_PORT, default_blueprint=layout, recording=stream,
              executable_path=rerun_executable())
     if not listening("127.0.0.1", SPAWN_PORT):
         raise DflogError(f"the native Rerun viewer did not start on port {SPAWN_PORT} (see its "
                          "messages above): write an .rrd (--out) or serve the web viewer "
                          "(--serve) instead")
+
+
+def connect_view(url: str) -> Callable[[rr.RecordingStream], None]:
+    """What points a stream at the viewer (or gRPC server) at ``url``, e.g.
+    ``rerun+http://127.0.0.1:9876/proxy``; DflogError now if nothing answers there."""
+    parsed = urlparse(url)
+    if parsed.scheme not in ("rerun", "rerun+http", "rerun+https") or not parsed.hostname:
+        raise DflogError(f"--connect {url}: expected a Rerun gRPC address such as "
+                         f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy")
+    port = parsed.port or SPAWN_PORT
+    if not listening(parsed.hostname, port):
+        raise DflogError(f"--connect {url}: no Rerun viewer answers at {parsed.hostname}:{port}")
+    return lambda stream: stream.connect_grpc(url)
+
+
+@contextmanager
+def rrd_output(out: str | os.PathLike[str], source: Path | None,
+               force: bool) -> Iterator[Path]:
+    """The partial file an .rrd is written to, renamed to ``out`` when the block succeeds."""
+    path = _rrd_path(out, source)
+    with output_file(path, force) as partial:
+        yield partial
+
+
+def spawn_view(recording: Recording | str | os.PathLike[str], config: BuildConfig | None = None,
+               progress: ProgressCallback | None = None) -> ViewReport:
+    """Stream the view into a native viewer on SPAWN_PORT (``spawn_viewer``)."""
+    plan = ViewPlan(recording, config, progress)
+    stream = rr.RecordingStream(APP_ID, recording_id=plan.recording_id())
+    spawn_viewer(stream, plan.layout())
     try:
         return plan.log(stream)
     finally:
         stream.disconnect()
 
 
-__all__ = ["APP_ID", "ViewPlan", "ViewReport", "default_snapshot", "spawn_view", "write_view"]
+__all__ = ["APP_ID", "ViewPlan", "ViewReport", "connect_view", "default_snapshot", "rrd_output",
+           "spawn_view", "spawn_viewer", "write_view"]

@@ -57,12 +57,18 @@ def check_port_free(bind: str, port: int, what: str) -> None:
                              f"available ({error.strerror}): expected a free port") from error
 
 
+def proxy_url(bind: str, grpc_port: int) -> str:
+    """The gRPC proxy's address, as the SDK connects to it and the web page reads from it."""
+    host = "127.0.0.1" if bind in _ANY_ADDRESS else bind
+    host = f"[{host}]" if ":" in host else host
+    return f"rerun+http://{host}:{grpc_port}/proxy"
+
+
 def viewer_url(bind: str, web_port: int, grpc_port: int) -> str:
     """The page to open: the web viewer, told where its gRPC proxy is."""
     host = "127.0.0.1" if bind in _ANY_ADDRESS else bind
     host = f"[{host}]" if ":" in host else host
-    proxy = f"rerun+http://{host}:{grpc_port}/proxy"
-    return f"http://{host}:{web_port}/?url={quote(proxy, safe='')}"
+    return f"http://{host}:{web_port}/?url={quote(proxy_url(bind, grpc_port), safe='')}"
 
 
 @dataclass
@@ -72,6 +78,7 @@ class WebViewer:
     process: subprocess.Popen[bytes]
     url: str
     log: IO[bytes]
+    proxy: str = ""  # where an SDK streams to it (``proxy_url``)
 
     def stop(self) -> None:
         """End the viewer and what it started (the ``rerun`` script runs the real binary as
@@ -113,10 +120,11 @@ def listening(host: str, port: int) -> bool:
         return False
 
 
-def start_web_viewer(rrd: str | os.PathLike[str], bind: str = DEFAULT_BIND,
+def start_web_viewer(rrd: str | os.PathLike[str] | None, bind: str = DEFAULT_BIND,
                      web_port: int = DEFAULT_WEB_PORT,
                      grpc_port: int = DEFAULT_GRPC_PORT) -> WebViewer:
-    """Serve ``rrd``: returns once both ports answer (DflogError if the server does not start
+    """Serve ``rrd``, or with None whatever an SDK streams to the gRPC port (``proxy_url``,
+    the live view): returns once both ports answer (DflogError if the server does not start
     within START_TIMEOUT_S)."""
     if web_port == grpc_port:
         raise DflogError(f"web viewer port and gRPC port are both {web_port}: expected two "
@@ -124,7 +132,7 @@ def start_web_viewer(rrd: str | os.PathLike[str], bind: str = DEFAULT_BIND,
     check_port_free(bind, web_port, "web viewer")
     check_port_free(bind, grpc_port, "gRPC")
     command = [rerun_executable(), "--web-viewer", "--bind", bind, "--port", str(grpc_port),
-               "--web-viewer-port", str(web_port), str(rrd)]
+               "--web-viewer-port", str(web_port), *([] if rrd is None else [str(rrd)])]
     # The viewer opens $BROWSER on start: "true" keeps it from launching one on a server.
     env = {**os.environ, "BROWSER": "true"}
     # The viewer's messages, shown if it fails to start; closed by WebViewer.stop().
@@ -141,7 +149,8 @@ def start_web_viewer(rrd: str | os.PathLike[str], bind: str = DEFAULT_BIND,
             raise DflogError(f"the Rerun web viewer exited with status {process.returncode}: "
                              f"{last[0] if last else 'no message'}")
         if listening(host, web_port) and listening(host, grpc_port):
-            return WebViewer(process, viewer_url(bind, web_port, grpc_port), log)
+            return WebViewer(process, viewer_url(bind, web_port, grpc_port), log,
+                             proxy_url(bind, grpc_port))
         time.sleep(0.2)
     WebViewer(process, "", log).stop()
     raise DflogError(f"the Rerun web viewer did not answer on ports {web_port} and {grpc_port} "

@@ -6,10 +6,19 @@ into the native viewer (--spawn), or serves the web viewer (--serve) on 127.0.0.
 says otherwise. Timelines: 'time' (when each reading was measured) and 'step' (the station of a
 stop-and-go recording, else the number of range readings so far).
 
+With --follow the view follows a recording that is still being written (a `dflog record`
+session, from a second shell or another machine's shared folder): every chunk the recorder
+closes (at least one a second) is read, mapped and shown, with each channel's rate and the
+sensors that fall silent. It ends when the session does (or, if the recorder dies, at the last
+complete chunk, saying so). --follow serves the web viewer unless --out, --spawn or --connect
+says otherwise; the maps then equal `dflog build` of the finished recording.
+
 examples:
   dflog view env1.mcap                      # writes env1.rrd
   dflog view env1.mcap --spawn
   dflog view env1.mcap --serve --port 9090  # then open the printed address
+  dflog view session.mcap --follow          # a session being recorded, in the browser
+  dflog view session.mcap --follow --connect rerun+http://laptop:9876/proxy
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ from analysis.view.serve import (
 )
 from dflog.app import interrupts
 from dflog.app.commands.options import add_map_options, build_options, snapshot_argument
+from dflog.errors import DflogError
 
 if TYPE_CHECKING:
     from analysis.view.render import ViewReport
@@ -46,6 +56,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
                       help="the .rrd to write (default: REC with the suffix .rrd)")
     sink.add_argument("--spawn", action="store_true", help="stream into the native viewer")
     sink.add_argument("--serve", action="store_true", help="serve the web viewer")
+    sink.add_argument("--connect", metavar="URL",
+                      help="stream into a Rerun viewer already running at URL, e.g. "
+                           "rerun+http://127.0.0.1:9876/proxy")
+    parser.add_argument("--follow", action="store_true",
+                        help="follow REC while another process writes it, updating the view as "
+                             "each chunk closes (default sink: --serve)")
+    parser.add_argument("--update-period", type=float, default=None, metavar="S",
+                        help="--follow: derive and show the maps every S seconds of wall time "
+                             "(default 1)")
     parser.add_argument("--force", action="store_true", help="replace the .rrd if it exists")
     parser.add_argument("--port", type=int, default=DEFAULT_WEB_PORT, metavar="P",
                         help=f"--serve: the web page's port (default {DEFAULT_WEB_PORT})")
@@ -62,6 +81,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.follow:
+        return _follow(args)
+    if args.connect or args.update_period is not None:
+        option = "--connect" if args.connect else "--update-period"
+        raise DflogError(f"{option} streams a view as the recording grows: expected --follow "
+                         "with it")
     from analysis.view.render import default_snapshot, spawn_view, write_view
     from dflog.recording.reader import open_recording
 
@@ -138,5 +163,67 @@ def _print_report(report: ViewReport, elapsed_s: float) -> None:
           f"{report.snapshots} snapshots of {', '.join(report.grids)}; {report.scans} scans, "
           f"{report.sonar_readings} sonar readings, {report.poses} poses, "
           f"{report.events} events, {elapsed_s:.1f} s{where}")
+    for note in report.notes:
+        print(f"  note: {note}")
+
+
+def _follow(args: argparse.Namespace) -> int:
+    """The live view: follow REC into the chosen sink (the web viewer by default)."""
+    import sys
+
+    from analysis.view.live import DEFAULT_UPDATE_PERIOD_S, follow
+    from analysis.view.render import connect_view, rrd_output, spawn_viewer
+
+    if args.snapshot is not None:
+        raise DflogError("--snapshot: a followed view draws the maps every --update-period "
+                         "seconds instead")
+    period = DEFAULT_UPDATE_PERIOD_S if args.update_period is None else args.update_period
+    if not 0 <= period < float("inf"):
+        raise DflogError(f"--update-period {period}: expected a non-negative number of seconds")
+    config = BuildConfig(**build_options(args))
+    path = Path(args.recording)
+
+    def waiting(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    started = time.perf_counter()
+    with ExitStack() as stack:
+        viewer = None
+        if args.out is not None:
+            out = stack.enter_context(rrd_output(args.out, path, args.force))
+            connect = lambda stream: stream.save(out)  # noqa: E731
+        elif args.spawn:
+            connect = spawn_viewer
+        elif args.connect:
+            connect = connect_view(args.connect)
+        else:
+            viewer = start_web_viewer(None, args.bind, args.port, args.grpc_port)
+            stack.callback(viewer.stop)
+            print(f"serving the live view at {viewer.url}  (Ctrl-C stops it)", flush=True)
+            connect = connect_view(viewer.proxy)
+        report = follow(path, connect, config, period, waiting)
+        _print_live_report(report, time.perf_counter() - started, args.out)
+        if viewer is not None:
+            print(f"the session has ended; still serving {viewer.url} (Ctrl-C stops it)",
+                  flush=True)
+            previous = signal.signal(signal.SIGTERM, _interrupt)
+            try:
+                viewer.wait()
+            except KeyboardInterrupt:
+                pass
+            finally:
+                signal.signal(signal.SIGTERM, previous)
+    return 0
+
+
+def _print_live_report(report: object, elapsed_s: float, out: Path | None) -> None:
+    how = ("finished" if report.finished else "stopped before the end" if report.stopped
+           else "left")
+    frame = report.frame
+    size = (f"{frame.width} x {frame.height} cells at {frame.resolution:g} m"
+            if frame is not None else "no map")
+    print(f"{report.source}: followed, {how}: {report.messages} messages, {report.mapped} "
+          f"readings mapped, {report.updates} updates, {size}, {elapsed_s:.1f} s"
+          + (f" -> {out}" if out is not None else ""))
     for note in report.notes:
         print(f"  note: {note}")
