@@ -9,15 +9,19 @@ definitions the bag carries, so any ROS 1 or ROS 2 definition of a type works. W
 | ``sensor_msgs/LaserScan`` | ``/scan`` (a second laser: ``/scan/<name>`` through ``--map``) |
 | ``sensor_msgs/Range`` | ``/sonar/<name>`` |
 | ``sensor_msgs/PointCloud(2)`` (a ring: RosAria's) | ``/sonar/s1`` ... ``/sonar/sN`` |
-| ``nav_msgs/Odometry``, ``geometry_msgs/PoseStamped`` | ``/pose`` (or ``/pose/<name>``) |
-| ``tf2_msgs/TFMessage``, ``tf/tfMessage`` (``/tf``, ``/tf_static``) | the rig, and ``/tf_static`` |
+| ``p2os_msgs/SonarArray`` (ranges, with ``--rig``) | ``/sonar/s1`` ... ``/sonar/sN`` |
+| ``nav_msgs/Odometry``, ``geometry_msgs/PoseStamped``, ``...WithCovarianceStamped``, ``Pose2D`` |
+  ``/pose`` or ``/pose/<name>`` (``bag_poses``) |
+| ``tf2_msgs/TFMessage``, ``tf/tfMessage`` (``/tf``, ``/tf_static``) | the rig, ``/tf_static``;
+  ``/pose`` from the chain when no pose topic gives it |
 | the bag's ``/tf`` (or a topic ``--map``-ped to it) | also ``/tf``, as it is |
 | ``rcl_interfaces/Log`` on ``/events`` | ``/events`` |
 
 Topics are matched in this order: ``--map TOPIC=CHANNEL`` first; then a topic already named as
 a dflog channel of its type keeps its name (a dflog recording imports as itself); then by type,
-in topic order: the first laser takes ``/scan``, the first odometry or pose topic ``/pose``, each
-Range topic ``/sonar/<last part of its name>``, the first point cloud topic the ring ``/sonar``.
+in topic order: the first laser takes ``/scan``, each Range topic ``/sonar/<last part of its
+name>``, the first point cloud or SonarArray topic the ring ``/sonar``; the pose topics by their
+frames, the first corrected one ``/pose`` and each other ``/pose/<name>`` (``bag_poses``).
 Every other topic is listed and skipped.
 
 The rig (unless ``--rig`` is given) is built from the bag: a sensor's mount is the chain of
@@ -33,11 +37,13 @@ the rig's order, and a reading is the distance from the sonar's mount to its poi
 the mounts come from the points (``fit_ring``): sonar i's points lie on one ray, whose direction
 is sonar i's yaw; the ray's closest point to the base origin stands for its mount (exact for a
 sonar whose axis passes through the centre, otherwise the ranges grow by the mount's offset along
-the axis: give the true mounts with ``--rig``). Beta is ``RING_BETA_DEG``; each sonar's largest
-reading is its maximum range when it comes ``NO_ECHO_MIN_REPEATS`` times (a no-echo is one fixed
-value; a farthest echo seldom repeats), else the maximum lies just beyond it. Either way a
-reading within ``NO_ECHO_TOLERANCE_M`` of the maximum is a no-echo (+inf, REP 117) and a reading
-of zero is invalid (NaN).
+the axis: give the true mounts with ``--rig``), unless the points fit a built-in rig's ring,
+whose mounts are then used (``bag_rings``: a RosAria Pioneer). Beta is ``RING_BETA_DEG``; each
+sonar's largest reading is its maximum range when it comes ``NO_ECHO_MIN_REPEATS`` times (a
+no-echo is one fixed value; a farthest echo seldom repeats), else the maximum lies just beyond
+it. Either way a reading within ``NO_ECHO_TOLERANCE_M`` of the maximum is a no-echo (+inf, REP
+117). A point at the cloud's origin is RosAria's disabled sonar: skipped and counted. A given
+rig without a laser (a built-in one) takes the bag's ``/scan`` laser as the bag describes it.
 
 ``/tf``: a bag that has one keeps it (every message, every transform, frame ids without a
 leading slash), so a player sees the bag's own tree; then the poses drive no ``/tf`` and a note

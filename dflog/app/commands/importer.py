@@ -19,7 +19,8 @@ from pathlib import Path
 
 from dflog.world.rig import load_rig
 
-BAG_HELP = "a ROS 1 .bag or ROS 2 bag (db3 or MCAP): LaserScan, Range, PointCloud, Odometry, /tf"
+BAG_HELP = ("a ROS 1 .bag or ROS 2 bag (db3 or MCAP): LaserScan, Range, PointCloud, "
+            "SonarArray, poses (Odometry, AMCL, PoseStamped, Pose2D), /tf")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
