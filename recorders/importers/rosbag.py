@@ -631,7 +631,8 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
             rig = _with_bag_laser(rig, tree, first, plan, summary)
             _check_frames(rig, first, plan)
         extra = _extra_lasers(rig, tree, first, plan)
-        sources = [(channel, topic, short_type(by_name[topic].msgtype), frames[topic])
+        sources = [(channel, topic, short_type(by_name[topic].msgtype),
+                    frames.get(topic, "no frame (no message)"))
                    for topic, channel in plan.items() if kinds[topic] == POSE]
         if tf_poses is not None:
             sources.insert(0, (contract.POSE, tf_poses[2], "/tf", tf_poses[0]))
