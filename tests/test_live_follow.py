@@ -18,9 +18,14 @@ import rerun as rr
 from support.view import read_rrd
 
 from analysis.build import BuildConfig, iter_build
+from analysis.live.mapper import LiveMapper
 from analysis.view.live import LiveView, live_recording_id, open_followed, read_header
 from analysis.view.log_grids import UNKNOWN_CLASS, grid_classes
+from analysis.view.serve import listening
+from dflog.recording.follow import FollowedRecording
 from dflog.recording.reader import open_recording
+from dflog.world.blueprint import parse_blueprint
+from dflog.world.rig import parse_rig
 
 pytestmark = pytest.mark.slow
 
@@ -153,3 +158,104 @@ def test_a_killed_recorder_ends_the_view_at_its_last_chunk(tmp_path: Path) -> No
     total = sum(c.message_count for c in open_recording(recovered).channels.values())
     assert 200 < report.messages <= total
     assert view.mapper.mapped > 0
+
+
+class Receiver:
+    """A Rerun gRPC server that saves what it receives to an .rrd (``rerun --save``), as an
+    operator's viewer would receive a live view."""
+
+    def __init__(self, port: int, rrd: Path) -> None:
+        rerun = Path(sys.executable).parent / "rerun"
+        self.url = f"rerun+http://127.0.0.1:{port}/proxy"
+        self.process = subprocess.Popen([str(rerun), "--bind", "127.0.0.1", "--port", str(port),
+                                         "--save", str(rrd)], stdout=subprocess.DEVNULL,
+                                        stderr=subprocess.DEVNULL, start_new_session=True)
+        deadline = time.monotonic() + 60
+        while not listening("127.0.0.1", port):
+            assert time.monotonic() < deadline and self.process.poll() is None
+            time.sleep(0.1)
+
+    def close(self) -> None:
+        os.killpg(self.process.pid, signal.SIGTERM)
+        self.process.wait(timeout=30)
+
+
+def record(rec: Path, *options: str, timeout: float = 180) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(DFLOG), "record", "--rig", str(EMULATED_RIG), "--out", str(rec),
+                           *options], capture_output=True, text=True, timeout=timeout)
+
+
+def test_record_streams_its_live_view_to_a_running_viewer(tmp_path: Path, free_ports) -> None:
+    rec, rrd = tmp_path / "session.mcap", tmp_path / "received.rrd"
+    (port,) = free_ports(1)
+    receiver = Receiver(port.release(), rrd)
+    try:
+        done = record(rec, "--duration", "6", "--connect", receiver.url)
+    finally:
+        time.sleep(1.0)  # the last messages reach the file
+        receiver.close()
+    assert done.returncode == 0, done.stderr
+    assert "followed, finished" in done.stdout
+    # what the viewer received ends with the maps of the finished session
+    entities = read_rrd(rrd)
+    _, images = images_over_time(entities["/world/maps/laser/cells"])
+    replay = live_map_of(rec)
+    assert np.array_equal(images[-1], grid_classes(replay.grids()["laser"]))
+    assert entities["/health/scan"].temporal
+
+
+def live_map_of(rec: Path) -> LiveMapper:
+    """The finished recording through a live map (which equals its build: the tests above)."""
+    followed = FollowedRecording(rec)
+    messages = []
+    while not followed.finished:
+        messages += followed.poll()
+    mapper = LiveMapper(BuildConfig(), parse_rig(followed.rig_toml),
+                        parse_blueprint(followed.blueprint_toml))
+    mapper.add(messages)
+    mapper.finish()
+    return mapper
+
+
+def test_an_unreachable_viewer_is_one_warning_and_the_session_is_recorded(
+        tmp_path: Path, free_ports) -> None:
+    rec = tmp_path / "session.mcap"
+    (port,) = free_ports(1)  # held: nothing answers there
+    done = record(rec, "--duration", "3", "--connect", f"rerun+http://127.0.0.1:{port.port}/proxy")
+    assert done.returncode == 0, done.stderr
+    warnings = [line for line in done.stderr.splitlines() if line.startswith("warning:")]
+    assert warnings == [f"warning: no live view: no Rerun viewer answers at 127.0.0.1:"
+                        f"{port.port}; recording without it"]
+    assert open_recording(rec).channels["/scan"].message_count > 0
+
+
+def test_sigterm_stops_the_recorder_and_its_live_view(tmp_path: Path, free_ports) -> None:
+    rec, rrd = tmp_path / "session.mcap", tmp_path / "received.rrd"
+    (port,) = free_ports(1)
+    receiver = Receiver(port.release(), rrd)
+    recorder = subprocess.Popen([str(DFLOG), "record", "--rig", str(EMULATED_RIG), "--out",
+                                 str(rec), "--connect", receiver.url], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        # until the session writes scans (a chunk a second) and its view runs
+        while not (sum(p.stat().st_size for p in tmp_path.glob("session.mcap.*.partial"))
+                   > 50_000 and (view := _live_view_of(recorder))):
+            assert time.monotonic() < deadline and recorder.poll() is None
+            time.sleep(0.2)
+        recorder.send_signal(signal.SIGTERM)
+        _, err = recorder.communicate(timeout=120)
+    finally:
+        receiver.close()
+    assert recorder.returncode == 143, err
+    with pytest.raises(ProcessLookupError):
+        os.kill(view, 0)  # the live view is gone with the recorder
+    assert open_recording(rec).channels["/scan"].message_count > 0  # valid, finished
+
+
+def _live_view_of(recorder: subprocess.Popen[str]) -> int | None:
+    """The pid of the recorder's ``dflog view --follow`` child, None before it runs."""
+    found = subprocess.run(["pgrep", "-P", str(recorder.pid), "-f", "view .*--follow"],
+                           capture_output=True, text=True)
+    pids = found.stdout.split()
+    return int(pids[0]) if pids else None

@@ -85,13 +85,19 @@ class LiveReport:
 
 
 def open_followed(path: Path, waiting: Waiting | None = None, timeout_s: float | None = None,
-                  ) -> FollowedRecording:
+                  since_ns: int | None = None) -> FollowedRecording:
     """The recording at ``path`` (or its writer's partial file), waiting for a writer that has
-    taken the name but not yet made the file; DflogError when there is nothing to follow."""
+    taken the name but not yet made the file; DflogError when there is nothing to follow.
+
+    ``since_ns`` (wall time): follow only a session begun since then (a recorder's own view,
+    started beside it): an older file of the same name is not it, so wait for the writer.
+    """
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     noted = -math.inf
     while True:
-        if find_followed(path) is not None:
+        found = find_followed(path)
+        if found is not None and (since_ns is None or found != path
+                                  or found.stat().st_mtime_ns >= since_ns):
             return FollowedRecording(path)
         if deadline is not None and time.monotonic() > deadline:
             raise DflogError(f"{path}: no such recording, and nothing began writing it within "
@@ -126,11 +132,12 @@ def live_recording_id(followed: FollowedRecording) -> str:
 
 def follow(path: str | os.PathLike[str], connect: Callable[[rr.RecordingStream], None],
            config: BuildConfig | None = None, period_s: float = DEFAULT_UPDATE_PERIOD_S,
-           waiting: Waiting | None = None,
-           stop: Callable[[], bool] | None = None) -> LiveReport:
+           waiting: Waiting | None = None, stop: Callable[[], bool] | None = None,
+           since_ns: int | None = None) -> LiveReport:
     """Follow the recording at ``path`` into a stream that ``connect`` points somewhere (an
-    .rrd, a viewer), until it is finished, its writer dies, or ``stop()``."""
-    followed = open_followed(Path(path), waiting)
+    .rrd, a viewer), until it is finished, its writer dies, or ``stop()`` (``since_ns``: as
+    ``open_followed``)."""
+    followed = open_followed(Path(path), waiting, since_ns=since_ns)
     with followed:
         pending = read_header(followed)
         stream = rr.RecordingStream(APP_ID, recording_id=live_recording_id(followed))

@@ -62,6 +62,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--follow", action="store_true",
                         help="follow REC while another process writes it, updating the view as "
                              "each chunk closes (default sink: --serve)")
+    # a recorder's own live view: follow only the session it is starting (not an older file)
+    parser.add_argument("--new-session", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--update-period", type=float, default=None, metavar="S",
                         help="--follow: derive and show the maps every S seconds of wall time "
                              "(default 1)")
@@ -186,7 +188,7 @@ def _follow(args: argparse.Namespace) -> int:
     def waiting(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
-    started = time.perf_counter()
+    started, started_ns = time.perf_counter(), time.time_ns()
     with ExitStack() as stack:
         viewer = None
         if args.out is not None:
@@ -201,7 +203,8 @@ def _follow(args: argparse.Namespace) -> int:
             stack.callback(viewer.stop)
             print(f"serving the live view at {viewer.url}  (Ctrl-C stops it)", flush=True)
             connect = connect_view(viewer.proxy)
-        report = follow(path, connect, config, period, waiting)
+        report = follow(path, connect, config, period, waiting,
+                        since_ns=started_ns if args.new_session else None)
         _print_live_report(report, time.perf_counter() - started, args.out)
         if viewer is not None:
             print(f"the session has ended; still serving {viewer.url} (Ctrl-C stops it)",
