@@ -34,6 +34,7 @@ from analysis.build.plan import Sensor, laser_sensor, sensor_mounts, sonar_senso
 from analysis.build.run import SCAN_COUNT_KEYS, derive_layers
 from analysis.live.tiles import TiledLogOddsGrid
 from analysis.outputs import ProbabilityGrid
+from analysis.sensor_model import ConeModel, LaserModel
 from analysis.sync import REASONS, PoseTrack
 from dflog.errors import DflogError
 from dflog.recording import cdr
@@ -268,6 +269,22 @@ class LiveMapper:
             skipped |= {"laser", "df_laser"}
         return {name: ProbabilityGrid(*layers[name], frame) for name in names
                 if name not in skipped}
+
+
+def warm_up(config: BuildConfig | None = None) -> None:
+    """Load every kernel a live map uses (numba's cache; compiled once per machine), on a
+    scratch grid, so that a view started before its session maps the first readings at once."""
+    config = config or BuildConfig()
+    res = config.resolution
+    grid = TiledLogOddsGrid(0.0, 0.0, res)
+    grid.update_cone(0.0, 0.0, 0.0, 1.0, ConeModel(math.radians(15.0), 2.0, 2 * res))
+    beams = np.linspace(-1.0, 1.0, 64)
+    for halfwidth in (res / 2.0, math.inf):  # the beam-axis kernel and the window kernel
+        grid.update_scan(0.0, 0.0, 0.0, beams, np.full(beams.size, 1.0),
+                         LaserModel(0.02, 2.0, 2 * res, axis_halfwidth=halfwidth))
+    frame = grid.bounds()
+    layer = grid.layer(frame)
+    derive_layers(layer, layer, config, check_config(config), GRID_NAMES)
 
 
 def _anchor(config: BuildConfig, blueprint: Blueprint | None) -> tuple[float, float]:

@@ -30,7 +30,7 @@ import rerun as rr
 from analysis.align import blueprint_on
 from analysis.build import GRID_NAMES, BuildConfig
 from analysis.build.feeds import SonarFeed
-from analysis.live.mapper import LiveMapper
+from analysis.live.mapper import LiveMapper, warm_up
 from analysis.view import log_grids, log_raw
 from analysis.view.layout import (
     EVENTS,
@@ -58,7 +58,7 @@ from dflog.world.blueprint import GridFrame, parse_blueprint
 from dflog.world.rig import Rig, parse_rig
 
 POLL_PERIOD_S = 0.2          # how often the file is read
-DEFAULT_UPDATE_PERIOD_S = 1.0  # how often the maps are derived and logged (wall time)
+DEFAULT_UPDATE_PERIOD_S = 0.25  # the maps are derived and logged at most this often (wall s)
 SILENT_AFTER_S = 2.0         # a sensor channel without a message this long is reported silent
 WAIT_NOTE_PERIOD_S = 10.0
 DEFAULT_FRAME_M = 10.0       # the first view bounds without a blueprint: a square this wide
@@ -137,6 +137,7 @@ def follow(path: str | os.PathLike[str], connect: Callable[[rr.RecordingStream],
     """Follow the recording at ``path`` into a stream that ``connect`` points somewhere (an
     .rrd, a viewer), until it is finished, its writer dies, or ``stop()`` (``since_ns``: as
     ``open_followed``)."""
+    warm_up(config)  # while the recorder starts, not on its first readings
     followed = open_followed(Path(path), waiting, since_ns=since_ns)
     with followed:
         pending = read_header(followed)

@@ -24,6 +24,7 @@ SUITES: dict[str, str] = {
     "score": "dflog.app.bench.score",
     "study": "dflog.app.bench.study",
     "record": "dflog.app.bench.record",
+    "live": "dflog.app.bench.live",
     "import": "dflog.app.bench.importer",
     "carmen": "dflog.app.bench.carmen",
 }

@@ -66,7 +66,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--new-session", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--update-period", type=float, default=None, metavar="S",
                         help="--follow: derive and show the maps every S seconds of wall time "
-                             "(default 1)")
+                             "(default 0.25: each chunk the recorder closes, about one a second)")
     parser.add_argument("--force", action="store_true", help="replace the .rrd if it exists")
     parser.add_argument("--port", type=int, default=DEFAULT_WEB_PORT, metavar="P",
                         help=f"--serve: the web page's port (default {DEFAULT_WEB_PORT})")
