@@ -7,14 +7,25 @@ in chunks of up to a minute or 1 MiB (the log is complete: no crash can cut it),
 ``ImportSummary``: what was read, what was written, what was repaired, what was skipped and why,
 and the decisions the importer took on the reader's behalf. The summary's
 counts are also stored in the recording (metadata ``dflog.import``) for ``dflog info``.
+
+Every importer takes the selection ``dflog cut`` takes (``topics``: ``--topics`` /
+``--exclude``; ``window``: ``--start`` / ``--end``, from the input's first message) and keeps
+what it says through ``ImportSelection``, which counts each message it leaves out as skipped.
 """
 
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
+from dflog.errors import DflogError
+from dflog.recording.messages import Message
+from dflog.recording.selection import TimeWindow, TopicFilter, WindowRequest
+
 MAX_LISTED_PROBLEMS = 20  # the summary lists this many malformed inputs, then only counts
+OUTSIDE_WINDOW = "messages outside --start/--end"
+Timed = tuple[str, Message, int]  # topic, message, log time (ns)
 
 
 @dataclass
@@ -65,3 +76,81 @@ class ImportSummary:
 
 def _counts(counter: Counter[str]) -> str:
     return ", ".join(f"{count} {kind}" for kind, count in sorted(counter.items())) or "nothing"
+
+
+def dropped_topic(topic: str) -> str:
+    """The skip reason of the messages on a topic ``--topics`` / ``--exclude`` leave out."""
+    return f"messages on {topic} (dropped by --topics/--exclude)"
+
+
+@dataclass(frozen=True)
+class ImportSelection:
+    """What an import keeps: messages on topics ``topics`` keeps, logged inside ``window``.
+    ``first_ns`` is the input's first message, which relative times count from."""
+
+    topics: TopicFilter
+    window: TimeWindow
+    first_ns: int
+    summary: ImportSummary
+    kept_topics: tuple[str, ...] = ()  # of the input's, for the refusal of an empty import
+
+    @classmethod
+    def resolve(cls, topics: TopicFilter, window: WindowRequest, available: Iterable[str],
+                first_ns: int, last_ns: int, source: str,
+                summary: ImportSummary) -> ImportSelection:
+        """The selection for an input whose topics are ``available`` and whose messages span
+        ``first_ns`` .. ``last_ns`` (log times, inclusive); refuses, in one line naming
+        ``source``, a pattern that matches none of them and a window outside the span. A
+        selection that is given is noted in ``summary`` (and so on ``/events``)."""
+        names = sorted(set(available))
+        topics.check_matched(names, source)
+        kept = tuple(name for name in names if topics.keeps(name))
+        selection = cls(topics, window.resolve(first_ns, last_ns, source), first_ns, summary,
+                        kept)
+        if topics.given or window.given:
+            summary.notes.append(f"selection: {', '.join(kept)}; log times "
+                                 f"{selection.window_text()}")
+        return selection
+
+    def window_text(self) -> str:
+        """The window in seconds from the input's start, e.g. ``2.000..5.000 s``."""
+        def seconds(ns: int | None, default: str) -> str:
+            return default if ns is None else f"{(ns - self.first_ns) / 1e9:.3f}"
+
+        return (f"{seconds(self.window.start_ns, 'start')}..{seconds(self.window.end_ns, 'end')}"
+                " s from the input's start (start included, end excluded)")
+
+    def opening(self, default_ns: int) -> int:
+        """The log time of what precedes the first message (``/tf_static``, the notes): the
+        window's start when ``--start`` cuts into the input (as ``dflog cut`` carries latched
+        messages there), else ``default_ns``, the importer's own."""
+        start = self.window.start_ns
+        return start if start is not None and start > self.first_ns else default_ns
+
+    def keeps(self, topic: str, log_time_ns: int) -> bool:
+        """Whether the message goes in; one left out is counted as skipped, under its topic
+        when the topic filter drops it, else as outside the window."""
+        if not self.topics.keeps(topic):
+            self.summary.skipped[dropped_topic(topic)] += 1
+            return False
+        if not self.window.contains(log_time_ns):
+            self.summary.skipped[OUTSIDE_WINDOW] += 1
+            return False
+        return True
+
+    def kept(self, messages: Iterable[Timed], source: str) -> tuple[Timed, Iterator[Timed]]:
+        """The first kept message of ``messages`` ((topic, message, log time) in log-time
+        order) and an iterator over the kept ones after it: the first is known before the
+        output is opened, to stamp what precedes it (``/tf_static``, the notes). Refuses a
+        selection that keeps no message, in one line naming ``source``."""
+        kept = (item for item in messages if self.keeps(item[0], item[2]))
+        first = next(kept, None)
+        if first is None:
+            raise self.nothing_kept(source)
+        return first, kept
+
+    def nothing_kept(self, source: str) -> DflogError:
+        """The refusal of a selection that keeps no message of ``source``."""
+        return DflogError(f"{source}: the import keeps no message: no message of "
+                          f"{', '.join(self.kept_topics) or 'any topic'} is logged in "
+                          f"{self.window_text()}")

@@ -44,6 +44,7 @@ Choices, each reported in the import's notes:
 from __future__ import annotations
 
 import gzip
+import itertools
 import math
 import os
 from collections.abc import Iterable, Iterator
@@ -55,6 +56,7 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.recording import contract
 from dflog.recording.messages import INFO, ULTRASOUND, LaserScan, Message, PoseStamped, Range
+from dflog.recording.selection import EVERY_TOPIC, WHOLE_LOG, TopicFilter, WindowRequest
 from dflog.recording.transforms import pose_transform, static_transforms
 from dflog.recording.writer import (
     IMPORTED_CHUNK_BYTES,
@@ -65,7 +67,7 @@ from dflog.recording.writer import (
 from dflog.world.files import check_regular
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import between, compose, inverse
-from recorders.importers import ImportSummary
+from recorders.importers import ImportSelection, ImportSummary
 
 DEFAULT_MAX_RANGE_M = 50.0  # SICK logs: 50 m or more (81.83 in Intel's) means no return
 DEFAULT_FOV_DEG = 180.0
@@ -562,11 +564,15 @@ def _drop_odd_sonar_lines(log: CarmenLog) -> None:
 
 
 def import_carmen(log_path: str | os.PathLike[str], out_path: str | os.PathLike[str],
-                  rig: Rig | None = None, force: bool = False) -> ImportSummary:
+                  rig: Rig | None = None, force: bool = False,
+                  topics: TopicFilter = EVERY_TOPIC,
+                  window: WindowRequest = WHOLE_LOG) -> ImportSummary:
     """Convert a CARMEN log into a recording at ``out_path``; returns what was done.
 
     ``rig`` replaces the rig built from the log; its laser and sonars give the front laser's and
-    the ring's topics, frames and sonar ranges.
+    the ring's topics, frames and sonar ranges. ``topics`` selects among the channels the import
+    makes, ``window`` the log times (from the log's first line, after its times are repaired);
+    the rig is always the whole log's.
     """
     log_path, out_path = Path(log_path), Path(out_path)
     log = read_carmen(log_path)
@@ -588,25 +594,46 @@ def import_carmen(log_path: str | os.PathLike[str], out_path: str | os.PathLike[
     corrected = _poses_corrected(log, [r for r in records if isinstance(r, LaserLine)])
     poses = (POSES_CORRECTED if corrected else POSES_ODOMETRY if log.odometry
              else POSES_LASER)
+    selection = ImportSelection.resolve(topics, window, _made_topics(log, lasers, rig),
+                                        records[0].stamp_ns, records[-1].stamp_ns,
+                                        str(log_path), summary)
+    # the log's first line is the recording's start, or --start when it cuts into the log
+    start_ns = selection.opening(records[0].stamp_ns)
+    first, rest = selection.kept(carmen_messages(log, records, lasers, rig, corrected),
+                                 str(log_path))
     session = {"environment": _log_name(log_path), "source": "carmen",
                "source_file": log_path.name, "poses": poses}
     with output_file(out_path, force) as partial, \
             RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
                             chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
                             chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
-        start_ns = records[0].stamp_ns if records else 0
         rear = tuple((laser.frame_id, Mount(*laser.mount)) for laser in lasers
                      if laser.topic == REAR_SCAN_TOPIC)
-        writer.write(contract.TF_STATIC, static_transforms(rig, start_ns, rear), start_ns)
-        summary.written[contract.TF_STATIC] += 1
+        if selection.keeps(contract.TF_STATIC, start_ns):
+            writer.write(contract.TF_STATIC, static_transforms(rig, start_ns, rear), start_ns)
+            summary.written[contract.TF_STATIC] += 1
         for note in summary.notes:
-            writer.event(start_ns, INFO, contract.IMPORT_EVENT, note)
-            summary.written[contract.EVENTS] += 1
-        for topic, message, time_ns in carmen_messages(log, records, lasers, rig, corrected):
+            if selection.keeps(contract.EVENTS, start_ns):
+                writer.event(start_ns, INFO, contract.IMPORT_EVENT, note)
+                summary.written[contract.EVENTS] += 1
+        for topic, message, time_ns in itertools.chain([first], rest):
             writer.write(topic, message, time_ns)
             summary.written[topic] += 1
         writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
+
+
+def _made_topics(log: CarmenLog, lasers: list[_Laser], rig: Rig) -> set[str]:
+    """The channels an import of ``log`` writes, for ``--topics`` and ``--exclude`` to match:
+    the lasers', ``/pose`` and its ``/tf``, ``/tf_static``, ``/events`` (the notes), the ring's
+    when the log has SONAR lines and ``/pose/truth`` when it has TRUEPOS lines."""
+    made = {laser.topic for laser in lasers} | {contract.POSE, contract.TF, contract.TF_STATIC,
+                                                contract.EVENTS}
+    if log.sonars:
+        made |= {spec.topic for spec in rig.sonars}
+    if log.truth:
+        made.add(contract.TRUE_POSE)
+    return made
 
 
 def _timed_records(log: CarmenLog, lasers: list[_Laser]) -> list[LaserLine | PoseLine | SonarLine]:

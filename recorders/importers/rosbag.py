@@ -51,6 +51,12 @@ says so. Otherwise each pose on the rig's pose channel is followed by its ``/tf`
 frame -> the base frame), as every dflog recording has.
 
 Times: log times from the bag, stamps from the headers (publish time = stamp).
+
+Selection (``topics``, ``window``): the filter takes or drops the bag's topics, as if the bag
+had only those it keeps, except that transform topics are always read (they place the sensors
+and give the /tf chain's poses; only copying the bag's /tf depends on the filter). The window
+is read through rosbags (messages outside it are not decoded), counted from the bag's first
+message; the rig, the ring and the /tf chain come from the whole bag.
 """
 
 from __future__ import annotations
@@ -58,6 +64,7 @@ from __future__ import annotations
 import math
 import os
 import struct
+from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -82,6 +89,13 @@ from dflog.recording.messages import (
 )
 from dflog.recording.reader import CorruptRecordingError, Recording
 from dflog.recording.schemas import short_type
+from dflog.recording.selection import (
+    EVERY_TOPIC,
+    WHOLE_LOG,
+    TimeWindow,
+    TopicFilter,
+    WindowRequest,
+)
 from dflog.recording.transforms import pose_transform, static_transforms
 from dflog.recording.writer import (
     IMPORTED_CHUNK_BYTES,
@@ -92,7 +106,12 @@ from dflog.recording.writer import (
 from dflog.world.files import check_regular
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import compose, compose_arrays
-from recorders.importers import ImportSummary
+from recorders.importers import (
+    OUTSIDE_WINDOW,
+    ImportSelection,
+    ImportSummary,
+    dropped_topic,
+)
 from recorders.importers.bag_poses import (
     POSE_TYPES,
     TfPoses,
@@ -132,6 +151,8 @@ NO_ECHO_TOLERANCE_M = 0.005  # a no-echo point sits at the maximum, give or take
 NO_ECHO_MIN_REPEATS = 2  # a real echo at the farthest range seldom comes twice to 5 mm
 RING_MIN_SPREAD_M = 0.05  # points closer together than this give no direction of their own
 RING_MAX_OFF_RAY_M = 0.05  # rms distance of a sonar's points from its ray
+CHAIN_OUTSIDE_WINDOW = "/tf chain poses outside --start/--end"
+EVERY_TIME = TimeWindow()  # a window open at both ends
 
 
 def channel_kind(channel: str) -> str | None:
@@ -524,16 +545,26 @@ class Bag:
             topics.append(BagTopic(name, msgtype, info.msgcount, tuple(info.connections)))
         return topics
 
+    @property
+    def first_ns(self) -> int:
+        """The log time of the bag's first message (ns)."""
+        return int(self._reader.start_time)
+
+    @property
+    def last_ns(self) -> int:
+        """The log time of the bag's last message (ns; rosbags' end time is just after it)."""
+        return int(self._reader.end_time) - 1
+
     def decoded(self, topics: list[BagTopic], limit: int | None = None,
-                ) -> Iterator[tuple[str, Any, int]]:
-        """(topic, decoded message, log time) of ``topics``, in log-time order; ``limit``
-        messages in all at most."""
+                window: TimeWindow = EVERY_TIME) -> Iterator[tuple[str, Any, int]]:
+        """(topic, decoded message, log time) of ``topics`` logged inside ``window``, in
+        log-time order; ``limit`` messages in all at most."""
         connections = [c for t in topics for c in t.connections]
         if not connections:
             return
         try:
-            for count, (connection, log_time, raw) in enumerate(
-                    self._reader.messages(connections=connections)):
+            for count, (connection, log_time, raw) in enumerate(self._reader.messages(
+                    connections=connections, start=window.start_ns, stop=window.end_ns)):
                 if limit is not None and count >= limit:
                     return
                 yield connection.topic, self._reader.deserialize(raw, connection.msgtype), \
@@ -586,28 +617,51 @@ def _refuse_corrupt(path: Path) -> None:
 def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[str],
                   mapping: dict[str, str] | None = None, rig: Rig | None = None,
                   base_frame: str = DEFAULT_BASE_FRAME, force: bool = False,
-                  pose_from_tf: str | None = None) -> ImportSummary:
+                  pose_from_tf: str | None = None, topics: TopicFilter = EVERY_TOPIC,
+                  window: WindowRequest = WHOLE_LOG) -> ImportSummary:
     """Convert a ROS 1 or ROS 2 bag into a recording at ``out_path``; returns what was done.
     ``pose_from_tf``: ``/pose`` is the base frame's pose in that frame through the bag's
-    ``/tf`` (as it is, without the flag, when the bag has no pose topic)."""
+    ``/tf`` (as it is, without the flag, when the bag has no pose topic). ``topics`` selects
+    among the bag's topics (a transform topic it drops still places the sensors and gives the
+    /tf chain's poses: only copying it depends on it), ``window`` the log times (from the bag's
+    first message); the rig is always the whole bag's."""
     bag_path, out_path = Path(bag_path), Path(out_path)
     summary = ImportSummary(str(bag_path))
     with Bag(bag_path) as bag:
-        topics = bag.topics()
-        by_name = {t.topic: t for t in topics}
-        kinds = {t.topic: t.kind for t in topics}
-        frames = {t.topic: pose_frame(ros) for t in topics if t.kind == POSE
+        every = bag.topics()
+        selection = ImportSelection.resolve(topics, window, [t.topic for t in every],
+                                            bag.first_ns, bag.last_ns, str(bag_path), summary)
+        names = {t.topic for t in every}
+        for topic, channel in (mapping or {}).items():
+            if topic in names and not topics.keeps(topic) and channel_kind(channel) != TF:
+                raise DflogError(f"--map {topic}={channel}: {topic} is dropped by --topics/"
+                                 f"--exclude")
+        # transform topics are read whatever the filter says: they place the sensors
+        bag_topics = [t for t in every if t.kind == TF or topics.keeps(t.topic)]
+        for dropped in every:
+            if dropped.kind != TF and not topics.keeps(dropped.topic):
+                summary.skipped[dropped_topic(dropped.topic)] += dropped.messages
+        by_name = {t.topic: t for t in bag_topics}
+        kinds = {t.topic: t.kind for t in bag_topics}
+        frames = {t.topic: pose_frame(ros) for t in bag_topics if t.kind == POSE
                   for _, ros, _ in bag.decoded([t], limit=1)}
         if pose_from_tf and contract.POSE in (mapping or {}).values():
             raise DflogError(f"--pose-from-tf {pose_from_tf}: /pose would be the /tf chain's, "
                              f"but --map sends a topic to /pose")
-        plan = plan_topics(topics, mapping or {}, summary, frames, bool(pose_from_tf))
+        plan = plan_topics(bag_topics, mapping or {}, summary, frames, bool(pose_from_tf))
         sensor_topics = [by_name[topic] for topic in plan if kinds[topic] != TF]
-        kept_tf = _bag_tf(plan, kinds, mapping or {})
+        kept_tf = []  # the bag's /tf topics the filter keeps: copied as they are
+        for topic in _bag_tf(plan, kinds, mapping or {}):
+            if topics.keeps(topic):
+                kept_tf.append(topic)
+            else:
+                summary.skipped[dropped_topic(topic)] += by_name[topic].messages
         if not sensor_topics:
-            listed = ", ".join(f"{t.topic} ({t.msgtype})" for t in topics) or "none"
-            raise DflogError(f"{bag_path}: no topic to import (its topics: {listed}); expected "
-                             f"LaserScan, Range, PointCloud, Odometry or PoseStamped topics")
+            listed = ", ".join(f"{t.topic} ({t.msgtype})" for t in bag_topics) or "none"
+            kept = " kept by --topics/--exclude" if topics.given else ""
+            raise DflogError(f"{bag_path}: no topic to import (its topics{kept}: {listed}); "
+                             f"expected LaserScan, Range, PointCloud, Odometry or PoseStamped "
+                             f"topics")
         tree = TransformTree()
         # the /tf chain gives /pose when asked, or when no pose topic does
         chain = TfPoses(base_frame) if pose_from_tf or contract.POSE not in plan.values() \
@@ -644,27 +698,39 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
                                  f"{rig.odometry.topic} drives no /tf")
         session = {"environment": bag_path.stem, "source": "ros1" if bag.ros1 else "ros2",
                    "source_file": bag_path.name, "poses": describe_sources(sources)}
+        read_topics = sensor_topics + [by_name[topic] for topic in kept_tf]
+        chain_poses = [(t, pose) for t, pose in (tf_poses[1] if tf_poses else ())
+                       if selection.window.contains(t)]
+        if tf_poses is not None and len(chain_poses) < len(tf_poses[1]):
+            summary.skipped[CHAIN_OUTSIDE_WINDOW] += len(tf_poses[1]) - len(chain_poses)
+        first_read = next(bag.decoded(read_topics, 1, selection.window), None)
+        starts = [first_read[2]] if first_read else []
+        if chain_poses:
+            starts.append(chain_poses[0][0])
+        if not starts:
+            raise selection.nothing_kept(str(bag_path))
+        # the first message is the recording's start, or --start when it cuts into the bag
+        start = selection.opening(min(starts))
+        inside: Counter[str] = Counter()  # messages read inside the window, by topic
         with output_file(out_path, force) as partial, \
                 RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
-                            chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
-                            chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
-            started = False
-            pending = iter(tf_poses[1] if tf_poses is not None else ())
+                                chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
+                                chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
+            if selection.keeps(contract.TF_STATIC, start):
+                writer.write(contract.TF_STATIC, static_transforms(rig, start, extra), start)
+                summary.written[contract.TF_STATIC] += 1
+            for note in summary.notes:
+                if selection.keeps(contract.EVENTS, start):
+                    writer.event(start, INFO, contract.IMPORT_EVENT, note)
+                    summary.written[contract.EVENTS] += 1
+            pending = iter(chain_poses)
             chain_pose = next(pending, None)
-            for topic, ros, log_time in bag.decoded(
-                    sensor_topics + [by_name[topic] for topic in kept_tf]):
+            for topic, ros, log_time in bag.decoded(read_topics, window=selection.window):
+                inside[topic] += 1
                 while chain_pose is not None and chain_pose[0] <= log_time:  # in log-time order
                     _write_pose(writer, rig, chain_pose[1], chain_pose[0], bool(kept_tf),
                                 summary)
                     chain_pose = next(pending, None)
-                if not started:
-                    writer.write(contract.TF_STATIC, static_transforms(rig, log_time, extra),
-                                 log_time)
-                    summary.written[contract.TF_STATIC] += 1
-                    for note in summary.notes:
-                        writer.event(log_time, INFO, contract.IMPORT_EVENT, note)
-                        summary.written[contract.EVENTS] += 1
-                    started = True
                 if kinds[topic] == TF:  # the bag's /tf: read into the rig's tree already
                     writer.write(contract.TF, bag_transforms(ros), log_time)
                     summary.written[contract.TF] += 1
@@ -683,6 +749,9 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
                 summary.written[plan[topic]] += 1
             for log_time, pose in ([chain_pose] if chain_pose else []) + list(pending):
                 _write_pose(writer, rig, pose, log_time, bool(kept_tf), summary)
+            outside = sum(t.messages - inside[t.topic] for t in read_topics)
+            if outside:
+                summary.skipped[OUTSIDE_WINDOW] += outside
             writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
 

@@ -23,6 +23,7 @@ Choices, each a key of the mapping:
 from __future__ import annotations
 
 import datetime as dt
+import itertools
 import math
 import os
 from collections.abc import Iterator
@@ -36,7 +37,8 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.recording import contract
 from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range, TFMessage
-from dflog.recording.transforms import pose_transform
+from dflog.recording.selection import EVERY_TOPIC, WHOLE_LOG, TopicFilter, WindowRequest
+from dflog.recording.transforms import pose_transform, static_transforms
 from dflog.recording.writer import (
     IMPORTED_CHUNK_BYTES,
     IMPORTED_CHUNK_SPAN_NS,
@@ -55,7 +57,7 @@ from dflog.world.rig import (
     parse_toml,
     read_text,
 )
-from recorders.importers import ImportSummary
+from recorders.importers import ImportSelection, ImportSummary
 
 LENGTH_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0, "tenth_deg": math.pi / 1800.0}
@@ -403,8 +405,11 @@ def readings(raw: np.ndarray, mapping: TableMapping) -> np.ndarray:
 
 
 def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLike[str],
-                 force: bool = False) -> ImportSummary:
-    """Convert the text log a mapping describes into a recording at ``out_path``."""
+                 force: bool = False, topics: TopicFilter = EVERY_TOPIC,
+                 window: WindowRequest = WHOLE_LOG) -> ImportSummary:
+    """Convert the text log a mapping describes into a recording at ``out_path``. ``topics``
+    selects among the channels the import makes, ``window`` the log times (from the earliest
+    row of the files); the rig is always the mapping's."""
     mapping = load_table_mapping(mapping_path)
     summary = ImportSummary(str(mapping_path))
     sonar_times, raw = timed_rows(mapping.sonar_file, [c.column for c in mapping.sonars],
@@ -429,41 +434,58 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
     _note_times(mapping, sonar_times, pose_times, summary)
     rig = mapping.rig()
     ranges = readings(raw, mapping)
-    spacing_ns = round(mapping.spacing_s * 1e9)
+    timeline = _timeline(len(rig.sonars), sonar_times, usable, round(mapping.spacing_s * 1e9),
+                         pose_times)
     session = {"environment": mapping.name, "source": "table",
                "source_file": mapping.sonar_file.path.name,
                "poses": mapping.poses.source.path.name if mapping.poses else "none"}
     start = int(min(sonar_times[0], pose_times[0] if pose_times.size else sonar_times[0]))
+    made = {spec.topic for spec in rig.sonars} | {contract.TF_STATIC, contract.EVENTS}
+    if pose_times.size:
+        made |= {contract.POSE, contract.TF}
+    selection = ImportSelection.resolve(topics, window, made, start, timeline[-1][0],
+                                        str(mapping_path), summary)
+    start = selection.opening(start)  # --start, when it cuts into the files
+    first, rest = selection.kept(_messages(rig, timeline, ranges, poses, mapping),
+                                 str(mapping_path))
     with output_file(Path(out_path), force) as partial, \
-            RecordingWriter(partial, session=session, rig=rig,
+            RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
                             chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
                             chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
-        summary.written[contract.TF_STATIC] += 1  # the writer's, from the rig
+        if selection.keeps(contract.TF_STATIC, start):
+            writer.write(contract.TF_STATIC, static_transforms(rig, start), start)
+            summary.written[contract.TF_STATIC] += 1
         for note in summary.notes:
-            writer.event(start, INFO, contract.IMPORT_EVENT, note)
-            summary.written[contract.EVENTS] += 1
-        for topic, message, time in _messages(rig, sonar_times, ranges, usable, spacing_ns,
-                                              pose_times, poses, mapping):
+            if selection.keeps(contract.EVENTS, start):
+                writer.event(start, INFO, contract.IMPORT_EVENT, note)
+                summary.written[contract.EVENTS] += 1
+        for topic, message, time in itertools.chain([first], rest):
             writer.write(topic, message, time)
             summary.written[topic] += 1
         writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
 
 
-def _messages(rig: Rig, sonar_times: np.ndarray, ranges: np.ndarray, usable: np.ndarray,
-              spacing_ns: int, pose_times: np.ndarray, poses: np.ndarray,
-              mapping: TableMapping,
-              ) -> Iterator[tuple[str, Range | PoseStamped | TFMessage, int]]:
-    """Range and pose messages merged in time order (poses first at equal times), each pose
-    followed by its ``/tf`` (pose frame -> the rig's base frame); a reading that is not
-    ``usable`` (no finite number in the file) is left out."""
-    frame = mapping.poses.frame_id if mapping.poses else "odom"
+def _timeline(sonar_count: int, sonar_times: np.ndarray, usable: np.ndarray, spacing_ns: int,
+              pose_times: np.ndarray) -> list[tuple[int, int, int]]:
+    """(log time, 0 for a pose or 1 for a reading, index) of every message to make, in time
+    order (poses first at equal times); a reading's index is row * sonars + its slot in the
+    round, and one that is not ``usable`` (no finite number in the file) is left out."""
     events: list[tuple[int, int, int]] = [(int(t), 0, i) for i, t in enumerate(pose_times)]
-    events += [(int(t) + slot * spacing_ns, 1, i * len(rig.sonars) + slot)
-               for i, t in enumerate(sonar_times) for slot in range(len(rig.sonars))
+    events += [(int(t) + slot * spacing_ns, 1, i * sonar_count + slot)
+               for i, t in enumerate(sonar_times) for slot in range(sonar_count)
                if usable[i, slot]]
     events.sort()
-    for time, kind, index in events:
+    return events
+
+
+def _messages(rig: Rig, timeline: list[tuple[int, int, int]], ranges: np.ndarray,
+              poses: np.ndarray, mapping: TableMapping,
+              ) -> Iterator[tuple[str, Range | PoseStamped | TFMessage, int]]:
+    """The messages of ``timeline`` (``_timeline``): each reading a Range, each pose a
+    ``/pose`` followed by its ``/tf`` (pose frame -> the rig's base frame)."""
+    frame = mapping.poses.frame_id if mapping.poses else "odom"
+    for time, kind, index in timeline:
         if kind == 0:
             x, y, theta = poses[index]
             pose = PoseStamped.planar(time, frame, x, y, theta)
