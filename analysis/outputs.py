@@ -73,10 +73,11 @@ class ProbabilityGrid:
         f = self.frame
         return MapGrid(data, f.resolution, f.origin_x, f.origin_y)
 
-    def message(self, stamp_ns: int) -> OccupancyGrid:
-        """The grid as a ``nav_msgs/msg/OccupancyGrid`` in the map frame at ``stamp_ns``."""
+    def message(self, stamp_ns: int, frame_id: str = MAP_FRAME) -> OccupancyGrid:
+        """The grid as a ``nav_msgs/msg/OccupancyGrid`` in ``frame_id`` (the frame of the poses
+        it was built from) at ``stamp_ns``."""
         f = self.frame
-        return OccupancyGrid(stamp_ns=stamp_ns, frame_id=MAP_FRAME, map_load_time_ns=stamp_ns,
+        return OccupancyGrid(stamp_ns=stamp_ns, frame_id=frame_id, map_load_time_ns=stamp_ns,
                              resolution=f.resolution, width=f.width, height=f.height,
                              origin_x=f.origin_x, origin_y=f.origin_y, origin_z=0.0,
                              origin_qx=0.0, origin_qy=0.0, origin_qz=0.0, origin_qw=1.0,
@@ -144,12 +145,12 @@ def write_grid_files(out_dir: Path, name: str, grid: ProbabilityGrid) -> list[Pa
     return files
 
 
-def write_snapshot(writer: RecordingWriter, stamp_ns: int,
-                   grids: dict[str, ProbabilityGrid]) -> None:
-    """One snapshot: each grid on ``/grid/<name>`` at the snapshot's recording time, in name
-    order so that the file's bytes are stable."""
+def write_snapshot(writer: RecordingWriter, stamp_ns: int, grids: dict[str, ProbabilityGrid],
+                   frame_id: str = MAP_FRAME) -> None:
+    """One snapshot: each grid on ``/grid/<name>`` in ``frame_id`` at the snapshot's recording
+    time, in name order so that the file's bytes are stable."""
     for name in sorted(grids):
-        writer.write(grid_topic(name), grids[name].message(stamp_ns), stamp_ns)
+        writer.write(grid_topic(name), grids[name].message(stamp_ns, frame_id), stamp_ns)
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> Path:

@@ -484,3 +484,16 @@ def test_scans_read_for_the_extent_are_mapped_as_if_read_again(monkeypatch, tmp_
     *_, from_file = iter_build(again)
     for name, grid in from_kept.grids.items():
         assert np.array_equal(grid.prob, from_file.grids[name].prob), name
+
+
+def test_grids_are_written_in_the_frame_of_the_poses_they_were_built_from(
+        tmp_path: Path) -> None:
+    # raw odometry in "odom": the grids say "odom" too, so they chain with the recording's /tf
+    poses = [PoseStamped.planar(T0 + k * S // 10, "odom", 0.1 * k, 0.0, 0.0) for k in range(11)]
+    rec = write_recording(tmp_path / "odom.mcap", poses, [sonar(T0 + S // 2, 1.0)])
+    out = tmp_path / "maps"
+    build_maps(rec, BuildConfig(extent=EXTENT, snapshot="end"), out_dir=out)
+    grids = open_recording(out / "grids.mcap")
+    frames = {topic: grids.frame_ids(topic) for topic in grids.channels
+              if topic.startswith("/grid/")}
+    assert frames and all(found == {"odom"} for found in frames.values())

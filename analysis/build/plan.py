@@ -82,7 +82,8 @@ class BuildPlan:
     - ``frame``: the grid; ``skipped``: grid -> why it is not built; ``notes``;
     - ``station_ends``: stamps of the stop-and-go stations' ends (snapshot "station");
     - ``laser_scans``: every scan batch of ``laser_topic``, when the extent pass read them and
-      they fit ``KEPT_SCAN_BYTES`` (the run then reads them from here), else None.
+      they fit ``KEPT_SCAN_BYTES`` (the run then reads them from here), else None;
+    - ``pose_frame``: the frame the poses, and so the grids, are in (``map``, ``odom``...).
     """
 
     recording: Recording
@@ -99,6 +100,7 @@ class BuildPlan:
     notes: tuple[str, ...]
     station_ends: tuple[int, ...]
     laser_scans: tuple[LaserScans, ...] | None = None
+    pose_frame: str = "map"
 
     @property
     def source(self) -> str:
@@ -129,7 +131,8 @@ def plan_build(recording: Recording | str | os.PathLike[str],
         raise RecordingError(f"{source}: no range channel: expected sonar readings "
                              f"({RANGE_SCHEMA}) or laser scans ({SCAN_SCHEMA})")
     gap_ns = None if config.max_pose_gap is None else int(config.max_pose_gap * 1e9)
-    track = PoseTrack.from_frame(rec.poses(pose_topic), gap_ns)
+    poses = rec.poses(pose_topic)
+    track = PoseTrack.from_frame(poses, gap_ns)
     mounts = _mounts(rec)
     sonar_table = rec.sonar() if has_sonar else None
     sonars = sonar_sensors(rec, sonar_table, mounts, config)
@@ -160,7 +163,15 @@ def plan_build(recording: Recording | str | os.PathLike[str],
     station_ends = tuple(_station_ends(rec)) if config.snapshot == "station" else ()
     return BuildPlan(rec, config, preset, track, mounts, sonar_table, sonars, laser_topic, laser,
                      frame, skipped, tuple(notes), station_ends,
-                     None if kept.batches is None else tuple(kept.batches))
+                     None if kept.batches is None else tuple(kept.batches),
+                     _pose_frame(poses))
+
+
+def _pose_frame(poses: pl.DataFrame) -> str:
+    """The frame the poses are in (their first's; a pose track has one frame): the maps are
+    built in it, and ``grids.mcap`` says so, so that the grids chain with the recording's /tf."""
+    frame = poses["frame_id"][0] if poses.height else ""
+    return frame.lstrip("/") or "map"
 
 
 @dataclass

@@ -85,7 +85,7 @@ def _build_into(build: MapBuild, out: Path, files: list[Path]) -> BuildResult:
                          rig_text=rec.rig.to_toml() if rec.rig else None,
                          blueprint=blueprint) as writer:
         for snapshot in build:  # the build always ends with a snapshot of its final state
-            write_snapshot(writer, snapshot.stamp_ns, snapshot.grids)
+            write_snapshot(writer, snapshot.stamp_ns, snapshot.grids, build.plan.pose_frame)
             written += 1
     grids = snapshot.grids
     match = match_grids(grids, blueprint) if blueprint is not None else {}
