@@ -162,6 +162,7 @@ class Contents:
     has_table1: bool
     has_log: bool                   # events or notes
     has_health: bool = False        # channel rates (the live view)
+    has_match: bool = True          # MATCH as the map grows (with a blueprint; not live)
 
 
 def world_to_view() -> rr.Transform3D:
@@ -233,7 +234,7 @@ def default_layout(contents: Contents) -> rrb.Blueprint:
         plots.append(rrb.TimeSeriesView(name="Sonar ranges (m)", origin=SONAR_RANGES,
                                         axis_x=_whole_recording(),
                                         plot_legend=rrb.PlotLegend("LeftTop")))
-    if contents.has_blueprint:
+    if contents.has_blueprint and contents.has_match:
         plots.append(rrb.TimeSeriesView(name="MATCH (bits per cell) as the map grows",
                                         origin=MATCH, axis_x=_whole_recording(),
                                         plot_legend=rrb.PlotLegend("RightBottom")))

@@ -195,7 +195,7 @@ class LiveView:
         grids = tuple(g for g in GRID_NAMES if self._expects(g))
         contents = Contents(grids=grids, frame=frame, sonars=sonars,
                             has_blueprint=self.blueprint is not None, has_table1=False,
-                            has_log=True, has_health=True)
+                            has_log=True, has_health=True, has_match=False)
         stream.send_blueprint(default_layout(contents))
         log_grids.log_grid_frames(stream, frame, ())
         if self.blueprint is not None:

@@ -17,7 +17,6 @@ real session with the view beside it.
 from __future__ import annotations
 
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -29,6 +28,7 @@ from analysis.build import BuildConfig, iter_build
 from analysis.live.mapper import warm_up
 from analysis.view.live import LiveView, live_recording_id, open_followed, read_header
 from dflog.app.bench.record import CPU_BUDGET, _rig_at, dropped, session
+from dflog.app.relaunch import dflog_command
 
 LATENCY_TARGET_S = 1.5
 CPU_TARGET = 0.5
@@ -37,18 +37,17 @@ START_TIMEOUT_S = 120.0
 
 def _follower(rec: Path, rrd: Path) -> subprocess.Popen[bytes]:
     """``dflog view REC --follow`` of the session about to start, into ``rrd``."""
-    return subprocess.Popen([sys.executable, "-m", "dflog.app.cli", "view", str(rec),
-                             "--follow", "--new-session", "--out", str(rrd)],
+    return subprocess.Popen(dflog_command("view", str(rec), "--follow", "--new-session",
+                                          "--out", str(rrd)),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def _live_session(seconds: float, directory: Path) -> dict[str, float]:
     """A real-rate session recorded by another process, followed here."""
     rec = directory / "live.mcap"
-    recorder = subprocess.Popen([sys.executable, "-m", "dflog.app.cli", "record", "--rig",
-                                 str(_rig_at(1.0, directory)), "--out", str(rec), "--duration",
-                                 str(seconds)], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+    recorder = subprocess.Popen(dflog_command("record", "--rig", str(_rig_at(1.0, directory)),
+                                              "--out", str(rec), "--duration", str(seconds)),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         since_ns = time.time_ns()
         warm_up()

@@ -40,6 +40,7 @@ from analysis.view.serve import (
     check_port_free,
     listening,
 )
+from dflog.app.relaunch import dflog_command
 
 STOP_TIMEOUT_S = 15.0     # a view given SIGTERM ends within this, or is killed
 FINISH_TIMEOUT_S = 120.0  # a view catching up with the end of a session gets this long
@@ -121,8 +122,7 @@ class LiveViewProcess:
             sink = ["--spawn"]
         else:
             return None
-        command = [sys.executable, "-m", "dflog.app.cli", "view", str(args.out), "--follow",
-                   "--new-session", *sink]
+        command = dflog_command("view", str(args.out), "--follow", "--new-session", *sink)
         return cls(subprocess.Popen(command, stdin=subprocess.DEVNULL,
                                     start_new_session=True))
 
