@@ -436,3 +436,16 @@ def test_the_shipped_sample_session(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     found = read_rrd(out)
     assert found["/world/maps/fused/cells"].steps() == list(range(11))
+
+
+def test_the_live_path_is_the_last_path_the_offline_view_draws() -> None:
+    from analysis.sync import PoseTrack
+    from analysis.view.log_raw import path_so_far, trajectory_updates
+
+    stamps = np.arange(500, dtype=np.int64) * 10**7
+    x = np.cumsum(np.random.default_rng(1).uniform(0.0, 0.01, 500))
+    track = PoseTrack(stamps, x, 0.5 * x, np.zeros(500))
+    path = path_so_far(track)
+    assert np.array_equal(path, trajectory_updates(track)[1][-1])
+    assert 20 < len(path) < 500  # thinned to one point per 5 cm of the 2.5 m driven
+    assert path[-1].tolist() == pytest.approx([x[-1], 0.5 * x[-1]])

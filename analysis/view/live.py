@@ -62,6 +62,7 @@ DEFAULT_UPDATE_PERIOD_S = 0.25  # the maps are derived and logged at most this o
 SILENT_AFTER_S = 2.0         # a sensor channel without a message this long is reported silent
 WAIT_NOTE_PERIOD_S = 10.0
 DEFAULT_FRAME_M = 10.0       # the first view bounds without a blueprint: a square this wide
+FUSED_3D_PERIOD_S = 5.0      # the fused map's 3D boxes are drawn at most this often (wall s)
 
 Waiting = Callable[[str], None]
 
@@ -176,6 +177,7 @@ class LiveView:
         self._frame: GridFrame | None = None
         self._logged_sonars: set[str] = set()
         self._oldest_written: int | None = None  # log time of the oldest reading not yet shown
+        self._last_3d = -math.inf
         self._start_layout()
 
     # -- the layout and what never changes -------------------------------------------------
@@ -301,9 +303,8 @@ class LiveView:
                             columns=rr.Transform3D.columns(
                                 translation=[[track.x[-1], track.y[-1], 0.0]],
                                 quaternion=[[0.0, 0.0, np.sin(half[-1]), np.cos(half[-1])]]))
-        path = np.column_stack([track.x, track.y]).astype(np.float32)
         clock.set(stream, track.end_ns)
-        stream.log(TRAJECTORY, rr.LineStrips2D([path[::max(1, len(path) // 2000)]]))
+        stream.log(TRAJECTORY, rr.LineStrips2D([log_raw.path_so_far(track)]))
 
     def _log_cones(self, clock: Clock, feed: SonarFeed) -> None:
         stream = self.stream
@@ -370,8 +371,12 @@ class LiveView:
             # the map grows: its placement changes with its frame
             placement = [log_grids.image_placement(frame)] if frame != self._frame else []
             stream.log(map_cells(name), *placement, image)
-        if "fused" in grids:
+        # the boxes are the bulkiest thing the view sends: a few a minute keep the viewer light
+        now = time.monotonic()
+        if "fused" in grids and (self.mapper.finished
+                                 or now - self._last_3d >= FUSED_3D_PERIOD_S):
             stream.log(log_grids.FUSED_3D_CELLS, log_grids.fused_boxes(grids["fused"]))
+            self._last_3d = now
         self._frame = frame
 
     def _log_event(self, event: Log) -> None:

@@ -105,11 +105,7 @@ def trajectory_updates(track: PoseTrack) -> tuple[np.ndarray, list[np.ndarray]]:
     TRAJECTORY_SPACING_M of path, up to each update (at most MAX_TRAJECTORY_UPDATES, at least a
     second apart, the last at the track's end), ending at the latest pose."""
     xy = np.column_stack([track.x, track.y]).astype(np.float32)
-    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(track.x),
-                                                          np.diff(track.y)))])
-    # (the tolerance keeps float sums of equal steps from falling just short of a bucket edge)
-    bucket = np.floor(travelled / TRAJECTORY_SPACING_M + 1e-9)
-    kept = np.flatnonzero(np.concatenate([[True], bucket[1:] != bucket[:-1]]))
+    kept = _thinned(track)
     period = max(10**9, (track.end_ns - track.start_ns) // MAX_TRAJECTORY_UPDATES)
     stamps = np.append(np.arange(track.start_ns, track.end_ns, period, dtype=np.int64),
                        track.end_ns)
@@ -119,6 +115,23 @@ def trajectory_updates(track: PoseTrack) -> tuple[np.ndarray, list[np.ndarray]]:
         shown = kept[:np.searchsorted(kept, last, side="left")]
         strips.append(np.vstack([xy[shown], xy[last:last + 1]]))
     return stamps, strips
+
+
+def _thinned(track: PoseTrack) -> np.ndarray:
+    """Indices of the poses kept to draw the path: one per TRAJECTORY_SPACING_M travelled."""
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(track.x),
+                                                          np.diff(track.y)))])
+    # (the tolerance keeps float sums of equal steps from falling just short of a bucket edge)
+    bucket = np.floor(travelled / TRAJECTORY_SPACING_M + 1e-9)
+    return np.flatnonzero(np.concatenate([[True], bucket[1:] != bucket[:-1]]))
+
+
+def path_so_far(track: PoseTrack) -> np.ndarray:
+    """float32 [P, 2]: the path driven up to the track's last pose, as ``trajectory_updates``
+    draws its last update."""
+    xy = np.column_stack([track.x, track.y]).astype(np.float32)
+    kept = _thinned(track)
+    return np.vstack([xy[kept[kept < len(xy) - 1]], xy[-1:]])
 
 
 # -- laser --------------------------------------------------------------------------------------
