@@ -259,3 +259,16 @@ def _live_view_of(recorder: subprocess.Popen[str]) -> int | None:
                            capture_output=True, text=True)
     pids = found.stdout.split()
     return int(pids[0]) if pids else None
+
+
+def test_a_live_view_without_a_display_is_one_warning(tmp_path: Path) -> None:
+    rec = tmp_path / "session.mcap"
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    done = subprocess.run([str(DFLOG), "record", "--rig", str(EMULATED_RIG), "--out", str(rec),
+                           "--duration", "2", "--view"], capture_output=True, text=True,
+                          timeout=180, env=env)
+    assert done.returncode == 0, done.stderr
+    assert [line for line in done.stderr.splitlines() if line.startswith("warning:")] == [
+        "warning: no live view: no display for the native viewer (DISPLAY and WAYLAND_DISPLAY "
+        "are unset; --serve shows it in a browser); recording without it"]
+    assert open_recording(rec).channels["/pose"].message_count > 0

@@ -119,6 +119,12 @@ class LiveViewProcess:
             sink = ["--serve", "--bind", args.bind, "--port", str(args.port),
                     "--grpc-port", str(args.grpc_port)]
         elif args.view:
+            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                         or os.environ.get("WAYLAND_DISPLAY")):
+                print("warning: no live view: no display for the native viewer (DISPLAY and "
+                      "WAYLAND_DISPLAY are unset; --serve shows it in a browser); recording "
+                      "without it", file=sys.stderr, flush=True)
+                return None
             sink = ["--spawn"]
         else:
             return None
