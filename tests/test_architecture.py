@@ -144,3 +144,135 @@ def test_the_checker_catches_two_modules_importing_each_other(
         "def run():\n    from analysis.batch import job\n")
     files = sorted((tmp_path / "analysis").glob("*.py"))
     assert mutual_imports(files) == [("analysis.batch", "analysis.cluster")]
+
+
+# Another library's private names: what it may change in any release. A name with a leading
+# underscore (not a dunder) of a module or object from outside the project is never imported,
+# read or set, and no attribute of another library's module or class is replaced.
+# Underscore names that their library documents as public:
+DOCUMENTED_UNDERSCORE = {"os._exit"}  # exit without cleanup, for a child after fork
+NAMEDTUPLE_API = {"_replace", "_asdict", "_fields", "_make", "_field_defaults"}
+# Attributes of another library's module that it documents as there to be set:
+SETTABLE = {"sys.excepthook", "sys.stdout", "sys.stderr"}
+
+
+def is_private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def root_name(node: ast.expr) -> str | None:
+    """The name an expression starts from: ``a`` of ``a.b(c)[d].e``."""
+    while isinstance(node, ast.Attribute | ast.Call | ast.Subscript):
+        node = node.func if isinstance(node, ast.Call) else node.value
+    return node.id if isinstance(node, ast.Name) else None
+
+
+def own_private_names(files: list[Path]) -> set[str]:
+    """Every underscore name the project itself defines: functions, classes, attributes set,
+    variables, parameters."""
+    names: set[str] = set()
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+                names.add(node.name)
+            elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+                names.add(node.attr)
+            elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+                names.add(node.id)
+            elif isinstance(node, ast.arg):
+                names.add(node.arg)
+    return {name for name in names if is_private(name)}
+
+
+def foreign_private_uses(path: Path, own: set[str]) -> list[str]:
+    """Where a file touches another library's private names or replaces an attribute of one of
+    its modules or classes, as ``line N: what``. An object counts as another library's when its
+    name was imported from outside the project, or assigned from an expression that starts from
+    such a name; an underscore attribute of anything else counts when the project defines no
+    such name (``own``)."""
+    tree = ast.parse(path.read_text(), str(path))
+    found: list[str] = []
+    imported: set[str] = set()  # names bound by an import of another library
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] in PROJECT:
+                    continue
+                if any(map(is_private, alias.name.split("."))):
+                    found.append(f"line {node.lineno}: imports {alias.name}")
+                imported.add(alias.asname or alias.name.split(".")[0])
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and (
+                node.module.split(".")[0] not in (*PROJECT, "__future__")):
+            for alias in node.names:
+                if any(map(is_private, [*node.module.split("."), alias.name])):
+                    found.append(f"line {node.lineno}: imports {alias.name} from {node.module}")
+                imported.add(alias.asname or alias.name)
+    bindings = [(target.id, node.value) for node in ast.walk(tree)
+                if isinstance(node, ast.Assign | ast.AnnAssign | ast.NamedExpr) and node.value
+                for target in (node.targets if isinstance(node, ast.Assign) else [node.target])
+                if isinstance(target, ast.Name)]
+    bindings += [(item.optional_vars.id, item.context_expr) for node in ast.walk(tree)
+                 if isinstance(node, ast.With | ast.AsyncWith) for item in node.items
+                 if isinstance(item.optional_vars, ast.Name)]
+    foreign = set(imported)
+    while new := {name for name, value in bindings
+                  if name not in foreign and root_name(value) in foreign}:
+        foreign |= new
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and is_private(node.attr):
+            base = root_name(node.value)
+            if ast.unparse(node) in DOCUMENTED_UNDERSCORE or node.attr in NAMEDTUPLE_API:
+                continue
+            if base in foreign or (base not in ("self", "cls") and node.attr not in own):
+                found.append(f"line {node.lineno}: touches {ast.unparse(node)}")
+        targets = (node.targets if isinstance(node, ast.Assign)
+                   else [node.target] if isinstance(node, ast.AugAssign | ast.AnnAssign) else [])
+        found += [f"line {node.lineno}: replaces {ast.unparse(target)}" for target in targets
+                  if isinstance(target, ast.Attribute) and isinstance(target.value, ast.Name
+                                                                      | ast.Attribute)
+                  and _dotted_root(target.value) in imported
+                  and ast.unparse(target) not in SETTABLE]
+    return sorted(set(found))
+
+
+def _dotted_root(node: ast.expr) -> str | None:
+    """The first name of a plain dotted name (``a`` of ``a.b.c``), else None."""
+    while isinstance(node, ast.Attribute):
+        node = node.value
+    return node.id if isinstance(node, ast.Name) else None
+
+
+def test_no_module_touches_another_librarys_private_names() -> None:
+    files = project_files()
+    own = own_private_names(files)
+    found = {str(p.relative_to(ROOT)): uses for p in files
+             if (uses := foreign_private_uses(p, own))}
+    assert found == {}
+
+
+@pytest.mark.parametrize(("source", "offence"), [
+    ("import mcap.writer\nmcap.writer.zstandard = None\n",
+     "line 2: replaces mcap.writer.zstandard"),
+    ("from mcap import writer\nwriter.zstandard = None\n", "line 2: replaces writer.zstandard"),
+    ("from mcap.reader import SeekingReader\n\ndef f(file, summary):\n"
+     "    reader = SeekingReader(file)\n    reader._summary = summary\n",
+     "line 5: touches reader._summary"),
+    ("def f(frame):\n    return frame._df\n", "line 2: touches frame._df"),
+    ("import numba\nnumba.core._cache\n", "line 2: touches numba.core._cache"),
+    ("from polars._utils import parse\n", "line 1: imports parse from polars._utils"),
+    ("from rerun import _send\n", "line 1: imports _send from rerun"),
+    ("import rosbags._internal\n", "line 1: imports rosbags._internal"),
+])
+def test_the_checker_catches_each_kind_of_reach_into_a_library(tmp_path: Path, source: str,
+                                                                 offence: str) -> None:
+    path = tmp_path / "m.py"
+    path.write_text(source)
+    assert offence in foreign_private_uses(path, own={"_summary"})
+
+
+def test_the_checker_lets_a_module_use_its_own_private_names(tmp_path: Path) -> None:
+    path = tmp_path / "m.py"
+    path.write_text("import os\n\nclass A:\n    def __init__(self):\n        self._x = 1\n\n"
+                    "    def same(self, other):\n        return self._x == other._x\n\n"
+                    "def f(point):\n    os._exit(point._replace(x=1).__class__)\n")
+    assert foreign_private_uses(path, own={"_x"}) == []

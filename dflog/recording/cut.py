@@ -30,7 +30,6 @@ from __future__ import annotations
 import io
 import os
 import re
-import zlib
 from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -38,36 +37,19 @@ from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
-import zstandard
-from mcap.data_stream import ReadDataStream, RecordBuilder
+from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import (
-    Attachment,
-    AttachmentIndex,
-    Channel,
-    Chunk,
-    ChunkIndex,
-    DataEnd,
-    Footer,
-    Header,
-    McapRecord,
-    Message,
-    MessageIndex,
-    Metadata,
-    MetadataIndex,
-    Schema,
-    Statistics,
-    SummaryOffset,
-)
+from mcap.records import Channel, Chunk, ChunkIndex, McapRecord, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.summary import Summary
 from mcap.writer import LIBRARY_IDENTIFIER
 
 from dflog import __version__
 from dflog.errors import DflogError, RecordingError
+from dflog.recording.chunks import ChunkWriter
 from dflog.recording.contract import CUT_METADATA, TF_STATIC
-from dflog.recording.mcap_layout import MAGIC, RECORD_HEADER
+from dflog.recording.mcap_layout import RECORD_HEADER
 from dflog.recording.reader import Recording, open_recording
 from dflog.recording.selection import (
     EVERY_TOPIC,
@@ -151,7 +133,8 @@ def cut_recording(source: str | os.PathLike[str], out: str | os.PathLike[str],
                          f"{report.window_text()}")
     with output_file(out, force) as partial, open(source, "rb") as file, \
             open(partial, "wb") as target:
-        writer = _CutWriter(target, header.profile)
+        writer = ChunkWriter(target, header.profile,
+                             f"dflog/{__version__} {LIBRARY_IDENTIFIER}")
         for schema_id in sorted({summary.channels[c].schema_id for c in plan.channel_ids}):
             if schema_id in summary.schemas:
                 writer.schema(summary.schemas[schema_id])
@@ -159,12 +142,12 @@ def cut_recording(source: str | os.PathLike[str], out: str | os.PathLike[str],
             writer.channel(summary.channels[channel_id])
         for record in metadata:
             writer.metadata(record)
-        writer.metadata(Metadata(CUT_METADATA, _cut_metadata(source, topics, resolved)))
+        writer.metadata(Metadata(name=CUT_METADATA,
+                                 metadata=_cut_metadata(source, topics, resolved)))
         for record in attachments:
             writer.attachment(record)
         carried = list(_carried(file, summary, plan, resolved))
-        if carried:
-            writer.rebuilt_chunk(carried)
+        _rebuilt_chunk(writer, carried)
         for topic in (summary.channels[m.channel_id].topic for m in carried):
             report.carried[topic] += 1
         for done, index in enumerate(plan.chunks, start=1):
@@ -252,7 +235,7 @@ def _chunk_records(file: BinaryIO, index: ChunkIndex) -> tuple[bytes, list[McapR
 
 
 def _cut_chunk(file: BinaryIO, index: ChunkIndex, plan: _Plan, window: TimeWindow,
-               writer: _CutWriter, report: CutReport) -> None:
+               writer: ChunkWriter, report: CutReport) -> None:
     """Copy one source chunk as it is, rebuild it from its kept messages, or leave it out."""
     blob, records = _chunk_records(file, index)
     schema_ids = {writer.channels[c].schema_id for c in plan.channel_ids}
@@ -269,13 +252,20 @@ def _cut_chunk(file: BinaryIO, index: ChunkIndex, plan: _Plan, window: TimeWindo
         elif isinstance(record, Schema):
             whole = whole and record.id in schema_ids
     if whole and kept:
-        writer.copied_chunk(blob, index)
+        writer.copy_chunk(blob, index)
         report.copied_chunks += 1
     elif kept:
-        writer.rebuilt_chunk(kept)
+        _rebuilt_chunk(writer, kept)
         report.rebuilt_chunks += 1
     for message in kept:
         report.kept[writer.channels[message.channel_id].topic] += 1
+
+
+def _rebuilt_chunk(writer: ChunkWriter, messages: list[Message]) -> None:
+    """A new zstd chunk of ``messages`` (in the order given) with fresh message indexes."""
+    for message in messages:
+        writer.message(message)
+    writer.close_chunk()
 
 
 def _cut_metadata(source: Path, topics: TopicFilter, window: TimeWindow) -> dict[str, str]:
@@ -284,150 +274,3 @@ def _cut_metadata(source: Path, topics: TopicFilter, window: TimeWindow) -> dict
             "start_ns": "" if window.start_ns is None else str(window.start_ns),
             "end_ns": "" if window.end_ns is None else str(window.end_ns),
             "topics": " ".join(topics.topics), "exclude": " ".join(topics.exclude)}
-
-
-class _CutWriter:
-    """An MCAP file written record by record, keeping the ids it is given, so that chunks of
-    another file that uses the same ids can be copied into it as they are. Schemas, channels,
-    metadata and attachments go before the chunks; ``finish`` writes the data end (with the
-    data section's CRC, as dflog's writer does), the summary and the footer."""
-
-    def __init__(self, target: BinaryIO, profile: str) -> None:
-        self._target = target
-        self._offset = 0
-        self._crc = 0
-        self.schemas: dict[int, Schema] = {}
-        self.channels: dict[int, Channel] = {}
-        self._chunk_indexes: list[ChunkIndex] = []
-        self._metadata_indexes: list[MetadataIndex] = []
-        self._attachment_indexes: list[AttachmentIndex] = []
-        self._counts: Counter[int] = Counter()
-        self._times: list[int] = []  # the first and last log time of each chunk
-        self._compressor = zstandard.ZstdCompressor()
-        self._write(MAGIC)
-        self._record(Header(profile, f"dflog/{__version__} {LIBRARY_IDENTIFIER}"))
-
-    def schema(self, schema: Schema) -> None:
-        self.schemas[schema.id] = schema
-        self._record(schema)
-
-    def channel(self, channel: Channel) -> None:
-        self.channels[channel.id] = channel
-        self._record(channel)
-
-    def metadata(self, record: Metadata) -> None:
-        offset, length = self._record(record)
-        self._metadata_indexes.append(MetadataIndex(offset, length, record.name))
-
-    def attachment(self, record: Attachment) -> None:
-        offset, length = self._record(record)
-        self._attachment_indexes.append(AttachmentIndex(
-            offset=offset, length=length, log_time=record.log_time,
-            create_time=record.create_time, data_size=len(record.data), name=record.name,
-            media_type=record.media_type))
-
-    def copied_chunk(self, blob: bytes, index: ChunkIndex) -> None:
-        """A source chunk and its message indexes, as stored; ``index`` is its source index."""
-        moved = self._offset - index.chunk_start_offset
-        self._write(blob)
-        self._add_index(ChunkIndex(
-            message_start_time=index.message_start_time,
-            message_end_time=index.message_end_time, chunk_start_offset=self._offset - len(blob),
-            chunk_length=index.chunk_length,
-            message_index_offsets={c: at + moved for c, at in index.message_index_offsets.items()},
-            message_index_length=index.message_index_length, compression=index.compression,
-            compressed_size=index.compressed_size, uncompressed_size=index.uncompressed_size),
-            _index_counts(blob[index.chunk_length:]))
-
-    def rebuilt_chunk(self, messages: list[Message]) -> None:
-        """A new zstd chunk of ``messages`` (in the order given) with its message indexes."""
-        builder = RecordBuilder()
-        entries: dict[int, list[tuple[int, int]]] = {}
-        for message in messages:
-            entries.setdefault(message.channel_id, []).append((message.log_time, builder.count))
-            message.write(builder)
-        records = builder.end()
-        times = [message.log_time for message in messages]
-        data = self._compressor.compress(records)
-        chunk_start, chunk_length = self._record(Chunk(
-            compression="zstd", data=data, message_start_time=min(times),
-            message_end_time=max(times), uncompressed_crc=zlib.crc32(records),
-            uncompressed_size=len(records)))
-        offsets = {}
-        index_start = self._offset
-        for channel_id, channel_entries in entries.items():
-            offsets[channel_id] = self._record(MessageIndex(channel_id, channel_entries))[0]
-        self._add_index(ChunkIndex(
-            message_start_time=min(times), message_end_time=max(times),
-            chunk_start_offset=chunk_start, chunk_length=chunk_length,
-            message_index_offsets=offsets, message_index_length=self._offset - index_start,
-            compression="zstd", compressed_size=len(data), uncompressed_size=len(records)),
-            Counter({c: len(e) for c, e in entries.items()}))
-
-    def finish(self) -> None:
-        self._record(DataEnd(self._crc))
-        summary_start = self._offset
-        builder = RecordBuilder()
-        offsets = []
-        counts = self._counts
-        statistics = Statistics(
-            message_count=sum(counts.values()), schema_count=len(self.schemas),
-            channel_count=len(self.channels), attachment_count=len(self._attachment_indexes),
-            metadata_count=len(self._metadata_indexes), chunk_count=len(self._chunk_indexes),
-            message_start_time=min(self._times, default=0),
-            message_end_time=max(self._times, default=0),
-            channel_message_counts={c: counts[c] for c in sorted(counts)})
-        groups: list[tuple[Opcode, list[McapRecord]]] = [
-            (Opcode.SCHEMA, list(self.schemas.values())),
-            (Opcode.CHANNEL, list(self.channels.values())),
-            (Opcode.STATISTICS, [statistics]),
-            (Opcode.CHUNK_INDEX, list(self._chunk_indexes)),
-            (Opcode.ATTACHMENT_INDEX, list(self._attachment_indexes)),
-            (Opcode.METADATA_INDEX, list(self._metadata_indexes))]
-        for opcode, group in groups:
-            group_start = builder.count
-            for record in group:
-                record.write(builder)
-            offsets.append(SummaryOffset(opcode, summary_start + group_start,
-                                         builder.count - group_start))
-        offsets_start = summary_start + builder.count
-        for offset in offsets:
-            offset.write(builder)
-        summary = builder.end()
-        footer_fields = RecordBuilder()
-        Footer(summary_start, offsets_start, 0).write(footer_fields)
-        crc = zlib.crc32(footer_fields.end()[:-4], zlib.crc32(summary))
-        self._write(summary)
-        self._record(Footer(summary_start, offsets_start, crc))
-        self._write(MAGIC)
-
-    def _add_index(self, index: ChunkIndex, counts: Counter[int]) -> None:
-        self._chunk_indexes.append(index)
-        self._counts.update(counts)
-        self._times += [index.message_start_time, index.message_end_time]
-
-    def _record(self, record: McapRecord) -> tuple[int, int]:
-        """Write one record; (its offset, its length)."""
-        builder = RecordBuilder()
-        record.write(builder)
-        data = builder.end()
-        self._write(data)
-        return self._offset - len(data), len(data)
-
-    def _write(self, data: bytes) -> None:
-        self._target.write(data)
-        self._offset += len(data)
-        self._crc = zlib.crc32(data, self._crc)
-
-
-def _index_counts(indexes: bytes) -> Counter[int]:
-    """Messages per channel, from a chunk's MessageIndex records as stored (channel id, then the
-    entries' byte count, 16 bytes an entry)."""
-    counts: Counter[int] = Counter()
-    at = 0
-    while at < len(indexes):
-        _, length = RECORD_HEADER.unpack_from(indexes, at)
-        channel_id = int.from_bytes(indexes[at + 9:at + 11], "little")
-        counts[channel_id] += int.from_bytes(indexes[at + 11:at + 15], "little") // 16
-        at += RECORD_HEADER.size + length
-    return counts

@@ -26,14 +26,15 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, BinaryIO
+from typing import TYPE_CHECKING, BinaryIO, TypeVar
 
 import numpy as np
 import zstandard
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Channel, ChunkIndex
+from mcap.records import Attachment, AttachmentIndex, Channel, ChunkIndex, Metadata, MetadataIndex
+from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
 from dflog.errors import DflogError, RecordingError
@@ -72,6 +73,7 @@ _CHUNK_HEADER = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, c
 _UINT64 = struct.Struct("<Q")
 _UINT32 = struct.Struct("<I")
 _DATA_END = struct.Struct("<BQI")  # opcode, record length, data section crc
+_Record = TypeVar("_Record", Metadata, Attachment)
 
 
 class CorruptRecordingError(RecordingError):
@@ -159,7 +161,7 @@ class Recording:
         """Metadata records by name (``dflog.rig``, ``dflog.session``, ...)."""
         with self._open() as file, self._records_read("metadata"):
             return {record.name: record.metadata
-                    for record in _summarised_reader(file, self._summary).iter_metadata()}
+                    for record in _indexed(file, self._summary.metadata_indexes, Metadata)}
 
     @property
     def session(self) -> dict[str, str]:
@@ -171,7 +173,7 @@ class Recording:
         """Attachment contents by name (``rig.toml``, ``blueprint.toml``, ...)."""
         with self._open() as file, self._records_read("attachments"):
             return {record.name: record.data
-                    for record in _summarised_reader(file, self._summary).iter_attachments()}
+                    for record in _indexed(file, self._summary.attachment_indexes, Attachment)}
 
     @functools.cached_property
     def rig(self) -> Rig | None:
@@ -615,13 +617,19 @@ class _ScanBatcher:
                           **vars(self.layout.parameters()))
 
 
-def _summarised_reader(file: BinaryIO, summary: Summary) -> SeekingReader:
-    """A reader that knows the summary already read: mcap's reader parses the whole summary
-    again for every metadata or attachment lookup, which for a long recording (thousands of
-    chunk indexes) costs more than the lookup."""
-    reader = SeekingReader(file)
-    reader._summary = summary  # mcap's own cache of get_summary()
-    return reader
+def _indexed(file: BinaryIO, indexes: Iterable[MetadataIndex | AttachmentIndex],
+             kind: type[_Record]) -> Iterator[_Record]:
+    """The records the summary's metadata or attachment ``indexes`` point at, each parsed by
+    mcap's stream reader at its offset. (mcap's ``SeekingReader.iter_metadata`` would do the
+    same after parsing the whole summary again, which for a long recording, thousands of chunk
+    indexes, costs more than the lookup; the summary is already read.)"""
+    for index in indexes:
+        file.seek(index.offset)
+        record = next(StreamReader(file, skip_magic=True).records)
+        if not isinstance(record, kind):
+            raise McapError(f"the index points at byte {index.offset}, which holds a "
+                            f"{type(record).__name__} record, expected a {kind.__name__}")
+        yield record
 
 
 def _read_summary(path: Path) -> tuple[Summary, int]:

@@ -17,7 +17,9 @@ record (``compress_record_blocks``), so a chunk cut by a crash still decompresse
 complete message (``dflog recover``); that costs about 9% in size and 20-30% in decompression
 time over zstd's one block per 128 KiB, which the other writers (that can simply run again)
 keep. Every file carries CRCs of each
-chunk, of the summary and of the whole data section, which the reader checks.
+chunk, of the summary and of the whole data section, which the reader checks. The records are
+laid out by dflog's own ``ChunkWriter`` (``chunks.py``), so an ``mcap`` upgrade cannot change how
+a recording is chunked or compressed.
 """
 
 from __future__ import annotations
@@ -35,15 +37,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-import mcap.writer
 import zstandard
+from mcap.records import Attachment, Channel, Metadata, Schema
+from mcap.records import Message as McapMessage
 from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
-from mcap.writer import Writer as McapWriter
+from mcap.writer import LIBRARY_IDENTIFIER
 
 from dflog import __version__
 from dflog.errors import DflogError
 from dflog.recording import cdr
+from dflog.recording.chunks import ChunkWriter
 from dflog.recording.contract import (
     BLUEPRINT_ATTACHMENT,
     EVENTS,
@@ -98,32 +101,6 @@ def compress_record_blocks(records: bytes) -> bytes:
     return b"".join(out)
 
 
-_blocks = threading.local()  # per_record: this thread is closing a live writer's chunk
-
-
-class _ChunkZstd:
-    """What ``mcap.writer`` calls on its ``zstandard`` module to compress a chunk: a block per
-    record while a live writer closes a chunk in this thread, else zstd's one-shot frame."""
-
-    @staticmethod
-    def compress(records: bytes) -> bytes:
-        if getattr(_blocks, "per_record", False):
-            return compress_record_blocks(records)
-        return zstandard.compress(records)
-
-
-mcap.writer.zstandard = _ChunkZstd  # type: ignore[assignment]
-
-
-@contextmanager
-def _record_blocks(on: bool) -> Iterator[None]:
-    _blocks.per_record = on
-    try:
-        yield
-    finally:
-        _blocks.per_record = False
-
-
 class HasToml(Protocol):
     """Anything that serialises itself as TOML (a ``dflog.world.blueprint.Blueprint``)."""
 
@@ -162,11 +139,10 @@ class RecordingWriter:
             self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         except OSError as error:
             raise DflogError(f"cannot create recording {self.path}: {error.strerror}") from error
-        # Chunks are closed here (by log-time span and size), never by mcap's own size limit.
-        self._mcap = McapWriter(self._file, chunk_size=2**62, compression=CompressionType.ZSTD,
-                                 enable_data_crcs=True)
-        self._mcap.start(profile=Profile.ROS2,
-                         library=f"dflog/{__version__} {LIBRARY_IDENTIFIER}")
+        # The header names the mcap-python whose record classes serialise every record.
+        self._mcap = ChunkWriter(self._file, Profile.ROS2,
+                                 f"dflog/{__version__} {LIBRARY_IDENTIFIER}",
+                                 compress_record_blocks if self._record_blocks else None)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, _Channel] = {}
         self._chunk_bytes = 0
@@ -175,9 +151,9 @@ class RecordingWriter:
         self._closed = False
         self._sync_failure: OSError | None = None
         if session_metadata is not None:
-            self._mcap.add_metadata(SESSION_METADATA, session_metadata)
+            self._mcap.metadata(Metadata(name=SESSION_METADATA, metadata=session_metadata))
         if rig_text is not None:
-            self._mcap.add_metadata(RIG_METADATA, {"toml": rig_text})
+            self._mcap.metadata(Metadata(name=RIG_METADATA, metadata={"toml": rig_text}))
             self.attach(RIG_ATTACHMENT, rig_text.encode("utf-8"), TOML_MEDIA_TYPE)
         if blueprint is not None:
             self.attach(BLUEPRINT_ATTACHMENT, blueprint.to_toml().encode("utf-8"),
@@ -224,8 +200,9 @@ class RecordingWriter:
             self._chunk_first_ns = min(self._chunk_first_ns, log_time_ns)
             self._chunk_last_ns = max(self._chunk_last_ns, log_time_ns)
             self._chunk_bytes += len(data) + MESSAGE_PREFIX
-            self._mcap.add_message(channel.id, log_time_ns, data, publish_time_ns,
-                                   channel.sequence)
+            self._mcap.message(McapMessage(
+                channel_id=channel.id, log_time=log_time_ns, data=data,
+                publish_time=publish_time_ns, sequence=channel.sequence))
             channel.last_log_time_ns = log_time_ns
             channel.sequence += 1
 
@@ -237,14 +214,15 @@ class RecordingWriter:
         """Add a file-level metadata record (``dflog.import``: an importer's counts)."""
         with self._lock:
             self._check_writable()
-            self._mcap.add_metadata(name, _string_map(values, name))
+            self._mcap.metadata(Metadata(name=name, metadata=_string_map(values, name)))
 
     def attach(self, name: str, data: bytes, media_type: str) -> None:
         """Add a file-level attachment (timestamped with the wall clock only when live)."""
         stamp = time.time_ns() if self._live else 0
         with self._lock:
             self._check_writable()
-            self._mcap.add_attachment(stamp, stamp, name, media_type, data)
+            self._mcap.attachment(Attachment(
+                create_time=stamp, log_time=stamp, name=name, media_type=media_type, data=data))
 
     def close(self) -> None:
         """Write the summary and footer and close the file (idempotent)."""
@@ -256,8 +234,7 @@ class RecordingWriter:
             self._stop_syncing.set()
             self._syncer.join()
         try:
-            with _record_blocks(self._record_blocks):
-                self._mcap.finish()
+            self._mcap.finish()
             self._file.flush()
             if self._live:
                 os.fsync(self._file.fileno())
@@ -278,19 +255,25 @@ class RecordingWriter:
                              f"{self._sync_failure.strerror}") from self._sync_failure
 
     def _add_channel(self, topic: str, schema_name: str) -> _Channel:
+        # ids count from 1 in order of first use; the definitions go into the open chunk, so
+        # a reader of that chunk alone (a recovery, a follower) finds them there
         if schema_name not in self._schemas:
-            self._schemas[schema_name] = self._mcap.register_schema(
-                schema_name, SchemaEncoding.ROS2, SCHEMAS[schema_name].encode("utf-8"))
+            schema_id = self._schemas[schema_name] = len(self._schemas) + 1
+            self._mcap.schema(Schema(
+                id=schema_id, data=SCHEMAS[schema_name].encode("utf-8"),
+                encoding=SchemaEncoding.ROS2, name=schema_name), in_chunk=True)
         qos = _QOS_TRANSIENT_LOCAL if topic == TF_STATIC else _QOS_VOLATILE
-        channel_id = self._mcap.register_channel(topic, MessageEncoding.CDR,
-                                                 self._schemas[schema_name],
-                                                 {"offered_qos_profiles": qos})
+        channel_id = len(self._channels) + 1
+        self._mcap.channel(Channel(
+            id=channel_id, topic=topic, message_encoding=MessageEncoding.CDR,
+            metadata={"offered_qos_profiles": qos}, schema_id=self._schemas[schema_name]),
+            in_chunk=True)
         channel = self._channels[topic] = _Channel(channel_id, schema_name)
         return channel
 
     def _close_chunk(self) -> None:
-        with _record_blocks(self._record_blocks):
-            self._mcap.flush()
+        self._mcap.close_chunk()
+        self._file.flush()
         self._chunk_bytes = 0
         if self._live:
             os.fsync(self._file.fileno())
