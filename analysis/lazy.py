@@ -28,7 +28,7 @@ class DeferredFunction:
         """The function itself (its module imported on the first look)."""
         return getattr(importlib.import_module(self._home), self.__name__)
 
-    @property  # type: ignore[misc]
+    @property
     def __doc__(self) -> str | None:  # type: ignore[override]
         return self.__wrapped__.__doc__
 

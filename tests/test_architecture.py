@@ -276,3 +276,32 @@ def test_the_checker_lets_a_module_use_its_own_private_names(tmp_path: Path) -> 
                     "    def same(self, other):\n        return self._x == other._x\n\n"
                     "def f(point):\n    os._exit(point._replace(x=1).__class__)\n")
     assert foreign_private_uses(path, own={"_x"}) == []
+
+
+LAZY_PACKAGES = ("analysis", "analysis.build", "analysis.view")
+
+
+def type_checking_names(path: Path) -> dict[str, str]:
+    """name -> module of the imports under ``if TYPE_CHECKING:`` in a file."""
+    names: dict[str, str] = {}
+    for node in ast.parse(path.read_text(), str(path)).body:
+        if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING":
+            names |= {alias.asname or alias.name: statement.module for statement in node.body
+                      if isinstance(statement, ast.ImportFrom) and statement.module
+                      for alias in statement.names}
+    return names
+
+
+@pytest.mark.parametrize("package", LAZY_PACKAGES)
+def test_type_checkers_see_every_lazy_name_from_its_home(package: str) -> None:
+    # the names a package hands out on first use (its _HOMES) are the names type checkers and
+    # editors import under TYPE_CHECKING, each from the same module
+    import importlib
+
+    homes = importlib.import_module(package)._HOMES
+    init = REPO.joinpath(*package.split(".")) / "__init__.py"
+    assert type_checking_names(init) == homes
+
+
+def test_every_package_says_it_is_typed() -> None:
+    assert all((REPO / package / "py.typed").is_file() for package in PROJECT)

@@ -12,7 +12,17 @@ line can read ``DEFAULT_PERIOD_S`` and ``analysis.view.serve`` without loading R
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from analysis.lazy import lazy_exports
+
+if TYPE_CHECKING:  # what the names are, for type checkers and editors
+    from analysis.view.render import APP_ID as APP_ID
+    from analysis.view.render import ViewPlan as ViewPlan
+    from analysis.view.render import ViewReport as ViewReport
+    from analysis.view.render import default_snapshot as default_snapshot
+    from analysis.view.render import spawn_view as spawn_view
+    from analysis.view.render import write_view as write_view
 
 DEFAULT_PERIOD_S = 2.0  # snapshot period (s of recording time) of a continuous drive
 

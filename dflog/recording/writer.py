@@ -91,7 +91,8 @@ def compress_record_blocks(records: bytes) -> bytes:
     record: a decoder given a cut frame yields every record whose blocks are complete, where
     one block per chunk would yield nothing."""
     compressor = zstandard.ZstdCompressor(write_content_size=True).compressobj(size=len(records))
-    view, out, at = memoryview(records), [], 0
+    view, at = memoryview(records), 0
+    out: list[bytes] = []
     while at + RECORD_HEADER.size <= len(view):
         end = min(at + RECORD_HEADER.size + RECORD_HEADER.unpack_from(view, at)[1], len(view))
         out += (compressor.compress(view[at:end]),
