@@ -28,7 +28,7 @@ from analysis.readings import STD_FORMULAS
 from dflog.errors import ConfigError
 from dflog.world.blueprint import SampleBlock, read_sample_block
 from dflog.world.files import read_text
-from dflog.world.rig import TomlChecker, parse_toml
+from dflog.world.toml_checker import TomlChecker, parse_toml
 
 if TYPE_CHECKING:
     import polars as pl

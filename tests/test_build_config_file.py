@@ -9,10 +9,11 @@ from pathlib import Path
 import pytest
 
 from analysis.build import BuildConfig, build_maps
+from analysis.build.config_file import load_build_config
 from analysis.readings import ConventionalParams
 from dflog.app.cli import main
 from dflog.app.commands import build, metrics, tune, view
-from dflog.app.commands.options import build_options, load_build_config
+from dflog.app.commands.options import build_options
 from dflog.errors import ConfigError
 from recorders.importers.table import import_table
 

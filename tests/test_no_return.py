@@ -123,7 +123,7 @@ def test_the_paper_v1_recipe_file_is_the_named_recipe() -> None:
     from pathlib import Path
 
     from analysis.build.config import RECIPES
-    from dflog.app.commands.options import load_build_config
+    from analysis.build.config_file import load_build_config
 
     path = Path(__file__).resolve().parent.parent / "analysis/build/recipes/paper-v1.toml"
     assert load_build_config(path) == RECIPES["paper-v1"]

@@ -62,7 +62,8 @@ import tomli_w
 
 from dflog.errors import ConfigError, DflogError
 from dflog.world.files import check_regular, read_text
-from dflog.world.rig import TomlChecker, file_degrees, parse_toml
+from dflog.world.rig import file_degrees
+from dflog.world.toml_checker import TomlChecker, parse_toml
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 KINDS = ("segment", "polygon")

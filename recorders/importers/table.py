@@ -45,18 +45,16 @@ from dflog.recording.writer import (
     RecordingWriter,
     output_file,
 )
-from dflog.world.files import check_regular
+from dflog.world.files import check_regular, read_text
 from dflog.world.rig import (
     Mount,
     OdometrySpec,
     Rig,
     SonarFiring,
     SonarSpec,
-    TomlChecker,
     parse_rig,
-    parse_toml,
-    read_text,
 )
+from dflog.world.toml_checker import TomlChecker, parse_toml
 from recorders.importers import ImportSelection, ImportSummary
 
 LENGTH_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
