@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.readings import ConventionalParams
+from analysis.options import ConventionalParams
 from dflog.errors import DflogError
 
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.readings import FUSION_RULES, LASER_TRUST, SONAR_TRUST
+from analysis.options import FUSION_RULES, LASER_TRUST, SONAR_TRUST
 from dflog.errors import ConfigError, DflogError
 
 FUSION_EPSILON = 1e-3

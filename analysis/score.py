@@ -249,7 +249,7 @@ def build_config(values: dict[str, Any]) -> Any:
     """A BuildConfig from a summary's ``config`` (JSON: lists for tuples, a table for the
     conventional parameters, null for a default)."""
     from analysis.build.config import BuildConfig
-    from analysis.readings import ConventionalParams
+    from analysis.options import ConventionalParams
 
     keys = {key: tuple(value) if isinstance(value, list) else value
             for key, value in values.items() if value is not None}

@@ -42,7 +42,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from analysis.readings import REGION_TWO
+from analysis.options import REGION_TWO
 from dflog.errors import DflogError
 
 

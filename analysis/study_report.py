@@ -11,7 +11,7 @@ from typing import Any
 import polars as pl
 
 from analysis.build import BuildConfig
-from analysis.readings import ConventionalParams
+from analysis.options import ConventionalParams
 from analysis.study import StudyOutcome
 from analysis.study_spec import FIXED_KEYS, Configuration
 

@@ -50,7 +50,7 @@ from typing import Any
 
 from analysis.build import REPORT_GRIDS, BuildConfig, check_config
 from analysis.metrics import METRIC_NAMES
-from analysis.readings import ConventionalParams
+from analysis.options import ConventionalParams
 from analysis.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
 from dflog.errors import DflogError
 from dflog.world.environments import shipped_environments

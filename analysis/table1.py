@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from analysis.align import Frame, Placed, map_block
-from analysis.readings import STD_FORMULAS
+from analysis.options import STD_FORMULAS
 from dflog.errors import ConfigError
 from dflog.world.blueprint import SampleBlock, read_sample_block
 from dflog.world.files import read_text

@@ -27,7 +27,7 @@ from analysis.filters import Band, FilterPreset, apply_filter
 from analysis.fusion import fuse
 from analysis.match import match_bits
 from analysis.metrics import brier_score, evaluation_region, roc_auc
-from analysis.readings import (
+from analysis.options import (
     DEFAULT_FUSION,
     SEARCH_EDGE_STEP,
     SEARCH_OUTPUT_STEP,
@@ -46,7 +46,7 @@ def _neg_brier(prob: np.ndarray, truth: np.ndarray) -> float:
 
 
 # Score functions to maximise, of (fused prob, truth) over the evaluation cells.
-# (names in analysis.readings, so --help lists them without loading numpy)
+# (names in analysis.options, so --help lists them without loading numpy)
 TUNING_METRICS: dict[str, Callable[[np.ndarray, np.ndarray], float]] = dict(
     zip(TUNING_METRIC_NAMES, (match_bits, _neg_brier, roc_auc), strict=True))
 

@@ -12,7 +12,7 @@ import pytest
 
 from analysis import BuildConfig, build_maps, iter_build
 from analysis.lgm import LogOddsGrid
-from analysis.readings import ConventionalParams
+from analysis.options import ConventionalParams
 from analysis.sensor_model import ConeModel, LaserModel
 from dflog.app.cli import main
 from dflog.errors import ConfigError, DflogError, RecordingError

@@ -10,7 +10,7 @@ import pytest
 
 from analysis.build import BuildConfig, build_maps
 from analysis.build.config_file import load_build_config
-from analysis.readings import ConventionalParams
+from analysis.options import ConventionalParams
 from dflog.app.cli import main
 from dflog.app.commands import build, metrics, tune, view
 from dflog.app.commands.options import build_options

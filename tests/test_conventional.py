@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from analysis.conventional import conventional_map
-from analysis.readings import ConventionalParams
+from analysis.options import ConventionalParams
 from dflog.errors import ConfigError, DflogError
 
 ALL = np.ones((5, 5), bool)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from analysis.fusion import fuse
-from analysis.readings import FUSION_RULES
+from analysis.options import FUSION_RULES
 from dflog.errors import ConfigError, DflogError
 
 # Cells: both known (3 of them), only sonar, only laser, neither.

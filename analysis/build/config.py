@@ -6,7 +6,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from analysis.readings import (
+from analysis.options import (
     BASELINES,
     DEFAULT_FUSION,
     DEFAULT_PRESET,

@@ -21,7 +21,7 @@ import time
 from typing import TYPE_CHECKING
 
 from analysis.build.config import BuildConfig
-from analysis.readings import REGION_TWO
+from analysis.options import REGION_TWO
 from dflog.app import interrupts
 from dflog.app.commands.options import add_map_options, config_from_args, snapshot_argument
 from dflog.errors import DflogError

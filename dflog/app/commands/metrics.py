@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from analysis.build.config import REPORT_GRIDS
-from analysis.readings import STD_FORMULAS
+from analysis.options import STD_FORMULAS
 from dflog.app import interrupts
 from dflog.app.commands.options import add_map_options, build_options, check_recording_inputs
 from dflog.errors import DflogError

@@ -17,7 +17,7 @@ from typing import Any
 
 from analysis.build.config import DEFAULT_BASELINE, SNAPSHOT_MODES, BuildConfig
 from analysis.build.config_file import load_build_options
-from analysis.readings import BASELINES, DEFAULT_FUSION, DEFAULT_PRESET, FUSION_RULES
+from analysis.options import BASELINES, DEFAULT_FUSION, DEFAULT_PRESET, FUSION_RULES
 from dflog.errors import RecordingError
 from dflog.world.files import check_not_special
 

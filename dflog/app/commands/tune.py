@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from analysis.build.config import BuildConfig, check_config
-from analysis.readings import (
+from analysis.options import (
     DEFAULT_FUSION,
     DEFAULT_PRESET,
     FUSION_RULES,

@@ -1,6 +1,7 @@
-"""The named readings of the paper a build chooses between, and their defaults, with no
-numerical code: the command line shows them in ``--help`` without loading numpy. Each numerical
-module (filters, fusion, conventional, sensor_model) takes its names from here.
+"""The options of a build and their defaults: the named readings of the paper it chooses
+between (fusion rules, Region II, the conventional baselines, tuning targets), with no numerical
+code, so the command line shows them in ``--help`` without loading numpy. Each numerical module
+(filters, fusion, conventional, sensor_model) takes its names from here.
 """
 
 from __future__ import annotations
@@ -12,8 +13,7 @@ from dflog.errors import ConfigError
 DEFAULT_PRESET = "paper"  # the dedicated filters of eq. 10, 11 (analysis/presets/)
 
 FUSION_RULES = ("bayes", "bayes-trust", "max", "layered")
-# The paired study of recordings/paper-study.toml (docs/study.md): against bayes, +0.33 bits of
-# MATCH and +0.12 F1 on 30 of 30 recordings; layered has nearly the same F1 but 0.42 bits less.
+# Chosen by the paired study of recordings/paper-study.toml; its numbers are in docs/study.md.
 DEFAULT_FUSION = "bayes-trust"
 SONAR_TRUST = (0.2, 0.8)    # eq. 10 keeps sonar occupancy at 0.8
 LASER_TRUST = (0.02, 0.98)  # eq. 2's max_occupied
