@@ -25,8 +25,8 @@ import numpy as np
 
 from analysis.metrics import METRIC_SENSE
 from dflog.errors import DflogError
-from dflog.recording.writer import output_file
 from dflog.world.blueprint import OCCUPIED
+from dflog.world.output_files import output_file
 
 if TYPE_CHECKING:
     import polars as pl

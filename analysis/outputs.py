@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +26,7 @@ import numpy as np
 from dflog.errors import DflogError
 from dflog.recording.contract import grid_topic
 from dflog.recording.messages import OccupancyGrid
-from dflog.recording.writer import RecordingWriter, check_output
+from dflog.recording.writer import RecordingWriter
 from dflog.world.blueprint import FREE, OCCUPIED, UNKNOWN, GridFrame, MapGrid, save_map_server
 
 GRIDS_MCAP = "grids.mcap"
@@ -82,18 +81,6 @@ class ProbabilityGrid:
                              origin_x=f.origin_x, origin_y=f.origin_y, origin_z=0.0,
                              origin_qx=0.0, origin_qy=0.0, origin_qz=0.0, origin_qw=1.0,
                              data=self.occupancy().reshape(-1))
-
-
-def prepare_output_file(path: Path, force: bool) -> None:
-    """Check that the file ``path`` can be written (its folder exists and is writable, an
-    existing file may be replaced: ``force``), so that work that ends in writing it is refused
-    before it starts. Every command follows one rule: the output it names may be created, the
-    folder it goes in must exist already (a mistyped path is refused, not created)."""
-    if path.is_dir():
-        raise DflogError(f"{path}: a directory, expected a file to write")
-    check_output(path, force)
-    if not os.access(path.parent, os.W_OK):
-        raise DflogError(f"{path}: its folder {path.parent} is not writable")
 
 
 def grid_files(out_dir: Path, name: str) -> list[Path]:

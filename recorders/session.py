@@ -46,8 +46,9 @@ from dflog.errors import DflogError
 from dflog.recording.contract import EVENTS, RECORDER_EVENT, TF, TF_STATIC, driver_event
 from dflog.recording.messages import ERROR, INFO, WARN, Message, PoseStamped
 from dflog.recording.transforms import pose_transform, static_transforms
-from dflog.recording.writer import RecordingWriter, output_file
+from dflog.recording.writer import RecordingWriter
 from dflog.world.files import read_text
+from dflog.world.output_files import output_file
 from dflog.world.rig import Rig, load_rig
 from recorders.drivers.clock import host_time_ns
 from recorders.drivers.maxsonar import open_ring

@@ -10,6 +10,7 @@ its own, so a hang fails its case instead of stopping the suite."""
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib
 import os
 import random
@@ -18,6 +19,7 @@ import resource
 import subprocess
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import pytest
 
@@ -271,3 +273,369 @@ def test_every_command_refuses_a_bad_first_file_in_one_line(
     assert "Traceback" not in done.stderr and len(done.stderr.splitlines()) == 1, done.stderr
     assert done.stderr.startswith(f"dflog {words[0]}: ")
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+# --- the rest of the table: a cut file, an unwritable output, a closed stdout, NaN and inf ----
+
+class Run(NamedTuple):
+    """The cheapest run of one command that succeeds: its first file (a key of the ``inputs``
+    fixture, None for a command without one), its command line (``{input}`` the first file,
+    ``{out}`` the output, ``{map}`` the sample map) and its output's name (None: it writes
+    nothing), and the status the command ends with when its first file is cut in half: a
+    refusal, or 0 where a cut input is still a whole one of its kind (a CARMEN log loses its
+    last lines; recover exists to read cut recordings)."""
+
+    input: str | None
+    argv: tuple[str, ...]
+    out: str | None
+    cut_status: int | None = None
+
+
+BLUEPRINT = REPO / "recordings" / "env1" / "blueprint.toml"
+EMULATED_RIG = REPO / "recorders" / "rigs" / "emulated.toml"
+# every invocation of the command line (each sub-command of import): a new command fails
+# test_every_command_has_a_run until it is given one here
+RUNS: dict[str, Run] = {
+    "demo": Run(None, ("--out", "{out}"), "demo"),
+    "bench": Run(None, ("--quick", "--only", "carmen"), None),
+    "rigs": Run(None, (), None),
+    "info": Run("recording", ("{input}",), None, 4),
+    "recover": Run("recording", ("{input}", "{out}"), "r.mcap", 0),
+    "cut": Run("recording", ("{input}", "--end", "5", "--out", "{out}"), "c.mcap", 4),
+    "simulate": Run("blueprint", ("{input}", "--duration", "2", "--out", "{out}"), "s.mcap", 3),
+    "record": Run("rig", ("--rig", "{input}", "--duration", "1", "--out", "{out}"), "r.mcap", 3),
+    "emulate": Run("rig", ("{input}", "--duration", "0.5", "--dir", "{out}"), "devices", 3),
+    "import carmen": Run("log", ("{input}", "--out", "{out}"), "c.mcap", 0),
+    "import rosbag": Run("recording", ("{input}", "--out", "{out}"), "b.mcap", 2),
+    "import ros2": Run("recording", ("{input}", "--out", "{out}"), "b.mcap", 2),
+    "import table": Run("mapping", ("{input}", "--out", "{out}"), "t.mcap", 3),
+    "build": Run("recording", ("{input}", "--resolution", "0.2", "--out", "{out}"), "b", 4),
+    "view": Run("recording", ("{input}", "--resolution", "0.2", "--out", "{out}"), "v.rrd", 4),
+    # the blueprint's sample blocks need its own cell size
+    "metrics": Run("recording", ("{input}", "--grids", "fused", "--workers", "1",
+                                 "--no-progress", "--out", "{out}"), "m.csv", 4),
+    "study": Run("spec", ("{input}", "--workers", "1", "--no-figures", "--no-progress",
+                          "--out", "{out}"), "study", 2),
+    "figure": Run("recording", ("{input}", "--resolution", "0.2", "--out", "{out}"), "f.png",
+                  4),
+    "score": Run("map", ("{input}", "--blueprint", str(BLUEPRINT), "--out", "{out}"), "s.md",
+                 2),
+    "compare": Run("map", ("{input}", "{map}", "--figure", "{out}"), "c.png", 2),
+    "tune": Run("recording", ("{input}", "--sensor", "sonar", "--resolution", "0.2",
+                              "--edge-step", "0.5", "--output-step", "0.5", "--out", "{out}"),
+                "t.toml", 4),
+}
+
+
+@pytest.fixture(scope="session")
+def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A good first file of each kind, each alone in its folder with the files it names (a
+    mapping's tables, a map's image): a 20-second part of env1 (with its rig and blueprint), a
+    CARMEN log's first 300 lines, the pioneer8 table, a map_server map built from the part, a
+    study of the part, the emulated rig and env1's blueprint."""
+    import gzip
+    import shutil
+
+    from analysis.build.config import BuildConfig
+    from analysis.build.result import build_maps
+    from dflog.recording.cut import cut_recording
+    from dflog.recording.selection import WindowRequest
+
+    root = tmp_path_factory.mktemp("inputs")
+    folders = {name: root / name for name in ("recording", "log", "mapping", "map", "spec",
+                                              "rig", "blueprint", "build")}
+    for folder in folders.values():
+        folder.mkdir()
+    part = folders["recording"] / "part.mcap"
+    cut_recording(SHIPPED, part, window=WindowRequest.parse(None, "20"))
+    with gzip.open(REPO / "recordings" / "carmen" / "intel-corrected.log.gz", "rt") as log:
+        lines = [line for _, line in zip(range(300), log, strict=False)]
+    (folders["log"] / "intel.log").write_text("".join(lines))
+    for table in MAPPING.parent.iterdir():
+        shutil.copy(table, folders["mapping"])
+    build_maps(part, BuildConfig(resolution=0.2), folders["build"] / "maps")
+    for suffix in (".yaml", ".pgm"):
+        shutil.copy(folders["build"] / "maps" / f"fused{suffix}", folders["map"])
+    (folders["spec"] / "study.toml").write_text(
+        f'[study]\nname = "part"\nmetrics = ["f1"]\n[[configuration]]\nname = "df"\n'
+        f'[recordings]\nfiles = ["{part}"]\n')
+    shutil.copy(EMULATED_RIG, folders["rig"])
+    shutil.copy(BLUEPRINT, folders["blueprint"])
+    return {"recording": part, "log": folders["log"] / "intel.log",
+            "mapping": folders["mapping"] / "mapping.toml",
+            "map": folders["map"] / "fused.yaml", "spec": folders["spec"] / "study.toml",
+            "rig": folders["rig"] / "emulated.toml",
+            "blueprint": folders["blueprint"] / "blueprint.toml"}
+
+
+def _run_argv(name: str, run: Run, first: Path | None, out: Path | None,
+              inputs: dict[str, Path]) -> list[str]:
+    """``run``'s command line with ``first`` as its first file and ``out`` as its output."""
+    words = {"{input}": str(first), "{out}": str(out), "{map}": str(inputs["map"])}
+    return [*name.split(), *(words.get(word, word) for word in run.argv)]
+
+
+def _tree(folder: Path) -> list[str]:
+    """Every path under ``folder``, relative, sorted: what a refused run must leave as it was."""
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+def _assert_one_line(done: subprocess.CompletedProcess, name: str) -> None:
+    assert done.returncode in (2, 3, 4, 5), done.stderr
+    assert "Traceback" not in done.stderr and len(done.stderr.splitlines()) == 1, done.stderr
+    assert done.stderr.startswith(f"dflog {name.split()[0]}: error: "), done.stderr
+
+
+def test_every_command_has_a_run() -> None:
+    """Every command the command line registers (each sub-command of import) has its row in
+    RUNS, and RUNS names none that is gone: the rows below then cover a command the day it is
+    added."""
+    registered = {" ".join(words) for words, _, _ in _invocations()} | set(NO_FILE_ARGUMENT)
+    assert set(RUNS) == registered
+
+
+WITH_INPUT = [name for name, run in RUNS.items() if run.input is not None]
+WITH_OUTPUT = [name for name, run in RUNS.items() if run.out is not None]
+
+
+@pytest.mark.parametrize("name", WITH_INPUT)
+def test_every_command_refuses_a_cut_first_file_or_reads_what_is_whole(
+        tmp_path: Path, inputs: dict[str, Path], name: str) -> None:
+    run = RUNS[name]
+    good = inputs[run.input]  # type: ignore[index]
+    given = tmp_path / "given"
+    given.mkdir()
+    for companion in good.parent.iterdir():  # a mapping's tables, a map's image
+        if companion != good:
+            (given / companion.name).write_bytes(companion.read_bytes())
+    data = good.read_bytes()
+    (given / good.name).write_bytes(data[:len(data) // 2])
+    before = _tree(tmp_path)
+    done = dflog(_run_argv(name, run, given / good.name, tmp_path / str(run.out), inputs),
+                 tmp_path)
+    assert done.returncode == run.cut_status, done.stderr
+    if run.cut_status:
+        _assert_one_line(done, name)
+        assert _tree(tmp_path) == before
+    else:
+        assert "Traceback" not in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize("name", WITH_OUTPUT)
+def test_every_command_refuses_an_output_it_cannot_write_before_it_starts(
+        tmp_path: Path, inputs: dict[str, Path], name: str) -> None:
+    """The output's folder is a regular file: nothing can be made in it, by root either (a
+    folder without write permission would not stop root, whom CI runs as). The refusal comes
+    before the work, in one line, and leaves everything as it was."""
+    run = RUNS[name]
+    blocked = tmp_path / "a-file"
+    blocked.write_text("not a folder\n")
+    first = None if run.input is None else inputs[run.input]
+    done = dflog(_run_argv(name, run, first, blocked / str(run.out), inputs), tmp_path)
+    assert done.returncode == 2, done.stderr
+    _assert_one_line(done, name)
+    assert _tree(tmp_path) == ["a-file"] and blocked.read_text() == "not a folder\n"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a folder without write "
+                    "permission; the regular-file folder above covers root")
+@pytest.mark.parametrize("name", WITH_OUTPUT)
+def test_every_command_refuses_a_folder_without_write_permission(
+        tmp_path: Path, inputs: dict[str, Path], name: str) -> None:
+    run = RUNS[name]
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        first = None if run.input is None else inputs[run.input]
+        done = dflog(_run_argv(name, run, first, locked / str(run.out), inputs), tmp_path)
+        assert done.returncode == 2, done.stderr
+        _assert_one_line(done, name)
+        assert _tree(tmp_path) == ["locked"]
+    finally:
+        locked.chmod(0o755)
+
+
+@pytest.mark.parametrize("name", list(RUNS))
+def test_every_command_ends_quietly_with_its_status_on_a_closed_stdout(
+        tmp_path: Path, inputs: dict[str, Path], name: str) -> None:
+    """``dflog CMD ... | head -0``: the run still succeeds, writes its output and says nothing
+    of the closed pipe."""
+    run = RUNS[name]
+    first = None if run.input is None else inputs[run.input]
+    out = tmp_path / str(run.out)
+    status, err = closed_stdout(_run_argv(name, run, first, out, inputs), tmp_path)
+    assert status == 0, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
+    if run.out is not None:
+        assert out.exists()
+
+
+# --- one path in and out: command modules leave files to the shared helpers ------------------
+
+COMMANDS_DIR = REPO / "dflog" / "app" / "commands"
+# the helpers that hand a command the temporary path it writes into (dflog.world.output_files,
+# and the .rrd of a followed view, analysis.view.render.rrd_output, which is output_file's)
+OUTPUT_HELPERS = {"output_file", "output_folder", "results_into", "rrd_output"}
+# methods and functions that touch a file by its path (Path's, numpy's, polars', matplotlib's,
+# Rerun's, shutil's, the os module's)
+FILE_CALLS = {"open", "write_text", "write_bytes", "read_text", "read_bytes", "mkdir", "touch",
+              "unlink", "rmdir", "savefig", "save", "savez", "write_csv", "write_parquet",
+              "read_csv", "read_parquet", "load", "rmtree", "copy", "copyfile", "copytree",
+              "move", "replace", "rename"}
+MODULE_ONLY = {"load": {"np", "numpy", "tomllib", "json", "yaml"}, "copy": {"shutil"},
+               "replace": {"os"}, "rename": {"os"}}  # names that are also str's or dict's
+
+
+def _helper_call(node: ast.AST) -> bool:
+    """Whether ``node`` is ``output_file(...)`` (or another helper), directly or through
+    ``stack.enter_context(...)``."""
+    if not isinstance(node, ast.Call):
+        return False
+    name = node.func.attr if isinstance(node.func, ast.Attribute) else getattr(node.func, "id", "")
+    if name == "enter_context":
+        return any(_helper_call(a) for a in node.args)
+    return name in OUTPUT_HELPERS
+
+
+def _root(node: ast.AST) -> str | None:
+    """The name a path expression starts from: ``partial`` of ``partial / "x"``,
+    ``partials[0]`` or ``partial.parent``."""
+    while isinstance(node, ast.BinOp | ast.Subscript | ast.Attribute):
+        node = node.left if isinstance(node, ast.BinOp) else node.value
+    return node.id if isinstance(node, ast.Name) else None
+
+
+def file_calls(source: str) -> list[str]:
+    """Each call in ``source`` that opens, reads or writes a file itself rather than through a
+    path handed out by an output helper (``with output_file(...) as partial``, a list of
+    ``enter_context(output_file(...))``), as ``line: call``."""
+    tree = ast.parse(source)
+    handed: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.withitem) and _helper_call(node.context_expr) and isinstance(
+                node.optional_vars, ast.Name):
+            handed.add(node.optional_vars.id)
+        elif isinstance(node, ast.Assign) and any(_helper_call(n) for n in ast.walk(node.value)):
+            handed.update(t.id for t in node.targets if isinstance(t, ast.Name))
+    found = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call):
+            continue
+        func = node.func
+        name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", None)
+        if name not in FILE_CALLS:
+            continue
+        receiver = _root(func.value) if isinstance(func, ast.Attribute) else None
+        if name in MODULE_ONLY and receiver not in MODULE_ONLY[name]:
+            continue
+        if isinstance(func, ast.Name) and name != "open":
+            continue  # a function of that name imported from the shared helpers
+        places = [receiver, *(_root(a) for a in node.args)]
+        if not handed.intersection(p for p in places if p):
+            found.append(f"{node.lineno}: {ast.unparse(node)[:60]}")
+    return found
+
+
+def test_command_modules_open_and_write_files_only_through_the_shared_helpers() -> None:
+    """A command reads its inputs through dflog.world.files (or the readers built on it) and
+    writes its outputs through dflog.world.output_files: the checks of the bad-input table then
+    hold for a command the day it is added, not only for the commands that had them."""
+    found = {path.name: calls for path in sorted(COMMANDS_DIR.glob("*.py"))
+             if (calls := file_calls(path.read_text()))}
+    assert found == {}
+
+
+@pytest.mark.parametrize("source", [
+    "def run(args):\n    args.out.write_text('x')\n",
+    "def run(args):\n    with open(args.out, 'w') as f:\n        f.write('x')\n",
+    "def run(args, figure):\n    figure.savefig(args.out)\n",
+    "import numpy as np\ndef run(args, a):\n    np.save(args.out, a)\n",
+    "def run(args, frame):\n    frame.write_csv(args.out)\n",
+    "import os\ndef run(args):\n    os.replace('x', args.out)\n",
+    "def run(args):\n    with output_file(args.out, True) as partial:\n        pass\n"
+    "    args.out.write_text('x')\n",
+    "def run(args):\n    text = args.spec.read_text()\n",
+])
+def test_the_checker_catches_a_command_writing_or_reading_a_file_itself(source: str) -> None:
+    assert len(file_calls(source)) == 1
+
+
+def test_the_checker_lets_through_what_the_helpers_hand_out() -> None:
+    source = ("import numpy as np\n"
+              "def run(args, frame, stack, room):\n"
+              "    with output_file(args.out, True) as partial:\n"
+              "        partial.write_text('x')\n"
+              "        frame.write_csv(partial)\n"
+              "    parts = [stack.enter_context(output_file(p, True)) for p in args.outs]\n"
+              "    parts[0].write_bytes(b'x')\n"
+              "    with results_into(args.out) as folder:\n"
+              "        (folder / 'study.md').write_text('x')\n"
+              "    return room.replace(':', '-'), read_text(args.spec, 'spec')\n")
+    assert file_calls(source) == []
+
+
+# --- NaN and inf in every number option ---------------------------------------------------------
+
+def _number_options() -> list[tuple[str, argparse.Action]]:
+    """(the invocation, the option) of every option of every command that takes numbers: a
+    float type, or a comma list of numbers (--transform X,Y,YAW_DEG, --extent X0,Y0,X1,Y1)."""
+    found = []
+    for name in RUNS:
+        parser = argparse.ArgumentParser(prog=f"dflog {name}")
+        words = name.split()
+        importlib.import_module(COMMANDS[words[0]][0]).configure(parser)
+        for word in words[1:]:
+            parser = next(a for a in parser._actions
+                          if isinstance(a, argparse._SubParsersAction)).choices[word]
+        for action in parser._actions:
+            metavar = str(action.metavar or "")
+            if action.option_strings and (action.type is float or (
+                    "," in metavar and metavar.isupper())):
+                found.append((name, action))
+    return found
+
+
+# an option that only counts with another: the other goes with it
+WITH_OPTION = {("view", "--update-period"): ["--follow"]}
+
+
+def _number_value(action: argparse.Action, bad: str) -> list[str]:
+    """The option's words with ``bad`` ("nan", "inf") as its first number, the others sane."""
+    metavar = action.metavar
+    if isinstance(metavar, tuple):  # --clamp P_MIN P_MAX
+        return [bad, *["0.9"] * (len(metavar) - 1)]
+    if "," in str(metavar):
+        return [",".join([bad, *["1"] * str(metavar).count(",")])]
+    return [bad]
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf"])
+@pytest.mark.parametrize(("name", "action"), [
+    pytest.param(name, action, id=f"{name} {action.option_strings[0]}")
+    for name, action in _number_options()])
+def test_every_number_option_refuses_nan_and_inf_by_name(
+        tmp_path: Path, inputs: dict[str, Path], capsys: pytest.CaptureFixture,
+        monkeypatch: pytest.MonkeyPatch, name: str, action: argparse.Action, bad: str) -> None:
+    """--resolution nan, --transform inf,1,1, --duration inf ...: no number option has a use
+    for a non-finite value, so each is refused, naming the option or its key, before anything
+    is written (argparse's own refusals come after its usage line)."""
+    run = RUNS[name]
+    monkeypatch.chdir(tmp_path)
+    first = None if run.input is None else inputs[run.input]
+    argv = [*_run_argv(name, run, first, tmp_path / str(run.out), inputs),
+            *WITH_OPTION.get((name, action.option_strings[0]), []),
+            action.option_strings[0], *_number_value(action, bad)]
+    try:
+        status = main(argv)
+    except SystemExit as stop:  # argparse's refusal
+        status = int(stop.code or 0)
+    printed = capsys.readouterr()
+    assert status in (2, 3, 4, 5), printed
+    assert printed.out == "" and "Traceback" not in printed.err
+    line = printed.err.splitlines()[-1]
+    assert line.startswith(f"dflog {name}: error: ") or line.startswith(
+        f"dflog {name.split()[0]}: error: "), printed.err
+    key = action.option_strings[0].lstrip("-").replace("-", "_").removesuffix("_deg")
+    assert key in line.replace("-", "_") and bad in line, line
+    assert _tree(tmp_path) == []

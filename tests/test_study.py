@@ -198,34 +198,29 @@ def test_a_build_config_file_is_the_base_under_the_specs_own(tmp_path: Path) -> 
 
 
 def test_results_move_into_place_only_when_all_are_written(tmp_path: Path) -> None:
-    from dflog.app.commands.study import publish
+    from dflog.world.output_files import results_into
 
     out = tmp_path / "study"
     (out / "figures").mkdir(parents=True)
     (out / "study.md").write_text("earlier")
     (out / "figures" / "old.png").write_bytes(b"earlier")
 
-    def failing(folder: Path) -> None:  # stopped after the first file
-        (folder / "study.md").write_text("new")
+    with pytest.raises(KeyboardInterrupt), results_into(out) as folder:
+        (folder / "study.md").write_text("new")  # stopped after the first file
         raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        publish(out, failing)
     assert (out / "study.md").read_text() == "earlier"
     assert sorted(p.name for p in out.rglob("*")) == ["figures", "old.png", "study.md"]
 
-    def complete(folder: Path) -> None:
+    with results_into(out) as folder:
         (folder / "study.md").write_text("new")
         (folder / "figures").mkdir()
         (folder / "figures" / "new.png").write_bytes(b"new")
-
-    publish(out, complete)
     assert (out / "study.md").read_text() == "new"
     assert sorted(p.name for p in out.rglob("*")) == ["figures", "new.png", "study.md"]
 
 
 def test_a_second_study_into_the_same_folder_is_refused(tmp_path: Path, capsys) -> None:
-    from dflog.recording.writer import output_lock
+    from dflog.world.output_files import output_lock
 
     spec = tmp_path / "one.toml"
     spec.write_text(f"""

@@ -26,7 +26,8 @@ from analysis.outputs import (
 )
 from dflog.errors import DflogError
 from dflog.recording.reader import Recording
-from dflog.recording.writer import RecordingWriter, output_folder
+from dflog.recording.writer import RecordingWriter
+from dflog.world.output_files import output_folder
 
 
 @dataclass

@@ -25,8 +25,8 @@ from analysis.view.serve import listening, rerun_executable
 from dflog.errors import DflogError
 from dflog.recording.contract import EVENTS, STATION_EVENT, parse_station
 from dflog.recording.reader import Recording, open_recording
-from dflog.recording.writer import check_output, output_file
 from dflog.world.blueprint import GridFrame
+from dflog.world.output_files import check_output, output_file
 
 APP_ID = "dflog"
 SPAWN_PORT = 9876  # the native viewer's (and the SDK's) default

@@ -58,7 +58,7 @@ from dflog.recording.selection import (
     TopicFilter,
     WindowRequest,
 )
-from dflog.recording.writer import output_file
+from dflog.world.output_files import output_file
 
 # rosbag2's offered QoS YAML of a latched (transient_local) publisher
 _TRANSIENT_LOCAL = re.compile(r"durability:\s*1\b")

@@ -53,7 +53,8 @@ from mcap.writer import Writer as McapWriter
 from dflog.errors import DflogError, RecordingError
 from dflog.recording.mcap_layout import MAGIC, RECORD_HEADER, check_magic
 from dflog.recording.reader import check_recording, read_checked_summary
-from dflog.recording.writer import CHUNK_BYTES, output_file
+from dflog.recording.writer import CHUNK_BYTES
+from dflog.world.output_files import output_file
 
 _CHUNK_FIXED = struct.Struct("<BQQQQII")  # opcode, length, start, end, size, crc, name length
 _ZSTD_PIECE = 16 * 1024  # partial chunks are fed to zstd in pieces, so garbage loses one piece

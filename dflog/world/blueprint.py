@@ -575,12 +575,13 @@ def load_map_server(yaml_path: str | os.PathLike[str]) -> MapGrid:
     if not isinstance(image_name, str):
         raise ConfigError(f"{yaml_path}: image: missing or not a file name")
     resolution = keys.get("resolution")
-    if not isinstance(resolution, float | int) or resolution <= 0:
-        raise ConfigError(f"{yaml_path}: resolution: expected a number > 0, got {resolution!r}")
+    if not _finite(resolution) or resolution <= 0:
+        raise ConfigError(f"{yaml_path}: resolution: expected a finite number > 0, got "
+                          f"{resolution!r}")
     origin = keys.get("origin")
-    if not (isinstance(origin, list) and len(origin) == 3
-            and all(isinstance(v, float | int) for v in origin)):
-        raise ConfigError(f"{yaml_path}: origin: expected [x, y, yaw], got {origin!r}")
+    if not (isinstance(origin, list) and len(origin) == 3 and all(map(_finite, origin))):
+        raise ConfigError(f"{yaml_path}: origin: expected [x, y, yaw], finite numbers, got "
+                          f"{origin!r}")
     if origin[2] != 0:
         raise ConfigError(f"{yaml_path}: origin: a rotated map (yaw {origin[2]}) is not supported")
     mode = keys.get("mode", "trinary")
@@ -612,6 +613,11 @@ def load_map_server(yaml_path: str | os.PathLike[str]) -> MapGrid:
         data[~opaque] = UNKNOWN
     return MapGrid(data[::-1].astype(np.int8), float(resolution), float(origin[0]),
                    float(origin[1]))
+
+
+def _finite(value: Any) -> bool:
+    """Whether a YAML value is a finite number (a bool is none)."""
+    return not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
 
 
 def _threshold(keys: dict[str, Any], key: str, default: float, yaml_path: Path) -> float:

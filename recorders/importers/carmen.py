@@ -62,9 +62,9 @@ from dflog.recording.writer import (
     IMPORTED_CHUNK_BYTES,
     IMPORTED_CHUNK_SPAN_NS,
     RecordingWriter,
-    output_file,
 )
 from dflog.world.files import check_regular
+from dflog.world.output_files import output_file
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import between, compose, inverse
 from recorders.importers import ImportSelection, ImportSummary

@@ -43,9 +43,9 @@ from dflog.recording.writer import (
     IMPORTED_CHUNK_BYTES,
     IMPORTED_CHUNK_SPAN_NS,
     RecordingWriter,
-    output_file,
 )
 from dflog.world.files import check_regular, read_text
+from dflog.world.output_files import output_file
 from dflog.world.rig import (
     Mount,
     OdometrySpec,

@@ -31,10 +31,11 @@ from dflog.recording.messages import (
     TFMessage,
 )
 from dflog.recording.transforms import pose_transform, static_transforms
-from dflog.recording.writer import RecordingWriter, check_output, output_file
+from dflog.recording.writer import RecordingWriter
 from dflog.world.blueprint import Blueprint
 from dflog.world.environments import environment_blueprint
 from dflog.world.files import read_text
+from dflog.world.output_files import check_output, output_file
 from dflog.world.rig import LaserSpec, Rig, firing_spacing, load_rig
 from recorders.rigs import PAPER_ROBOT
 from recorders.sim.devices import (

@@ -40,10 +40,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.figures import comparison_figure, save_figure
-    from analysis.outputs import prepare_output_file
     from analysis.register import Transform
     from analysis.score import compare, read_maps
     from dflog.app.commands.score import describe_alignment
+    from dflog.world.output_files import prepare_output_file
 
     if args.figure is not None:
         if args.figure.suffix.lower() != ".png":

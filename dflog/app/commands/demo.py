@@ -11,9 +11,12 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from dflog.errors import DflogError
 
 if TYPE_CHECKING:
     from dflog.world.blueprint import Blueprint
@@ -81,9 +84,12 @@ def run(args: argparse.Namespace) -> int:
     from analysis.build import BuildConfig, build_maps
     from dflog.app.commands import info
     from dflog.recording.reader import open_recording
+    from dflog.world.output_files import make_output_folder
 
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    if not 0 < args.duration < math.inf:
+        raise DflogError(f"--duration {args.duration:g}: expected a positive, finite number of "
+                         "seconds")
+    out = make_output_folder(args.out)
     started = time.perf_counter()
 
     _heading(f"1. a recording of environment #1 ({ENVIRONMENT})")

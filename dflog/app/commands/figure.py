@@ -35,8 +35,8 @@ def run(args: argparse.Namespace) -> int:
     from analysis.align import blueprint_on
     from analysis.build.run import iter_build
     from analysis.figures import map_panel, save_figure
-    from analysis.outputs import prepare_output_file
     from dflog.recording.reader import open_recording
+    from dflog.world.output_files import prepare_output_file
 
     if args.out.suffix.lower() != ".png":
         raise DflogError(f"--out {args.out}: expected a .png file")

@@ -67,8 +67,8 @@ def run(args: argparse.Namespace) -> int:
     from analysis.build.config import BuildConfig, check_config
     from analysis.cluster import check_address
     from analysis.jobs import MetricsJob
-    from analysis.outputs import prepare_output_file
     from analysis.table1 import load_sample_blocks, to_markdown
+    from dflog.world.output_files import prepare_output_file
 
     if args.out.suffix not in OUTPUT_SUFFIXES:
         raise DflogError(f"--out {args.out}: expected a file ending in "
@@ -168,32 +168,27 @@ def output_paths(out: Path) -> list[Path]:
 def write_outputs(result: BatchResult, out: Path, force: bool) -> None:
     """The tidy metrics in ``out``'s format; Table 1 inside (.md) or beside it. Every file is
     written under a temporary name and all are renamed into place once all are complete."""
-    from dflog.recording.writer import output_file
+    from analysis.table1 import to_csv, to_markdown
+    from dflog.world.output_files import output_file
 
     try:
         with ExitStack() as stack:
             partials = [stack.enter_context(output_file(path, force))
                         for path in output_paths(out)]
-            _write_outputs(result, out.suffix, partials)
+            if out.suffix == ".md":
+                partials[0].write_text("# Table 1\n\n" + to_markdown(result.table1)
+                                       + "\n# Blueprint metrics\n\n"
+                                       + metrics_markdown(result.metrics), encoding="utf-8")
+            else:
+                if out.suffix == ".parquet":
+                    result.metrics.write_parquet(partials[0])
+                else:
+                    result.metrics.write_csv(partials[0])
+                partials[1].write_text(to_markdown(result.table1), encoding="utf-8")
+                partials[2].write_text(to_csv(result.table1), encoding="utf-8")
     except OSError as error:
         raise DflogError(f"{error.filename or out}: cannot write the results "
                          f"({error.strerror})") from None
-
-
-def _write_outputs(result: BatchResult, suffix: str, partials: list[Path]) -> None:
-    from analysis.table1 import to_csv, to_markdown
-
-    if suffix == ".md":
-        partials[0].write_text("# Table 1\n\n" + to_markdown(result.table1)
-                               + "\n# Blueprint metrics\n\n" + metrics_markdown(result.metrics),
-                               encoding="utf-8")
-        return
-    if suffix == ".parquet":
-        result.metrics.write_parquet(partials[0])
-    else:
-        result.metrics.write_csv(partials[0])
-    partials[1].write_text(to_markdown(result.table1), encoding="utf-8")
-    partials[2].write_text(to_csv(result.table1), encoding="utf-8")
 
 
 def metrics_markdown(metrics: pl.DataFrame) -> str:

@@ -78,9 +78,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.outputs import prepare_output_file
     from analysis.register import Transform
     from analysis.score import read_maps, recording_views, score_map, score_rows
+    from dflog.world.output_files import prepare_output_file
 
     if args.out.suffix not in OUTPUT_SUFFIXES:
         raise DflogError(f"--out {args.out}: expected a file ending in "
@@ -166,7 +166,7 @@ def write_scores(rows: list[dict[str, object]], notes: list[str], out: Path,
     import polars as pl
 
     from dflog.app.commands.metrics import metrics_markdown
-    from dflog.recording.writer import output_file
+    from dflog.world.output_files import output_file
 
     frame = pl.DataFrame(rows, schema={"map": pl.String, "blueprint": pl.String,
                                        "grid": pl.String, "metric": pl.String,

@@ -34,12 +34,9 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
-import secrets
 import shlex
-import shutil
 import sys
 import time
-from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -48,6 +45,7 @@ from analysis.build.config_file import load_build_options
 from dflog.app import interrupts
 from dflog.errors import DflogError
 from dflog.world.environments import RECORDINGS
+from dflog.world.output_files import make_output_folder
 
 if TYPE_CHECKING:
     from analysis.study import StudyOutcome
@@ -95,7 +93,7 @@ def simulate_rooms(spec: StudySpec, out: Path, workers: int) -> list[str]:
                for room in spec.generated for seed in spec.generated_seeds]
     missing = [(room, seed, path) for room, seed, path in wanted if not path.is_file()]
     if missing:
-        (out / "recordings").mkdir(parents=True, exist_ok=True)
+        make_output_folder(out / "recordings")
         started = time.perf_counter()
         if workers == 1 or len(missing) == 1:
             for room, seed, path in missing:
@@ -147,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     from analysis.cluster import check_address, check_reachable
     from analysis.study import check_recordings, study_recordings
     from analysis.study_spec import load_spec
-    from dflog.recording.writer import output_lock
+    from dflog.world.output_files import output_lock
 
     base = load_build_options(args.config) if args.config else None
     spec = load_spec(args.spec, base)  # every key checked before anything is built or simulated
@@ -161,11 +159,7 @@ def run(args: argparse.Namespace) -> int:
     check_recordings(spec, files)
     if args.cluster is not None:
         check_reachable(args.cluster)
-    try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise DflogError(f"{args.out}: cannot create the output folder ({error.strerror})") \
-            from None
+    make_output_folder(args.out)
     with output_lock(args.out):
         return _run(args, spec, files, problems)
 
@@ -174,6 +168,7 @@ def _run(args: argparse.Namespace, spec: StudySpec, files: list[str],
          problems: list[tuple[str, str]]) -> int:
     from analysis.study import run_study, write_tables
     from analysis.study_report import study_markdown
+    from dflog.world.output_files import results_into
 
     for _, message in problems:
         print(f"dflog study: {message}", file=sys.stderr)
@@ -191,38 +186,13 @@ def _run(args: argparse.Namespace, spec: StudySpec, files: list[str],
                          "the earlier results, if any, are left as they were")
     command = f"uv run dflog study {shlex.quote(str(args.spec))} --out {shlex.quote(str(args.out))}"
 
-    def write(folder: Path) -> None:
+    # the results appear together, and only once every one is written
+    with results_into(args.out) as folder:
         write_tables(outcome, folder)
         figures = [] if args.no_figures else write_figures(outcome, folder)
         (folder / "study.md").write_text(study_markdown(outcome, command, figures),
                                          encoding="utf-8")
-
-    publish(args.out, write)
     print(f"{len(spec.configurations)} configuration(s) x {len(outcome.recordings)} "
           f"recording(s), {outcome.results.height} result rows in "
           f"{time.perf_counter() - started:.1f} s -> {args.out / 'study.md'}", file=sys.stderr)
     return 1 if outcome.failures or problems else 0
-
-
-def publish(out: Path, write: Callable[[Path], None]) -> None:
-    """Run ``write`` into a new hidden folder inside ``out``, then move each thing it wrote
-    into ``out`` (a file by one rename; a folder such as figures/ swapped with the earlier one,
-    ``swap_paths``), so an interrupted or failed ``write`` leaves the earlier results as they
-    were. The simulated recordings stay where they are: they are not results."""
-    from dflog.recording.writer import swap_paths
-
-    staging = out / f".results.{secrets.token_hex(4)}.partial"
-    try:
-        staging.mkdir()
-    except OSError as error:
-        raise DflogError(f"{out}: cannot write the results ({error.strerror})") from None
-    try:
-        write(staging)
-        for item in sorted(staging.iterdir()):
-            target = out / item.name
-            if item.is_dir() and target.is_dir():
-                swap_paths(item, target)  # the staging folder now holds the earlier one
-            else:
-                os.replace(item, target)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)

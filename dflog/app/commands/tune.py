@@ -55,7 +55,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.batch import collect_recordings
-    from analysis.outputs import prepare_output_file
     from analysis.tune import (
         Scorer,
         SearchGrid,
@@ -65,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         tune_with_validation,
     )
     from dflog.recording.reader import open_recording
-    from dflog.recording.writer import output_file
+    from dflog.world.output_files import output_file, prepare_output_file
 
     if args.out.suffix != ".toml":
         raise DflogError(f"--out {args.out}: expected a .toml preset file")

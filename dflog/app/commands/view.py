@@ -128,7 +128,7 @@ def _progress_bar() -> Iterator[Callable[[int, int], None]]:
     console = Console(stderr=True)
     with Progress(TextColumn("building the view"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("readings"), TimeRemainingColumn(), console=console,
-                  transient=True) as bar:
+                  transient=True, disable=not console.is_terminal) as bar:
         task = bar.add_task("view", total=None)
 
         def step(done: int, total: int) -> None:
