@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -497,3 +498,32 @@ def test_grids_are_written_in_the_frame_of_the_poses_they_were_built_from(
     frames = {topic: grids.frame_ids(topic) for topic in grids.channels
               if topic.startswith("/grid/")}
     assert frames and all(found == {"odom"} for found in frames.values())
+
+
+def test_the_cold_start_benchmark_alternates_fresh_builds_with_a_bare_numpy_import(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from dflog.app.bench import cold_start
+
+    monkeypatch.setenv("PYTHONDONTWRITEBYTECODE", "1")
+    timed: list[tuple[list[str], dict[str, str]]] = []
+
+    def fake_seconds(argv: list[str], env: dict[str, str]) -> float:
+        timed.append((argv, env))
+        return 3.0 if "build" in argv else 0.5  # every build 3 s, every numpy import 0.5 s
+
+    monkeypatch.setattr(cold_start, "_seconds", fake_seconds)
+    figures = cold_start.run(quick=False)
+    assert figures == {"build_small_room_wall_seconds": 3.0,
+                       "build_small_room_numpy_import_seconds": 0.5,
+                       "build_small_room_ratio_vs_python_startup": 6.0}
+    numpy = [sys.executable, "-c", "import numpy"]
+    kinds = ["build" if argv[:4] == [sys.executable, "-m", "dflog.app.cli", "build"]
+             else "numpy" if argv == numpy else "?" for argv, _ in timed]
+    # an untimed warm-up of each, then five of each in turn, each build into a new folder
+    assert kinds == ["build", "numpy"] + ["numpy", "build"] * 5
+    builds = [argv for argv, _ in timed if argv != numpy]
+    assert all(argv[4] == str(cold_start.SMALL_ROOM) for argv in builds)
+    assert len({argv[-1] for argv in builds}) == 6
+    # bytecode cached as for a user, whatever the benchmark's own environment says
+    assert all("PYTHONDONTWRITEBYTECODE" not in env and env["PYTHONPYCACHEPREFIX"]
+               for _, env in timed)

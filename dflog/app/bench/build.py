@@ -11,6 +11,8 @@
   minute written to grids.mcap: laser scans stream in batches, so this must stay far below 1 GB.
 - ``build_cpu_realtime_factor``, ``build_kernel_cpu_realtime_factor``: the same two factors
   over the process's CPU time, which other processes on a shared machine do not inflate.
+- ``build_small_room_wall_seconds`` and its ratio to a bare ``import numpy``: a fresh
+  ``dflog build`` of a shipped room, measured first (``dflog.app.bench.cold_start``).
 
 Each build runs in a fresh process pinned to one CPU, which reports its own wall time and
 ``ru_maxrss``; the compiled kernels are loaded from numba's cache before the timing starts.
@@ -31,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.build import BuildConfig, MapBuild, build_maps, iter_build
+from dflog.app.bench import cold_start
 
 MEGABYTE = 1024 * 1024
 LONG_EXTENT = (0.0, 0.0, 40.0, 40.0)
@@ -145,7 +148,9 @@ def _in_child(path: Path, config: dict, out_dir: Path, kernels_only: bool = Fals
 
 
 def run(quick: bool) -> dict[str, float]:
-    """Real-time factors of the build and of its kernels alone, and peak memory."""
+    """The cold start of a small build; real-time factors of the build and of its kernels
+    alone, and peak memory."""
+    small_room = cold_start.run(quick)
     session_s, long_s = (60.0, 600.0) if quick else (600.0, 3600.0)
     with tempfile.TemporaryDirectory(prefix="dflog-build-bench-") as folder:
         folder = Path(folder)
@@ -159,6 +164,7 @@ def run(quick: bool) -> dict[str, float]:
     realtime = session_s / full["seconds"]
     kernel_realtime = session_s / kernels["seconds"]
     return {
+        **small_room,
         "build_realtime_factor": realtime,
         "build_kernel_realtime_factor": kernel_realtime,
         "build_realtime_factor_ratio_vs_kernels": realtime / kernel_realtime,
