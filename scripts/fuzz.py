@@ -1,7 +1,9 @@
 """Soak fuzzing: the properties of tests/test_fuzz.py (damaged recordings through the reader,
 info, recover and import ros2; random bytes through the CARMEN, SCIP 2.0 and line-protocol
 parsers; random number rows, NaN and inf among them, through import table; any value at any
-key of a study spec or a map_server YAML, the inputs of study and score) with many more
+key of a study spec or a map_server YAML, the inputs of study and score; any --start, --end,
+--topics and --exclude through dflog cut and dflog import table; any name through dflog rigs
+--toml) with many more
 examples, round after round with a fresh seed, until a round fails or the time is up. A failure
 prints hypothesis' smallest failing example and the seed to rerun.
 

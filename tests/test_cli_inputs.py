@@ -639,3 +639,107 @@ def test_every_number_option_refuses_nan_and_inf_by_name(
     key = action.option_strings[0].lstrip("-").replace("-", "_").removesuffix("_deg")
     assert key in line.replace("-", "_") and bad in line, line
     assert _tree(tmp_path) == []
+
+
+# --- NaN and inf in every text input ------------------------------------------------------------
+
+PAPER_RIG = REPO / "recorders" / "rigs" / "paper-robot.toml"
+MAP_YAML = "image: fused.pgm\nresolution: 0.2\norigin: [0, 0, 0]\nnegate: 0\n" \
+           "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+
+
+def _edited(source: Path, old: str, new: str) -> str:
+    text = source.read_text()
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+# (id, command line ({t}: the test's folder), the files written there from a good one, status,
+# what stderr (a refusal) or stdout (an import's summary) must say: the file, line or key)
+NON_FINITE = [
+    ("record rig", ["record", "--rig", "{t}/rig.toml", "--out", "{t}/r.mcap"],
+     {"rig.toml": (EMULATED_RIG, "y = -0.2\n", "y = nan\n")}, 3,
+     "rig.toml: sonar[0].y: expected a finite number, got nan"),
+    ("emulate rig", ["emulate", "{t}/rig.toml"],
+     {"rig.toml": (EMULATED_RIG, "beta_deg = 15.0", "beta_deg = inf")}, 3,
+     "rig.toml: sonar[0].beta_deg: expected a finite number, got inf"),
+    ("simulate rig", ["simulate", "env1", "--rig", "{t}/rig.toml", "--out", "{t}/s.mcap"],
+     {"rig.toml": (PAPER_RIG, "max_range = 6.4516", "max_range = inf")}, 3,
+     "rig.toml: sonar[0].max_range: expected a finite number, got inf"),
+    ("import carmen rig", ["import", "carmen", "{log}", "--rig", "{t}/rig.toml", "--out",
+                           "{t}/c.mcap"],
+     {"rig.toml": (PAPER_RIG, "y = -0.2\n", "y = nan\n")}, 3, "rig.toml: sonar[0].y"),
+    ("import rosbag rig", ["import", "rosbag", "{recording}", "--rig", "{t}/rig.toml", "--out",
+                           "{t}/b.mcap"],
+     {"rig.toml": (PAPER_RIG, "y = -0.2\n", "y = nan\n")}, 3, "rig.toml: sonar[0].y"),
+    ("simulate blueprint", ["simulate", "{t}/bp.toml", "--out", "{t}/s.mcap"],
+     {"bp.toml": (BLUEPRINT, "resolution = 0.05", "resolution = nan")}, 3,
+     "bp.toml: frame.resolution: expected a finite number, got nan"),
+    ("score blueprint", ["score", "{map}", "--blueprint", "{t}/bp.toml", "--out", "{t}/s.md"],
+     {"bp.toml": (BLUEPRINT, "start_theta_deg = 90.0", "start_theta_deg = -inf")}, 3,
+     "bp.toml: blueprint.start_theta_deg: expected a finite number, got -inf"),
+    ("build config", ["build", "{recording}", "--config", "{t}/build.toml", "--out", "{t}/b"],
+     {"build.toml": "resolution = nan\n"}, 3, "build.toml: resolution: expected a finite"),
+    ("study spec", ["study", "{t}/spec.toml", "--out", "{t}/st"],
+     {"spec.toml": f'[study]\nname = "t"\nmetrics = ["f1"]\n[[configuration]]\nname = "df"\n'
+                   f'[recordings]\nfiles = ["{SHIPPED}"]\n[evaluation]\nclamp = [nan, 0.98]\n'},
+     2, "spec.toml: [evaluation] clamp: [nan, 0.98]"),
+    ("metrics samples", ["metrics", "{recording}", "--samples", "{t}/samples.toml", "--out",
+                         "{t}/m.csv"],
+     {"samples.toml": '[[sample]]\nname = "P1"\nrow = nan\ncol = 40\nrows = 2\ncols = 68\n'
+                      'truth = "occupied"\n'}, 3, "samples.toml: sample[0].row"),
+    ("table mapping", ["import", "table", "{t}/mapping.toml", "--out", "{t}/t.mcap"],
+     {"mapping.toml": (MAPPING, "max_range = 5.0", "max_range = nan"),
+      "sonar.txt": MAPPING.parent / "sonar.txt", "poses.txt": MAPPING.parent / "poses.txt"}, 3,
+     "mapping.toml: sonar.channel[0].max_range: expected a finite number, got nan"),
+    ("table poses", ["import", "table", "{t}/mapping.toml", "--out", "{t}/t.mcap"],
+     {"mapping.toml": MAPPING, "sonar.txt": MAPPING.parent / "sonar.txt",
+      "poses.txt": (MAPPING.parent / "poses.txt", "0.05 50 0 0", "0.05 nan inf 0")}, 0,
+     "poses.txt:3: x 'nan', y 'inf': expected finite numbers"),
+    ("table sonar", ["import", "table", "{t}/mapping.toml", "--out", "{t}/t.mcap"],
+     {"mapping.toml": MAPPING, "poses.txt": MAPPING.parent / "poses.txt",
+      "sonar.txt": (MAPPING.parent / "sonar.txt", "0.0 864 1150", "0.0 nan inf")}, 0,
+     "sonar.txt:2: sonar s2 reads 'inf': expected a finite range"),
+    ("carmen log", ["import", "carmen", "{t}/c.log", "--out", "{t}/c.mcap"],
+     {"c.log": "ODOM 0.0 0.0 0.0 0.5 0 0 9.0 host 9.0\n"
+               "FLASER 4 1.0 2.0 50.0 0.5 0.0 0.0 0.0 0.5 0.0 0.0 10.0 host 10.0\n"
+               "ODOM inf 0.0 0.0 0.5 0 0 11.0 host 11.0\n"}, 0,
+     "c.log:3: ODOM: pose inf 0.0 0.0: expected finite numbers"),
+    ("score map origin", ["score", "{t}/m.yaml", "--blueprint", str(BLUEPRINT), "--out",
+                          "{t}/s.md"],
+     {"m.yaml": MAP_YAML.replace("[0, 0, 0]", "[.nan, 0, 0]")}, 2,
+     "m.yaml: origin: expected [x, y, yaw], finite numbers, got [nan, 0, 0]"),
+    ("compare map resolution", ["compare", "{t}/m.yaml", "{map}"],
+     {"m.yaml": MAP_YAML.replace("resolution: 0.2", "resolution: .inf")}, 2,
+     "m.yaml: resolution: expected a finite number > 0, got inf"),
+]
+
+
+@pytest.mark.parametrize(("argv", "files", "status", "says"),
+                         [pytest.param(*case[1:], id=case[0]) for case in NON_FINITE])
+def test_nan_and_inf_in_a_text_input_are_refused_by_name_or_skipped_as_the_format_says(
+        tmp_path: Path, inputs: dict[str, Path], capsys: pytest.CaptureFixture,
+        monkeypatch: pytest.MonkeyPatch, argv: list[str], files: dict, status: int,
+        says: str) -> None:
+    """A key of a TOML or YAML input is refused in one line naming the file and the key; a
+    row of a text table or log is skipped and named in the summary, and the rest imported."""
+    for name, given in files.items():
+        if isinstance(given, tuple):
+            text = _edited(*given)
+        else:
+            text = given.read_text() if isinstance(given, Path) else given
+        (tmp_path / name).write_text(text)
+    monkeypatch.chdir(tmp_path)
+    words = {"{t}": str(tmp_path), "{log}": str(inputs["log"]),
+             "{recording}": str(inputs["recording"]), "{map}": str(inputs["map"])}
+    argv = [next((word.replace(k, v) for k, v in words.items() if k in word), word)
+            for word in argv]
+    before = _tree(tmp_path)
+    assert main(argv) == status
+    printed = capsys.readouterr()
+    if status:
+        assert printed.out == "" and len(printed.err.splitlines()) == 1, printed.err
+        assert printed.err.startswith(f"dflog {argv[0]}: error: ") and says in printed.err
+        assert _tree(tmp_path) == before
+    else:
+        assert says in printed.out and "Traceback" not in printed.err

@@ -3,7 +3,8 @@
 line-protocol (sonar multiplexer, odometry board, MaxSonar EZ1) parsers, and random rows of
 numbers (NaN, inf, huge and tiny among them) through `dflog import table`, and any value at
 any key of a study spec or a map_server YAML (the declared inputs of `dflog study` and `dflog
-score`). Every outcome is a
+score`), any selection (`--start`, `--end`, `--topics`, `--exclude`) through `dflog cut` and
+`dflog import table`, and any name through `dflog rigs --toml`. Every outcome is a
 clean refusal (the documented error) or the right values; never another exception, never a
 hang (every input is finite and nothing here waits on anything).
 
@@ -438,3 +439,76 @@ def test_a_map_server_yaml_with_any_values_is_read_or_refused_by_name(values, pi
         for found in maps:
             prob = found.grid.prob
             assert np.all((prob >= 0) & (prob <= 1) | np.isnan(prob))
+
+
+# --- the selection options of cut and the importers, and the built-in rigs -------------------
+
+TIME_TEXT = st.one_of(NUMBERS, st.sampled_from(["@0", "@1704186012.5", "2024-01-02T09:00:05Z",
+                                                "2024-01-02T09:00:05", "-1", "1e9", "@nan"]),
+                      st.text(max_size=8))
+TOPIC_TEXT = st.one_of(st.sampled_from(["/scan", "/pose", "/sonar/*", "/tf*", "/nothing", "*",
+                                        "[", "/pose/truth"]), st.text(max_size=6))
+SELECTION = st.fixed_dictionaries({}, optional={
+    "--start": TIME_TEXT, "--end": TIME_TEXT,
+    "--topics": st.lists(TOPIC_TEXT, min_size=1, max_size=3),
+    "--exclude": st.lists(TOPIC_TEXT, min_size=1, max_size=3)})
+
+
+def selection_argv(options: dict) -> list[str]:
+    """The options as words, each value joined to its option (a value may start with '-')."""
+    words = []
+    for option, value in options.items():
+        values = value if isinstance(value, list) else [value]
+        words += [f"{option}={values[0]}", *([option, *values[1:]] if values[1:] else [])]
+    return [w for w in words if "\0" not in w]
+
+
+def run_quietly(argv: list[str]) -> tuple[int, str]:
+    """``dflog argv`` in this process: its status (argparse's refusal too) and stderr."""
+    err = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+        try:
+            status = main(argv)
+        except SystemExit as stop:
+            status = int(stop.code or 0)
+    return status, err.getvalue()
+
+
+@pytest.mark.parametrize("command", ["cut", "import table"])
+@FUZZ
+@given(options=SELECTION)
+@reseeded
+def test_any_selection_cuts_or_imports_or_is_refused_in_one_line(samples, command, options,
+                                                                 tmp_path):
+    from recorders.importers.table import import_table  # noqa: F401 - loaded before the clock
+
+    out = tmp_path / "out.mcap"
+    out.unlink(missing_ok=True)
+    source = (str(samples["written"].path) if command == "cut" else
+              str(Path(__file__).resolve().parents[1] / "recorders" / "importers" / "examples"
+                  / "pioneer8" / "mapping.toml"))
+    status, err = run_quietly([*command.split(), source, "--out", str(out),
+                               *selection_argv(options)])
+    if status == 0:
+        rec = open_recording(out)  # a whole recording, every message inside the selection
+        assert sum(info.message_count for info in rec.channels.values()) > 0
+    else:
+        assert status == 2 and "Traceback" not in err, err
+        assert err.splitlines()[-1].startswith(f"dflog {command.split()[0]}: error: "), err
+        assert not out.exists() and not list(tmp_path.glob(".out.mcap*"))
+
+
+@FUZZ
+@given(name=st.one_of(st.sampled_from(["pioneer-3dx", "peoplebot", "pioneer", ""]),
+                      st.text(max_size=12)))
+@reseeded
+def test_rigs_prints_a_built_in_rig_or_refuses_the_name_in_one_line(name):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main(["rigs", f"--toml={name}"])
+    if status == 0:
+        from dflog.world.rig import parse_rig
+
+        assert parse_rig(out.getvalue(), name).name
+    else:
+        assert status in (2, 3) and len(err.getvalue().splitlines()) == 1, err.getvalue()

@@ -118,12 +118,13 @@ def _iso_ns(found: re.Match[str]) -> int | None:
 
 
 def _seconds(text: str) -> int | None:
-    """Whole nanoseconds of a finite, non-negative decimal number of seconds, else None."""
+    """Whole nanoseconds of a finite, non-negative decimal number of seconds within an MCAP
+    log time (an unsigned 64-bit count of ns: 584 years), else None."""
     try:
         seconds = Decimal(text)
     except InvalidOperation:
         return None
-    if not seconds.is_finite() or seconds < 0:
+    if not seconds.is_finite() or seconds < 0 or seconds * _NS_PER_S >= 2**64:
         return None
     return int((seconds * _NS_PER_S).to_integral_value())
 

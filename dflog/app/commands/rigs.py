@@ -24,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     from dflog.world.rig import load_rig
     from dflog.world.robots import BUILTIN_RIGS, builtin_rig_text
 
-    if args.toml:
+    if args.toml is not None:  # an empty name is refused as any unknown one
         print(builtin_rig_text(args.toml), end="")
         return 0
     rows = [(rig.name, rig.robot, str(len(load_rig(rig.name).sonars)), rig.source)
