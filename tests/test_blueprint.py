@@ -237,11 +237,12 @@ def test_map_server_png_colour_alpha_negate_and_scale(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("text", "message"), [
     ("image: m.pgm\nresolution 0.1\n", r"bad\.yaml:2: not valid YAML"),
     ("resolution: 0.1\norigin: [0, 0, 0]\n", r"bad\.yaml: image: missing"),
-    ("image: m.pgm\nresolution: -1\norigin: [0, 0, 0]\n", r"resolution: expected a number > 0"),
+    ("image: m.pgm\nresolution: -1\norigin: [0, 0, 0]\n",
+     r"resolution: expected a finite number > 0, got -1"),
     ("image: m.pgm\nresolution: 0.1\norigin: [0, 0]\n", r"origin: expected \[x, y, yaw\]"),
     ("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0.5]\n", r"a rotated map"),
     ("image: m.pgm\nresolution: 0.1\norigin: [0, a, 0]\n",
-     r"bad\.yaml: origin: expected \[x, y, yaw\], got \[0, 'a', 0\]"),
+     r"bad\.yaml: origin: expected \[x, y, yaw\], finite numbers, got \[0, 'a', 0\]"),
     ("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nmode: fancy\n", r"mode: expected"),
     ("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n", r"bad\.yaml: image: no such file "
                                                              r".*m\.pgm$"),
