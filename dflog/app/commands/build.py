@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import sys
 import time
 from typing import TYPE_CHECKING
 
@@ -27,6 +29,8 @@ from dflog.app.commands.options import add_map_options, config_from_args, snapsh
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
+    from rich.progress import Progress, TaskID
+
     from analysis.build.result import BuildResult
 
 
@@ -78,30 +82,19 @@ def extent_argument(text: str) -> tuple[float, float, float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TaskID,
-        TextColumn,
-        TimeRemainingColumn,
-    )
-
     from analysis.build.result import build_maps
 
     beta_deg = args.sonar_beam_half_angle_deg
     fixed = {} if beta_deg is None else {"sonar_beam_half_angle": math.radians(beta_deg)}
     config = config_from_args(args, **fixed)
-    console = Console(stderr=True)
     started = time.perf_counter()
-    bar = Progress(TextColumn("building"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("readings"), TimeRemainingColumn(), console=console,
-                   transient=True, disable=not console.is_terminal)
+    bar = _terminal_bar()
     tasks: list[TaskID] = []
 
     def progress(done: int, total: int) -> None:
         interrupts.raise_noted()  # a Ctrl-C dropped on the way stops the build here
+        if bar is None:
+            return
         if not tasks:  # the first reading: every check has passed, so a refusal stays one line
             bar.start()
             tasks.append(bar.add_task("build", total=total))
@@ -113,9 +106,31 @@ def run(args: argparse.Namespace) -> int:
         raise DflogError(f"{args.out}: cannot write the build ({error.strerror}); the output "
                          "is as it was") from None
     finally:
-        bar.stop()
+        if bar is not None:
+            bar.stop()
     _print_result(result, args.out, time.perf_counter() - started, config.conventional_baseline)
     return 0
+
+
+def _terminal_bar() -> Progress | None:
+    """The build's progress bar on stderr, or None where rich would not draw one: a script, a
+    pipe or a batch (stderr not a terminal, FORCE_TERMINAL unset) does not import rich at all,
+    a tenth of a second of a cold build (docs/architecture.md, "Cold start")."""
+    if not (sys.stderr.isatty() or os.environ.get("FORCE_TERMINAL")):
+        return None
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    console = Console(stderr=True)
+    return Progress(TextColumn("building"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("readings"), TimeRemainingColumn(), console=console,
+                    transient=True, disable=not console.is_terminal)
 
 
 def _print_result(result: BuildResult, out: str, elapsed_s: float, baseline: str) -> None:
