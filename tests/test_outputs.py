@@ -17,8 +17,9 @@ import yaml
 from dflog.app.cli import main
 from dflog.errors import DflogError
 from dflog.recording.reader import open_recording
-from dflog.recording.writer import RecordingWriter, output_file, output_folder, output_lock
+from dflog.recording.writer import RecordingWriter
 from dflog.world.blueprint import load_map_server
+from dflog.world.output_files import output_file, output_folder, output_lock
 from recorders.importers.carmen import import_carmen
 from recorders.session import EMULATED_RIG
 

@@ -3,7 +3,7 @@ whole on disk, so a live view sees every chunk the moment the recorder closes it
 a second, ``dflog.recording.writer``).
 
 A live session is written to ``REC.<id>.partial`` beside ``REC`` and renamed to ``REC`` when it
-is finished, while its writer holds an flock on ``.REC.lock`` (``writer.output_lock``). So
+is finished, while its writer holds an flock on ``.REC.lock`` (``output_files.output_lock``). So
 ``FollowedRecording(REC)`` follows, in this order: the partial file of a writer that holds the
 lock; else ``REC`` itself; else the newest partial file (a writer that died). The file stays
 open across the final rename, so following never loses the file it reads.
