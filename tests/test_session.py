@@ -291,5 +291,5 @@ def test_a_bad_emulation_value_is_refused_by_key(tmp_path, capsys, monkeypatch, 
     monkeypatch.setattr(emulator_process.subprocess, "Popen", no_child)
     assert dflog(["record", "--rig", str(rig), "--out", str(tmp_path / "x.mcap")]) == (
         ConfigError.exit_code)
-    assert f"emulated-paper-robot': {key}: expected" in capsys.readouterr().err
+    assert f"{rig}: {key}: expected" in capsys.readouterr().err  # the rig file, by name
     assert not (tmp_path / "x.mcap").exists()

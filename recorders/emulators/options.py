@@ -44,9 +44,10 @@ def _is_number(value: Any) -> bool:
     return not isinstance(value, bool) and isinstance(value, int | float)
 
 
-def emulation_options(rig: Rig) -> dict[str, Any]:
-    """The rig's [emulation] table, every key and value checked (ConfigError names the key)."""
-    where = f"rig {rig.name!r}: emulation"
+def emulation_options(rig: Rig, source: str | None = None) -> dict[str, Any]:
+    """The rig's [emulation] table, every key and value checked (ConfigError names the key,
+    and the rig file ``source`` when given)."""
+    where = f"{source}: emulation" if source else f"rig {rig.name!r}: emulation"
     options = dict(rig.emulation)
     unknown = sorted(set(options) - EMULATION_KEYS)
     if unknown:
@@ -73,7 +74,7 @@ def emulation_options(rig: Rig) -> dict[str, Any]:
     faults = options.get("faults", {})
     if not isinstance(faults, dict):
         raise ConfigError(f"{where}.faults: expected a table, got {faults!r}")
-    FaultPlan.from_table(faults, "emulation.faults")
+    FaultPlan.from_table(faults, f"{where}.faults")
     return options
 
 

@@ -40,7 +40,7 @@ class EmulatorProcess:
     def __init__(self, rig_path: Path, directory: Path | None = None,
                  rate_scale: float | None = None) -> None:
         # refuse a bad [emulation] table here, at once, not seconds later from the child
-        emulation_options(load_rig(rig_path))
+        emulation_options(load_rig(rig_path), str(rig_path))
         command = [sys.executable, "-m", "recorders.emulators.runner", str(rig_path)]
         if directory is not None:
             command += ["--dir", str(directory)]

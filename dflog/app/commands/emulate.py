@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
 
     rig = load_rig(args.rig)
     faults = _faults(args.fault)
-    emulation_options(rig)  # a bad [emulation] table is refused before the simulator loads
+    emulation_options(rig, str(args.rig))  # refused before the simulator loads
     from recorders.emulators.runner import EmulatorSet
 
     emulators = EmulatorSet(rig, args.dir, args.rate_scale, faults)
