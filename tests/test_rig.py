@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -246,3 +247,14 @@ def test_a_rig_written_from_python_reads_back() -> None:
     assert again.sonars[0].mount.yaw == pytest.approx(0.1, abs=2e-11)
     assert again.sonars[0].beta == pytest.approx(0.2, abs=2e-11)
     assert parse_rig(again.to_toml()) == again
+
+
+@pytest.mark.parametrize(("value", "problem"), [("nan", "expected a finite number, got nan"),
+                                                ("inf", "expected a finite number, got inf"),
+                                                ("-5.0", "expected a number > 0, got -5.0")])
+def test_a_transport_rate_is_checked_when_the_rig_is_read(value: str, problem: str) -> None:
+    text = (Path(__file__).resolve().parents[1] / "recorders" / "rigs" / "emulated.toml"
+            ).read_text(encoding="utf-8")
+    assert text.count("rate_hz = 50\n") == 1  # the odometry's
+    with pytest.raises(ConfigError, match=re.escape(f"odometry.transport.rate_hz: {problem}")):
+        parse_rig(text.replace("rate_hz = 50\n", f"rate_hz = {value}\n"), "bad.toml")

@@ -302,6 +302,11 @@ class _RigReader(TomlChecker):
                             f"expected a positive integer, got {transport['baudrate']!r}")
         if kinds is not None and "kind" in transport:
             self.choice(transport, "kind", where, kinds)
+        for key, value in transport.items():  # the drivers' own keys: no rate or period is NaN
+            if isinstance(value, float):
+                self.number(transport, key, where)
+        if "rate_hz" in transport:
+            self.positive(transport, "rate_hz", where)
         return transport
 
     def mount(self, table: dict[str, Any], path: str) -> Mount:
