@@ -18,14 +18,17 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from dflog.errors import DflogError
-from dflog.recording.messages import Message
 from dflog.recording.selection import TimeWindow, TopicFilter, WindowRequest
+
+if TYPE_CHECKING:  # the package stays light: ``formats`` is read when the command line parses
+    from dflog.recording.messages import Message
 
 MAX_LISTED_PROBLEMS = 20  # the summary lists this many malformed inputs, then only counts
 OUTSIDE_WINDOW = "messages outside --start/--end"
-Timed = tuple[str, Message, int]  # topic, message, log time (ns)
+Timed = tuple[str, "Message", int]  # topic, message, log time (ns)
 
 
 @dataclass
