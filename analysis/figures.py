@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from analysis.metrics import METRIC_SENSE
+from analysis.metrics import metric_sense
 from dflog.errors import DflogError
 from dflog.world.blueprint import OCCUPIED
 from dflog.world.output_files import output_file
@@ -143,7 +143,7 @@ def paired_plot(pairs: pl.DataFrame) -> Figure:
     axes = figure.subplots(1, len(metrics), squeeze=False, sharey=True)
     for ax, metric in zip(axes.flat, metrics, strict=True):
         mine = [r for r in rows if r["metric"] == metric]
-        sense = METRIC_SENSE.get(metric, 1) or 1
+        sense = metric_sense().get(metric, 1) or 1
         y = np.arange(len(mine))[::-1]
         mean = np.array([r["mean"] for r in mine]) * sense
         bounds = np.array([[r["low"], r["high"]] for r in mine]) * sense

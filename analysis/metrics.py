@@ -17,6 +17,7 @@ cells the rig's sensors could have reached. Without them (``faces=None``) they a
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,29 +44,6 @@ class MetricOptions:
 BOUNDARY_TOLERANCES: tuple[int, ...] = (0, 1, 2, 3)  # cells
 BOUNDARY_NAMES: tuple[str, ...] = tuple(
     f"boundary_{kind}_k{k}" for k in BOUNDARY_TOLERANCES for kind in ("precision", "recall", "f"))
-
-
-METRIC_NAMES: tuple[str, ...] = (
-    *BOUNDARY_NAMES, "match_bits_clamped", "brier_clamped",
-    "match_bits", "brier", "cross_entropy_bits", "roc_auc",
-    "precision", "recall", "f1", "iou",
-    "chamfer_map_to_blueprint_mean_m", "chamfer_map_to_blueprint_p95_m",
-    "chamfer_blueprint_to_map_mean_m", "chamfer_blueprint_to_map_p95_m",
-    "chamfer_m", "hausdorff_p95_m", "occupied_thickness_ratio", "double_boundary_share",
-    "unknown_fraction",
-)
-
-# For tuning: +1 when larger is better.
-METRIC_SENSE: dict[str, int] = {
-    **dict.fromkeys(BOUNDARY_NAMES, 1), "match_bits_clamped": 1, "brier_clamped": -1,
-    "match_bits": 1, "brier": -1, "cross_entropy_bits": -1, "roc_auc": 1,
-    "precision": 1, "recall": 1, "f1": 1, "iou": 1,
-    "chamfer_map_to_blueprint_mean_m": -1, "chamfer_map_to_blueprint_p95_m": -1,
-    "chamfer_blueprint_to_map_mean_m": -1, "chamfer_blueprint_to_map_p95_m": -1,
-    "chamfer_m": -1, "hausdorff_p95_m": -1, "occupied_thickness_ratio": 0,
-    "double_boundary_share": -1,
-    "unknown_fraction": -1,
-}
 
 
 def evaluation_region(truth: np.ndarray) -> np.ndarray:
@@ -267,34 +245,103 @@ def unknown_fraction(known: np.ndarray, truth: np.ndarray) -> float:
     return float(np.mean(~known[region]))
 
 
+@dataclass(frozen=True)
+class MetricInputs:
+    """What a metric is computed from: one grid (``prob``, ``known``) against its blueprint
+    raster ``truth`` on the same frame, the cell size (m), the options, and the observable faces
+    (``analysis.observable``; None when not swept)."""
+
+    prob: np.ndarray
+    known: np.ndarray
+    truth: np.ndarray
+    resolution: float
+    options: MetricOptions
+    faces: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Metric:
+    """Scores computed together: ``senses`` names each score, in report order, with its sense
+    (+1 larger is better, -1 smaller is better, 0 neither); ``compute`` gives them all. A
+    metric that ``needs_faces`` is NaN without the observable faces."""
+
+    senses: dict[str, int]
+    compute: Callable[[MetricInputs], Mapping[str, float]]
+    needs_faces: bool = False
+
+
+METRICS: list[Metric] = []
+
+
+def register(metric: Metric) -> Metric:
+    """Add a metric to every blueprint evaluation (a score name taken already is refused)."""
+    taken = set(metric_names()) & set(metric.senses)
+    if taken:
+        raise ValueError(f"metric {sorted(taken)[0]!r} is registered already")
+    METRICS.append(metric)
+    return metric
+
+
+def metric_names() -> tuple[str, ...]:
+    """Every registered score, in report order."""
+    return tuple(name for metric in METRICS for name in metric.senses)
+
+
+def metric_sense() -> dict[str, int]:
+    """Each registered score's sense (+1 larger is better, -1 smaller, 0 neither)."""
+    return {name: sense for metric in METRICS for name, sense in metric.senses.items()}
+
+
 def blueprint_metrics(prob: np.ndarray, known: np.ndarray, truth: np.ndarray, resolution: float,
                       options: MetricOptions | None = None,
                       faces: np.ndarray | None = None) -> dict[str, float]:
-    """Every metric of METRIC_NAMES for one grid against its aligned blueprint raster; the
-    boundary scores against ``faces`` (bool[H, W], ``analysis.observable``), NaN without."""
-    options = options or MetricOptions()
+    """Every registered metric (``metric_names()``) for one grid against its aligned blueprint
+    raster; the boundary scores against ``faces`` (bool[H, W], ``analysis.observable``), NaN
+    without."""
     if prob.shape != truth.shape or known.shape != truth.shape:
         raise DflogError(f"metrics: grid {prob.shape}, known mask {known.shape} and blueprint "
                          f"{truth.shape}: expected one shape (put the blueprint on the grid's "
                          "frame first, analysis.align.blueprint_on)")
-    values: dict[str, float] = (
-        boundary_scores(prob, truth, faces) if faces is not None
-        else dict.fromkeys(BOUNDARY_NAMES, float("nan")))
-    values.update(clamped_scores(prob, truth, options.clamp))
-    values |= {
-        "match_bits": match_bits(prob, truth),
-        "brier": brier_score(prob, truth),
-        "cross_entropy_bits": cross_entropy_bits(prob, truth),
-        "roc_auc": roc_auc(prob, truth),
-    }
-    values.update(occupancy_confusion(prob, truth))
-    values.update(chamfer_distances(prob, truth, resolution))
-    values["occupied_thickness_ratio"] = occupied_thickness_ratio(prob, truth,
-                                                                  options.near_wall_cells)
-    values["double_boundary_share"] = double_boundary_share(
-        prob, truth, options.double_boundary_min_cells, options.double_boundary_max_cells)
-    values["unknown_fraction"] = unknown_fraction(known, truth)
-    return {name: values[name] for name in METRIC_NAMES}
+    inputs = MetricInputs(prob, known, truth, resolution, options or MetricOptions(), faces)
+    values: dict[str, float] = {}
+    for metric in METRICS:
+        if metric.needs_faces and faces is None:
+            values.update(dict.fromkeys(metric.senses, float("nan")))
+        else:
+            values.update(metric.compute(inputs))
+    return {name: values[name] for name in metric_names()}
+
+
+# The shipped metrics, in the order tables report them (docs/metrics.md has the formulas).
+register(Metric({name: 1 for name in BOUNDARY_NAMES},
+                lambda m: boundary_scores(m.prob, m.truth, m.faces), needs_faces=True))
+register(Metric({"match_bits_clamped": 1, "brier_clamped": -1},
+                lambda m: clamped_scores(m.prob, m.truth, m.options.clamp)))
+register(Metric({"match_bits": 1}, lambda m: {"match_bits": match_bits(m.prob, m.truth)}))
+register(Metric({"brier": -1}, lambda m: {"brier": brier_score(m.prob, m.truth)}))
+register(Metric({"cross_entropy_bits": -1},
+                lambda m: {"cross_entropy_bits": cross_entropy_bits(m.prob, m.truth)}))
+register(Metric({"roc_auc": 1}, lambda m: {"roc_auc": roc_auc(m.prob, m.truth)}))
+register(Metric({"precision": 1, "recall": 1, "f1": 1, "iou": 1},
+                lambda m: occupancy_confusion(m.prob, m.truth)))
+register(Metric({"chamfer_map_to_blueprint_mean_m": -1, "chamfer_map_to_blueprint_p95_m": -1,
+                 "chamfer_blueprint_to_map_mean_m": -1, "chamfer_blueprint_to_map_p95_m": -1,
+                 "chamfer_m": -1, "hausdorff_p95_m": -1},
+                lambda m: chamfer_distances(m.prob, m.truth, m.resolution)))
+register(Metric({"occupied_thickness_ratio": 0}, lambda m: {
+    "occupied_thickness_ratio": occupied_thickness_ratio(m.prob, m.truth,
+                                                         m.options.near_wall_cells)}))
+register(Metric({"double_boundary_share": -1}, lambda m: {
+    "double_boundary_share": double_boundary_share(m.prob, m.truth,
+                                                   m.options.double_boundary_min_cells,
+                                                   m.options.double_boundary_max_cells)}))
+register(Metric({"unknown_fraction": -1},
+                lambda m: {"unknown_fraction": unknown_fraction(m.known, m.truth)}))
+
+# The shipped metrics' names and senses, for tables and checks that list them up front; a
+# metric registered later is in ``metric_names()`` and ``metric_sense()``.
+METRIC_NAMES: tuple[str, ...] = metric_names()
+METRIC_SENSE: dict[str, int] = metric_sense()
 
 
 def path_corridor_share(prob: np.ndarray, truth: np.ndarray, frame: GridFrame, xs: np.ndarray,

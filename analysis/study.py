@@ -37,10 +37,10 @@ from analysis.jobs import open_scored
 from analysis.match import match_bits
 from analysis.metrics import (
     BOUNDARY_TOLERANCES,
-    METRIC_SENSE,
     MetricOptions,
     brier_score,
     clamped_scores,
+    metric_sense,
     occupancy_confusion,
 )
 from analysis.observable import faces_only, observable, plan_views
@@ -311,7 +311,7 @@ def _compare(spec: StudySpec, part: pl.DataFrame, a: str, b: str, metric: str,
     return clustered_difference(
         np.array([values[a][r][1] for r in common], np.float64),
         np.array([values[b][r][1] for r in common], np.float64),
-        [values[a][r][0] for r in common], METRIC_SENSE.get(margin_metric, 0),
+        [values[a][r][0] for r in common], metric_sense().get(margin_metric, 0),
         spec.evaluation.margin(margin_metric), spec.resamples, spec.seed,
         alpha=spec.evaluation.alpha)
 

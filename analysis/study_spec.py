@@ -49,7 +49,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.build import REPORT_GRIDS, BuildConfig, check_config
-from analysis.metrics import METRIC_NAMES
+from analysis.metrics import metric_names
 from analysis.options import ConventionalParams
 from analysis.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
 from dflog.errors import DflogError
@@ -178,9 +178,9 @@ def parse_spec(data: dict[str, Any], source: str, folder: Path = Path("."),
     if not (isinstance(metrics, list) and metrics):
         raise fail("[study] metrics", f"{metrics!r}, expected a list of metric names")
     for metric in metrics:
-        if metric not in METRIC_NAMES:
+        if metric not in metric_names():
             raise fail("[study] metrics", f"unknown metric {metric!r}, expected one of "
-                                          f"{', '.join(METRIC_NAMES)}")
+                                          f"{', '.join(metric_names())}")
     resamples, seed = study.get("resamples", DEFAULT_RESAMPLES), study.get("seed", DEFAULT_SEED)
     for key, value, least in (("resamples", resamples, 1), ("seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, int) or value < least:
@@ -296,7 +296,7 @@ def _evaluation(table: object, check_keys: Any, fail: Any) -> Evaluation:
     alpha = table.get("alpha", defaults.alpha)
     if isinstance(alpha, bool) or not isinstance(alpha, int | float) or not 0.0 < alpha < 1.0:
         raise fail("[evaluation] alpha", f"{alpha!r}, expected a number between 0 and 1")
-    margins = check_keys(table.get("margins", {}), METRIC_NAMES, "[evaluation] margins")
+    margins = check_keys(table.get("margins", {}), metric_names(), "[evaluation] margins")
     for metric, value in margins.items():
         if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
             raise fail(f"[evaluation] margins {metric}", f"{value!r}, expected a number >= 0")
