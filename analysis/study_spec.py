@@ -153,127 +153,168 @@ def load_spec(path: str | Path, base: dict[str, Any] | None = None) -> StudySpec
 def parse_spec(data: dict[str, Any], source: str, folder: Path = Path("."),
                base: dict[str, Any] | None = None) -> StudySpec:
     """A checked spec from parsed TOML; ``source`` names the file in errors; ``base`` as for
-    ``load_spec``."""
-    given_base = {k: v for k, v in (base or {}).items() if k not in FIXED_KEYS}
-    def fail(where: str, message: str) -> DflogError:
-        return DflogError(f"{source}: {where}: {message}")
+    ``load_spec``. Each section is read by its own ``_SpecReader`` method."""
+    reader = _SpecReader(source)
+    reader.check_keys(data, SECTIONS, "the spec")
+    name, description, metrics, resamples, seed = reader.study(data.get("study", {}))
+    configurations = reader.configurations(data, base or {})
+    files, rooms, seeds, generated, generated_seeds = reader.recordings(
+        data.get("recordings", {}), folder)
+    pairs, primary = reader.pairs(data.get("pair", []), {c.name for c in configurations})
+    evaluation = _evaluation(data.get("evaluation", {}), reader.check_keys, reader.fail)
+    return StudySpec(source, name, description, metrics, configurations, files, rooms,
+                     seeds if rooms else (), pairs, resamples, seed, generated,
+                     generated_seeds if generated else (), primary, evaluation)
 
-    def check_keys(table: object, allowed: set[str] | tuple[str, ...], where: str) -> dict:
+
+class _SpecReader:
+    """The checks of one spec file: each error names ``source`` and the key."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, where: str, message: str) -> DflogError:
+        return DflogError(f"{self.source}: {where}: {message}")
+
+    def check_keys(self, table: object, allowed: set[str] | tuple[str, ...],
+                   where: str) -> dict:
         if not isinstance(table, dict):
-            raise fail(where, "expected a table")
+            raise self.fail(where, "expected a table")
         unknown = sorted(set(table) - set(allowed))
         if unknown:
-            raise fail(where, f"unknown key {unknown[0]!r}, expected one of "
-                              f"{', '.join(sorted(allowed))}")
+            raise self.fail(where, f"unknown key {unknown[0]!r}, expected one of "
+                                   f"{', '.join(sorted(allowed))}")
         return table
 
-    check_keys(data, SECTIONS, "the spec")
-    study = check_keys(data.get("study", {}), STUDY_KEYS, "[study]")
-    name = study.get("name", Path(source).stem)
-    description = study.get("description", "")
-    for key, value in (("name", name), ("description", description)):
-        if not isinstance(value, str):
-            raise fail(f"[study] {key}", f"{value!r}, expected a string")
-    metrics = study.get("metrics", list(DEFAULT_METRICS))
-    if not (isinstance(metrics, list) and metrics):
-        raise fail("[study] metrics", f"{metrics!r}, expected a list of metric names")
-    for metric in metrics:
-        if metric not in metric_names():
-            raise fail("[study] metrics", f"unknown metric {metric!r}, expected one of "
-                                          f"{', '.join(metric_names())}")
-    resamples, seed = study.get("resamples", DEFAULT_RESAMPLES), study.get("seed", DEFAULT_SEED)
-    for key, value, least in (("resamples", resamples, 1), ("seed", seed, 0)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < least:
-            raise fail(f"[study] {key}", f"{value!r}, expected an integer >= {least}")
+    def study(self, table: object) -> tuple[str, str, tuple[str, ...], int, int]:
+        """[study]: name, description, metrics, resamples, seed."""
+        fail = self.fail
+        study = self.check_keys(table, STUDY_KEYS, "[study]")
+        name = study.get("name", Path(self.source).stem)
+        description = study.get("description", "")
+        for key, value in (("name", name), ("description", description)):
+            if not isinstance(value, str):
+                raise fail(f"[study] {key}", f"{value!r}, expected a string")
+        metrics = study.get("metrics", list(DEFAULT_METRICS))
+        if not (isinstance(metrics, list) and metrics):
+            raise fail("[study] metrics", f"{metrics!r}, expected a list of metric names")
+        for metric in metrics:
+            if metric not in metric_names():
+                raise fail("[study] metrics", f"unknown metric {metric!r}, expected one of "
+                                              f"{', '.join(metric_names())}")
+        resamples = study.get("resamples", DEFAULT_RESAMPLES)
+        seed = study.get("seed", DEFAULT_SEED)
+        for key, value, least in (("resamples", resamples, 1), ("seed", seed, 0)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise fail(f"[study] {key}", f"{value!r}, expected an integer >= {least}")
+        return name, description, tuple(metrics), resamples, seed
 
-    base = {**given_base, **dict(_config_options(
-        check_keys(data.get("base", {}), CONFIG_KEYS, "[base]"), "[base]", fail))}
-    tables = data.get("configuration", [])
-    if not (isinstance(tables, list) and tables):
-        raise fail("[[configuration]]", "expected at least one configuration table")
-    configurations: list[Configuration] = []
-    for index, table in enumerate(tables):
-        where = f"configuration[{index}]"
-        check_keys(table, {"name", "grid", *CONFIG_KEYS}, where)
-        config_name = table.get("name")
-        if not isinstance(config_name, str) or not config_name:
-            raise fail(f"{where} name", f"{config_name!r}, expected a non-empty string")
-        where = f"configuration {config_name!r}"
-        if config_name in {c.name for c in configurations}:
-            raise fail(where, "named twice, expected unique configuration names")
-        grid = table.get("grid", DEFAULT_GRID)
-        if grid not in REPORT_GRIDS:
-            raise fail(f"{where} grid", f"{grid!r}, expected one of {', '.join(REPORT_GRIDS)}")
-        own = _config_options({k: v for k, v in table.items() if k not in ("name", "grid")},
-                              where, fail)
-        options = {**base, **dict(own), **FIXED_KEYS}
-        try:
-            check_config(BuildConfig(**options))
-        except DflogError as error:
-            raise fail(where, str(error)) from None
-        except (TypeError, ValueError, IndexError) as error:
-            raise fail(where, f"a key of the wrong type ({error})") from None
-        configurations.append(Configuration(config_name, grid, tuple(sorted(options.items()))))
+    def configurations(self, data: dict[str, Any],
+                       base: dict[str, Any]) -> tuple[Configuration, ...]:
+        """[base] and [[configuration]]: each configuration's whole, checked build options."""
+        fail = self.fail
+        given_base = {k: v for k, v in base.items() if k not in FIXED_KEYS}
+        shared = {**given_base, **dict(_config_options(
+            self.check_keys(data.get("base", {}), CONFIG_KEYS, "[base]"), "[base]", fail))}
+        tables = data.get("configuration", [])
+        if not (isinstance(tables, list) and tables):
+            raise fail("[[configuration]]", "expected at least one configuration table")
+        configurations: list[Configuration] = []
+        for index, table in enumerate(tables):
+            where = f"configuration[{index}]"
+            self.check_keys(table, {"name", "grid", *CONFIG_KEYS}, where)
+            config_name = table.get("name")
+            if not isinstance(config_name, str) or not config_name:
+                raise fail(f"{where} name", f"{config_name!r}, expected a non-empty string")
+            where = f"configuration {config_name!r}"
+            if config_name in {c.name for c in configurations}:
+                raise fail(where, "named twice, expected unique configuration names")
+            grid = table.get("grid", DEFAULT_GRID)
+            if grid not in REPORT_GRIDS:
+                raise fail(f"{where} grid",
+                           f"{grid!r}, expected one of {', '.join(REPORT_GRIDS)}")
+            own = _config_options({k: v for k, v in table.items() if k not in ("name", "grid")},
+                                  where, fail)
+            options = {**shared, **dict(own), **FIXED_KEYS}
+            try:
+                check_config(BuildConfig(**options))
+            except DflogError as error:
+                raise fail(where, str(error)) from None
+            except (TypeError, ValueError, IndexError) as error:
+                raise fail(where, f"a key of the wrong type ({error})") from None
+            configurations.append(Configuration(config_name, grid,
+                                                tuple(sorted(options.items()))))
+        return tuple(configurations)
 
-    recordings = check_keys(data.get("recordings", {}), RECORDING_KEYS, "[recordings]")
-    files = recordings.get("files", [])
-    rooms = recordings.get("rooms", [])
-    seeds = recordings.get("seeds", [1])
-    for key, value, kind in (("files", files, str), ("rooms", rooms, str), ("seeds", seeds, int)):
-        if not (isinstance(value, list)
-                and all(isinstance(v, kind) and not isinstance(v, bool) for v in value)):
-            raise fail(f"[recordings] {key}", f"{value!r}, expected a list of "
-                                              f"{'strings' if kind is str else 'integers'}")
-    known_rooms = shipped_environments()
-    for room in rooms:
-        if room not in known_rooms:
-            raise fail("[recordings] rooms", f"unknown room {room!r}, expected one of "
-                                             f"{', '.join(known_rooms)}")
-    if rooms and not seeds:
-        raise fail("[recordings] seeds", "empty, expected at least one seed for the rooms")
-    if len(set(seeds)) != len(seeds):
-        raise fail("[recordings] seeds", f"{seeds!r} repeats a seed")
-    generated = recordings.get("generated_rooms", 0)
-    if isinstance(generated, bool) or not isinstance(generated, int) or generated < 0:
-        raise fail("[recordings] generated_rooms", f"{generated!r}, expected an integer >= 0")
-    generated_seeds = recordings.get("generated_seeds", [1])
-    if not (isinstance(generated_seeds, list) and generated_seeds and all(
-            isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in generated_seeds)):
-        raise fail("[recordings] generated_seeds", f"{generated_seeds!r}, expected a non-empty "
-                                                   "list of integers >= 0")
-    if len(set(generated_seeds)) != len(generated_seeds):
-        raise fail("[recordings] generated_seeds", f"{generated_seeds!r} repeats a seed")
-    for seed_value in seeds:
-        if seed_value < 0:
-            raise fail("[recordings] seeds", f"{seed_value!r}, expected integers >= 0")
-    if not files and not rooms and not generated:
-        raise fail("[recordings]", "expected files, rooms or generated_rooms to study")
-    resolved = tuple(str(folder / f) if not Path(f).is_absolute() else f for f in files)
+    def recordings(self, table: object, folder: Path,
+                   ) -> tuple[tuple[str, ...], tuple[str, ...], tuple[int, ...], int,
+                              tuple[int, ...]]:
+        """[recordings]: files (resolved from ``folder``), rooms, seeds, generated rooms and
+        their seeds."""
+        fail = self.fail
+        recordings = self.check_keys(table, RECORDING_KEYS, "[recordings]")
+        files = recordings.get("files", [])
+        rooms = recordings.get("rooms", [])
+        seeds = recordings.get("seeds", [1])
+        for key, value, kind in (("files", files, str), ("rooms", rooms, str),
+                                 ("seeds", seeds, int)):
+            if not (isinstance(value, list)
+                    and all(isinstance(v, kind) and not isinstance(v, bool) for v in value)):
+                raise fail(f"[recordings] {key}", f"{value!r}, expected a list of "
+                                                  f"{'strings' if kind is str else 'integers'}")
+        known_rooms = shipped_environments()
+        for room in rooms:
+            if room not in known_rooms:
+                raise fail("[recordings] rooms", f"unknown room {room!r}, expected one of "
+                                                 f"{', '.join(known_rooms)}")
+        if rooms and not seeds:
+            raise fail("[recordings] seeds", "empty, expected at least one seed for the rooms")
+        if len(set(seeds)) != len(seeds):
+            raise fail("[recordings] seeds", f"{seeds!r} repeats a seed")
+        generated = recordings.get("generated_rooms", 0)
+        if isinstance(generated, bool) or not isinstance(generated, int) or generated < 0:
+            raise fail("[recordings] generated_rooms",
+                       f"{generated!r}, expected an integer >= 0")
+        generated_seeds = recordings.get("generated_seeds", [1])
+        if not (isinstance(generated_seeds, list) and generated_seeds and all(
+                isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                for v in generated_seeds)):
+            raise fail("[recordings] generated_seeds", f"{generated_seeds!r}, expected a "
+                                                       "non-empty list of integers >= 0")
+        if len(set(generated_seeds)) != len(generated_seeds):
+            raise fail("[recordings] generated_seeds", f"{generated_seeds!r} repeats a seed")
+        for seed_value in seeds:
+            if seed_value < 0:
+                raise fail("[recordings] seeds", f"{seed_value!r}, expected integers >= 0")
+        if not files and not rooms and not generated:
+            raise fail("[recordings]", "expected files, rooms or generated_rooms to study")
+        resolved = tuple(str(folder / f) if not Path(f).is_absolute() else f for f in files)
+        return resolved, tuple(rooms), tuple(seeds), generated, tuple(generated_seeds)
 
-    names = {c.name for c in configurations}
-    pairs: list[tuple[str, str]] = []
-    primary: list[tuple[str, str]] = []
-    for index, table in enumerate(data.get("pair", [])):
-        where = f"pair[{index}]"
-        check_keys(table, PAIR_KEYS, where)
-        for key in ("a", "b"):
-            if not isinstance(table.get(key), str) or table[key] not in names:
-                raise fail(f"{where} {key}", f"{table.get(key)!r}, expected a configuration "
-                                             f"name: {', '.join(sorted(names))}")
-        if table["a"] == table["b"]:
-            raise fail(where, f"compares {table['a']!r} with itself")
-        if (table["a"], table["b"]) in pairs:
-            raise fail(where, f"compares {table['a']!r} with {table['b']!r} a second time")
-        if not isinstance(table.get("primary", False), bool):
-            raise fail(f"{where} primary", f"{table['primary']!r}, expected true or false")
-        pairs.append((table["a"], table["b"]))
-        if table.get("primary", False):
-            primary.append(pairs[-1])
-    evaluation = _evaluation(data.get("evaluation", {}), check_keys, fail)
-    return StudySpec(source, name, description, tuple(metrics), tuple(configurations), resolved,
-                     tuple(rooms), tuple(seeds) if rooms else (), tuple(pairs), resamples,
-                     seed, generated, tuple(generated_seeds) if generated else (),
-                     tuple(primary), evaluation)
+    def pairs(self, tables: list[Any], names: set[str],
+              ) -> tuple[tuple[tuple[str, str], ...], tuple[tuple[str, str], ...]]:
+        """[[pair]]: every declared pair, and the primary ones."""
+        fail = self.fail
+        pairs: list[tuple[str, str]] = []
+        primary: list[tuple[str, str]] = []
+        for index, table in enumerate(tables):
+            where = f"pair[{index}]"
+            self.check_keys(table, PAIR_KEYS, where)
+            for key in ("a", "b"):
+                if not isinstance(table.get(key), str) or table[key] not in names:
+                    raise fail(f"{where} {key}", f"{table.get(key)!r}, expected a "
+                                                 f"configuration name: "
+                                                 f"{', '.join(sorted(names))}")
+            if table["a"] == table["b"]:
+                raise fail(where, f"compares {table['a']!r} with itself")
+            if (table["a"], table["b"]) in pairs:
+                raise fail(where, f"compares {table['a']!r} with {table['b']!r} a second time")
+            if not isinstance(table.get("primary", False), bool):
+                raise fail(f"{where} primary", f"{table['primary']!r}, expected true or false")
+            pairs.append((table["a"], table["b"]))
+            if table.get("primary", False):
+                primary.append(pairs[-1])
+        return tuple(pairs), tuple(primary)
 
 
 def _evaluation(table: object, check_keys: Any, fail: Any) -> Evaluation:
