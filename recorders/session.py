@@ -34,7 +34,6 @@ from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from rich.console import Console
@@ -52,14 +51,8 @@ from dflog.world.output_files import output_file
 from dflog.world.rig import Rig, load_rig
 from recorders.drivers.clock import host_time_ns
 from recorders.drivers.maxsonar import open_ring
-from recorders.drivers.odometry import (
-    FixedPose,
-    OdometryBoard,
-    StationsPrompt,
-    StdinLines,
-    load_stations,
-)
-from recorders.drivers.scip2 import Scip2Laser
+from recorders.drivers.odometry import StationsPrompt
+from recorders.drivers.registry import DeviceContext, open_laser, open_pose_source
 from recorders.drivers.sink import ERROR_KINDS, RECONNECT_KINDS, RESYNC_KINDS, Driver
 from recorders.emulators.options import uses_emulators
 from recorders.emulators.process import EmulatorProcess
@@ -227,39 +220,17 @@ class Device:
     thread: threading.Thread | None = None
 
 
-def _port(transport: dict[str, Any], key_path: str, aliases: dict[str, str]) -> str:
-    if "port" not in transport:
-        raise DflogError(f"{key_path}.port: missing (the serial port of the device)")
-    return aliases.get(transport["port"], transport["port"])
-
-
 def build_devices(rig: Rig, sink: SessionSink, aliases: dict[str, str],
                   stations: Path | None, say: Callable[[str], None]) -> list[Device]:
-    """The drivers of the rig's devices (not yet connected)."""
+    """The drivers of the rig's devices (not yet connected), as the device registry
+    (``recorders.drivers.registry``) opens them."""
+    context = DeviceContext(sink, aliases, stations, say)
     devices = []
     if rig.laser is not None:
-        transport = rig.laser.transport
-        devices.append(Device("laser", Scip2Laser(
-            rig.laser, sink, _port(transport, "laser.transport", aliases),
-            baudrate=int(transport.get("baudrate", 115200)))))
+        devices.append(Device("laser", open_laser(rig.laser, context)))
     if rig.sonars:
         devices.append(Device("sonar", open_ring(rig, sink, aliases)))
-    odometry = rig.odometry
-    if stations is not None:
-        devices.append(Device("pose", StationsPrompt(load_stations(stations), sink,
-                                                     odometry.topic, answer=StdinLines(),
-                                                     say=say)))
-    elif odometry.source == "odometry":
-        devices.append(Device("pose", OdometryBoard(
-            odometry, sink, _port(odometry.transport, "odometry.transport", aliases))))
-    elif odometry.source == "fixed":
-        devices.append(Device("pose", FixedPose(odometry, sink)))
-    elif odometry.source == "stations":
-        raise DflogError('odometry.source is "stations": give the planned stations with '
-                         "--stations FILE")
-    else:
-        raise DflogError(f'odometry.source = "{odometry.source}" is the simulator\'s; a '
-                         'recording needs "odometry", "stations" (with --stations) or "fixed"')
+    devices.append(Device("pose", open_pose_source(rig.odometry, context)))
     return devices
 
 
