@@ -88,7 +88,7 @@ def test_a_registered_laser_is_recorded_from_the_rig_that_names_it(
 def test_an_unknown_kind_is_refused_with_the_known_ones(tmp_path: Path) -> None:
     rig = tmp_path / "toy.toml"
     rig.write_text(TOY_RIG, encoding="utf-8")
-    with pytest.raises(ConfigError, match="laser.transport.kind 'toy': expected one of scip2"):
+    with pytest.raises(ConfigError, match=r"laser\.transport\.kind 'toy': expected one of scip2"):
         record(rig, tmp_path / "toy.mcap", duration=1.0, show_status=False)
     assert not (tmp_path / "toy.mcap").exists()
     assert sorted(POSE_SOURCES) == ["fixed", "odometry", "stations"]
