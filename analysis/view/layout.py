@@ -25,8 +25,9 @@ stop-and-go recording, else the number of range readings so far).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -216,48 +217,41 @@ def _log_columns() -> rrb.TextLogColumns:
         text_log_columns=["loglevel", "body"])
 
 
+ROWS = ("top", "bottom", "plots")  # the layout's rows, top down
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One view of the layout: its row (``ROWS``) and the view for what the view has to show,
+    None when there is nothing to show (the view is then left out). ``log``, when a panel
+    shows data of its own, logs it into the view's stream from the ``ViewPlan``
+    (``analysis.view.render``) after everything else."""
+
+    row: str
+    view: Callable[[Contents], rrb.View | None]
+    log: Callable[[rr.RecordingStream, Any], None] | None = None
+
+
+PANELS: list[Panel] = []
+
+
+def register_panel(panel: Panel) -> Panel:
+    """Add a view to the layout, after the views of its row registered before it."""
+    if panel.row not in ROWS:
+        raise ValueError(f"panel row {panel.row!r}: expected one of {', '.join(ROWS)}")
+    PANELS.append(panel)
+    return panel
+
+
 def default_layout(contents: Contents) -> rrb.Blueprint:
     """The comparison first: the paper's Figure 5 panels on top (blueprint, conventional, fused
-    DF, fused in 3D), the LGMs and their filtered forms below, then the time series and events.
-    Views with nothing to show are left out."""
-    top: list[rrb.View] = []
-    if contents.has_blueprint:
-        top.append(_map_view("Blueprint (reference)", [BLUEPRINT_CELLS, BLUEPRINT_WALLS],
-                             contents.frame))
-    top += [_grid_view(g, contents) for g in TOP_ROW if g in contents.grids]
-    if "fused" in contents.grids:
-        top.append(_fused_3d_view(contents.frame))
-    bottom = [_grid_view(g, contents) for g in BOTTOM_ROW if g in contents.grids]
-
-    plots: list[rrb.View] = []
-    if contents.sonars:
-        plots.append(rrb.TimeSeriesView(name="Sonar ranges (m)", origin=SONAR_RANGES,
-                                        axis_x=_whole_recording(),
-                                        plot_legend=rrb.PlotLegend("LeftTop")))
-    if contents.has_blueprint and contents.has_match:
-        plots.append(rrb.TimeSeriesView(name="MATCH (bits per cell) as the map grows",
-                                        origin=MATCH, axis_x=_whole_recording(),
-                                        plot_legend=rrb.PlotLegend("RightBottom")))
-    if contents.has_table1:
-        # block means are probabilities: the full [0, 1] axis leaves room for the legend
-        plots.append(rrb.TimeSeriesView(name="Table 1 block means: conventional vs DF",
-                                        origin=TABLE1, axis_x=_whole_recording(),
-                                        axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
-                                        plot_legend=rrb.PlotLegend("RightBottom")))
-    if contents.has_health:
-        plots.append(rrb.TimeSeriesView(name="Channel rates (messages/s)", origin=HEALTH,
-                                        axis_x=_whole_recording(),
-                                        plot_legend=rrb.PlotLegend("LeftTop")))
-    if contents.has_log:
-        plots.append(rrb.TextLogView(name="Events and notes", origin="/log",
-                                     columns=_log_columns()))
-
-    rows: list[rrb.Container] = [rrb.Horizontal(*top)] if top else []
-    if bottom:
-        rows.append(rrb.Horizontal(*bottom))
-    if plots:
-        rows.append(rrb.Horizontal(*plots))
-    shares = [MAP_ROW_SHARE] * (len(rows) - bool(plots)) + [PLOT_ROW_SHARE] * bool(plots)
+    DF, fused in 3D), the LGMs and their filtered forms below, then the time series and events
+    (the registered ``PANELS``, row by row). Views with nothing to show are left out."""
+    views = {row: [view for panel in PANELS if panel.row == row
+                   and (view := panel.view(contents)) is not None] for row in ROWS}
+    rows: list[rrb.Container] = [rrb.Horizontal(*views[row]) for row in ROWS if views[row]]
+    plots = bool(views["plots"])
+    shares = [MAP_ROW_SHARE] * (len(rows) - plots) + [PLOT_ROW_SHARE] * plots
     return rrb.Blueprint(
         rrb.Vertical(*rows, row_shares=shares, name="dflog view"),
         rrb.BlueprintPanel(state="collapsed"),
@@ -265,3 +259,38 @@ def default_layout(contents: Contents) -> rrb.Blueprint:
         rrb.TimePanel(state="collapsed", timeline=TIME, play_state="following"),
         collapse_panels=False,
     )
+
+
+def _grid_panel(grid: str) -> Callable[[Contents], rrb.View | None]:
+    return lambda contents: _grid_view(grid, contents) if grid in contents.grids else None
+
+
+def _plot(name: str, origin: str, shown: Callable[[Contents], bool], legend: str,
+          **axes: object) -> Panel:
+    return Panel("plots", lambda contents: rrb.TimeSeriesView(
+        name=name, origin=origin, axis_x=_whole_recording(),
+        plot_legend=rrb.PlotLegend(legend), **axes) if shown(contents) else None)
+
+
+# The shipped views, in layout order: row 1 is the paper's Figure 5 (a)-(d), row 2 its inputs.
+register_panel(Panel("top", lambda contents: _map_view(
+    "Blueprint (reference)", [BLUEPRINT_CELLS, BLUEPRINT_WALLS], contents.frame)
+    if contents.has_blueprint else None))
+for _grid in TOP_ROW:
+    register_panel(Panel("top", _grid_panel(_grid)))
+register_panel(Panel("top", lambda contents: _fused_3d_view(contents.frame)
+                     if "fused" in contents.grids else None))
+for _grid in BOTTOM_ROW:
+    register_panel(Panel("bottom", _grid_panel(_grid)))
+register_panel(_plot("Sonar ranges (m)", SONAR_RANGES, lambda c: bool(c.sonars), "LeftTop"))
+register_panel(_plot("MATCH (bits per cell) as the map grows", MATCH,
+                     lambda c: c.has_blueprint and c.has_match, "RightBottom"))
+# block means are probabilities: the full [0, 1] axis leaves room for the legend
+register_panel(_plot("Table 1 block means: conventional vs DF", TABLE1,
+                     lambda c: c.has_table1, "RightBottom",
+                     axis_y=rrb.ScalarAxis(range=(0.0, 1.0))))
+register_panel(_plot("Channel rates (messages/s)", HEALTH, lambda c: c.has_health, "LeftTop"))
+register_panel(Panel("plots", lambda contents: rrb.TextLogView(
+    name="Events and notes", origin="/log", columns=_log_columns())
+    if contents.has_log else None))
+del _grid

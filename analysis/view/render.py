@@ -20,7 +20,7 @@ import rerun as rr
 from analysis.align import blueprint_on
 from analysis.build import GRID_NAMES, BuildConfig, MapBuild, iter_build
 from analysis.view import DEFAULT_PERIOD_S, log_grids, log_raw
-from analysis.view.layout import Clock, Contents, default_layout
+from analysis.view.layout import PANELS, Clock, Contents, default_layout
 from analysis.view.serve import listening, rerun_executable
 from dflog.errors import DflogError
 from dflog.recording.contract import EVENTS, STATION_EVENT, parse_station
@@ -152,6 +152,9 @@ class ViewPlan:
         if self.metrics is not None:
             self.metrics.send(stream, clock)
         log_raw.log_notes(stream, clock, build.plan.track.start_ns, report.notes)
+        for panel in PANELS:  # the registered views with data of their own
+            if panel.log is not None:
+                panel.log(stream, self)
         return report
 
     def _log_snapshots(self, stream: rr.RecordingStream,
