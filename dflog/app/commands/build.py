@@ -17,19 +17,16 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import sys
 import time
 from typing import TYPE_CHECKING
 
 from analysis.build.config import BuildConfig
 from analysis.options import REGION_TWO
-from dflog.app import interrupts
 from dflog.app.commands.options import add_map_options, config_from_args, snapshot_argument
+from dflog.app.progress import progress_bar
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
-    from rich.progress import Progress, TaskID
 
     from analysis.build.result import BuildResult
 
@@ -88,49 +85,14 @@ def run(args: argparse.Namespace) -> int:
     fixed = {} if beta_deg is None else {"sonar_beam_half_angle": math.radians(beta_deg)}
     config = config_from_args(args, **fixed)
     started = time.perf_counter()
-    bar = _terminal_bar()
-    tasks: list[TaskID] = []
-
-    def progress(done: int, total: int) -> None:
-        interrupts.raise_noted()  # a Ctrl-C dropped on the way stops the build here
-        if bar is None:
-            return
-        if not tasks:  # the first reading: every check has passed, so a refusal stays one line
-            bar.start()
-            tasks.append(bar.add_task("build", total=total))
-        bar.update(tasks[0], completed=done, total=total)
-
     try:
-        result = build_maps(args.recording, config, args.out, progress, force=args.force)
+        with progress_bar("building", "readings") as progress:
+            result = build_maps(args.recording, config, args.out, progress, force=args.force)
     except OSError as error:  # a full disk, a quota, a folder that refuses the files
         raise DflogError(f"{args.out}: cannot write the build ({error.strerror}); the output "
                          "is as it was") from None
-    finally:
-        if bar is not None:
-            bar.stop()
     _print_result(result, args.out, time.perf_counter() - started, config.conventional_baseline)
     return 0
-
-
-def _terminal_bar() -> Progress | None:
-    """The build's progress bar on stderr, or None where rich would not draw one: a script, a
-    pipe or a batch (stderr not a terminal, FORCE_TERMINAL unset) does not import rich at all,
-    a tenth of a second of a cold build (docs/architecture.md, "Cold start")."""
-    if not (sys.stderr.isatty() or os.environ.get("FORCE_TERMINAL")):
-        return None
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
-
-    console = Console(stderr=True)
-    return Progress(TextColumn("building"), BarColumn(), MofNCompleteColumn(),
-                    TextColumn("readings"), TimeRemainingColumn(), console=console,
-                    transient=True, disable=not console.is_terminal)
 
 
 def _print_result(result: BuildResult, out: str, elapsed_s: float, baseline: str) -> None:

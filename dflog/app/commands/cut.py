@@ -33,12 +33,10 @@ examples:
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
-from dflog.app import interrupts
 from dflog.app.commands.selection import add_selection_options, selection_from_args
+from dflog.app.progress import progress_bar
 from dflog.errors import DflogError
 
 
@@ -56,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
 
     topics, window = selection_from_args(args)
     try:
-        with _progress_bar() as progress:
+        with progress_bar("cutting", "chunks", remaining=False) as progress:
             report = cut_recording(args.recording, args.out, topics, window, force=args.force,
                                    progress=progress)
     except OSError as error:  # a full disk, a quota
@@ -68,27 +66,3 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-@contextmanager
-def _progress_bar() -> Iterator[Callable[[int, int], None]]:
-    """A chunk counter on stderr, on a terminal only, shown from the first chunk on (so a
-    refusal before it stays one line)."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-    console = Console(stderr=True)
-    bar = Progress(TextColumn("cutting"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("chunks"), console=console, transient=True,
-                   disable=not console.is_terminal)
-    tasks = []
-
-    def step(done: int, total: int) -> None:
-        interrupts.raise_noted()  # a Ctrl-C dropped on the way stops the cut here
-        if not tasks:
-            bar.start()
-            tasks.append(bar.add_task("cut", total=total))
-        bar.update(tasks[0], completed=done, total=total)
-
-    try:
-        yield step
-    finally:
-        bar.stop()

@@ -27,8 +27,7 @@ import argparse
 import signal
 import tempfile
 import time
-from collections.abc import Callable, Iterator
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -41,8 +40,8 @@ from analysis.view.serve import (
     check_port_free,
     start_web_viewer,
 )
-from dflog.app import interrupts
 from dflog.app.commands.options import add_map_options, build_options, snapshot_argument
+from dflog.app.progress import progress_bar
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
@@ -105,37 +104,13 @@ def run(args: argparse.Namespace) -> int:
         else:
             out = args.out or Path(args.recording).with_suffix(".rrd")
         started = time.perf_counter()
-        with _progress_bar() as progress:
+        with progress_bar("building the view", "readings") as progress:
             report = (spawn_view(rec, config, progress) if args.spawn
                       else write_view(rec, out, config, progress, force=args.force))
         _print_report(report, time.perf_counter() - started)
         if args.serve:
             return _serve(out, args)
     return 0
-
-
-@contextmanager
-def _progress_bar() -> Iterator[Callable[[int, int], None]]:
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
-
-    console = Console(stderr=True)
-    with Progress(TextColumn("building the view"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("readings"), TimeRemainingColumn(), console=console,
-                  transient=True, disable=not console.is_terminal) as bar:
-        task = bar.add_task("view", total=None)
-
-        def step(done: int, total: int) -> None:
-            interrupts.raise_noted()  # a Ctrl-C dropped on the way stops the view here
-            bar.update(task, completed=done, total=total)
-
-        yield step
 
 
 def _serve(rrd: Path, args: argparse.Namespace) -> int:
