@@ -138,14 +138,7 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
     ``sonar_multipath``: the sonars also hear echoes folded by one specular bounce
     (``SonarPhysics.multipath``); the session metadata then says ``sonar_multipath = true``.
     """
-    if seed < 0:
-        raise DflogError(f"seed {seed}: expected an integer >= 0")
-    if stations and duration is not None:
-        raise DflogError("a stop-and-go run (stations) takes as long as its stations; "
-                         "give either stations or a duration, not both")
-    if duration is not None and duration > MAX_DURATION_S:
-        raise DflogError(f"duration {duration:g} s: expected at most {MAX_DURATION_S:g} s (a "
-                         "day); the simulator holds every reading time of the session in memory")
+    _check_request(seed, duration, stations)
     blueprint, source = environment_blueprint(environment)
     if not blueprint.features:
         raise ConfigError(f"blueprint {blueprint.name!r} has no vector features (a raster map): "
@@ -183,39 +176,66 @@ def simulate(environment: str | os.PathLike[str], out: str | os.PathLike[str], *
         devices = {spec.name: SimulatedSonar(spec, world, rng, physics)
                    for spec, rng in zip(rig_spec.sonars, sonar_rngs, strict=True)}
         sources.append(_sonar_ring(timeline, rig_spec, devices, jitter))
-    total = sum(count for count, _ in sources) + 2 * len(motion.stops)
 
     mode = "stations" if stations else "continuous"
-    session = {"environment": blueprint.name, "seed": str(seed), "mode": mode,
-               "software_version": f"dflog {__version__}",
-               "start_time_ns": str(t0),
-               "start_time": str(np.datetime64(t0, "ns").astype("datetime64[ms]")) + "Z",
-               "duration_s": f"{motion.duration:.3f}", "source": "simulator",
-               "rig": rig_spec.name}
-    if sonar_multipath:  # only when on, so that a default session's bytes stay as they were
-        session["sonar_multipath"] = "true"
+    session = _session(blueprint.name, seed, mode, t0, motion.duration, rig_spec.name,
+                       sonar_multipath)
     out = Path(out)
     check_output(out, force)  # before the work, not after it
-    counts: dict[str, int] = {}
-    written = 0
     with output_file(out, force) as partial, RecordingWriter(
             partial, session=session, rig_text=read_text(rig_path, "rig file"),
             blueprint=blueprint, live=False) as writer:
-        merged = heapq.merge(*(items for _, items in sources), _station_events(timeline),
-                             key=lambda item: item[0])
-        for log_ns, topic, message in merged:
-            if topic == contract.EVENTS:
-                writer.event(log_ns, INFO, contract.STATION_EVENT, message)
-            else:
-                writer.write(topic, message, log_ns, publish_time_ns=_stamp(message, log_ns))
-            counts[topic] = counts.get(topic, 0) + 1
-            written += 1
-            if progress is not None and written % _PROGRESS_EVERY == 0:
-                progress(written, total)
-    if progress is not None:
-        progress(written, total)
+        counts = _write(writer, sources, timeline, 2 * len(motion.stops), progress)
     return Summary(out, blueprint.name, mode, seed, t0, motion.duration, counts,
                    len(motion.stops), out.stat().st_size)
+
+
+def _check_request(seed: int, duration: float | None, stations: bool) -> None:
+    """Refuse a session the simulator cannot run, before any work."""
+    if seed < 0:
+        raise DflogError(f"seed {seed}: expected an integer >= 0")
+    if stations and duration is not None:
+        raise DflogError("a stop-and-go run (stations) takes as long as its stations; "
+                         "give either stations or a duration, not both")
+    if duration is not None and duration > MAX_DURATION_S:
+        raise DflogError(f"duration {duration:g} s: expected at most {MAX_DURATION_S:g} s (a "
+                         "day); the simulator holds every reading time of the session in memory")
+
+
+def _session(environment: str, seed: int, mode: str, t0: int, duration_s: float, rig: str,
+             sonar_multipath: bool) -> dict[str, str]:
+    """The session metadata of a simulated recording."""
+    session = {"environment": environment, "seed": str(seed), "mode": mode,
+               "software_version": f"dflog {__version__}",
+               "start_time_ns": str(t0),
+               "start_time": str(np.datetime64(t0, "ns").astype("datetime64[ms]")) + "Z",
+               "duration_s": f"{duration_s:.3f}", "source": "simulator", "rig": rig}
+    if sonar_multipath:  # only when on, so that a default session's bytes stay as they were
+        session["sonar_multipath"] = "true"
+    return session
+
+
+def _write(writer: RecordingWriter, sources: list[Source], timeline: _Timeline, events: int,
+           progress: Callable[[int, int], None] | None) -> dict[str, int]:
+    """Every source's items and the station events, merged in log-time order, into
+    ``writer``; returns the messages written by topic."""
+    total = sum(count for count, _ in sources) + events
+    counts: dict[str, int] = {}
+    written = 0
+    merged = heapq.merge(*(items for _, items in sources), _station_events(timeline),
+                         key=lambda item: item[0])
+    for log_ns, topic, message in merged:
+        if topic == contract.EVENTS:
+            writer.event(log_ns, INFO, contract.STATION_EVENT, message)
+        else:
+            writer.write(topic, message, log_ns, publish_time_ns=_stamp(message, log_ns))
+        counts[topic] = counts.get(topic, 0) + 1
+        written += 1
+        if progress is not None and written % _PROGRESS_EVERY == 0:
+            progress(written, total)
+    if progress is not None:
+        progress(written, total)
+    return counts
 
 
 Item = tuple[int, str, Any]  # (log_time_ns, topic, message or event text)
