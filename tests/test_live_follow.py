@@ -18,7 +18,7 @@ import rerun as rr
 from support.view import read_rrd
 
 from analysis.build import BuildConfig, iter_build
-from analysis.live.mapper import LiveMapper
+from analysis.live.mapper import LiveMapper, warm_up
 from analysis.view.live import LiveView, live_recording_id, open_followed, read_header
 from analysis.view.log_grids import UNKNOWN_CLASS, grid_classes
 from analysis.view.serve import listening
@@ -74,6 +74,7 @@ def follow_into_rrd(rec: Path, rrd: Path, stop=None) -> LiveView:
 
 def test_a_followed_session_ends_with_the_maps_of_its_build(tmp_path: Path) -> None:
     rec, rrd = tmp_path / "session.mcap", tmp_path / "live.rrd"
+    warm_up()  # as `follow` does: the first update then maps at once, however slow the machine
     recorder = start_recorder(rec, 8.0)
     try:
         view = follow_into_rrd(rec, rrd)
@@ -254,11 +255,17 @@ def test_sigterm_stops_the_recorder_and_its_live_view(tmp_path: Path, free_ports
 
 
 def _live_view_of(recorder: subprocess.Popen[str]) -> int | None:
-    """The pid of the recorder's ``dflog view --follow`` child, None before it runs."""
-    found = subprocess.run(["pgrep", "-P", str(recorder.pid), "-f", "view .*--follow"],
-                           capture_output=True, text=True)
-    pids = found.stdout.split()
-    return int(pids[0]) if pids else None
+    """The pid of the recorder's ``dflog view --follow`` child, None before it runs (read
+    from /proc, which every Linux has, where pgrep needs procps)."""
+    children = Path(f"/proc/{recorder.pid}/task/{recorder.pid}/children")
+    for pid in children.read_text().split() if children.exists() else []:
+        try:
+            command = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except FileNotFoundError:  # a child that ended meanwhile
+            continue
+        if b"view" in command and b"--follow" in command:
+            return int(pid)
+    return None
 
 
 def test_a_live_view_without_a_display_is_one_warning(tmp_path: Path) -> None:

@@ -170,6 +170,7 @@ class LiveView:
         self.mapper = LiveMapper(self.config, self.rig, self.blueprint, followed.path.name)
         self.names = {s.frame_id: s.name for s in self.rig.sonars} if self.rig else {}
         self._reading_stamps: list[np.ndarray] = []
+        self._clock_cache: Clock | None = None
         self._last_heard: dict[str, int] = {}  # channel -> log time of its last message
         self._silent: set[str] = set()
         self._counts: Counter[str] = Counter()
@@ -276,16 +277,20 @@ class LiveView:
         self.report.updates += 1
 
     def _clock(self) -> Clock:
-        stamps = (np.concatenate(self._reading_stamps) if self._reading_stamps
-                  else np.zeros(0, np.int64))
-        return Clock(stamps)
+        """The clock over every reading mapped so far, made again only when readings came."""
+        if self._clock_cache is None:
+            stamps = (np.concatenate(self._reading_stamps) if self._reading_stamps
+                      else np.zeros(0, np.int64))
+            self._clock_cache = Clock(stamps)
+        return self._clock_cache
 
     def _log_raw(self) -> None:
         mapper, stream = self.mapper, self.stream
-        for feed in mapper.fed_sonar:
-            self._reading_stamps.append(feed.stamp_ns)
-        for scans, _ in mapper.fed_scans:
-            self._reading_stamps.append(scans.stamp_ns)
+        fed = [feed.stamp_ns for feed in mapper.fed_sonar]
+        fed += [scans.stamp_ns for scans, _ in mapper.fed_scans]
+        if fed:
+            self._reading_stamps += fed
+            self._clock_cache = None
         track = mapper.track
         if track is None:
             return

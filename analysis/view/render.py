@@ -6,13 +6,11 @@ viewer) and ``ViewPlan`` behind both. The maps come from the time-stepped build
 from __future__ import annotations
 
 import os
-import sys
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from urllib.parse import urlparse
 
 import numpy as np
 import rerun as rr
@@ -21,7 +19,7 @@ from analysis.align import blueprint_on
 from analysis.build import GRID_NAMES, BuildConfig, MapBuild, iter_build
 from analysis.view import DEFAULT_PERIOD_S, log_grids, log_raw
 from analysis.view.layout import PANELS, Clock, Contents, default_layout
-from analysis.view.serve import listening, rerun_executable
+from analysis.view.serve import listening, no_display, rerun_executable, unreachable
 from dflog.errors import DflogError
 from dflog.recording.contract import EVENTS, STATION_EVENT, parse_station
 from dflog.recording.reader import Recording, open_recording
@@ -225,8 +223,7 @@ def spawn_viewer(stream: rr.RecordingStream, layout: rr.blueprint.Blueprint | No
     DflogError when no viewer can run: a native viewer needs a display, and the SDK would
     otherwise wait for one forever.
     """
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                 or os.environ.get("WAYLAND_DISPLAY")):
+    if no_display():
         raise DflogError("no display for the native viewer (DISPLAY and WAYLAND_DISPLAY are "
                          "unset): expected a desktop session; write an .rrd (--out) or serve "
                          "the web viewer (--serve) instead")
@@ -241,13 +238,9 @@ def spawn_viewer(stream: rr.RecordingStream, layout: rr.blueprint.Blueprint | No
 def connect_view(url: str) -> Callable[[rr.RecordingStream], None]:
     """What points a stream at the viewer (or gRPC server) at ``url``, e.g.
     ``rerun+http://127.0.0.1:9876/proxy``; DflogError now if nothing answers there."""
-    parsed = urlparse(url)
-    if parsed.scheme not in ("rerun", "rerun+http", "rerun+https") or not parsed.hostname:
-        raise DflogError(f"--connect {url}: expected a Rerun gRPC address such as "
-                         f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy")
-    port = parsed.port or SPAWN_PORT
-    if not listening(parsed.hostname, port):
-        raise DflogError(f"--connect {url}: no Rerun viewer answers at {parsed.hostname}:{port}")
+    why = unreachable(url)
+    if why is not None:
+        raise DflogError(f"--connect {url}: {why}")
     return lambda stream: stream.connect_grpc(url)
 
 

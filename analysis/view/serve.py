@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
-from urllib.parse import quote
+from urllib.parse import quote, urlparse
 
 from dflog.errors import DflogError
 
@@ -109,6 +109,25 @@ def _group_alive(group: int, leader: subprocess.Popen[bytes]) -> bool:
     except ProcessLookupError:
         return False
     return True
+
+
+def no_display() -> bool:
+    """Whether a native viewer has no display to open on (Linux without X11 or Wayland)."""
+    return sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                     or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def unreachable(url: str) -> str | None:
+    """None when a Rerun viewer (or gRPC server) answers at ``url``, else why not, in words
+    that follow "--connect URL: "."""
+    parsed = urlparse(url)
+    if parsed.scheme not in ("rerun", "rerun+http", "rerun+https") or not parsed.hostname:
+        return (f"expected a Rerun gRPC address such as rerun+http://127.0.0.1:"
+                f"{DEFAULT_GRPC_PORT}/proxy")
+    port = parsed.port or DEFAULT_GRPC_PORT
+    if not listening(parsed.hostname, port):
+        return f"no Rerun viewer answers at {parsed.hostname}:{port}"
+    return None
 
 
 def listening(host: str, port: int) -> bool:

@@ -33,6 +33,7 @@ from dflog.errors import RecordingError
 from dflog.recording.contract import BLUEPRINT_ATTACHMENT, RIG_METADATA
 from dflog.recording.mcap_layout import MAGIC
 from dflog.world.files import check_regular
+from dflog.world.output_files import lock_file
 
 _RECORD_HEADER = struct.Struct("<BQ")  # opcode, record length
 READ_LIMIT = 64 * 2**20  # bytes read per poll at most: a long file is caught up in steps
@@ -57,9 +58,8 @@ def partial_files(path: Path) -> list[Path]:
 
 def writer_holds(path: Path) -> bool:
     """Whether a dflog writer holds the output lock of ``path`` right now."""
-    lock_path = path.with_name(f".{path.name}.lock")
     try:
-        fd = os.open(lock_path, os.O_RDONLY)
+        fd = os.open(lock_file(path), os.O_RDONLY)
     except OSError:
         return False
     try:

@@ -65,7 +65,7 @@ def output_lock(path: Path) -> Iterator[None]:
     """Hold ``path`` for one run: a second run writing the same output is refused while the
     first holds it. The lock is an flock on ``.NAME.lock`` beside ``path`` (released by the
     kernel if the process dies; the file is removed when the run ends)."""
-    lock_path = path.with_name(f".{path.name}.lock")
+    lock_path = lock_file(path)
     while True:
         try:
             fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)
@@ -93,6 +93,11 @@ def output_lock(path: Path) -> Iterator[None]:
         with suppress(OSError):
             os.unlink(lock_path)
         os.close(fd)
+
+
+def lock_file(path: Path) -> Path:
+    """The file whose flock holds ``path`` for one run (``output_lock``)."""
+    return path.with_name(f".{path.name}.lock")
 
 
 def partial_name(path: Path, hidden: bool = True) -> Path:

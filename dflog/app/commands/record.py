@@ -31,14 +31,14 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
-from urllib.parse import urlparse
 
 from analysis.view.serve import (
     DEFAULT_BIND,
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
     check_port_free,
-    listening,
+    no_display,
+    unreachable,
 )
 from dflog.app.relaunch import dflog_command
 
@@ -108,9 +108,9 @@ class LiveViewProcess:
         its viewer cannot be reached: the session is recorded without it."""
         if args.connect:
             sink = ["--connect", args.connect]
-            reachable = _answers(args.connect)
-            if reachable is not None:
-                print(f"warning: no live view: {reachable}; recording without it",
+            why = unreachable(args.connect)
+            if why is not None:
+                print(f"warning: no live view: {why}; recording without it",
                       file=sys.stderr, flush=True)
                 return None
         elif args.serve:
@@ -119,8 +119,7 @@ class LiveViewProcess:
             sink = ["--serve", "--bind", args.bind, "--port", str(args.port),
                     "--grpc-port", str(args.grpc_port)]
         elif args.view:
-            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                         or os.environ.get("WAYLAND_DISPLAY")):
+            if no_display():
                 print("warning: no live view: no display for the native viewer (DISPLAY and "
                       "WAYLAND_DISPLAY are unset; --serve shows it in a browser); recording "
                       "without it", file=sys.stderr, flush=True)
@@ -156,14 +155,3 @@ class LiveViewProcess:
         if status not in (0, 128 + signal.SIGINT, 128 + signal.SIGTERM):
             print(f"warning: the live view ended with status {status}; the recording is "
                   "complete", file=sys.stderr, flush=True)
-
-
-def _answers(url: str) -> str | None:
-    """None when a viewer answers at ``url`` (a Rerun gRPC address), else why not."""
-    parsed = urlparse(url)
-    if not parsed.scheme.startswith("rerun") or not parsed.hostname:
-        return f"--connect {url} is not a Rerun address such as rerun+http://HOST:9876/proxy"
-    port = parsed.port or DEFAULT_GRPC_PORT
-    if not listening(parsed.hostname, port):
-        return f"no Rerun viewer answers at {parsed.hostname}:{port}"
-    return None

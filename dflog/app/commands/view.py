@@ -45,6 +45,7 @@ from dflog.app.progress import progress_bar
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
+    from analysis.view.live import LiveReport
     from analysis.view.render import ViewReport
 
 
@@ -194,7 +195,7 @@ def _follow(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_live_report(report: object, elapsed_s: float, out: Path | None) -> None:
+def _print_live_report(report: LiveReport, elapsed_s: float, out: Path | None) -> None:
     how = ("finished" if report.finished else "stopped before the end" if report.stopped
            else "left")
     frame = report.frame
