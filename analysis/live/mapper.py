@@ -110,7 +110,9 @@ class LiveMapper:
         self.has_sonar = self.has_laser = False
         self.counts = LiveCounts()
         self._gap_ns = None if config.max_pose_gap is None else int(config.max_pose_gap * 1e9)
-        self._poses: list[tuple[int, float, float, float]] = []
+        # the poses so far, one array per ``add`` (joined by numpy, not Python, at each advance)
+        self._pose_stamps: list[np.ndarray] = []
+        self._pose_values: list[np.ndarray] = []  # x, y, theta
         self._static: list[TransformStamped] = []
         self._mounts = sensor_mounts([], rig)
         self._sonars: dict[str, Sensor] = {}
@@ -128,12 +130,13 @@ class LiveMapper:
 
     def add(self, messages: Iterable[FollowedMessage]) -> None:
         """Take messages as they were written (any channel; the ones the maps need are kept)."""
+        poses: list[tuple[int, float, float, float]] = []
         for message in messages:
             schema = message.schema_name
             if message.topic == self.pose_topic and same_type(schema, PoseStamped.TYPE):
                 pose = cdr.decode(PoseStamped.TYPE, message.data)
-                self._poses.append((pose.stamp_ns, pose.x, pose.y,
-                                    quaternion_to_yaw(pose.qx, pose.qy, pose.qz, pose.qw)))
+                poses.append((pose.stamp_ns, pose.x, pose.y,
+                              quaternion_to_yaw(pose.qx, pose.qy, pose.qz, pose.qw)))
             elif same_type(schema, Range.TYPE):
                 reading = cdr.decode(Range.TYPE, message.data)
                 self._sonar_rows.append((reading.stamp_ns, reading.frame_id, reading.range,
@@ -147,6 +150,9 @@ class LiveMapper:
             elif message.topic == TF_STATIC and same_type(schema, TFMessage.TYPE):
                 self._static += cdr.decode(TFMessage.TYPE, message.data).transforms
                 self._mounts = sensor_mounts(self._static, self.rig)
+        if poses:
+            self._pose_stamps.append(np.array([p[0] for p in poses], np.int64))
+            self._pose_values.append(np.array([p[1:] for p in poses], np.float64))
 
     def _is_laser(self, topic: str) -> bool:
         if self.laser_topic is None:
@@ -167,11 +173,12 @@ class LiveMapper:
         return done
 
     def _map(self, final: bool) -> int:
-        if self.finished or not self._poses:
+        if self.finished or not self._pose_stamps:
             return 0
         self.fed_sonar, self.fed_scans = [], []
-        stamps, x, y, theta = (np.array(column) for column in zip(*self._poses, strict=True))
-        self.track = track = PoseTrack(stamps.astype(np.int64), x, y, theta, self._gap_ns)
+        values = np.concatenate(self._pose_values)
+        self.track = track = PoseTrack(np.concatenate(self._pose_stamps), values[:, 0],
+                                       values[:, 1], values[:, 2], self._gap_ns)
         updates: list[tuple[int, int, Any]] = []
         updates += self._sonar_updates(track, final)
         updates += self._laser_updates(track, final)
