@@ -79,7 +79,8 @@ def live_map(path: str, config: BuildConfig, per_step: int) -> LiveMapper:
     return mapper
 
 
-def assert_live_equals_offline(path: str, config: BuildConfig, mapper: LiveMapper) -> None:
+def assert_live_equals_offline(path: str, config: BuildConfig, mapper: LiveMapper,
+                               sonar: bool = True) -> None:
     build = iter_build(path, BuildConfig(**{**vars(config), "snapshot": "end"}))
     for _ in build:
         pass
@@ -93,7 +94,7 @@ def assert_live_equals_offline(path: str, config: BuildConfig, mapper: LiveMappe
     assert mapper.counts.laser_scans == build.report.counts["laser_scans"]
     assert mapper.counts.laser_beams == build.report.counts["laser_beams"]
     assert build.report.counts["laser_scans"]["mapped"] > 0
-    assert build.report.counts["sonar"]["echo"] > 0
+    assert (build.report.counts["sonar"]["echo"] > 0) == sonar
 
 
 def test_a_simulated_drive_mapped_live_equals_its_build() -> None:
@@ -136,3 +137,16 @@ def test_readings_wait_for_the_poses_that_place_them() -> None:
 def test_a_live_map_refuses_an_offline_only_option() -> None:
     with pytest.raises(DflogError, match="readings_per_pose 3"):
         LiveMapper(BuildConfig(readings_per_pose=3))
+
+
+def test_a_real_log_mapped_live_equals_its_build(tmp_path: Path) -> None:
+    # a real laser log (CARMEN, corrected poses, no blueprint): the live map agrees there too
+    from recorders.importers.carmen import import_carmen
+
+    path = tmp_path / "orebro.mcap"
+    import_carmen(Path(__file__).resolve().parents[1] / "recordings" / "carmen"
+                  / "orebro-corrected.log.gz", path)
+    config = BuildConfig()
+    mapper = live_map(str(path), config, per_step=64)
+    assert mapper.blueprint is None and not mapper.has_sonar  # a laser log
+    assert_live_equals_offline(str(path), config, mapper, sonar=False)
