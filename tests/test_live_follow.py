@@ -58,14 +58,14 @@ def start_recorder(out: Path, duration_s: float) -> subprocess.Popen[bytes]:
                             stderr=subprocess.PIPE, start_new_session=True)
 
 
-def follow_into_rrd(rec: Path, rrd: Path, stop=None) -> LiveView:
-    followed = open_followed(rec, timeout_s=60.0)
+def follow_into_rrd(rec: Path, rrd: Path, since_ns: int) -> LiveView:
+    followed = open_followed(rec, timeout_s=60.0, since_ns=since_ns)
     pending = read_header(followed, timeout_s=30.0)
     stream = rr.RecordingStream("dflog", recording_id=live_recording_id(followed))
     stream.save(rrd)
     view = LiveView(followed, stream, BuildConfig(), period_s=0.5, pending=pending)
     try:
-        view.run(stop)
+        view.run()
     finally:
         stream.disconnect()
         followed.close()
@@ -75,9 +75,10 @@ def follow_into_rrd(rec: Path, rrd: Path, stop=None) -> LiveView:
 def test_a_followed_session_ends_with_the_maps_of_its_build(tmp_path: Path) -> None:
     rec, rrd = tmp_path / "session.mcap", tmp_path / "live.rrd"
     warm_up()  # as `follow` does: the first update then maps at once, however slow the machine
+    since_ns = time.time_ns()
     recorder = start_recorder(rec, 8.0)
     try:
-        view = follow_into_rrd(rec, rrd)
+        view = follow_into_rrd(rec, rrd, since_ns)
     finally:
         _, err = recorder.communicate(timeout=120)
     assert recorder.returncode == 0, err.decode()
@@ -120,6 +121,7 @@ def test_a_followed_session_ends_with_the_maps_of_its_build(tmp_path: Path) -> N
 
 def test_a_killed_recorder_ends_the_view_at_its_last_chunk(tmp_path: Path) -> None:
     rec, rrd = tmp_path / "session.mcap", tmp_path / "live.rrd"
+    since_ns = time.time_ns()
     recorder = start_recorder(rec, 60.0)
     killed_at: list[float] = []
 
@@ -131,7 +133,7 @@ def test_a_killed_recorder_ends_the_view_at_its_last_chunk(tmp_path: Path) -> No
         return False
 
     view_holder: list[LiveView] = []
-    followed = open_followed(rec, timeout_s=60.0)
+    followed = open_followed(rec, timeout_s=60.0, since_ns=since_ns)
     pending = read_header(followed, timeout_s=30.0)
     stream = rr.RecordingStream("dflog", recording_id=live_recording_id(followed))
     stream.save(rrd)
@@ -279,3 +281,15 @@ def test_a_live_view_without_a_display_is_one_warning(tmp_path: Path) -> None:
         "warning: no live view: no display for the native viewer (DISPLAY and WAYLAND_DISPLAY "
         "are unset; --serve shows it in a browser); recording without it"]
     assert open_recording(rec).channels["/pose"].message_count > 0
+
+
+def test_following_a_name_nobody_writes_is_refused_at_once(tmp_path: Path) -> None:
+    # a mistyped name: no file, no partial file, no writer holding the name
+    done = subprocess.run([str(DFLOG), "view", str(tmp_path / "typo.mcap"), "--follow", "--out",
+                           str(tmp_path / "typo.rrd")], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 4
+    assert done.stderr.strip().splitlines() == [
+        f"dflog view: error: {tmp_path / 'typo.mcap'}: no such recording, and no dflog writer "
+        "is writing it (no typo.mcap.<id>.partial beside it)"]
+    assert list(tmp_path.iterdir()) == []

@@ -51,7 +51,12 @@ from dflog.errors import DflogError
 from dflog.recording import cdr
 from dflog.recording.contract import EVENTS as EVENTS_CHANNEL
 from dflog.recording.contract import SESSION_METADATA
-from dflog.recording.follow import FollowedMessage, FollowedRecording, find_followed
+from dflog.recording.follow import (
+    FollowedMessage,
+    FollowedRecording,
+    find_followed,
+    writer_holds,
+)
 from dflog.recording.messages import Log
 from dflog.recording.schemas import same_type
 from dflog.world.blueprint import GridFrame, parse_blueprint
@@ -92,11 +97,15 @@ def open_followed(path: Path, waiting: Waiting | None = None, timeout_s: float |
 
     ``since_ns`` (wall time): follow only a session begun since then (a recorder's own view,
     started beside it): an older file of the same name is not it, so wait for the writer.
+    Without it a name that no file has and no writer holds is refused at once (a mistyped
+    name must not wait forever).
     """
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     noted = -math.inf
     while True:
         found = find_followed(path)
+        if found is None and since_ns is None and not writer_holds(path):
+            return FollowedRecording(path)  # refuses: nothing there, nobody writing it
         if found is not None and (since_ns is None or found != path
                                   or found.stat().st_mtime_ns >= since_ns):
             return FollowedRecording(path)
