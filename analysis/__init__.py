@@ -18,7 +18,9 @@ from typing import TYPE_CHECKING
 from analysis.lazy import lazy_exports
 
 if TYPE_CHECKING:  # what the names are, for type checkers
-    from analysis.build import (
+    from analysis.figures import grid_figure
+    from analysis.outputs import ProbabilityGrid
+    from analysis.rebuild import (
         GRID_NAMES,
         BuildConfig,
         BuildReport,
@@ -28,19 +30,17 @@ if TYPE_CHECKING:  # what the names are, for type checkers
         build_maps,
         iter_build,
     )
-    from analysis.figures import grid_figure
-    from analysis.outputs import ProbabilityGrid
     from dflog.recording.reader import open_recording
 
 _HOMES = {
-    "GRID_NAMES": "analysis.build",
-    "BuildConfig": "analysis.build",
-    "BuildReport": "analysis.build",
-    "BuildResult": "analysis.build",
-    "MapBuild": "analysis.build",
-    "Snapshot": "analysis.build",
-    "build_maps": "analysis.build",
-    "iter_build": "analysis.build",
+    "GRID_NAMES": "analysis.rebuild",
+    "BuildConfig": "analysis.rebuild",
+    "BuildReport": "analysis.rebuild",
+    "BuildResult": "analysis.rebuild",
+    "MapBuild": "analysis.rebuild",
+    "Snapshot": "analysis.rebuild",
+    "build_maps": "analysis.rebuild",
+    "iter_build": "analysis.rebuild",
     "ProbabilityGrid": "analysis.outputs",
     "grid_figure": "analysis.figures",
     "open_recording": "dflog.recording.reader",

@@ -26,10 +26,10 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from analysis.align import blueprint_on
-from analysis.build import BASELINE_GRIDS, BuildConfig, check_config, iter_build
 from analysis.jobs import Evaluator, MetricsJob, RecordingResult, open_scored
 from analysis.metrics import blueprint_metrics
 from analysis.observable import observable, plan_views
+from analysis.rebuild import BASELINE_GRIDS, BuildConfig, check_config, iter_build
 from analysis.table1 import (
     CONVENTIONAL_GRID,
     DF_GRID,

@@ -8,8 +8,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from analysis.build.config import REPORT_GRIDS
 from analysis.metrics import MetricOptions
+from analysis.rebuild.config import REPORT_GRIDS
 from dflog.errors import RecordingError
 from dflog.recording.reader import Recording, open_recording
 from dflog.world.blueprint import Blueprint, SampleBlock

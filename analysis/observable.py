@@ -32,7 +32,7 @@ from dflog.world.blueprint import OCCUPIED, UNKNOWN, GridFrame
 from dflog.world.se2 import compose_arrays
 
 if TYPE_CHECKING:
-    from analysis.build.plan import BuildPlan, Sensor
+    from analysis.rebuild.plan import BuildPlan, Sensor
 
 POSE_QUANTUM_M = 0.02
 HEADING_QUANTUM_RAD = math.radians(1.0)

@@ -21,9 +21,9 @@ import os
 import numpy as np
 
 from analysis.align import blueprint_on
-from analysis.build.plan import plan_build
 from analysis.metrics import MetricOptions, blueprint_metrics
 from analysis.observable import faces_only, observable, plan_views
+from analysis.rebuild.plan import plan_build
 from dflog.errors import RecordingError
 from dflog.recording.reader import open_recording
 from dflog.world.blueprint import OCCUPIED, UNKNOWN

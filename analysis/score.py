@@ -238,8 +238,8 @@ def station_views(blueprint: Blueprint) -> list[View]:
 def recording_views(path: str, config: dict[str, Any] | None = None) -> list[View]:
     """The views of a recording's sensors (``analysis.observable.plan_views``), planned with
     the build configuration ``config`` (a summary's ``config``; None: the defaults)."""
-    from analysis.build.plan import plan_build
     from analysis.observable import plan_views
+    from analysis.rebuild.plan import plan_build
     from dflog.recording.reader import open_recording
 
     return plan_views(plan_build(open_recording(path), build_config(config or {})))
@@ -248,8 +248,8 @@ def recording_views(path: str, config: dict[str, Any] | None = None) -> list[Vie
 def build_config(values: dict[str, Any]) -> Any:
     """A BuildConfig from a summary's ``config`` (JSON: lists for tuples, a table for the
     conventional parameters, null for a default)."""
-    from analysis.build.config import BuildConfig
     from analysis.options import ConventionalParams
+    from analysis.rebuild.config import BuildConfig
 
     keys = {key: tuple(value) if isinstance(value, list) else value
             for key, value in values.items() if value is not None}

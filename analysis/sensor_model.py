@@ -11,7 +11,7 @@ axis. A reading touches the cells inside the cone, |alpha| <= beta and r <= min(
 - A reading at or beyond R is a *no echo*. The paper says nothing of it; it never adds occupied
   evidence: it clears its cone (the laser: its beam) up to ``no_echo_reach`` with free evidence
   only, P(s|O) = min(1 - belief, 0.5), and 0 touches nothing (the named policies of
-  ``analysis.build.config.parse_no_return``).
+  ``analysis.rebuild.config.parse_no_return``).
 - ``region_two``: ``murphy`` is eq. 4-5 as printed, under which a Region II cell near the cone's
   edge, |alpha| > beta (1 - r/R), gets P(s|E) < 0.5, i.e. *occupied* evidence from a reading
   that passed it; ``floor`` caps P(s|O) at 0.5 in Region II, so that space a reading passed

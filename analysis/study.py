@@ -32,7 +32,6 @@ from analysis.batch import (
     record_failure,
     run_jobs,
 )
-from analysis.build import BuildConfig, iter_build
 from analysis.jobs import open_scored
 from analysis.match import match_bits
 from analysis.metrics import (
@@ -45,6 +44,7 @@ from analysis.metrics import (
 )
 from analysis.observable import faces_only, observable, plan_views
 from analysis.outputs import ProbabilityGrid
+from analysis.rebuild import BuildConfig, iter_build
 from analysis.stats import ClusteredDifference, clustered_difference, holm, verdict
 from analysis.study_spec import (
     DEFAULT_METRICS,
@@ -254,7 +254,7 @@ def check_recordings(spec: StudySpec, files: Sequence[str]) -> None:
     the first configuration cannot plan (no range channel, no poses). A study is a declared
     experiment, so a bad input is a mistake in the declaration, not a recording to leave out
     (DflogError naming the file)."""
-    from analysis.build.plan import plan_build
+    from analysis.rebuild.plan import plan_build
 
     options = dict(spec.configurations[0].options)
     for path in files:

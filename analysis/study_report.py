@@ -10,8 +10,8 @@ from typing import Any
 
 import polars as pl
 
-from analysis.build import BuildConfig
 from analysis.options import ConventionalParams
+from analysis.rebuild import BuildConfig
 from analysis.study import StudyOutcome
 from analysis.study_spec import FIXED_KEYS, Configuration
 

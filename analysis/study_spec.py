@@ -48,9 +48,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from analysis.build import REPORT_GRIDS, BuildConfig, check_config
 from analysis.metrics import metric_names
 from analysis.options import ConventionalParams
+from analysis.rebuild import REPORT_GRIDS, BuildConfig, check_config
 from analysis.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
 from dflog.errors import DflogError
 from dflog.world.environments import shipped_environments

@@ -23,8 +23,6 @@ from pathlib import Path
 import numpy as np
 
 from analysis.align import blueprint_on
-from analysis.build import BuildConfig, build_maps
-from analysis.build.config import RECIPES
 from analysis.metrics import occupancy_confusion, path_corridor_share
 from analysis.octomap_reference import (
     occupancy_iou,
@@ -33,6 +31,8 @@ from analysis.octomap_reference import (
     point_clouds,
     read_flaser,
 )
+from analysis.rebuild import BuildConfig, build_maps
+from analysis.rebuild.config import RECIPES
 from dflog.recording.reader import open_recording
 from recorders.importers.carmen import import_carmen
 from recorders.sim.session import robot_radius, simulate

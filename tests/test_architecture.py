@@ -278,7 +278,7 @@ def test_the_checker_lets_a_module_use_its_own_private_names(tmp_path: Path) -> 
     assert foreign_private_uses(path, own={"_x"}) == []
 
 
-LAZY_PACKAGES = ("analysis", "analysis.build", "analysis.view")
+LAZY_PACKAGES = ("analysis", "analysis.rebuild", "analysis.view")
 
 
 def type_checking_names(path: Path) -> dict[str, str]:

@@ -468,7 +468,7 @@ def test_an_extent_off_the_blueprint_is_refused_before_writing(tmp_path: Path) -
 
 
 def test_scans_read_for_the_extent_are_mapped_as_if_read_again(monkeypatch, tmp_path) -> None:
-    from analysis.build import plan as plan_module
+    from analysis.rebuild import plan as plan_module
     from recorders.importers.carmen import import_carmen
 
     log = Path(__file__).resolve().parents[1] / "recordings" / "carmen" / "orebro-corrected.log.gz"

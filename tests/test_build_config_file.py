@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from analysis.build import BuildConfig, build_maps
-from analysis.build.config_file import load_build_config
 from analysis.options import ConventionalParams
+from analysis.rebuild import BuildConfig, build_maps
+from analysis.rebuild.config_file import load_build_config
 from dflog.app.cli import main
 from dflog.app.commands import build, metrics, tune, view
 from dflog.app.commands.options import build_options

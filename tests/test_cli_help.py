@@ -17,8 +17,8 @@ from dflog.errors import ConfigError, DeviceError, DflogError, RecordingError
 
 HEAVY = ("numpy", "numba", "rerun", "polars", "scipy", "matplotlib", "PIL", "dask", "mcap_ros2")
 # what a command may parse with but must not run with: the build's plan, feeds and run
-BUILD_MACHINERY = ("analysis.build.plan", "analysis.build.feeds", "analysis.build.run",
-                   "analysis.build.result", "analysis.view.render")
+BUILD_MACHINERY = ("analysis.rebuild.plan", "analysis.rebuild.feeds", "analysis.rebuild.run",
+                   "analysis.rebuild.result", "analysis.view.render")
 
 _PROBE = """
 import contextlib, io, json, sys

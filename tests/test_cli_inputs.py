@@ -336,8 +336,8 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     import gzip
     import shutil
 
-    from analysis.build.config import BuildConfig
-    from analysis.build.result import build_maps
+    from analysis.rebuild.config import BuildConfig
+    from analysis.rebuild.result import build_maps
     from dflog.recording.cut import cut_recording
     from dflog.recording.selection import WindowRequest
 

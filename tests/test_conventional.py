@@ -74,9 +74,9 @@ def test_bad_parameters_and_shapes() -> None:
 
 
 def test_common_threshold_uses_one_pair_for_every_sensor_then_the_df_fusion() -> None:
-    from analysis.build.config import BuildConfig, check_config
-    from analysis.build.run import derive_layers
     from analysis.conventional import common_threshold_lgm
+    from analysis.rebuild.config import BuildConfig, check_config
+    from analysis.rebuild.run import derive_layers
 
     prob = np.array([0.65, 0.6, 0.55, 0.4, 0.39, 0.9])
     known = np.array([True, True, True, True, True, False])

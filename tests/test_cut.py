@@ -133,7 +133,7 @@ def test_topic_globs_keep_and_drop_what_they_say(tmp_path: Path, source: list[Re
 def test_info_mcap_and_a_build_read_the_cut(tmp_path: Path,
                                             capsys: pytest.CaptureFixture) -> None:
     from analysis import build_maps
-    from analysis.build.config import BuildConfig
+    from analysis.rebuild.config import BuildConfig
 
     out = tmp_path / "part.mcap"
     assert main(["cut", str(SHIPPED), "--start", "10", "--end", "60.5", "--exclude",

@@ -16,7 +16,7 @@ import pytest
 
 import analysis
 import analysis.figures
-from analysis.build.config_file import load_build_config
+from analysis.rebuild.config_file import load_build_config
 from recorders.sim.session import simulate
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "python-api.md"

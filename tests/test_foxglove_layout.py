@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis.build.config import GRID_NAMES
+from analysis.rebuild.config import GRID_NAMES
 from dflog.recording.contract import grid_topic
 from dflog.recording.messages import Range
 from dflog.recording.reader import open_recording

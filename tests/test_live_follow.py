@@ -17,8 +17,8 @@ import pytest
 import rerun as rr
 from support.view import read_rrd
 
-from analysis.build import BuildConfig, iter_build
 from analysis.live.mapper import LiveMapper, warm_up
+from analysis.rebuild import BuildConfig, iter_build
 from analysis.view.live import LiveView, live_recording_id, open_followed, read_header
 from analysis.view.log_grids import UNKNOWN_CLASS, grid_classes
 from analysis.view.serve import listening

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.build import BuildConfig, iter_build
 from analysis.lgm import LogOddsGrid
 from analysis.live.mapper import LiveMapper
 from analysis.live.tiles import TILE_CELLS, TiledLogOddsGrid
+from analysis.rebuild import BuildConfig, iter_build
 from analysis.sensor_model import ConeModel, LaserModel
 from dflog.errors import DflogError
 from dflog.recording import cdr

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis.build import BuildConfig, BuildResult, build_maps
+from analysis.rebuild import BuildConfig, BuildResult, build_maps
 from recorders.importers.carmen import import_carmen
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from analysis.build.config import BuildConfig, check_config, parse_no_return, region_one
 from analysis.lgm import LogOddsGrid
+from analysis.rebuild.config import BuildConfig, check_config, parse_no_return, region_one
 from analysis.sensor_model import ConeModel, LaserModel
 from dflog.errors import ConfigError
 from dflog.world.blueprint import GridFrame
@@ -122,8 +122,8 @@ def test_region_one_is_half_a_cell_diagonal_at_least() -> None:
 def test_the_paper_v1_recipe_file_is_the_named_recipe() -> None:
     from pathlib import Path
 
-    from analysis.build.config import RECIPES
-    from analysis.build.config_file import load_build_config
+    from analysis.rebuild.config import RECIPES
+    from analysis.rebuild.config_file import load_build_config
 
-    path = Path(__file__).resolve().parent.parent / "analysis/build/recipes/paper-v1.toml"
+    path = Path(__file__).resolve().parent.parent / "analysis/rebuild/recipes/paper-v1.toml"
     assert load_build_config(path) == RECIPES["paper-v1"]

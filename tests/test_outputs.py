@@ -236,7 +236,7 @@ def test_non_finite_carmen_poses_and_times_are_counted_and_not_written(tmp_path)
 
 
 def test_an_interrupted_build_leaves_the_earlier_build_exactly_as_it_was(tmp_path):
-    from analysis.build import BuildConfig, build_maps
+    from analysis.rebuild import BuildConfig, build_maps
 
     out = tmp_path / "maps"
     build_maps(SHIPPED, BuildConfig(snapshot="end"), out)
@@ -288,7 +288,7 @@ def assert_exports_read_back(out: Path, grids: dict) -> None:
 
 
 def test_a_sonar_only_build_exports_its_free_cells_as_free(tmp_path: Path) -> None:
-    from analysis.build import BuildConfig, build_maps
+    from analysis.rebuild import BuildConfig, build_maps
 
     sonar_only = tmp_path / "sonar-only.mcap"
     rec = open_recording(SHIPPED)
@@ -310,7 +310,7 @@ def test_a_sonar_only_build_exports_its_free_cells_as_free(tmp_path: Path) -> No
 
 
 def test_every_grid_of_a_build_reads_back_as_its_grid(tmp_path: Path) -> None:
-    from analysis.build import BuildConfig, build_maps
+    from analysis.rebuild import BuildConfig, build_maps
 
     result = build_maps(SHIPPED, BuildConfig(snapshot="end"), tmp_path / "maps")
     assert set(result.grids) == {"sonar", "laser", "conventional", "df_sonar", "df_laser",

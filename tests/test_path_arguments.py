@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from analysis.build.config_file import load_build_config
+from analysis.rebuild.config_file import load_build_config
 from dflog.recording.reader import open_recording
 from dflog.world.rig import load_rig
 from recorders.importers.carmen import import_carmen

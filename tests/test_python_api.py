@@ -91,4 +91,4 @@ def test_the_api_benchmark_times_the_import_as_fresh_processes(
     # five fresh interpreters for each figure, the median kept
     assert runs == [[sys.executable, "-c", code] for code in
                     ["pass"] * 5 + ["from analysis import build_maps"] * 5
-                    + ["import analysis.build.result"] * 5]
+                    + ["import analysis.rebuild.result"] * 5]

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from analysis.build import BuildConfig, build_maps
 from analysis.octomap_reference import (
     occupancy_iou,
     occupied_centres,
@@ -16,6 +15,7 @@ from analysis.octomap_reference import (
     point_clouds,
     read_flaser,
 )
+from analysis.rebuild import BuildConfig, build_maps
 from recorders.importers.carmen import import_carmen
 
 pytest.importorskip("octomap")

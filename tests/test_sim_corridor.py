@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from analysis.align import blueprint_on
-from analysis.build import BuildConfig, build_maps
 from analysis.metrics import occupancy_confusion, path_corridor_share
+from analysis.rebuild import BuildConfig, build_maps
 from dflog.recording.reader import open_recording
 from recorders.sim.session import robot_radius, simulate
 

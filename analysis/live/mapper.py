@@ -1,9 +1,9 @@
 """The maps of a session while it is recorded: messages in as they are written, the sonar and
 laser LGMs on growing tiles (``analysis.live.tiles``), and the six grids of a snapshot derived
-from them on demand, as the offline build derives them (``analysis.build.run.derive_layers``).
+from them on demand, as the offline build derives them (``analysis.rebuild.run.derive_layers``).
 
 A reading is mapped as soon as the pose track covers it (a laser scan: its whole sweep), by the
-offline build's own feeds (``analysis.build.feeds``): the same placement, classification and
+offline build's own feeds (``analysis.rebuild.feeds``): the same placement, classification and
 model, so at the end of a session the live LGMs equal ``dflog build`` of the finished recording
 with the same configuration, cell by cell to float rounding. Readings the track cannot place
 yet wait; when the session ends (``finish``) the ones after the last pose are counted as the
@@ -28,12 +28,12 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from analysis.build.config import GRID_NAMES, BuildConfig, check_config
-from analysis.build.feeds import LaserFeed, SonarFeed
-from analysis.build.plan import Sensor, laser_sensor, sensor_mounts, sonar_sensors
-from analysis.build.run import SCAN_COUNT_KEYS, derive_layers
 from analysis.live.tiles import TiledLogOddsGrid
 from analysis.outputs import ProbabilityGrid
+from analysis.rebuild.config import GRID_NAMES, BuildConfig, check_config
+from analysis.rebuild.feeds import LaserFeed, SonarFeed
+from analysis.rebuild.plan import Sensor, laser_sensor, sensor_mounts, sonar_sensors
+from analysis.rebuild.run import SCAN_COUNT_KEYS, derive_layers
 from analysis.sensor_model import ConeModel, LaserModel
 from analysis.sync import REASONS, PoseTrack
 from dflog.errors import DflogError

@@ -11,7 +11,7 @@ reallocated or copied as the map grows.
 
 Tiles lie on the lattice of ``anchor`` (a cell corner): cell (col, row) spans x from
 ``anchor_x + col * resolution``. An offline build whose frame lies on the same lattice (the
-blueprint's frame, the given extent, or the origin on the resolution, ``analysis.build.plan``)
+blueprint's frame, the given extent, or the origin on the resolution, ``analysis.rebuild.plan``)
 has the same cells, so ``dense(frame)`` of the live grid equals its LGM cell by cell.
 """
 

@@ -28,9 +28,9 @@ import numpy as np
 import rerun as rr
 
 from analysis.align import blueprint_on
-from analysis.build import GRID_NAMES, BuildConfig
-from analysis.build.feeds import SonarFeed
 from analysis.live.mapper import LiveMapper, warm_up
+from analysis.rebuild import GRID_NAMES, BuildConfig
+from analysis.rebuild.feeds import SonarFeed
 from analysis.view import log_grids, log_raw
 from analysis.view.layout import (
     EVENTS,

@@ -16,7 +16,7 @@ import numpy as np
 import polars as pl
 import rerun as rr
 
-from analysis.build import MapBuild
+from analysis.rebuild import MapBuild
 from analysis.sync import (
     ECHO,
     NO_ECHO,

@@ -1,6 +1,6 @@
 """The Rerun view of a recording, logged: ``write_view`` (an .rrd), ``spawn_view`` (the native
 viewer) and ``ViewPlan`` behind both. The maps come from the time-stepped build
-(``analysis.build.iter_build``); what goes where is in ``analysis.view.layout``.
+(``analysis.rebuild.iter_build``); what goes where is in ``analysis.view.layout``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 import rerun as rr
 
 from analysis.align import blueprint_on
-from analysis.build import GRID_NAMES, BuildConfig, MapBuild, iter_build
+from analysis.rebuild import GRID_NAMES, BuildConfig, MapBuild, iter_build
 from analysis.view import DEFAULT_PERIOD_S, log_grids, log_raw
 from analysis.view.layout import PANELS, Clock, Contents, default_layout
 from analysis.view.serve import listening, no_display, rerun_executable, unreachable

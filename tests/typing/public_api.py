@@ -21,7 +21,7 @@ from analysis import (
     iter_build,
     open_recording,
 )
-from analysis.build import BuildPlan, plan_build
+from analysis.rebuild import BuildPlan, plan_build
 from analysis.view import DEFAULT_PERIOD_S, ViewReport, write_view
 from dflog.recording.reader import ChannelInfo, Recording
 

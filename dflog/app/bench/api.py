@@ -4,7 +4,7 @@
 the median of five runs (three with ``--quick``). The name is handed out before its module is
 imported (``analysis.lazy.DeferredFunction``), so the import loads neither numba nor polars;
 ``python_import_build_modules_seconds``, measured the same way, is what the first call of
-``build_maps`` pays instead: importing ``analysis.build.result`` with the kernels, numba and
+``build_maps`` pays instead: importing ``analysis.rebuild.result`` with the kernels, numba and
 polars. Baseline, in the same run: the interpreter starting and doing nothing
 (``python_startup_seconds``). Target (issue 21): ``python_import_build_maps_seconds`` <= 1.0 s.
 """
@@ -35,6 +35,6 @@ def run(quick: bool) -> dict[str, float]:
         "python_startup_seconds": _median_time("pass", repeats),
         "python_import_build_maps_seconds": _median_time("from analysis import build_maps",
                                                          repeats),
-        "python_import_build_modules_seconds": _median_time("import analysis.build.result",
+        "python_import_build_modules_seconds": _median_time("import analysis.rebuild.result",
                                                             repeats),
     }

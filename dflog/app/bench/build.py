@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.build import BuildConfig, MapBuild, build_maps, iter_build
+from analysis.rebuild import BuildConfig, MapBuild, build_maps, iter_build
 from dflog.app.bench import cold_start
 
 MEGABYTE = 1024 * 1024

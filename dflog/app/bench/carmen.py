@@ -33,8 +33,8 @@ def _measure(log: str, folder: str, turns: int) -> dict[str, float]:
     """In the child process: the fastest of ``turns`` builds and OctoMap insertions."""
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    from analysis.build import BuildConfig, build_maps
     from analysis.octomap_reference import octomap_occupied, point_clouds, read_flaser
+    from analysis.rebuild import BuildConfig, build_maps
     from recorders.importers.carmen import import_carmen
 
     recording = Path(folder) / "intel.mcap"

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from analysis.build import BuildConfig, iter_build
 from analysis.live.mapper import warm_up
+from analysis.rebuild import BuildConfig, iter_build
 from analysis.view.live import LiveView, live_recording_id, open_followed, read_header
 from dflog.app.bench.record import CPU_BUDGET, _rig_at, dropped, session
 from dflog.app.relaunch import dflog_command

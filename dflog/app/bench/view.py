@@ -36,7 +36,7 @@ def _simulated_session(path: Path, duration_s: float) -> Path:
 
 def _measure(recording: str, warm_up: str, out: str, view: bool) -> dict[str, float]:
     """In the child process: warm up, then time one view (or the build alone)."""
-    from analysis.build import BuildConfig, iter_build
+    from analysis.rebuild import BuildConfig, iter_build
     from analysis.view import DEFAULT_PERIOD_S, write_view
 
     config = BuildConfig(snapshot=DEFAULT_PERIOD_S)

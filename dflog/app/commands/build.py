@@ -20,15 +20,15 @@ import math
 import time
 from typing import TYPE_CHECKING
 
-from analysis.build.config import BuildConfig
 from analysis.options import REGION_TWO
+from analysis.rebuild.config import BuildConfig
 from dflog.app.commands.options import add_map_options, config_from_args, snapshot_argument
 from dflog.app.progress import progress_bar
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
 
-    from analysis.build.result import BuildResult
+    from analysis.rebuild.result import BuildResult
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -79,7 +79,7 @@ def extent_argument(text: str) -> tuple[float, float, float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.build.result import build_maps
+    from analysis.rebuild.result import build_maps
 
     beta_deg = args.sonar_beam_half_angle_deg
     fixed = {} if beta_deg is None else {"sonar_beam_half_angle": math.radians(beta_deg)}

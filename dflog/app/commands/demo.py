@@ -81,7 +81,7 @@ def _next_steps(recording: Path, rrd: Path) -> list[tuple[str, str]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.build import BuildConfig, build_maps
+    from analysis.rebuild import BuildConfig, build_maps
     from dflog.app.commands import info
     from dflog.recording.reader import open_recording
     from dflog.world.output_files import make_output_folder

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from analysis.build.config import BASELINE_GRIDS, GRID_NAMES
+from analysis.rebuild.config import BASELINE_GRIDS, GRID_NAMES
 from dflog.app.commands.options import add_map_options, config_from_args
 from dflog.errors import DflogError
 
@@ -33,8 +33,8 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from analysis.align import blueprint_on
-    from analysis.build.run import iter_build
     from analysis.figures import map_panel, save_figure
+    from analysis.rebuild.run import iter_build
     from dflog.recording.reader import open_recording
     from dflog.world.output_files import prepare_output_file
 

@@ -20,8 +20,8 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from analysis.build.config import REPORT_GRIDS
 from analysis.options import STD_FORMULAS
+from analysis.rebuild.config import REPORT_GRIDS
 from dflog.app import interrupts
 from dflog.app.commands.options import add_map_options, build_options, check_recording_inputs
 from dflog.errors import DflogError
@@ -64,9 +64,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.batch import collect_recordings, run_batch
-    from analysis.build.config import BuildConfig, check_config
     from analysis.cluster import check_address
     from analysis.jobs import MetricsJob
+    from analysis.rebuild.config import BuildConfig, check_config
     from analysis.table1 import load_sample_blocks, to_markdown
     from dflog.world.output_files import prepare_output_file
 

@@ -15,9 +15,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from analysis.build.config import DEFAULT_BASELINE, SNAPSHOT_MODES, BuildConfig
-from analysis.build.config_file import load_build_options
 from analysis.options import BASELINES, DEFAULT_FUSION, DEFAULT_PRESET, FUSION_RULES
+from analysis.rebuild.config import DEFAULT_BASELINE, SNAPSHOT_MODES, BuildConfig
+from analysis.rebuild.config_file import load_build_options
 from dflog.errors import RecordingError
 from dflog.world.files import check_not_special
 
@@ -72,7 +72,7 @@ def check_recording_inputs(items: list[str]) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# --config BUILD.toml: any BuildConfig key, validated by name (analysis.build.config_file)
+# --config BUILD.toml: any BuildConfig key, validated by name (analysis.rebuild.config_file)
 
 
 def build_options(args: argparse.Namespace, **fixed: Any) -> dict[str, Any]:

@@ -41,7 +41,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from analysis.build.config_file import load_build_options
+from analysis.rebuild.config_file import load_build_options
 from dflog.app import interrupts
 from dflog.errors import DflogError
 from dflog.world.environments import RECORDINGS

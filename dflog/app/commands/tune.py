@@ -13,7 +13,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from analysis.build.config import BuildConfig, check_config
 from analysis.options import (
     DEFAULT_FUSION,
     DEFAULT_PRESET,
@@ -23,6 +22,7 @@ from analysis.options import (
     SENSORS,
     TUNING_METRIC_NAMES,
 )
+from analysis.rebuild.config import BuildConfig, check_config
 from dflog.app.commands.options import add_config_options, build_options, check_recording_inputs
 from dflog.errors import DflogError
 

@@ -31,7 +31,7 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from analysis.build.config import BuildConfig
+from analysis.rebuild.config import BuildConfig
 from analysis.view import DEFAULT_PERIOD_S
 from analysis.view.serve import (
     DEFAULT_BIND,

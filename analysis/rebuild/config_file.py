@@ -20,7 +20,7 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from analysis.build.config import BuildConfig, check_config
+from analysis.rebuild.config import BuildConfig, check_config
 from dflog.errors import ConfigError, DflogError
 from dflog.world.files import read_text
 from dflog.world.toml_checker import parse_toml

@@ -12,8 +12,8 @@ from functools import partial
 
 import numpy as np
 
-from analysis.build.plan import BuildPlan, Sensor
 from analysis.lgm import LogOddsGrid
+from analysis.rebuild.plan import BuildPlan, Sensor
 from analysis.sync import (
     INVALID,
     MAPPED_CODES,

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import polars as pl
 
-from analysis.build.config import (
+from analysis.filters import FilterPreset
+from analysis.rebuild.config import (
     EXTENT_MARGIN_CELLS,
     LASER_TOLERANCE_M,
     SONAR_TOLERANCE_M,
@@ -23,7 +24,6 @@ from analysis.build.config import (
     parse_no_return,
     region_one,
 )
-from analysis.filters import FilterPreset
 from analysis.sensor_model import ConeModel, LaserModel
 from analysis.sync import ECHO, NO_ECHO, PLACED, PoseTrack, classify_ranges
 from dflog.errors import DflogError, RecordingError

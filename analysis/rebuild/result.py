@@ -11,8 +11,6 @@ from pathlib import Path
 from typing import Any
 
 from analysis.align import check_compatible
-from analysis.build.config import BASELINE_GRIDS, BuildConfig
-from analysis.build.run import BuildReport, MapBuild, ProgressCallback, iter_build
 from analysis.match import match_grids
 from analysis.outputs import (
     GRID_SUFFIXES,
@@ -24,6 +22,8 @@ from analysis.outputs import (
     write_snapshot,
     write_summary,
 )
+from analysis.rebuild.config import BASELINE_GRIDS, BuildConfig
+from analysis.rebuild.run import BuildReport, MapBuild, ProgressCallback, iter_build
 from dflog.errors import DflogError
 from dflog.recording.reader import Recording
 from dflog.recording.writer import RecordingWriter

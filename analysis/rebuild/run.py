@@ -17,14 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from analysis.build.config import BASELINE_GRIDS, GRID_NAMES, BuildConfig, check_config
-from analysis.build.feeds import LaserFeed, SonarFeed, Update
-from analysis.build.plan import SCAN_BATCH, BuildPlan, plan_build
 from analysis.conventional import common_threshold_lgm, conventional_map
 from analysis.filters import FilterPreset, apply_filter
 from analysis.fusion import fuse
 from analysis.lgm import LogOddsGrid
 from analysis.outputs import ProbabilityGrid
+from analysis.rebuild.config import BASELINE_GRIDS, GRID_NAMES, BuildConfig, check_config
+from analysis.rebuild.feeds import LaserFeed, SonarFeed, Update
+from analysis.rebuild.plan import SCAN_BATCH, BuildPlan, plan_build
 from analysis.sync import AFTER_TRACK, BEFORE_TRACK, IN_GAP, REASONS, UNKNOWN_FRAME
 from dflog.recording.reader import Recording
 from dflog.world.blueprint import GridFrame
