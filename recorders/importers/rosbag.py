@@ -627,133 +627,255 @@ def import_rosbag(bag_path: str | os.PathLike[str], out_path: str | os.PathLike[
     first message); the rig is always the whole bag's."""
     bag_path, out_path = Path(bag_path), Path(out_path)
     summary = ImportSummary(str(bag_path))
+    mapping = mapping or {}
     with Bag(bag_path) as bag:
         every = bag.topics()
         selection = ImportSelection.resolve(topics, window, [t.topic for t in every],
                                             bag.first_ns, bag.last_ns, str(bag_path), summary)
-        names = {t.topic for t in every}
-        for topic, channel in (mapping or {}).items():
-            if topic in names and not topics.keeps(topic) and channel_kind(channel) != TF:
-                raise DflogError(f"--map {topic}={channel}: {topic} is dropped by --topics/"
-                                 f"--exclude")
-        # transform topics are read whatever the filter says: they place the sensors
-        bag_topics = [t for t in every if t.kind == TF or topics.keeps(t.topic)]
-        for dropped in every:
-            if dropped.kind != TF and not topics.keeps(dropped.topic):
-                summary.skipped[dropped_topic(dropped.topic)] += dropped.messages
-        by_name = {t.topic: t for t in bag_topics}
-        kinds = {t.topic: t.kind for t in bag_topics}
-        frames = {t.topic: pose_frame(ros) for t in bag_topics if t.kind == POSE
-                  for _, ros, _ in bag.decoded([t], limit=1)}
-        if pose_from_tf and contract.POSE in (mapping or {}).values():
-            raise DflogError(f"--pose-from-tf {pose_from_tf}: /pose would be the /tf chain's, "
-                             f"but --map sends a topic to /pose")
-        plan = plan_topics(bag_topics, mapping or {}, summary, frames, bool(pose_from_tf))
-        sensor_topics = [by_name[topic] for topic in plan if kinds[topic] != TF]
-        kept_tf = []  # the bag's /tf topics the filter keeps: copied as they are
-        for topic in _bag_tf(plan, kinds, mapping or {}):
-            if topics.keeps(topic):
-                kept_tf.append(topic)
-            else:
-                summary.skipped[dropped_topic(topic)] += by_name[topic].messages
-        if not sensor_topics:
-            listed = ", ".join(f"{t.topic} ({t.msgtype})" for t in bag_topics) or "none"
-            kept = " kept by --topics/--exclude" if topics.given else ""
-            raise DflogError(f"{bag_path}: no topic to import (its topics{kept}: {listed}); "
-                             f"expected LaserScan, Range, PointCloud, Odometry or PoseStamped "
-                             f"topics")
-        tree = TransformTree()
-        # the /tf chain gives /pose when asked, or when no pose topic does
-        chain = TfPoses(base_frame) if pose_from_tf or contract.POSE not in plan.values() \
-            else None
-        for topic, ros, log_time in bag.decoded([by_name[t] for t in plan if kinds[t] == TF]):
-            tree.add(ros)
-            summary.read[f"{topic} ({TF})"] += 1
-            if chain is not None:
-                chain.add(topic, ros, log_time, tree)
-        tf_poses = _tf_poses(chain, tree, pose_from_tf, summary)
-        first: dict[str, list[Any]] = {}
-        for topic, channel in plan.items():
-            if channel_kind(channel) in (SCAN, SONAR):
-                first[topic] = [ros for _, ros, _ in bag.decoded([by_name[topic]], limit=2)]
-        ring = _ring(bag, by_name, plan, tree, base_frame, rig, summary)
-        if rig is None:
-            rig = build_rig(bag_path.stem, base_frame, tree, first, plan, ring, summary)
-            if ring is not None:  # the parsed rig's own specs (the ring's are its last sonars)
-                ring.sonars = rig.sonars[len(rig.sonars) - len(ring.sonars):]
-        else:
-            rig = _with_bag_laser(rig, tree, first, plan, summary)
-            _check_frames(rig, first, plan)
-        extra = _extra_lasers(rig, tree, first, plan)
-        sources = [(channel, topic, short_type(by_name[topic].msgtype),
-                    frames.get(topic, "no frame (no message)"))
-                   for topic, channel in plan.items() if kinds[topic] == POSE]
-        if tf_poses is not None:
-            sources.insert(0, (contract.POSE, tf_poses[2], "/tf", tf_poses[0]))
-        for channel, source, msgtype, frame in sources:
-            summary.notes.append(f"{channel}: {source} ({msgtype} in {frame}: "
-                                 f"{pose_kind(frame)})")
-        if kept_tf:
-            summary.notes.append(f"/tf: the bag's own ({', '.join(kept_tf)}), kept as it is; "
-                                 f"{rig.odometry.topic} drives no /tf")
+        routes = _route_topics(bag, _selected_topics(every, mapping, topics, summary),
+                               mapping, topics, pose_from_tf, summary)
+        tree, tf_poses = _read_transforms(bag, routes, base_frame, pose_from_tf, summary)
+        rig, ring, extra = _rig_and_ring(bag, routes, tree, base_frame, rig, summary)
         session = {"environment": bag_path.stem, "source": "ros1" if bag.ros1 else "ros2",
-                   "source_file": bag_path.name, "poses": describe_sources(sources)}
-        read_topics = sensor_topics + [by_name[topic] for topic in kept_tf]
-        chain_poses = [(t, pose) for t, pose in (tf_poses[1] if tf_poses else ())
-                       if selection.window.contains(t)]
-        if tf_poses is not None and len(chain_poses) < len(tf_poses[1]):
-            summary.skipped[CHAIN_OUTSIDE_WINDOW] += len(tf_poses[1]) - len(chain_poses)
-        first_read = next(bag.decoded(read_topics, 1, selection.window), None)
-        starts = [first_read[2]] if first_read else []
-        if chain_poses:
-            starts.append(chain_poses[0][0])
-        if not starts:
-            raise selection.nothing_kept(str(bag_path))
-        # the first message is the recording's start, or --start when it cuts into the bag
-        start = selection.opening(min(starts))
-        inside: Counter[str] = Counter()  # messages read inside the window, by topic
-        with output_file(out_path, force) as partial, \
-                RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
-                                chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
-                                chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
-            if selection.keeps(contract.TF_STATIC, start):
-                writer.write(contract.TF_STATIC, static_transforms(rig, start, extra), start)
-                summary.written[contract.TF_STATIC] += 1
-            for note in summary.notes:
-                if selection.keeps(contract.EVENTS, start):
-                    writer.event(start, INFO, contract.IMPORT_EVENT, note)
-                    summary.written[contract.EVENTS] += 1
-            pending = iter(chain_poses)
-            chain_pose = next(pending, None)
-            for topic, ros, log_time in bag.decoded(read_topics, window=selection.window):
-                inside[topic] += 1
-                while chain_pose is not None and chain_pose[0] <= log_time:  # in log-time order
-                    _write_pose(writer, rig, chain_pose[1], chain_pose[0], bool(kept_tf),
-                                summary)
-                    chain_pose = next(pending, None)
-                if kinds[topic] == TF:  # the bag's /tf: read into the rig's tree already
-                    writer.write(contract.TF, bag_transforms(ros), log_time)
-                    summary.written[contract.TF] += 1
-                    continue
-                summary.read[f"{topic} ({kinds[topic]})"] += 1
-                if kinds[topic] in (RING, ARRAY):
-                    assert ring is not None
-                    _write_ring(writer, ring, ros, log_time, summary)
-                    continue
-                message = convert(kinds[topic], ros, log_time)
-                if isinstance(message, PoseStamped):
-                    _write_pose(writer, rig, message, log_time, bool(kept_tf), summary,
-                                plan[topic])
-                    continue
-                writer.write(plan[topic], message, log_time)
-                summary.written[plan[topic]] += 1
-            for log_time, pose in ([chain_pose] if chain_pose else []) + list(pending):
-                _write_pose(writer, rig, pose, log_time, bool(kept_tf), summary)
-            outside = sum(t.messages - inside[t.topic] for t in read_topics)
-            if outside:
-                summary.skipped[OUTSIDE_WINDOW] += outside
-            writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
+                   "source_file": bag_path.name,
+                   "poses": describe_sources(_note_sources(routes, tf_poses, rig, summary))}
+        source = _Source(bag, routes, rig, ring, extra,
+                         _chain_in_window(tf_poses, selection.window, summary))
+        _write_recording(out_path, force, session, source, selection, summary)
     return summary
+
+
+@dataclass(frozen=True)
+class _Routes:
+    """Where the bag's read topics go: ``plan`` {bag topic: dflog channel} with each topic's
+    ``kinds``, the pose topics' ``frames``, and ``kept_tf``, the bag's /tf topics the filter
+    keeps (copied as they are)."""
+
+    by_name: dict[str, BagTopic]
+    kinds: dict[str, str | None]
+    plan: dict[str, str]
+    frames: dict[str, str]
+    kept_tf: list[str]
+
+    @property
+    def sensor_topics(self) -> list[BagTopic]:
+        """The mapped topics of readings (all but the transforms)."""
+        return [self.by_name[topic] for topic in self.plan if self.kinds[topic] != TF]
+
+    @property
+    def transform_topics(self) -> list[BagTopic]:
+        """The mapped transform topics (read for the tree whatever the filter says)."""
+        return [self.by_name[topic] for topic in self.plan if self.kinds[topic] == TF]
+
+    @property
+    def read_topics(self) -> list[BagTopic]:
+        """The topics whose messages are written: the readings, then the kept /tf."""
+        return self.sensor_topics + [self.by_name[topic] for topic in self.kept_tf]
+
+
+@dataclass(frozen=True)
+class _Source:
+    """What the recording is written from: the open bag, its routes, the rig (with the ring
+    and the lasers it does not describe, for /tf_static) and the /tf chain's poses inside the
+    window."""
+
+    bag: Bag
+    routes: _Routes
+    rig: Rig
+    ring: Ring | None
+    extra_lasers: tuple[tuple[str, Mount], ...]
+    chain_poses: list[tuple[int, PoseStamped]]
+
+
+def _selected_topics(every: list[BagTopic], mapping: dict[str, str], topics: TopicFilter,
+                     summary: ImportSummary) -> list[BagTopic]:
+    """The bag's topics the filter keeps, and every transform topic (they place the sensors);
+    the messages of the others are counted as skipped. ``--map`` of a dropped topic is
+    refused."""
+    names = {t.topic for t in every}
+    for topic, channel in mapping.items():
+        if topic in names and not topics.keeps(topic) and channel_kind(channel) != TF:
+            raise DflogError(f"--map {topic}={channel}: {topic} is dropped by --topics/"
+                             f"--exclude")
+    for dropped in every:
+        if dropped.kind != TF and not topics.keeps(dropped.topic):
+            summary.skipped[dropped_topic(dropped.topic)] += dropped.messages
+    return [t for t in every if t.kind == TF or topics.keeps(t.topic)]
+
+
+def _route_topics(bag: Bag, bag_topics: list[BagTopic], mapping: dict[str, str],
+                  topics: TopicFilter, pose_from_tf: str | None,
+                  summary: ImportSummary) -> _Routes:
+    """The channel of each topic (``plan_topics``, pose topics placed by their first
+    message's frame) and the bag's /tf topics to copy; a bag with no topic of readings is
+    refused."""
+    by_name = {t.topic: t for t in bag_topics}
+    kinds = {t.topic: t.kind for t in bag_topics}
+    frames = {t.topic: pose_frame(ros) for t in bag_topics if t.kind == POSE
+              for _, ros, _ in bag.decoded([t], limit=1)}
+    if pose_from_tf and contract.POSE in mapping.values():
+        raise DflogError(f"--pose-from-tf {pose_from_tf}: /pose would be the /tf chain's, "
+                         f"but --map sends a topic to /pose")
+    plan = plan_topics(bag_topics, mapping, summary, frames, bool(pose_from_tf))
+    kept_tf = []
+    for topic in _bag_tf(plan, kinds, mapping):
+        if topics.keeps(topic):
+            kept_tf.append(topic)
+        else:
+            summary.skipped[dropped_topic(topic)] += by_name[topic].messages
+    routes = _Routes(by_name, kinds, plan, frames, kept_tf)
+    if not routes.sensor_topics:
+        listed = ", ".join(f"{t.topic} ({t.msgtype})" for t in bag_topics) or "none"
+        kept = " kept by --topics/--exclude" if topics.given else ""
+        raise DflogError(f"{bag.path}: no topic to import (its topics{kept}: {listed}); "
+                         f"expected LaserScan, Range, PointCloud, Odometry or PoseStamped "
+                         f"topics")
+    return routes
+
+
+def _read_transforms(bag: Bag, routes: _Routes, base_frame: str, pose_from_tf: str | None,
+                     summary: ImportSummary) -> tuple[
+                         TransformTree, tuple[str, list[tuple[int, PoseStamped]], str] | None]:
+    """The tree of the bag's transforms (the whole bag's) and, when ``/pose`` is theirs, the
+    /tf chain's poses (``_tf_poses``)."""
+    tree = TransformTree()
+    # the /tf chain gives /pose when asked, or when no pose topic does
+    chain = TfPoses(base_frame) if pose_from_tf or contract.POSE not in routes.plan.values() \
+        else None
+    for topic, ros, log_time in bag.decoded(routes.transform_topics):
+        tree.add(ros)
+        summary.read[f"{topic} ({TF})"] += 1
+        if chain is not None:
+            chain.add(topic, ros, log_time, tree)
+    return tree, _tf_poses(chain, tree, pose_from_tf, summary)
+
+
+def _rig_and_ring(bag: Bag, routes: _Routes, tree: TransformTree, base_frame: str,
+                  rig: Rig | None, summary: ImportSummary) -> tuple[
+                      Rig, Ring | None, tuple[tuple[str, Mount], ...]]:
+    """The rig (built from the bag, or the given one checked against it), the ring, and the
+    mounts of the mapped lasers the rig does not describe."""
+    plan, by_name = routes.plan, routes.by_name
+    first: dict[str, list[Any]] = {}  # each sensor topic's first messages, up to two
+    for topic, channel in plan.items():
+        if channel_kind(channel) in (SCAN, SONAR):
+            first[topic] = [ros for _, ros, _ in bag.decoded([by_name[topic]], limit=2)]
+    ring = _ring(bag, by_name, plan, tree, base_frame, rig, summary)
+    if rig is None:
+        rig = build_rig(bag.path.stem, base_frame, tree, first, plan, ring, summary)
+        if ring is not None:  # the parsed rig's own specs (the ring's are its last sonars)
+            ring.sonars = rig.sonars[len(rig.sonars) - len(ring.sonars):]
+    else:
+        rig = _with_bag_laser(rig, tree, first, plan, summary)
+        _check_frames(rig, first, plan)
+    return rig, ring, _extra_lasers(rig, tree, first, plan)
+
+
+def _note_sources(routes: _Routes, tf_poses: tuple[str, list[tuple[int, PoseStamped]], str]
+                  | None, rig: Rig, summary: ImportSummary) -> list[tuple[str, str, str, str]]:
+    """The pose sources (channel, source, type, frame), each noted with its kind, the /tf
+    chain's first; a note when the bag's own /tf is kept."""
+    sources = [(channel, topic, short_type(routes.by_name[topic].msgtype),
+                routes.frames.get(topic, "no frame (no message)"))
+               for topic, channel in routes.plan.items() if routes.kinds[topic] == POSE]
+    if tf_poses is not None:
+        sources.insert(0, (contract.POSE, tf_poses[2], "/tf", tf_poses[0]))
+    for channel, source, msgtype, frame in sources:
+        summary.notes.append(f"{channel}: {source} ({msgtype} in {frame}: "
+                             f"{pose_kind(frame)})")
+    if routes.kept_tf:
+        summary.notes.append(f"/tf: the bag's own ({', '.join(routes.kept_tf)}), kept as it "
+                             f"is; {rig.odometry.topic} drives no /tf")
+    return sources
+
+
+def _chain_in_window(tf_poses: tuple[str, list[tuple[int, PoseStamped]], str] | None,
+                     window: TimeWindow, summary: ImportSummary) -> list[tuple[int, PoseStamped]]:
+    """The /tf chain's poses logged inside ``window``; those outside are counted as skipped."""
+    if tf_poses is None:
+        return []
+    inside = [(t, pose) for t, pose in tf_poses[1] if window.contains(t)]
+    if len(inside) < len(tf_poses[1]):
+        summary.skipped[CHAIN_OUTSIDE_WINDOW] += len(tf_poses[1]) - len(inside)
+    return inside
+
+
+def _opening(source: _Source, selection: ImportSelection) -> int:
+    """The log time of the recording's start: its first message (a read one or a /tf chain
+    pose), or --start when it cuts into the bag; a window that keeps nothing is refused."""
+    first_read = next(source.bag.decoded(source.routes.read_topics, 1, selection.window), None)
+    starts = [first_read[2]] if first_read else []
+    if source.chain_poses:
+        starts.append(source.chain_poses[0][0])
+    if not starts:
+        raise selection.nothing_kept(str(source.bag.path))
+    return selection.opening(min(starts))
+
+
+def _write_recording(out_path: Path, force: bool, session: dict[str, str], source: _Source,
+                     selection: ImportSelection, summary: ImportSummary) -> None:
+    """The recording: /tf_static and the notes at its start, the readings, then the import's
+    counts as its metadata."""
+    start = _opening(source, selection)
+    with output_file(out_path, force) as partial, \
+            RecordingWriter(partial, session=session, rig_text=source.rig.to_toml(),
+                            chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
+                            chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
+        if selection.keeps(contract.TF_STATIC, start):
+            writer.write(contract.TF_STATIC,
+                         static_transforms(source.rig, start, source.extra_lasers), start)
+            summary.written[contract.TF_STATIC] += 1
+        for note in summary.notes:
+            if selection.keeps(contract.EVENTS, start):
+                writer.event(start, INFO, contract.IMPORT_EVENT, note)
+                summary.written[contract.EVENTS] += 1
+        _write_readings(writer, source, selection.window, summary)
+        writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
+
+
+def _write_readings(writer: RecordingWriter, source: _Source, window: TimeWindow,
+                    summary: ImportSummary) -> None:
+    """The read topics' messages inside ``window`` in log-time order, the /tf chain's poses
+    merged in; the messages outside it are counted as skipped."""
+    kept_tf = bool(source.routes.kept_tf)
+    read_topics = source.routes.read_topics
+    inside: Counter[str] = Counter()  # messages read inside the window, by topic
+    pending = iter(source.chain_poses)
+    chain_pose = next(pending, None)
+    for topic, ros, log_time in source.bag.decoded(read_topics, window=window):
+        inside[topic] += 1
+        while chain_pose is not None and chain_pose[0] <= log_time:  # in log-time order
+            _write_pose(writer, source.rig, chain_pose[1], chain_pose[0], kept_tf, summary)
+            chain_pose = next(pending, None)
+        _write_reading(writer, source, topic, ros, log_time, summary)
+    for log_time, pose in ([chain_pose] if chain_pose else []) + list(pending):
+        _write_pose(writer, source.rig, pose, log_time, kept_tf, summary)
+    outside = sum(t.messages - inside[t.topic] for t in read_topics)
+    if outside:
+        summary.skipped[OUTSIDE_WINDOW] += outside
+
+
+def _write_reading(writer: RecordingWriter, source: _Source, topic: str, ros: Any,
+                   log_time: int, summary: ImportSummary) -> None:
+    """One decoded message of a read topic, written as its kind asks."""
+    kind, channel = source.routes.kinds[topic], source.routes.plan[topic]
+    if kind == TF:  # the bag's /tf: read into the rig's tree already
+        writer.write(contract.TF, bag_transforms(ros), log_time)
+        summary.written[contract.TF] += 1
+        return
+    summary.read[f"{topic} ({kind})"] += 1
+    if kind in (RING, ARRAY):
+        assert source.ring is not None
+        _write_ring(writer, source.ring, ros, log_time, summary)
+        return
+    assert kind is not None  # a mapped topic has a kind
+    message = convert(kind, ros, log_time)
+    if isinstance(message, PoseStamped):
+        _write_pose(writer, source.rig, message, log_time, bool(source.routes.kept_tf),
+                    summary, channel)
+        return
+    writer.write(channel, message, log_time)
+    summary.written[channel] += 1
 
 
 def _tf_poses(chain: TfPoses | None, tree: TransformTree, asked: str | None,
