@@ -14,15 +14,15 @@ Which cells a reading touches, and the likelihood each gets, are in ``analysis.k
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from analysis import kernels
-from analysis.sensor_model import ConeModel, LaserModel
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
+    from analysis.sensor_model import ConeModel, LaserModel, SensorModel
     from dflog.world.blueprint import GridFrame
 
 
@@ -75,6 +75,34 @@ class LogOddsGrid:
         self._need = np.zeros(1, np.int64)
         # window cells one axis cell costs; 0 always walks the axes, inf never (tests)
         self.axis_cost = kernels.AXIS_COST_PER_WINDOW_CELL
+
+    def add_reading(self, model: SensorModel, x: float, y: float, yaw: float,
+                    reading: Any) -> None:
+        """Add one reading of ``model``'s sensor from sensor pose (x, y, yaw), map frame."""
+        model.update(self, x, y, yaw, reading)
+
+    def add_likelihoods(self, rows: np.ndarray, cols: np.ndarray,
+                        p_occupied: np.ndarray) -> None:
+        """Eq. 8 for one reading's cells, distinct (row, col) pairs, each with its likelihood
+        P(s|O) in (0, 1): log-odds added, then clamped; for models written with numpy."""
+        rows, cols = np.asarray(rows, np.intp), np.asarray(cols, np.intp)
+        p = np.asarray(p_occupied, np.float64)
+        shape = self.logodds.shape
+        if not (rows.shape == cols.shape == p.shape and rows.ndim == 1):
+            raise DflogError(f"likelihoods: {rows.shape} rows, {cols.shape} columns and "
+                             f"{p.shape} likelihoods, expected three 1-D arrays of one length")
+        if rows.size and not (rows.min() >= 0 and rows.max() < shape[0] and cols.min() >= 0
+                              and cols.max() < shape[1]):
+            raise DflogError(f"likelihoods: cells outside the {shape[0]} x {shape[1]} grid")
+        if not np.all((p > 0.0) & (p < 1.0)):
+            raise DflogError("likelihoods: expected every P(s|O) in (0, 1)")
+        flat = rows * shape[1] + cols
+        if np.unique(flat).size != flat.size:
+            raise DflogError("likelihoods: a cell given twice, expected distinct cells")
+        low, high = self._clamp_logodds
+        cells = self.logodds.reshape(-1)
+        cells[flat] = np.clip(cells[flat] + np.log(p / (1.0 - p)), low, high)
+        self.updates.reshape(-1)[flat] += 1
 
     def update_cone(self, x: float, y: float, yaw: float, range_m: float,
                     model: ConeModel) -> None:

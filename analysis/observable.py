@@ -143,7 +143,7 @@ def plan_views(plan: BuildPlan) -> list[View]:
         for frame_id, sensor in plan.sonars.items():
             stamps = plan.sonar_table.filter(plan.sonar_table["frame_id"] == frame_id)["stamp_ns"]
             placements.append(_placed(track.interpolate(stamps.to_numpy()), sensor,
-                                      sensor.model.beta if sensor.model else 0.0, 0.0))
+                                      sensor.model.half_angle if sensor.model else 0.0, 0.0))
     if plan.laser_topic is not None and plan.laser is not None:
         # The plan keeps a small recording's scans from its extent pass: read them only once.
         batches = (plan.laser_scans if plan.laser_scans is not None

@@ -19,6 +19,9 @@ SONAR_TRUST = (0.2, 0.8)    # eq. 10 keeps sonar occupancy at 0.8
 LASER_TRUST = (0.02, 0.98)  # eq. 2's max_occupied
 
 REGION_TWO = ("murphy", "floor")  # Murphy's Region II as printed, or floored at 0.5
+# The built-in sensor models (analysis.sensor_model, where others register by name).
+DEFAULT_SONAR_MODEL = "cone"
+DEFAULT_LASER_MODEL = "beam"
 
 STD_FORMULAS = ("sample", "paper-misprint")  # Table 1's standard deviation
 

@@ -47,10 +47,15 @@ def resolve(name: str) -> str | None:
     return None
 
 
-def imported_modules(path: Path) -> set[str]:
-    """Project modules a file imports or names in a string, as dotted names."""
+def imported_modules(path: Path, annotations: bool = True) -> set[str]:
+    """Project modules a file imports or names in a string, as dotted names; without
+    ``annotations``, not those imported under ``if TYPE_CHECKING:`` only."""
     names: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    tree = ast.parse(path.read_text(), str(path))
+    for node in ast.walk(tree):
+        if not annotations and isinstance(node, ast.If) and _type_checking(node.test):
+            node.body = []  # skipped by the rest of the walk
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
@@ -60,6 +65,11 @@ def imported_modules(path: Path) -> set[str]:
             names.add(node.value)
     resolved = {resolve(n) for n in names if n.split(".")[0] in PROJECT}
     return {n for n in resolved if n is not None}
+
+
+def _type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
 
 
 def module_name(path: Path) -> str:
@@ -118,15 +128,32 @@ def test_the_checker_catches_each_kind_of_upward_import(tmp_path: Path, where: s
 
 def mutual_imports(files: list[Path]) -> list[tuple[str, str]]:
     """Pairs of project modules that import each other (a package and its own submodules
-    aside): one of the two holds a piece that belongs in a third module both can import."""
+    aside): one of the two holds a piece that belongs in a third module both can import.
+    Imports for annotations only (``if TYPE_CHECKING:``) do not count: a protocol and the
+    class it is given to may name each other's types, as a sensor model and its grid do."""
     graph = {}
     for path in files:
         name = module_name(path)
-        graph[name] = {m for m in imported_modules(path)
+        graph[name] = {m for m in imported_modules(path, annotations=False)
                        if m != name and not m.startswith(name + ".")
                        and not name.startswith(m + ".")}
     return sorted({tuple(sorted((a, b))) for a, imports in graph.items() for b in imports
                    if a in graph.get(b, set())})
+
+
+def test_the_cycle_checker_counts_run_time_imports_not_annotations(tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch,
+                                                                   ) -> None:
+    monkeypatch.setattr(f"{__name__}.ROOT", tmp_path)
+    monkeypatch.setattr(f"{__name__}.REPO", tmp_path)
+    (tmp_path / "analysis").mkdir()
+    typed = "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from analysis.{} import X\n"
+    files = {"a": typed.format("b"), "b": "from analysis.a import Y\n",
+             "c": "def f():\n    from analysis.d import Z\n", "d": "import analysis.c\n"}
+    for name, source in files.items():
+        (tmp_path / "analysis" / f"{name}.py").write_text(source)
+    assert mutual_imports(sorted((tmp_path / "analysis").glob("*.py"))) == [
+        ("analysis.c", "analysis.d")]
 
 
 def test_no_two_modules_import_each_other() -> None:

@@ -10,7 +10,7 @@ from numba import njit
 
 from analysis import kernels
 from analysis.lgm import LogOddsGrid
-from analysis.literal import literal_cone_update
+from analysis.literal import literal_cone_update, literal_scan_update
 from analysis.sensor_model import ConeModel, LaserModel
 from dflog.errors import DflogError
 from dflog.world.blueprint import GridFrame
@@ -85,40 +85,6 @@ def test_sonar_lgm_equals_literal_eq8_on_random_readings() -> None:
     # outside a no echo's cone.
     assert (grid.known() >= (touched > 0)).all()
     assert (grid.known() & (touched == 0)).sum() < (grid.known().sum() // 10)
-
-
-def literal_scan_update(prob: list[list[float]], frame: GridFrame, x: float, y: float,
-                        yaw: float, angles: list[float], ranges: list[float],
-                        model: LaserModel) -> None:
-    """Nearest beam per cell by brute force, Murphy's model per beam, eq. 8 per cell."""
-    beta, big_r, tol = model.beam_half_angle, model.max_range, model.tolerance
-    angles, ranges = angles[::model.group], ranges[::model.group]
-    for row in range(frame.height):
-        for col in range(frame.width):
-            dx = frame.origin_x + (col + 0.5) * frame.resolution - x
-            dy = frame.origin_y + (row + 0.5) * frame.resolution - y
-            r = math.sqrt(dx * dx + dy * dy)
-            bearing = 0.0
-            if r > 0:
-                bearing = (math.atan2(dy, dx) - yaw + math.pi) % (2 * math.pi) - math.pi
-            k = min(range(len(angles)), key=lambda i: abs(bearing - angles[i]))
-            s, alpha = ranges[k], abs(bearing - angles[k])
-            if not s >= 0 or alpha > beta:
-                continue
-            no_echo = s >= big_r
-            if r > (min(model.no_return_reach, big_r) if no_echo else min(s + tol, big_r)):
-                continue
-            if r * math.sin(alpha) > model.axis_halfwidth:
-                continue
-            if no_echo and model.no_return_neighbours and any(
-                    0 <= i < len(ranges) and not ranges[i] >= big_r for i in (k - 1, k + 1)):
-                continue
-            angular = 1.0 if model.on_axis else (beta - alpha) / beta
-            belief = ((big_r - r) / big_r + angular) / 2
-            p = belief * model.max_occupied if not no_echo and abs(r - s) <= tol else 1 - belief
-            p = min(p, 0.5) if no_echo else p
-            p = min(max(p, model.epsilon), 1 - model.epsilon)
-            prob[row][col] = eq8(prob[row][col], p)
 
 
 @pytest.mark.parametrize(("group", "beams", "jitter", "on_axis"), [

@@ -13,7 +13,7 @@ from analysis.lgm import LogOddsGrid
 from analysis.live.mapper import LiveMapper
 from analysis.live.tiles import TILE_CELLS, TiledLogOddsGrid
 from analysis.rebuild import BuildConfig, iter_build
-from analysis.sensor_model import ConeModel, LaserModel
+from analysis.sensor_model import ConeModel, LaserModel, Scan
 from dflog.errors import DflogError
 from dflog.recording import cdr
 from dflog.recording.follow import FollowedRecording
@@ -35,11 +35,11 @@ def test_a_tiled_grid_equals_the_fixed_grid_cell_by_cell() -> None:
         x, y, yaw = rng.uniform(-2, 2), rng.uniform(-1.5, 1.5), rng.uniform(-math.pi, math.pi)
         reading = rng.uniform(0.3, 2.5)
         for grid in (fixed, tiled):
-            grid.update_cone(x, y, yaw, reading, SONAR)
+            grid.add_reading(SONAR, x, y, yaw, reading)
         ranges = rng.uniform(0.5, 3.5, angles.size)
         ranges[::17] = np.inf
         for grid in (fixed, tiled):
-            grid.update_scan(x, y, yaw, angles, ranges, LASER)
+            grid.add_reading(LASER, x, y, yaw, Scan(angles, ranges))
     logodds, updates = tiled.dense(frame)
     assert np.array_equal(updates, fixed.updates)
     assert np.abs(logodds - fixed.logodds).max() <= 1e-9

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from analysis.lgm import LogOddsGrid
-from analysis.rebuild.config import BuildConfig, check_config, parse_no_return, region_one
-from analysis.sensor_model import ConeModel, LaserModel
+from analysis.rebuild.config import BuildConfig, check_config
+from analysis.sensor_model import ConeModel, LaserModel, parse_no_return, region_one
 from dflog.errors import ConfigError
 from dflog.world.blueprint import GridFrame
 

@@ -34,7 +34,7 @@ from analysis.rebuild.config import GRID_NAMES, BuildConfig, check_config
 from analysis.rebuild.feeds import LaserFeed, SonarFeed
 from analysis.rebuild.plan import Sensor, laser_sensor, sensor_mounts, sonar_sensors
 from analysis.rebuild.run import SCAN_COUNT_KEYS, derive_layers
-from analysis.sensor_model import ConeModel, LaserModel
+from analysis.sensor_model import ConeModel, LaserModel, Scan
 from analysis.sync import REASONS, PoseTrack
 from dflog.errors import DflogError
 from dflog.recording import cdr
@@ -284,11 +284,11 @@ def warm_up(config: BuildConfig | None = None) -> None:
     config = config or BuildConfig()
     res = config.resolution
     grid = TiledLogOddsGrid(0.0, 0.0, res)
-    grid.update_cone(0.0, 0.0, 0.0, 1.0, ConeModel(math.radians(15.0), 2.0, 2 * res))
+    grid.add_reading(ConeModel(math.radians(15.0), 2.0, 2 * res), 0.0, 0.0, 0.0, 1.0)
     beams = np.linspace(-1.0, 1.0, 64)
     for halfwidth in (res / 2.0, math.inf):  # the beam-axis kernel and the window kernel
-        grid.update_scan(0.0, 0.0, 0.0, beams, np.full(beams.size, 1.0),
-                         LaserModel(0.02, 2.0, 2 * res, axis_halfwidth=halfwidth))
+        grid.add_reading(LaserModel(0.02, 2.0, 2 * res, axis_halfwidth=halfwidth), 0.0, 0.0,
+                         0.0, Scan(beams, np.full(beams.size, 1.0)))
     frame = grid.bounds()
     layer = grid.layer(frame)
     derive_layers(layer, layer, config, check_config(config), GRID_NAMES)

@@ -18,19 +18,22 @@ has the same cells, so ``dense(frame)`` of the live grid equals its LGM cell by 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from analysis.lgm import LogOddsGrid, probability
-from analysis.sensor_model import ConeModel, LaserModel
 from dflog.world.blueprint import GridFrame
+
+if TYPE_CHECKING:
+    from analysis.sensor_model import SensorModel
 
 TILE_CELLS = 64  # 64 x 64 cells: 3.2 m square at 5 cm, 48 KiB of log-odds and counts
 
 
 class TiledLogOddsGrid:
-    """One sensor's LGM on tiles of ``TILE_CELLS`` cells a side; ``update_cone`` and
-    ``update_scan`` take what ``LogOddsGrid``'s take (the build's feeds drive either)."""
+    """One sensor's LGM on tiles of ``TILE_CELLS`` cells a side; ``add_reading`` takes what
+    ``LogOddsGrid.add_reading`` takes (the build's feeds drive either)."""
 
     def __init__(self, anchor_x: float, anchor_y: float, resolution: float,
                  clamp: tuple[float, float] | None = None) -> None:
@@ -45,18 +48,12 @@ class TiledLogOddsGrid:
         """Memory held by the tiles."""
         return sum(lo.nbytes + n.nbytes for lo, n in self.tiles.values())
 
-    def update_cone(self, x: float, y: float, yaw: float, range_m: float,
-                    model: ConeModel) -> None:
-        """One sonar reading (``LogOddsGrid.update_cone``)."""
+    def add_reading(self, model: SensorModel, x: float, y: float, yaw: float,
+                    reading: Any) -> None:
+        """One reading (``LogOddsGrid.add_reading``), on the window of tiles within the model's
+        maximum range."""
         window, tiles = self._gather(x, y, model.max_range)
-        window.update_cone(x, y, yaw, range_m, model)
-        self._scatter(window, tiles)
-
-    def update_scan(self, x: float, y: float, yaw: float, angles: np.ndarray,
-                    ranges: np.ndarray, model: LaserModel) -> None:
-        """One laser scan (``LogOddsGrid.update_scan``)."""
-        window, tiles = self._gather(x, y, model.max_range)
-        window.update_scan(x, y, yaw, angles, ranges, model)
+        model.update(window, x, y, yaw, reading)
         self._scatter(window, tiles)
 
     def _gather(self, x: float, y: float, reach: float,

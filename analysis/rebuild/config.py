@@ -9,14 +9,17 @@ from typing import TYPE_CHECKING, Any
 from analysis.options import (
     BASELINES,
     DEFAULT_FUSION,
+    DEFAULT_LASER_MODEL,
     DEFAULT_PRESET,
+    DEFAULT_SONAR_MODEL,
     FUSION_RULES,
     LASER_TRUST,
     REGION_TWO,
     SONAR_TRUST,
     ConventionalParams,
 )
-from dflog.errors import ConfigError, DflogError
+from analysis.sensor_model import model_kind, parse_no_return
+from dflog.errors import ConfigError
 
 if TYPE_CHECKING:
     from analysis.filters import FilterPreset
@@ -32,50 +35,8 @@ DEFAULT_BASELINE = "common-threshold"
 BASELINE_GRIDS = {"common_threshold": "common-threshold", "laser_confirmed": "laser-confirmed"}
 REPORT_GRIDS = (*GRID_NAMES, *BASELINE_GRIDS)
 LASER_FOOTPRINTS = ("axis", "wedge")
-# Region I half-widths of the sensors themselves (m): the MaxSonar's 1-inch steps and the
-# echo's spread over a 0.1 m band; the Hokuyo UBG-04LX's +-1% of the range beyond 1 m (3 cm at
-# a typical 3 m). The build never uses less than half a cell's diagonal (``region_one``).
-SONAR_TOLERANCE_M = 0.1
-LASER_TOLERANCE_M = 0.03
 # The grid covers the mapped end points with this many cells to spare (``extent`` rule).
 EXTENT_MARGIN_CELLS = 2
-
-
-@dataclass(frozen=True)
-class NoReturnPolicy:
-    """What a reading with no echo does: clear (free evidence only) up to ``reach`` metres
-    (inf: the sensor's maximum range, 0: touch nothing), for ``neighbours`` only when both
-    neighbouring laser beams had no return either. Never occupied evidence."""
-
-    reach: float
-    neighbours: bool = False
-
-
-def parse_no_return(text: str, key: str, laser: bool) -> NoReturnPolicy:
-    """``ignore``, ``clear:D`` or (laser only) ``clear-if-neighbours:D``, D in metres or ``R``
-    (the sensor's maximum range); ConfigError naming ``key`` otherwise."""
-    kinds = ("clear", "clear-if-neighbours") if laser else ("clear",)
-    expected = ("ignore, " + ", ".join(f"{k}:D" for k in kinds)
-                + " (D in metres > 0, or R for the maximum range)")
-    if text == "ignore":
-        return NoReturnPolicy(0.0)
-    kind, _, distance = str(text).partition(":")
-    try:
-        reach = math.inf if distance == "R" else float(distance)
-    except ValueError:
-        reach = math.nan
-    if kind not in kinds or not (reach > 0):
-        raise ConfigError(f"build config: {key} {text!r}, expected {expected}")
-    return NoReturnPolicy(reach, kind == "clear-if-neighbours")
-
-
-def region_one(tolerance: float | None, physical: float, resolution: float) -> float:
-    """The Region I half-width (m) a build uses: ``tolerance`` when given, else the sensor's
-    own value or half a cell's diagonal, whichever is larger: the cell holding the end point
-    then always gets Region I, wherever in the cell the end point falls."""
-    if tolerance is not None:
-        return tolerance
-    return max(physical, resolution * math.sqrt(0.5))
 
 
 @dataclass(frozen=True)
@@ -89,6 +50,9 @@ class BuildConfig:
     - ``filter_preset``: dedicated filter preset name or .toml path (eq. 10, 11).
     - ``fusion``: how the filtered LGMs are fused, one of ``analysis.fusion.FUSION_RULES``.
     - ``conventional``: parameters of the reconstructed thresholding baseline (eq. 1).
+    - ``sonar_model``, ``laser_model``: each sensor's model by name, one of
+      ``analysis.sensor_model.model_names(sensor)`` (``cone``: Murphy's cone, eq. 2-5;
+      ``beam``: that cone per laser beam); the keys below configure these two.
     - ``sonar_tolerance``, ``laser_tolerance``: Region I half-width (m) of eq. 2-5; None = the
       sensor's own (``SONAR_TOLERANCE_M``, ``LASER_TOLERANCE_M``) or half a cell's diagonal,
       whichever is larger (``region_one``).
@@ -127,6 +91,8 @@ class BuildConfig:
     filter_preset: str = DEFAULT_PRESET
     fusion: str = DEFAULT_FUSION
     conventional: ConventionalParams = field(default_factory=ConventionalParams)
+    sonar_model: str = DEFAULT_SONAR_MODEL
+    laser_model: str = DEFAULT_LASER_MODEL
     sonar_tolerance: float | None = None
     laser_tolerance: float | None = None
     sonar_no_echo: str = "ignore"
@@ -154,70 +120,94 @@ class BuildConfig:
         return asdict(self)
 
 
+def _fail(key: str, value: object, expected: str) -> ConfigError:
+    return ConfigError(f"build config: {key} {value!r}, expected {expected}")
+
+
 def check_config(config: BuildConfig) -> FilterPreset:
     """Refuse an impossible configuration (DflogError naming the key); returns the preset."""
-    def fail(key: str, value: object, expected: str) -> DflogError:
-        return ConfigError(f"build config: {key} {value!r}, expected {expected}")
+    _check_grid(config)
+    _check_models(config)
+    _check_laser(config)
+    _check_combination(config)
+    from analysis.filters import load_preset
 
+    return load_preset(config.filter_preset)
+
+
+def _check_grid(config: BuildConfig) -> None:
+    """The grid and its time: resolution, snapshot, extent, pose gap, clamp."""
     if not (math.isfinite(config.resolution) and config.resolution > 0):
-        raise fail("resolution", config.resolution, "a positive cell size in metres")
-    if config.fusion not in FUSION_RULES:
-        raise fail("fusion", config.fusion, f"one of {', '.join(FUSION_RULES)}")
+        raise _fail("resolution", config.resolution, "a positive cell size in metres")
     snapshot = config.snapshot
     if isinstance(snapshot, str):
         if snapshot not in SNAPSHOT_MODES:
-            raise fail("snapshot", snapshot, f"one of {', '.join(SNAPSHOT_MODES)} or seconds")
+            raise _fail("snapshot", snapshot, f"one of {', '.join(SNAPSHOT_MODES)} or seconds")
     elif isinstance(snapshot, bool) or not (math.isfinite(snapshot) and snapshot > 0):
-        raise fail("snapshot period", snapshot, "a positive number of seconds")
+        raise _fail("snapshot period", snapshot, "a positive number of seconds")
     if config.extent is not None:
         x_min, y_min, x_max, y_max = config.extent
         if not (all(math.isfinite(v) for v in config.extent) and x_min < x_max
                 and y_min < y_max):
-            raise fail("extent", config.extent,
-                       "finite (x_min, y_min, x_max, y_max) with x_min < x_max, y_min < y_max")
+            raise _fail("extent", config.extent,
+                        "finite (x_min, y_min, x_max, y_max) with x_min < x_max, y_min < y_max")
     if config.max_pose_gap is not None and not config.max_pose_gap > 0:
-        raise fail("max_pose_gap", config.max_pose_gap, "a positive number of seconds")
+        raise _fail("max_pose_gap", config.max_pose_gap, "a positive number of seconds")
     if config.clamp is not None and not 0.0 < config.clamp[0] < 0.5 < config.clamp[1] < 1.0:
-        raise fail("clamp", config.clamp, "(p_min, p_max) with 0 < p_min < 0.5 < p_max < 1")
+        raise _fail("clamp", config.clamp, "(p_min, p_max) with 0 < p_min < 0.5 < p_max < 1")
+    cap = config.readings_per_pose
+    if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
+        raise _fail("readings_per_pose", cap, "an integer >= 1, or None")
+
+
+def _check_models(config: BuildConfig) -> None:
+    """The sensor models by name and the keys of the cone model shared by both sensors."""
+    model_kind("sonar", config.sonar_model)
+    model_kind("laser", config.laser_model)
     for key in ("sonar_tolerance", "laser_tolerance"):
         value = getattr(config, key)
         if value is not None and not (math.isfinite(value) and value >= 0):
-            raise fail(key, value, "a tolerance >= 0 in metres, or None")
+            raise _fail(key, value, "a tolerance >= 0 in metres, or None")
     parse_no_return(config.sonar_no_echo, "sonar_no_echo", laser=False)
     parse_no_return(config.laser_no_return, "laser_no_return", laser=True)
     if config.sonar_region_two not in REGION_TWO:
-        raise fail("sonar_region_two", config.sonar_region_two, f"one of {', '.join(REGION_TWO)}")
-    if config.laser_footprint not in LASER_FOOTPRINTS:
-        raise fail("laser_footprint", config.laser_footprint,
-                   f"one of {', '.join(LASER_FOOTPRINTS)}")
+        raise _fail("sonar_region_two", config.sonar_region_two,
+                    f"one of {', '.join(REGION_TWO)}")
     beta = config.sonar_beam_half_angle
     if beta is not None and not 0.0 < beta < math.pi / 2:
-        raise fail("sonar_beam_half_angle", beta, "radians in (0, pi/2)")
-    cap = config.readings_per_pose
-    if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
-        raise fail("readings_per_pose", cap, "an integer >= 1, or None")
+        raise _fail("sonar_beam_half_angle", beta, "radians in (0, pi/2)")
     if not 0.0 < config.max_occupied <= 1.0:
-        raise fail("max_occupied", config.max_occupied, "a probability in (0, 1]")
+        raise _fail("max_occupied", config.max_occupied, "a probability in (0, 1]")
+
+
+def _check_laser(config: BuildConfig) -> None:
+    """The laser's footprint, grouping and beam cone."""
+    if config.laser_footprint not in LASER_FOOTPRINTS:
+        raise _fail("laser_footprint", config.laser_footprint,
+                    f"one of {', '.join(LASER_FOOTPRINTS)}")
     if isinstance(config.laser_group, bool) or not (isinstance(config.laser_group, int)
                                                     and config.laser_group >= 1):
-        raise fail("laser_group", config.laser_group, "an integer >= 1")
+        raise _fail("laser_group", config.laser_group, "an integer >= 1")
     half_angle = config.laser_beam_half_angle
     if half_angle is not None and not 0.0 < half_angle < math.pi / 2:
-        raise fail("laser_beam_half_angle", half_angle, "radians in (0, pi/2)")
+        raise _fail("laser_beam_half_angle", half_angle, "radians in (0, pi/2)")
+
+
+def _check_combination(config: BuildConfig) -> None:
+    """How the LGMs become the other maps: fusion, trust bounds, the conventional baseline."""
+    if config.fusion not in FUSION_RULES:
+        raise _fail("fusion", config.fusion, f"one of {', '.join(FUSION_RULES)}")
     if not isinstance(config.conventional, ConventionalParams):
-        raise fail("conventional", config.conventional, "a ConventionalParams")
+        raise _fail("conventional", config.conventional, "a ConventionalParams")
     if config.conventional_baseline not in BASELINES:
-        raise fail("conventional_baseline", config.conventional_baseline,
-                   f"one of {', '.join(BASELINES)}")
+        raise _fail("conventional_baseline", config.conventional_baseline,
+                    f"one of {', '.join(BASELINES)}")
     for key in ("sonar_trust", "laser_trust"):
         bounds = getattr(config, key)
         if not (isinstance(bounds, tuple | list) and len(bounds) == 2
                 and all(isinstance(v, int | float) and not isinstance(v, bool) for v in bounds)
                 and 0.0 < bounds[0] < 0.5 < bounds[1] < 1.0):
-            raise fail(key, bounds, "(low, high) with 0 < low < 0.5 < high < 1")
-    from analysis.filters import load_preset
-
-    return load_preset(config.filter_preset)
+            raise _fail(key, bounds, "(low, high) with 0 < low < 0.5 < high < 1")
 
 
 # The defaults before the real-data study (docs/real-data.md), kept by name. One difference is

@@ -14,6 +14,7 @@ import numpy as np
 
 from analysis.lgm import LogOddsGrid
 from analysis.rebuild.plan import BuildPlan, Sensor
+from analysis.sensor_model import Scan
 from analysis.sync import (
     INVALID,
     MAPPED_CODES,
@@ -96,8 +97,8 @@ class SonarFeed:
             self.next_row += 1
             if self.mapped[row]:
                 yield int(self.stamp_ns[row]), partial(
-                    self.lgm.update_cone, self.x[row], self.y[row], self.yaw[row],
-                    self.range_m[row], self.sensors[self.which[row]].model)
+                    self.lgm.add_reading, self.sensors[self.which[row]].model, self.x[row],
+                    self.y[row], self.yaw[row], self.range_m[row])
 
 
 class LaserFeed:
@@ -162,5 +163,5 @@ class LaserFeed:
     def updater(self, j: int) -> Callable[[], None]:
         """The update of placed scan ``j``, from the mid-sweep sensor pose."""
         row = self.rows[j]
-        return partial(self.lgm.update_scan, self.x[j], self.y[j], self.yaw[j], self.angles[row],
-                       self.ranges[row], self.sensor.model)
+        return partial(self.lgm.add_reading, self.sensor.model, self.x[j], self.y[j],
+                       self.yaw[j], Scan(self.angles[row], self.ranges[row]))

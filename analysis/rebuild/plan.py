@@ -15,16 +15,8 @@ import numpy as np
 import polars as pl
 
 from analysis.filters import FilterPreset
-from analysis.rebuild.config import (
-    EXTENT_MARGIN_CELLS,
-    LASER_TOLERANCE_M,
-    SONAR_TOLERANCE_M,
-    BuildConfig,
-    check_config,
-    parse_no_return,
-    region_one,
-)
-from analysis.sensor_model import ConeModel, LaserModel
+from analysis.rebuild.config import EXTENT_MARGIN_CELLS, BuildConfig, check_config
+from analysis.sensor_model import SensorModel, SensorSetup, model_kind
 from analysis.sync import ECHO, NO_ECHO, PLACED, PoseTrack, classify_ranges
 from dflog.errors import DflogError, RecordingError
 from dflog.recording.contract import (
@@ -66,7 +58,7 @@ class Sensor:
     mount_yaw: float
     min_range: float
     max_range: float
-    model: ConeModel | LaserModel | None
+    model: SensorModel | None
 
 
 @dataclass(frozen=True)
@@ -221,29 +213,25 @@ def sensor_mounts(static: list[TransformStamped],
 def sonar_sensors(rec: Recording, table: pl.DataFrame | None,
                    mounts: dict[str, tuple[float, float, float]],
                    config: BuildConfig) -> dict[str, Sensor]:
-    """Sonar frame -> sensor, for the frames with a mount. Cone half-angle and ranges come from
-    the rig, else from the frame's first reading (field_of_view = 2 beta)."""
+    """Sonar frame -> sensor, for the frames with a mount, with the configured model
+    (``sonar_model``). Cone half-angle and ranges come from the rig, else from the frame's
+    first reading (field_of_view = 2 beta)."""
     if table is None:
         return {}
     specs = {s.frame_id: s for s in rec.rig.sonars} if rec.rig else {}
+    make = model_kind("sonar", config.sonar_model).make
     sensors = {}
     for row in table.group_by("frame_id", maintain_order=True).first().iter_rows(named=True):
         frame_id = row["frame_id"]
         if frame_id not in mounts:
             continue
         spec = specs.get(frame_id)
-        beta = config.sonar_beam_half_angle or (spec.beta if spec
-                                                else row["field_of_view"] / 2.0)
         min_range = spec.min_range if spec else row["min_range"]
         max_range = spec.max_range if spec else row["max_range"]
+        setup = SensorSetup(frame_id, float(max_range),
+                            half_angle=float(spec.beta if spec else row["field_of_view"] / 2.0))
         try:
-            model = ConeModel(float(beta), float(max_range),
-                              region_one(config.sonar_tolerance, SONAR_TOLERANCE_M,
-                                         config.resolution),
-                              config.max_occupied,
-                              no_echo_reach=parse_no_return(config.sonar_no_echo,
-                                                            "sonar_no_echo", laser=False).reach,
-                              region_two=config.sonar_region_two)
+            model = make(config, setup)
         except DflogError as error:
             raise RecordingError(f"{rec.path.name}: sonar frame {frame_id!r}: {error}") from None
         sensors[frame_id] = Sensor(*mounts[frame_id], float(min_range), float(max_range),
@@ -254,7 +242,8 @@ def sonar_sensors(rec: Recording, table: pl.DataFrame | None,
 def laser_sensor(rec: Recording, first_scan: LaserScans | None,
                   mounts: dict[str, tuple[float, float, float]],
                   config: BuildConfig) -> Sensor | None:
-    """The laser, when its frame has a mount: ranges from the rig, else from the scans."""
+    """The laser, when its frame has a mount, with the configured model (``laser_model``):
+    ranges from the rig, else from the scans."""
     if first_scan is None or first_scan.frame_id not in mounts:
         return None
     where = (f"{rec.path.name}: laser scans of frame {first_scan.frame_id!r} from stamp "
@@ -268,19 +257,10 @@ def laser_sensor(rec: Recording, first_scan: LaserScans | None,
         rec.rig.laser.frame_id == first_scan.frame_id) else None
     min_range = spec.min_range if spec else first_scan.range_min
     max_range = spec.max_range if spec else first_scan.range_max
-    policy = parse_no_return(config.laser_no_return, "laser_no_return", laser=True)
-    tolerance = region_one(config.laser_tolerance, LASER_TOLERANCE_M, config.resolution)
-    extras = {"on_axis": config.laser_on_axis, "no_return_reach": policy.reach,
-              "no_return_neighbours": policy.neighbours,
-              "axis_halfwidth": (config.resolution / 2.0 if config.laser_footprint == "axis"
-                                 else math.inf)}
+    setup = SensorSetup(first_scan.frame_id, float(max_range),
+                        angle_increment=float(increment))
     try:
-        if config.laser_beam_half_angle is None:
-            model = LaserModel.for_scan(increment, float(max_range), tolerance,
-                                        config.laser_group, config.max_occupied, **extras)
-        else:
-            model = LaserModel(config.laser_beam_half_angle, float(max_range), tolerance,
-                               config.max_occupied, config.laser_group, **extras)
+        model = model_kind("laser", config.laser_model).make(config, setup)
     except DflogError as error:
         raise type(error)(f"{where}: {error}") from None
     return Sensor(*mounts[first_scan.frame_id], float(min_range), float(max_range), model)
@@ -305,13 +285,14 @@ def _grid_frame(rec: Recording, track: PoseTrack, config: BuildConfig,
                          math.floor(y_min / res + 1e-9) * res, x_max, y_max, res)
 
 
-def _reach(ranges: np.ndarray, sensor: Sensor, reach_no_echo: float) -> np.ndarray:
-    """How far each reading maps (m): an echo to s + tolerance, a no echo as its policy says,
-    anything refused (invalid, too close) 0."""
+def _reach(ranges: np.ndarray, sensor: Sensor) -> np.ndarray:
+    """How far each reading maps (m): as its model says (``SensorModel.reach``) for an echo
+    or a no echo, 0 for anything refused (invalid, too close)."""
     codes = classify_ranges(ranges, sensor.min_range, sensor.max_range)
-    tolerance = sensor.model.tolerance
-    return np.where(codes == ECHO, np.minimum(ranges + tolerance, sensor.max_range),
-                    np.where(codes == NO_ECHO, min(reach_no_echo, sensor.max_range), 0.0))
+    assert sensor.model is not None  # only mounted sensors are mapped
+    # a no echo is sent as +inf, as the feeds send it, so that the model's own test agrees
+    sent = np.where(codes == NO_ECHO, np.inf, ranges)
+    return np.where((codes == ECHO) | (codes == NO_ECHO), sensor.model.reach(sent), 0.0)
 
 
 def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
@@ -339,8 +320,7 @@ def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
                 continue
             x, y, yaw = compose_arrays(placed.x[keep], placed.y[keep], placed.theta[keep],
                                        sensor.mount_x, sensor.mount_y, sensor.mount_yaw)
-            reach = _reach(scans.ranges[keep].astype(np.float64), sensor,
-                           sensor.model.no_return_reach)
+            reach = _reach(scans.ranges[keep].astype(np.float64), sensor)
             heading = yaw[:, None] + scans.angles()[None, :]
             include(x, y)
             include(x[:, None] + reach * np.cos(heading), y[:, None] + reach * np.sin(heading))
@@ -354,7 +334,7 @@ def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
             keep = placed.status == PLACED
             x, y, _ = compose_arrays(placed.x[keep], placed.y[keep], placed.theta[keep],
                                      sensor.mount_x, sensor.mount_y, sensor.mount_yaw)
-            reach = _reach(ranges[rows][keep], sensor, sensor.model.no_echo_reach)
+            reach = _reach(ranges[rows][keep], sensor)
             include(x - reach, y - reach)
             include(x + reach, y + reach)
     return (bounds[0], bounds[1], bounds[2], bounds[3])

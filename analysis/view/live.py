@@ -345,7 +345,7 @@ class LiveView:
             if sensor.model is None or not drawn.any():
                 continue
             strips = log_raw.cone_strips(feed.x[rows], feed.y[rows], feed.yaw[rows],
-                                         np.full(rows.sum(), sensor.model.beta), shown)
+                                         np.full(rows.sum(), sensor.model.half_angle), shown)
             stream.send_columns(sonar_cone(name), indexes=clock.columns(stamps),
                                 columns=rr.LineStrips2D.columns(strips=list(strips[drawn]))
                                 .partition(drawn.astype(np.int64)))

@@ -22,6 +22,17 @@ from analysis import (
     open_recording,
 )
 from analysis.rebuild import BuildPlan, plan_build
+from analysis.sensor_model import (
+    ConeModel,
+    LaserModel,
+    ModelKind,
+    SensorModel,
+    SensorSetup,
+    cone_from_config,
+    model_kind,
+    model_names,
+    register_model,
+)
 from analysis.view import DEFAULT_PERIOD_S, ViewReport, write_view
 from dflog.recording.reader import ChannelInfo, Recording
 
@@ -45,3 +56,15 @@ def notebook(path: Path) -> None:
     assert_type(plan_build(rec, config), BuildPlan)
     assert_type(write_view(path, path.with_suffix(".rrd"), force=True), ViewReport)
     assert_type(DEFAULT_PERIOD_S, float)
+
+
+def sensor_models(config: BuildConfig) -> None:
+    """The shipped models satisfy the protocol every registered model follows."""
+    setup = SensorSetup("sonar_0", 6.45, half_angle=0.26)
+    cone: SensorModel = assert_type(cone_from_config(config, setup), ConeModel)
+    beam: SensorModel = LaserModel.for_scan(0.006, 5.6, 0.03)
+    kind = assert_type(model_kind("sonar", config.sonar_model), ModelKind)
+    assert_type(kind.make(config, setup), SensorModel)
+    assert_type(register_model(kind), ModelKind)
+    assert_type(model_names("laser"), tuple[str, ...])
+    assert_type((cone.max_range, beam.half_angle), tuple[float, float])
