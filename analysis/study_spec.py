@@ -37,20 +37,20 @@ The spec (TOML; paths are relative to the spec's folder; docs/study.md has every
     primary = true                            # declared before the results (not adjusted)
 
 An unknown key, configuration, grid, metric or room, or a configuration ``check_config``
-refuses, is a DflogError naming the file and the key.
+refuses, is a DflogError naming the file and the key; a build key is checked by name and type
+as a BUILD.toml's is, in the same words (``analysis.rebuild.config_file.check_build_table``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from analysis.metrics import metric_names
-from analysis.options import ConventionalParams
 from analysis.rebuild import REPORT_GRIDS, BuildConfig, check_config
+from analysis.rebuild.config_file import check_build_table
 from analysis.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
 from dflog.errors import DflogError
 from dflog.world.environments import shipped_environments
@@ -66,7 +66,7 @@ DEFAULT_METRICS = ("boundary_f_k1", "f1", "chamfer_m", "brier_clamped", "match_b
 WALL_CONVENTIONS = ("drawn", "faces")
 GENERATED_PREFIX = "random:"
 DEFAULT_GRID = "fused"
-CONFIG_KEYS = tuple(f.name for f in dataclasses.fields(BuildConfig))
+CONFIGURATION_KEYS = ("name", "grid")  # a configuration's own keys, besides BuildConfig's
 # Keys that change only what is derived from the LGMs, not the LGMs themselves.
 POST_LGM_KEYS = frozenset({"filter_preset", "fusion", "conventional", "conventional_baseline",
                            "sonar_trust", "laser_trust"})
@@ -214,15 +214,15 @@ class _SpecReader:
         """[base] and [[configuration]]: each configuration's whole, checked build options."""
         fail = self.fail
         given_base = {k: v for k, v in base.items() if k not in FIXED_KEYS}
-        shared = {**given_base, **dict(_config_options(
-            self.check_keys(data.get("base", {}), CONFIG_KEYS, "[base]"), "[base]", fail))}
+        shared = {**given_base, **self.build_options(data.get("base", {}), "[base]")}
         tables = data.get("configuration", [])
         if not (isinstance(tables, list) and tables):
             raise fail("[[configuration]]", "expected at least one configuration table")
         configurations: list[Configuration] = []
         for index, table in enumerate(tables):
             where = f"configuration[{index}]"
-            self.check_keys(table, {"name", "grid", *CONFIG_KEYS}, where)
+            if not isinstance(table, dict):
+                raise fail(where, "expected a table")
             config_name = table.get("name")
             if not isinstance(config_name, str) or not config_name:
                 raise fail(f"{where} name", f"{config_name!r}, expected a non-empty string")
@@ -233,18 +233,25 @@ class _SpecReader:
             if grid not in REPORT_GRIDS:
                 raise fail(f"{where} grid",
                            f"{grid!r}, expected one of {', '.join(REPORT_GRIDS)}")
-            own = _config_options({k: v for k, v in table.items() if k not in ("name", "grid")},
-                                  where, fail)
-            options = {**shared, **dict(own), **FIXED_KEYS}
+            options = {**shared, **self.build_options(table, where, CONFIGURATION_KEYS),
+                       **FIXED_KEYS}
             try:
                 check_config(BuildConfig(**options))
             except DflogError as error:
                 raise fail(where, str(error)) from None
-            except (TypeError, ValueError, IndexError) as error:
-                raise fail(where, f"a key of the wrong type ({error})") from None
             configurations.append(Configuration(config_name, grid,
                                                 tuple(sorted(options.items()))))
         return tuple(configurations)
+
+    def build_options(self, table: object, where: str,
+                      other_keys: tuple[str, ...] = ()) -> dict[str, Any]:
+        """A table's BuildConfig keyword arguments, checked by name and type as a BUILD.toml's
+        are (``check_build_table``); the study fixes ``FIXED_KEYS`` itself."""
+        for key in FIXED_KEYS:
+            if isinstance(table, dict) and key in table:
+                raise self.fail(f"{where} {key}", f"a study scores the final maps ({key} = "
+                                                  f"{FIXED_KEYS[key]!r}); remove the key")
+        return check_build_table(table, self.source, where, other_keys, DflogError)
 
     def recordings(self, table: object, folder: Path,
                    ) -> tuple[tuple[str, ...], tuple[str, ...], tuple[int, ...], int,
@@ -356,30 +363,3 @@ def _evaluation(table: object, check_keys: Any, fail: Any) -> Evaluation:
         sweep_clamps=tuple(dict.fromkeys(clamp(c, "[evaluation] sweep clamp") for c in clamps)),
         sweep_walls=tuple(dict.fromkeys(walls(w, "[evaluation] sweep walls")
                                         for w in wall_sweep)))
-
-
-def _config_options(table: dict[str, Any], where: str, fail: Any) -> Options:
-    """BuildConfig keyword arguments from TOML values: arrays become tuples, the
-    ``conventional`` table a ConventionalParams."""
-    options: dict[str, Any] = {}
-    for key, value in table.items():
-        if key in FIXED_KEYS:
-            raise fail(f"{where} {key}", f"a study scores the final maps ({key} = "
-                                         f"{FIXED_KEYS[key]!r}); remove the key")
-        if key == "conventional":
-            if not isinstance(value, dict):
-                raise fail(f"{where} conventional", "expected a table of t_occ, t_free, "
-                                                    "neighbourhood, output")
-            allowed = {f.name for f in dataclasses.fields(ConventionalParams)}
-            unknown = sorted(set(value) - allowed)
-            if unknown:
-                raise fail(f"{where} conventional", f"unknown key {unknown[0]!r}, expected one "
-                                                    f"of {', '.join(sorted(allowed))}")
-            try:
-                value = ConventionalParams(**value)
-            except DflogError as error:
-                raise fail(f"{where} conventional", str(error)) from None
-        elif isinstance(value, list):
-            value = tuple(value)
-        options[key] = value
-    return tuple(sorted(options.items()))

@@ -96,6 +96,7 @@ def test_flags_override_the_file_on_every_command(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("text", "message"), [
     ("resolutoin = 0.1", r"resolutoin: unknown key \(expected one of: resolution,"),
+    ('"a\\nb" = 0.1', r'"a\\nb": unknown key'),  # a quoted key is named quoted, on one line
     ('resolution = "fine"', r"resolution: expected a finite number, got 'fine'"),
     ("extent = [0, 0, 1]", r"extent: expected a list of 4 numbers, got \[0, 0, 1\]"),
     ("laser_deskew = 1", r"laser_deskew: expected true or false, got 1"),

@@ -8,11 +8,12 @@ import numpy as np
 import polars as pl
 import pytest
 
+from analysis.rebuild.config_file import load_build_options
 from analysis.stats import bootstrap_interval, paired_difference
 from analysis.study import plan_jobs
 from analysis.study_spec import parse_spec
 from dflog.app.cli import main
-from dflog.errors import DflogError
+from dflog.errors import ConfigError, DflogError
 
 REPO = Path(__file__).resolve().parents[1]
 ENV1 = REPO / "recordings" / "env1" / "env1.mcap"
@@ -66,12 +67,19 @@ def with_change(path: tuple[object, ...], value: object) -> dict:
 
 @pytest.mark.parametrize(("path", "value", "message"), [
     (("colour",), "red", r"the spec: unknown key 'colour'"),
-    (("configuration", 0, "fusoin"), "max", r"configuration\[0\]: unknown key 'fusoin'"),
+    (("configuration", 0, "fusoin"), "max",
+     r"configuration 'df' fusoin: unknown key \(expected one of: name, grid, resolution,"),
+    (("configuration", 0, "resolution"), "fine",
+     r"configuration 'df' resolution: expected a finite number, got 'fine'"),
+    (("base",), {"extent": [0, 0, 1]},
+     r"\[base\] extent: expected a list of 4 numbers, got \[0, 0, 1\]"),
+    (("base",), 3, r"\[base\]: expected a table, got 3"),
+    (("configuration", 1), "ct", r"configuration\[1\]: expected a table"),
     (("configuration", 0, "fusion"), "mean",
      r"configuration 'df': build config: fusion 'mean', expected one of"),
     (("configuration", 1, "grid"), "stepan", r"configuration 'ct' grid: 'stepan', expected"),
     (("configuration", 1, "conventional"), {"t_occ": 0.6, "k": 3},
-     r"configuration 'ct' conventional: unknown key 'k'"),
+     r"configuration 'ct' conventional.k: unknown key \(expected one of: t_occ,"),
     (("configuration", 0, "snapshot"), "station",
      r"configuration 'df' snapshot: a study scores"),
     (("configuration", 1, "name"), "df", r"configuration 'df': named twice"),
@@ -105,8 +113,27 @@ def test_the_command_refuses_a_bad_spec_before_anything_is_built(
                     '[recordings]\nrooms = ["env1"]\n')
     out = tmp_path / "out"
     assert main(["study", str(spec), "--out", str(out)]) == 2
-    assert "configuration[0]: unknown key 'fusoin'" in capsys.readouterr().err
+    assert "configuration 'a' fusoin: unknown key" in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("table", "key", "value", "toml"), [
+    ("[base]", "resolutoin", 0.1, "resolutoin = 0.1"),
+    ("configuration 'df'", "laser_group", 1.5, "laser_group = 1.5"),
+    ("configuration 'df'", "conventional", {"t_occ": "high"}, "[conventional]\nt_occ = 'high'"),
+])
+def test_a_bad_build_key_is_worded_alike_in_a_spec_and_a_build_toml(
+        tmp_path: Path, table: str, key: str, value: object, toml: str) -> None:
+    build_toml = tmp_path / "BUILD.toml"
+    build_toml.write_text(toml)
+    with pytest.raises(ConfigError) as from_file:
+        load_build_options(build_toml)
+    spec = with_change(("base",), {key: value}) if table == "[base]" \
+        else with_change(("configuration", 0, key), value)
+    with pytest.raises(DflogError) as from_spec:
+        parse_spec(spec, "spec.toml")
+    file_says = str(from_file.value).removeprefix(f"{build_toml}: ")
+    assert str(from_spec.value) == f"spec.toml: {table} {file_says}"
 
 
 def test_the_evaluation_and_the_generated_rooms_are_read_as_written() -> None:
