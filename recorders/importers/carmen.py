@@ -55,19 +55,14 @@ import numpy as np
 
 from dflog.errors import DflogError
 from dflog.recording import contract
-from dflog.recording.messages import INFO, ULTRASOUND, LaserScan, Message, PoseStamped, Range
+from dflog.recording.messages import ULTRASOUND, LaserScan, Message, PoseStamped, Range
 from dflog.recording.selection import EVERY_TOPIC, WHOLE_LOG, TopicFilter, WindowRequest
 from dflog.recording.transforms import pose_transform, static_transforms
-from dflog.recording.writer import (
-    IMPORTED_CHUNK_BYTES,
-    IMPORTED_CHUNK_SPAN_NS,
-    RecordingWriter,
-)
 from dflog.world.files import check_regular
-from dflog.world.output_files import output_file
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import between, compose, inverse
 from recorders.importers import ImportSelection, ImportSummary
+from recorders.importers.output import imported_recording
 
 DEFAULT_MAX_RANGE_M = 50.0  # SICK logs: 50 m or more (81.83 in Intel's) means no return
 DEFAULT_FOV_DEG = 180.0
@@ -603,23 +598,13 @@ def import_carmen(log_path: str | os.PathLike[str], out_path: str | os.PathLike[
                                  str(log_path))
     session = {"environment": _log_name(log_path), "source": "carmen",
                "source_file": log_path.name, "poses": poses}
-    with output_file(out_path, force) as partial, \
-            RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
-                            chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
-                            chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
-        rear = tuple((laser.frame_id, Mount(*laser.mount)) for laser in lasers
-                     if laser.topic == REAR_SCAN_TOPIC)
-        if selection.keeps(contract.TF_STATIC, start_ns):
-            writer.write(contract.TF_STATIC, static_transforms(rig, start_ns, rear), start_ns)
-            summary.written[contract.TF_STATIC] += 1
-        for note in summary.notes:
-            if selection.keeps(contract.EVENTS, start_ns):
-                writer.event(start_ns, INFO, contract.IMPORT_EVENT, note)
-                summary.written[contract.EVENTS] += 1
+    rear = tuple((laser.frame_id, Mount(*laser.mount)) for laser in lasers
+                 if laser.topic == REAR_SCAN_TOPIC)
+    with imported_recording(out_path, force, session, rig,
+                            static_transforms(rig, start_ns, rear), start_ns, selection,
+                            summary) as writer:
         for topic, message, time_ns in itertools.chain([first], rest):
             writer.write(topic, message, time_ns)
-            summary.written[topic] += 1
-        writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
 
 

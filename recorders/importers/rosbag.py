@@ -76,7 +76,6 @@ from dflog.errors import DflogError
 from dflog.recording import contract
 from dflog.recording.mcap_layout import MAGIC, check_magic
 from dflog.recording.messages import (
-    INFO,
     ULTRASOUND,
     LaserScan,
     Log,
@@ -97,13 +96,7 @@ from dflog.recording.selection import (
     WindowRequest,
 )
 from dflog.recording.transforms import pose_transform, static_transforms
-from dflog.recording.writer import (
-    IMPORTED_CHUNK_BYTES,
-    IMPORTED_CHUNK_SPAN_NS,
-    RecordingWriter,
-)
 from dflog.world.files import check_regular
-from dflog.world.output_files import output_file
 from dflog.world.rig import LaserSpec, Mount, OdometrySpec, Rig, SonarFiring, SonarSpec, parse_rig
 from dflog.world.se2 import compose, compose_arrays
 from recorders.importers import (
@@ -128,6 +121,7 @@ from recorders.importers.bag_rings import (
     at_origin,
     fitting_rings,
 )
+from recorders.importers.output import ImportedRecording, imported_recording
 
 SCAN, SONAR, RING, ARRAY, POSE, TF, EVENTS = (
     "laser scans", "sonar readings", "sonar rings", "sonar arrays", "poses", "transforms",
@@ -817,23 +811,13 @@ def _write_recording(out_path: Path, force: bool, session: dict[str, str], sourc
     """The recording: /tf_static and the notes at its start, the readings, then the import's
     counts as its metadata."""
     start = _opening(source, selection)
-    with output_file(out_path, force) as partial, \
-            RecordingWriter(partial, session=session, rig_text=source.rig.to_toml(),
-                            chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
-                            chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
-        if selection.keeps(contract.TF_STATIC, start):
-            writer.write(contract.TF_STATIC,
-                         static_transforms(source.rig, start, source.extra_lasers), start)
-            summary.written[contract.TF_STATIC] += 1
-        for note in summary.notes:
-            if selection.keeps(contract.EVENTS, start):
-                writer.event(start, INFO, contract.IMPORT_EVENT, note)
-                summary.written[contract.EVENTS] += 1
+    with imported_recording(out_path, force, session, source.rig,
+                            static_transforms(source.rig, start, source.extra_lasers), start,
+                            selection, summary) as writer:
         _write_readings(writer, source, selection.window, summary)
-        writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
 
 
-def _write_readings(writer: RecordingWriter, source: _Source, window: TimeWindow,
+def _write_readings(writer: ImportedRecording, source: _Source, window: TimeWindow,
                     summary: ImportSummary) -> None:
     """The read topics' messages inside ``window`` in log-time order, the /tf chain's poses
     merged in; the messages outside it are counted as skipped."""
@@ -845,23 +829,22 @@ def _write_readings(writer: RecordingWriter, source: _Source, window: TimeWindow
     for topic, ros, log_time in source.bag.decoded(read_topics, window=window):
         inside[topic] += 1
         while chain_pose is not None and chain_pose[0] <= log_time:  # in log-time order
-            _write_pose(writer, source.rig, chain_pose[1], chain_pose[0], kept_tf, summary)
+            _write_pose(writer, source.rig, chain_pose[1], chain_pose[0], kept_tf)
             chain_pose = next(pending, None)
         _write_reading(writer, source, topic, ros, log_time, summary)
     for log_time, pose in ([chain_pose] if chain_pose else []) + list(pending):
-        _write_pose(writer, source.rig, pose, log_time, kept_tf, summary)
+        _write_pose(writer, source.rig, pose, log_time, kept_tf)
     outside = sum(t.messages - inside[t.topic] for t in read_topics)
     if outside:
         summary.skipped[OUTSIDE_WINDOW] += outside
 
 
-def _write_reading(writer: RecordingWriter, source: _Source, topic: str, ros: Any,
+def _write_reading(writer: ImportedRecording, source: _Source, topic: str, ros: Any,
                    log_time: int, summary: ImportSummary) -> None:
     """One decoded message of a read topic, written as its kind asks."""
     kind, channel = source.routes.kinds[topic], source.routes.plan[topic]
     if kind == TF:  # the bag's /tf: read into the rig's tree already
         writer.write(contract.TF, bag_transforms(ros), log_time)
-        summary.written[contract.TF] += 1
         return
     summary.read[f"{topic} ({kind})"] += 1
     if kind in (RING, ARRAY):
@@ -871,11 +854,9 @@ def _write_reading(writer: RecordingWriter, source: _Source, topic: str, ros: An
     assert kind is not None  # a mapped topic has a kind
     message = convert(kind, ros, log_time)
     if isinstance(message, PoseStamped):
-        _write_pose(writer, source.rig, message, log_time, bool(source.routes.kept_tf),
-                    summary, channel)
+        _write_pose(writer, source.rig, message, log_time, bool(source.routes.kept_tf), channel)
         return
     writer.write(channel, message, log_time)
-    summary.written[channel] += 1
 
 
 def _tf_poses(chain: TfPoses | None, tree: TransformTree, asked: str | None,
@@ -893,16 +874,14 @@ def _tf_poses(chain: TfPoses | None, tree: TransformTree, asked: str | None,
     return found
 
 
-def _write_pose(writer: RecordingWriter, rig: Rig, pose: PoseStamped, log_time: int,
-                kept_tf: bool, summary: ImportSummary, channel: str = contract.POSE) -> None:
+def _write_pose(writer: ImportedRecording, rig: Rig, pose: PoseStamped, log_time: int,
+                kept_tf: bool, channel: str = contract.POSE) -> None:
     """One pose on ``channel``; on the rig's pose channel followed by its /tf (pose frame ->
     base frame) unless the bag's own /tf is kept."""
     writer.write(channel, pose, log_time)
-    summary.written[channel] += 1
     if channel == rig.odometry.topic and not kept_tf:
         writer.write(contract.TF, pose_transform(pose, rig.base_frame), log_time,
                      publish_time_ns=pose.stamp_ns)
-        summary.written[contract.TF] += 1
 
 
 def _bag_tf(plan: dict[str, str], kinds: dict[str, str | None],
@@ -1036,7 +1015,7 @@ def _ring_maximum(reach: np.ndarray, name: str, summary: ImportSummary) -> float
     return top + 2 * NO_ECHO_TOLERANCE_M
 
 
-def _write_ring(writer: RecordingWriter, ring: Ring, ros: Any, log_time: int,
+def _write_ring(writer: ImportedRecording, ring: Ring, ros: Any, log_time: int,
                 summary: ImportSummary) -> None:
     """One Range reading per sonar from one PointCloud (or SonarArray) of the ring; a disabled
     sonar's point (at the origin) is skipped, counted."""
@@ -1059,7 +1038,6 @@ def _write_ring(writer: RecordingWriter, ring: Ring, ros: Any, log_time: int,
             continue
         writer.write(spec.topic, Range(stamp, spec.frame_id, ULTRASOUND, spec.field_of_view,
                                        spec.min_range, spec.max_range, reading), log_time)
-        summary.written[spec.topic] += 1
 
 
 def _check_frames(rig: Rig, first: dict[str, list[Any]], plan: dict[str, str]) -> None:

@@ -36,16 +36,10 @@ import numpy as np
 
 from dflog.errors import DflogError
 from dflog.recording import contract
-from dflog.recording.messages import INFO, ULTRASOUND, PoseStamped, Range, TFMessage
+from dflog.recording.messages import ULTRASOUND, PoseStamped, Range, TFMessage
 from dflog.recording.selection import EVERY_TOPIC, WHOLE_LOG, TopicFilter, WindowRequest
 from dflog.recording.transforms import pose_transform, static_transforms
-from dflog.recording.writer import (
-    IMPORTED_CHUNK_BYTES,
-    IMPORTED_CHUNK_SPAN_NS,
-    RecordingWriter,
-)
 from dflog.world.files import check_regular, read_text
-from dflog.world.output_files import output_file
 from dflog.world.rig import (
     Mount,
     OdometrySpec,
@@ -56,6 +50,7 @@ from dflog.world.rig import (
 )
 from dflog.world.toml_checker import TomlChecker, parse_toml
 from recorders.importers import ImportSelection, ImportSummary
+from recorders.importers.output import imported_recording
 
 LENGTH_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0, "tenth_deg": math.pi / 1800.0}
@@ -446,21 +441,10 @@ def import_table(mapping_path: str | os.PathLike[str], out_path: str | os.PathLi
     start = selection.opening(start)  # --start, when it cuts into the files
     first, rest = selection.kept(_messages(rig, timeline, ranges, poses, mapping),
                                  str(mapping_path))
-    with output_file(Path(out_path), force) as partial, \
-            RecordingWriter(partial, session=session, rig_text=rig.to_toml(),
-                            chunk_span_ns=IMPORTED_CHUNK_SPAN_NS,
-                            chunk_bytes=IMPORTED_CHUNK_BYTES) as writer:
-        if selection.keeps(contract.TF_STATIC, start):
-            writer.write(contract.TF_STATIC, static_transforms(rig, start), start)
-            summary.written[contract.TF_STATIC] += 1
-        for note in summary.notes:
-            if selection.keeps(contract.EVENTS, start):
-                writer.event(start, INFO, contract.IMPORT_EVENT, note)
-                summary.written[contract.EVENTS] += 1
+    with imported_recording(out_path, force, session, rig, static_transforms(rig, start), start,
+                            selection, summary) as writer:
         for topic, message, time in itertools.chain([first], rest):
             writer.write(topic, message, time)
-            summary.written[topic] += 1
-        writer.add_metadata(contract.IMPORT_METADATA, summary.metadata())
     return summary
 
 
