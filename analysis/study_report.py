@@ -24,6 +24,8 @@ def study_markdown(outcome: StudyOutcome, command: str = "",
     spec = outcome.spec
     environments = sorted(set(outcome.results["environment"].to_list()))
     lines = [f"# Study: {spec.name}", ""]
+    if command:
+        lines += [f"Written by `{command}`; rerun it to reproduce every number here.", ""]
     if spec.description:
         lines += [spec.description, ""]
     evaluation = spec.evaluation
@@ -36,8 +38,6 @@ def study_markdown(outcome: StudyOutcome, command: str = "",
               f"and probabilistic metrics with walls {evaluation.walls}; `*_clamped` scores "
               f"after one clamp [{evaluation.clamp[0]:g}, {evaluation.clamp[1]:g}] for every "
               f"map; tie margins: {margins}; alpha {evaluation.alpha:g}.", ""]
-    if command:
-        lines += [f"Reproduce: `{command}`", ""]
     lines += ["| configuration | grid | keys | " + " | ".join(spec.metrics) + " |",
               "|---|---|---|" + "---:|" * len(spec.metrics)]
     stats = {(r["configuration"], r["metric"]): r for r in outcome.summary.iter_rows(named=True)}
