@@ -439,22 +439,23 @@ def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dx
     if not uniform:
         for i in range(at):
             beam[i] = _nearest_beam(touched[i], beam[i], angles)
-    # The touched cells are packed to the front (r, |alpha|, beam, cell), so that the model and
-    # the logarithm run only on them: a window holds many cells no beam reaches. (The sonar's
-    # cone window is nearly all cone: there, packing cost a third of the speed, so
-    # ``cone_update`` scores every cell of its window branch-free instead.)
+    # The touched cells are packed to the front (r, |alpha|, their beam's echo in mantissa until
+    # the logarithm needs it, cell), so that the model and the logarithm run only on them: a
+    # window holds many cells no beam reaches. Every cell is written and the count advanced by
+    # the test, without a branch, and the model's loop reads its echo without a gather, which
+    # lets it vectorise. (The sonar's cone window is nearly all cone: there, packing cost a
+    # third of the speed, so ``cone_update`` scores every cell of its window branch-free.)
     kept = 0
     for i in range(at):
         r, theta, k = odds[i], touched[i], beam[i]
         abs_alpha = abs(theta - angles[k])
         off_axis = abs(dys[i] * axis_x[k] - dxs[i] * axis_y[k])  # = r sin |alpha|
-        if (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth):
-            odds[kept], touched[kept], beam[kept], cells[kept] = r, abs_alpha, k, cells[i]
-            kept += 1
+        odds[kept], touched[kept], mantissa[kept], cells[kept] = r, abs_alpha, echo[k], cells[i]
+        kept += (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth)
     for i in range(kept):
-        k = beam[i]
-        odds[i] = _odds(odds[i], 0.0 if on_axis else touched[i], echo[k], big_r, half_over_r,
-                        beta, half_over_beta, tol, max_occ, eps, echo[k] == math.inf)
+        s = mantissa[i]
+        odds[i] = _odds(odds[i], 0.0 if on_axis else touched[i], s, big_r, half_over_r,
+                        beta, half_over_beta, tol, max_occ, eps, s == math.inf)
     log_in_place(odds[:kept], mantissa[:kept])
     flat_logodds, flat_updates = logodds.reshape(-1), updates.reshape(-1)
     for i in range(kept):
