@@ -852,3 +852,59 @@ def test_the_code_names_the_docs_quote_exist() -> None:
             except AttributeError:
                 missing.append(f"{name}: {dotted}")
     assert not missing, "\n".join(missing)
+
+
+def test_the_verdicts_the_docs_state_in_words_are_the_study() -> None:
+    s = study()
+    metrics = sorted({m for _, _, m in s.pairs})
+    # "Against the paper's own baseline the DF is equivalent, on every metric, tied in every
+    # room on every metric but exact-cell F1 (3 of 36 rooms to the threshold) ... within a
+    # hundredth (0.005 exact-cell F1 at most, a thousandth on the other scores). So do the
+    # 0.3/0.7 and 0.45/0.55 threshold pairs."
+    same = [s.pair("df-bayes-trust", "common-threshold", m) for m in metrics]
+    assert all(r["verdict"] == "equivalent" for r in same)
+    untied = {m: r for m, r in zip(metrics, same, strict=True)
+              if r["ties"].value != s.rooms}  # type: ignore[union-attr]
+    assert list(untied) == ["f1"] and untied["f1"]["b_wins"].value == 3  # type: ignore[union-attr]
+    conventions = [v for (_, _, label), (v, _) in s.conventions.items()
+                   if label == "df-bayes-trust - common-threshold"]
+    assert all(verdict == "equivalent" for (_, _, label), (_, verdict) in s.conventions.items()
+               if label == "df-bayes-trust - common-threshold")
+    gaps = [abs(r["mean"].value) for r in same] + [abs(v.value) for v in conventions]  # type: ignore[union-attr]
+    assert max(gaps) < 0.01 and agrees("0.005", exact(max(gaps)))
+    others = [abs(r["mean"].value) for m, r in zip(metrics, same, strict=True)  # type: ignore[union-attr]
+              if m != "f1"] + [abs(v.value) for (_, c, label), (v, _) in s.conventions.items()
+                               if label == "df-bayes-trust - common-threshold"
+                               and not c.startswith("exact-cell F1")]
+    assert max(others) < 0.0015
+    for b in ("common-threshold-0.3-0.7", "common-threshold-0.45-0.55"):
+        assert all(s.pair("df-bayes-trust", b, m)["verdict"] == "equivalent" for m in metrics)
+    readme = doc("README.md")
+    assert ("tied in every room on every metric but exact-cell F1 (3 of 36 rooms to the "
+            "threshold)") in readme
+    assert "to within a hundredth (0.005 exact-cell F1 at most, a thousandth on the" in readme
+    assert "equivalent within a hundredth on every score and every convention" in doc(
+        "docs/study.md")
+    # docs/study.md: "Against `laser-confirmed` the DF wins on every score."
+    assert all(s.pair("df-bayes-trust", "laser-confirmed", m)["verdict"] == "a better"
+               for m in metrics)
+    assert "Against `laser-confirmed` the DF wins on every score." in doc("docs/study.md")
+
+
+def test_the_built_in_rigs_are_as_docs_rig_md_says() -> None:
+    import tomllib
+
+    rows = table(raw("docs/rig.md"), "name", "robot", "sonars", "geometry from")
+    folder = REPO / "dflog" / "world" / "robots"
+    assert sorted(r[0].strip("`") for r in rows[1:]) == sorted(p.stem
+                                                             for p in folder.glob("*.toml"))
+    cone = re.search(rf"beta ({NUMBER}) degrees and ({NUMBER})-({NUMBER}) m, Stage's Pioneer "
+                     r"sonar", doc("docs/rig.md"))
+    assert cone, "docs/rig.md no longer gives the built-in rigs' cone and ranges"
+    for row in rows[1:]:
+        rig = tomllib.loads((folder / f"{row[0].strip('`')}.toml").read_text(encoding="utf-8"))
+        sonars = rig["sonar"]
+        assert len(sonars) == int(row[2]), row[0]
+        for sonar in sonars:
+            assert (sonar["beta_deg"], sonar["min_range"], sonar["max_range"]) == tuple(
+                float(v) for v in cone.groups()), row[0]
