@@ -44,6 +44,9 @@ _ATAN_P = (-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792
 _ATAN_Q = (2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
            4.853903996359136964868e2, 1.945506571482613964425e2)
 _MOREBITS = 6.123233995736765886130e-17
+# Beams whose axis _beam_axes takes from cos and sin: every one when unevenly spaced, else one in
+# this many, the ones between rotated from it.
+_AXIS_ANCHOR_EVERY = 64
 # Window cells per cell of the axis walk's bound at break-even (the bound overestimates the cells
 # the walk visits several times over): measured on the Intel log and a simulated Hokuyo drive.
 AXIS_COST_PER_WINDOW_CELL = 0.3
@@ -370,7 +373,7 @@ def _scan_beams(angles: np.ndarray, ranges: np.ndarray, yaw: float, big_r: float
     if layout < 0:
         return layout, none, none, none, none
     reach, echo = _beam_reach(ranges, big_r, tol, no_return_reach, neighbours)
-    axis_x, axis_y = _beam_axes(angles, yaw)
+    axis_x, axis_y = _beam_axes(angles, yaw, layout == 1)
     return layout + 1, reach, echo, axis_x, axis_y
 
 
@@ -430,6 +433,7 @@ def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dx
     per_step = 1.0 / step
     cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
     half_over_r, half_over_beta = 0.5 / big_r, 0.5 / beta
+    axis_error = _axis_error(yaw, uniform)
     # The polar coordinates go to odds and touched until the last loop overwrites them; this
     # loop vectorises, while the beam look-ups (gathers) get a loop of their own.
     for i in range(at):
@@ -450,6 +454,8 @@ def _score_cells(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray, dx
         r, theta, k = odds[i], touched[i], beam[i]
         abs_alpha = abs(theta - angles[k])
         off_axis = abs(dys[i] * axis_x[k] - dxs[i] * axis_y[k])  # = r sin |alpha|
+        if abs(off_axis - axis_halfwidth) <= axis_error * (r + 1.0):  # rare: the exact axis
+            off_axis = abs(dys[i] * math.cos(yaw + angles[k]) - dxs[i] * math.sin(yaw + angles[k]))
         odds[kept], touched[kept], mantissa[kept], cells[kept] = r, abs_alpha, echo[k], cells[i]
         kept += (abs_alpha <= beta) & (r <= reach[k]) & (off_axis <= axis_halfwidth)
     for i in range(kept):
@@ -633,10 +639,28 @@ def axis_scan_update(logodds: np.ndarray, updates: np.ndarray, mark: np.ndarray,
 
 
 @njit(cache=True, error_model="numpy")
-def _beam_axes(angles: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
-    """Unit vectors of the beams' axes in the map frame."""
+def _beam_axes(angles: np.ndarray, yaw: float, uniform: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors of the beams' axes in the map frame, (cos, sin)(yaw + angle): for evenly
+    spaced beams only every ``_AXIS_ANCHOR_EVERY``-th exactly, the ones between rotated from it by
+    the spacing, within ``_axis_error`` of the exact ones (libm's cos and sin were a tenth of a
+    683-beam scan's time). Only the off-axis test of ``_score_cells`` depends on the last bits,
+    and it takes the exact axis for the cells that lie that close to its edge."""
     n = angles.shape[0]
     axis_x, axis_y = np.empty(n), np.empty(n)
+    step = (angles[n - 1] - angles[0]) / (n - 1) if n > 1 else 0.0
+    cos_step, sin_step = math.cos(step), math.sin(step)
     for k in range(n):
-        axis_x[k], axis_y[k] = math.cos(yaw + angles[k]), math.sin(yaw + angles[k])
+        if not uniform or k % _AXIS_ANCHOR_EVERY == 0:
+            axis_x[k], axis_y[k] = math.cos(yaw + angles[k]), math.sin(yaw + angles[k])
+        else:
+            c, s = axis_x[k - 1], axis_y[k - 1]
+            axis_x[k], axis_y[k] = c * cos_step - s * sin_step, s * cos_step + c * sin_step
     return axis_x, axis_y
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _axis_error(yaw: float, uniform: bool) -> float:
+    """Four times a bound on |axis - exact axis| of ``_beam_axes`` (0 when every axis is exact):
+    the even spacing's 1e-12 rad at both ends of a run, the rounding of yaw + angle, and 64
+    rotations of a few units in the last place each."""
+    return 4.0 * (2.1e-12 + 2.3e-16 * (abs(yaw) + math.pi)) if uniform else 0.0
