@@ -908,3 +908,44 @@ def test_the_built_in_rigs_are_as_docs_rig_md_says() -> None:
         for sonar in sonars:
             assert (sonar["beta_deg"], sonar["min_range"], sonar["max_range"]) == tuple(
                 float(v) for v in cone.groups()), row[0]
+
+
+STATIONS = {"default": "stations-default.csv", "paper-v1": "stations-paper-v1.csv",
+            "default, readings_per_pose 1": "stations-readings-per-pose-1.csv"}
+
+
+@cache
+def stations(variant: str) -> dict[tuple[str, str], float]:
+    """MATCH (bits per cell) per (room, grid) of the shipped stop-and-go rooms, from the
+    `dflog metrics` output docs/results/README.md names."""
+    import csv
+
+    with (RESULTS / STATIONS[variant]).open(encoding="utf-8", newline="") as f:
+        return {(r["environment"], r["grid"]): float(r["value"]) for r in csv.DictReader(f)
+                if r["metric"] == "match_bits"}
+
+
+def test_the_stations_match_table_is_dflog_metrics() -> None:
+    documented = table(raw("docs/real-data.md"), "options", "env1", "env2", "env3", "env4")
+    assert [r[0] for r in documented[1:]] == list(STATIONS)
+    problems = []
+    for row in documented[1:]:
+        for room, cell in zip(documented[0][1:], row[1:], strict=True):
+            for grid, quoted in zip(("sonar", "laser", "fused"), cell.split(" / "), strict=True):
+                if not agrees(quoted, exact(stations(row[0])[(room, grid)])):
+                    problems.append(f"docs/real-data.md: {row[0]}, {room}, {grid}: {quoted} "
+                                    f"against {stations(row[0])[(room, grid)]:+.4f}")
+    rooms_ = ("env1", "env2", "env3", "env4")
+
+    def gain(grid: str) -> list[float]:
+        return [stations("default")[(r, grid)] - stations("paper-v1")[(r, grid)] for r in rooms_]
+
+    problems += check([
+        ("docs/real-data.md", "MATCH up to {} lower on the stations",
+         (lambda: exact(-min(gain("laser"))),)),
+        ("docs/real-data.md", "the fused map's MATCH is the same or higher ({} to {})",
+         (lambda: exact(min(gain("fused"))), lambda: exact(max(gain("fused"))))),
+        ("docs/real-data.md", "The sonar gains a lot (MATCH {} to {} bits per cell)",
+         (lambda: exact(min(gain("sonar"))), lambda: exact(max(gain("sonar"))))),
+    ])
+    assert not problems, "\n".join(problems)
