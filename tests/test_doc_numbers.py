@@ -949,3 +949,12 @@ def test_the_stations_match_table_is_dflog_metrics() -> None:
          (lambda: exact(min(gain("sonar"))), lambda: exact(max(gain("sonar"))))),
     ])
     assert not problems, "\n".join(problems)
+
+
+def test_the_option_names_quote_no_study_figure() -> None:
+    """analysis/options.py says which study chose a default and where its numbers are; it
+    quotes none of them (a third copy of the fusion comparison once disagreed with two)."""
+    text = raw("analysis/options.py")
+    assert "docs/study.md" in text or "docs/results/paper-study.md" in text
+    figures = re.findall(r"[+-]\d\.\d{3}|\[[+-]?\d\.\d+, [+-]?\d\.\d+\]|\d+/\d+/\d+", text)
+    assert not figures, f"analysis/options.py quotes study figures: {figures}"
