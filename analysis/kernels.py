@@ -202,15 +202,18 @@ def _apply_logodds(logodds: np.ndarray, updates: np.ndarray, cells: np.ndarray,
 
 @njit(cache=True, error_model="numpy")
 def _pack(segments: np.ndarray, count: int, width: int, origin_x: float, origin_y: float,
-          res: float, x: float, y: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+          res: float, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
     """The flat index and (dx, dy) from the sensor of every cell centre of the first ``count``
     ``segments`` (row, col_first, col_last) of a grid ``width`` cells wide, packed one after
-    another: the heavy loops then run over one long array instead of many short rows."""
+    another: the heavy loops then run over one long array instead of many short rows. The
+    offsets are rows 0 and 1 of a float array [5, cells]; rows 2 to 4 are the scoring's scratch,
+    made in the same allocation (each one cost about 0.2 us)."""
     total = 0
     for j in range(count):
         total += segments[j, 2] - segments[j, 1] + 1
     cells = np.empty(total, np.int64)
-    dxs, dys = np.empty(total), np.empty(total)
+    floats = np.empty((5, total))
+    dxs, dys = floats[0], floats[1]
     at = 0
     for j in range(count):
         row, first, last = segments[j, 0], segments[j, 1], segments[j, 2]
@@ -220,7 +223,7 @@ def _pack(segments: np.ndarray, count: int, width: int, origin_x: float, origin_
             dxs[at + i] = origin_x + (first + i + 0.5) * res - x
             dys[at + i] = dy
         at += last - first + 1
-    return cells, dxs, dys
+    return cells, floats
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -269,10 +272,9 @@ def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origi
         first, last = _cell_span(x + lo, x + hi, origin_x, res, logodds.shape[1])
         first, last = max(first, c0), min(last, c1)
         segments[j, 0], segments[j, 1], segments[j, 2] = r0 + j, first, max(last, first - 1)
-    cells, dxs, dys = _pack(segments, r1 - r0 + 1, logodds.shape[1], origin_x, origin_y, res, x,
-                            y)
+    cells, floats = _pack(segments, r1 - r0 + 1, logodds.shape[1], origin_x, origin_y, res, x, y)
     at = cells.size
-    odds, touched, mantissa = np.empty(at), np.empty(at), np.empty(at)
+    dxs, dys, odds, touched, mantissa = floats[0], floats[1], floats[2], floats[3], floats[4]
     for i in range(at):
         r, theta = _polar(dxs[i], dys[i], cos_yaw, sin_yaw)
         abs_alpha = abs(theta)
@@ -521,10 +523,10 @@ def _window_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, or
     segments, count = _scan_segments(c0, c1, r0, r1, origin_x, origin_y, res, x, y,
                                      yaw + angles[0] - beta, yaw + angles[-1] + beta,
                                      max_reach)
-    cells, dxs, dys = _pack(segments, count, logodds.shape[1], origin_x, origin_y, res, x, y)
+    cells, floats = _pack(segments, count, logodds.shape[1], origin_x, origin_y, res, x, y)
     at = cells.size
-    return _score_cells(logodds, updates, cells, dxs, dys, np.empty(at), np.empty(at),
-                        np.empty(at), np.empty(at, np.int64), at, yaw, angles, uniform, reach,
+    return _score_cells(logodds, updates, cells, floats[0], floats[1], floats[2], floats[3],
+                        floats[4], np.empty(at, np.int64), at, yaw, angles, uniform, reach,
                         echo, axis_x, axis_y, beta, big_r, tol, max_occ, eps, clamp_lo,
                         clamp_hi, on_axis, axis_halfwidth)
 
