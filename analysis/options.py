@@ -13,7 +13,8 @@ from dflog.errors import ConfigError
 DEFAULT_PRESET = "paper"  # the dedicated filters of eq. 10, 11 (analysis/presets/)
 
 FUSION_RULES = ("bayes", "bayes-trust", "max", "layered")
-# Chosen by the paired study of recordings/paper-study.toml; its numbers are in docs/study.md.
+# Chosen by the paired study of recordings/paper-study.toml; its numbers are in
+# docs/results/paper-study.md (quoted in docs/study.md).
 DEFAULT_FUSION = "bayes-trust"
 SONAR_TRUST = (0.2, 0.8)    # eq. 10 keeps sonar occupancy at 0.8
 LASER_TRUST = (0.02, 0.98)  # eq. 2's max_occupied
