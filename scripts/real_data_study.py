@@ -153,12 +153,25 @@ def sonar_study(folder: Path, duration: float) -> None:
         print(f"| {variant} | {swept} | {corridor} | {f1s} | {matches} |")
 
 
+def _commit() -> str:
+    """The checkout's short commit, or "unknown" outside a git checkout."""
+    import subprocess
+
+    done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                          text=True, check=False, cwd=Path(__file__).resolve().parent)
+    return done.stdout.strip() or "unknown"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/real-data"))
     parser.add_argument("--duration", type=float, default=120.0)
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    # the first line of docs/results/real-data.md: this output names the command behind it
+    print(f"Written by `uv run python scripts/real_data_study.py --out {args.out}` at commit "
+          f"{_commit()}; rerun it to reproduce every number here (its pictures go to --out; "
+          "docs/real-data/*.png are the default run's).\n")
     with tempfile.TemporaryDirectory(prefix="dflog-real-data-") as folder:
         carmen_study(args.out, Path(folder))
         sonar_study(Path(folder), args.duration)
