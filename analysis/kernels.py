@@ -237,14 +237,22 @@ def _polar(dx: float, dy: float, cos_yaw: float, sin_yaw: float) -> tuple[float,
 
 @_SignalsDeferredOnLoad
 @njit(cache=True, error_model="numpy")
-def cone_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, origin_y: float,
-                res: float, x: float, y: float, yaw: float, s: float, beta: float,
-                big_r: float, tol: float, max_occ: float, eps: float, clamp_lo: float,
-                clamp_hi: float, no_echo_reach: float, floor: bool) -> int:
-    """Add one sonar reading to the log-odds grid (eq. 8); returns the number of cells touched.
+def cone_update(logodds: np.ndarray, updates: np.ndarray, grid: np.ndarray, x: float, y: float,
+                yaw: float, s: float, model: np.ndarray) -> int:
+    """Add one sonar reading to the log-odds grid (eq. 8); returns the number of cells touched,
+    -1 for a pose that is not finite (nothing touched).
 
-    A no echo (s >= R) clears the cone up to ``no_echo_reach`` (0: touches nothing) with free
-    evidence only; ``floor`` keeps the echoes' Region II free too."""
+    ``grid`` = (origin_x, origin_y, resolution, clamp_lo, clamp_hi) of the grid
+    (``LogOddsGrid``), ``model`` = (beta, R, tolerance, max_occupied, epsilon, no_echo_reach,
+    floor) of the cone (``ConeModel.kernel_parameters``): two arrays rather than twelve
+    scalars, as numba's dispatch costs per argument (2 us a reading for twenty). A no echo
+    (s >= R) clears the cone up to ``no_echo_reach`` (0: touches nothing) with free evidence
+    only; ``floor`` (1.0) keeps the echoes' Region II free too."""
+    origin_x, origin_y, res, clamp_lo, clamp_hi = grid[0], grid[1], grid[2], grid[3], grid[4]
+    beta, big_r, tol, max_occ, eps = model[0], model[1], model[2], model[3], model[4]
+    no_echo_reach, floor = model[5], model[6] != 0.0
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
+        return -1
     if not s >= 0.0:  # NaN, -inf or negative: invalid
         return 0
     no_echo = s >= big_r

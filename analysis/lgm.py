@@ -60,10 +60,10 @@ class LogOddsGrid:
         if clamp is not None and not 0.0 < clamp[0] < 0.5 < clamp[1] < 1.0:
             raise DflogError(f"LGM clamp {clamp!r}: expected (p_min, p_max), 0 < p_min < 0.5 < "
                              "p_max < 1")
-        self.frame = frame
         self.clamp = clamp
         self._clamp_logodds = (-math.inf, math.inf) if clamp is None else (logit(clamp[0]),
                                                                              logit(clamp[1]))
+        self.frame = frame
         self.logodds = np.zeros((frame.height, frame.width), np.float64)
         self.updates = np.zeros((frame.height, frame.width), np.int32)
         # Buffers of the beam-axis scan kernel, made on its first scan and grown when a scan
@@ -75,6 +75,18 @@ class LogOddsGrid:
         self._need = np.zeros(1, np.int64)
         # window cells one axis cell costs; 0 always walks the axes, inf never (tests)
         self.axis_cost = kernels.AXIS_COST_PER_WINDOW_CELL
+
+    @property
+    def frame(self) -> GridFrame:
+        """Where the cells lie; a live map's window moves it from reading to reading."""
+        return self._frame
+
+    @frame.setter
+    def frame(self, frame: GridFrame) -> None:
+        self._frame = frame
+        # the cone kernel's grid parameters, made once a frame rather than once a reading
+        self._cone_grid = np.array([frame.origin_x, frame.origin_y, frame.resolution,
+                                    *self._clamp_logodds])
 
     def add_reading(self, model: SensorModel, x: float, y: float, yaw: float,
                     reading: Any) -> None:
@@ -107,13 +119,11 @@ class LogOddsGrid:
     def update_cone(self, x: float, y: float, yaw: float, range_m: float,
                     model: ConeModel) -> None:
         """Add one sonar reading from sensor pose (x, y, yaw), map frame (eq. 2-5, 8)."""
-        _check_pose(x, y, yaw)
-        f = self.frame
-        args = (f.origin_x, f.origin_y, f.resolution, float(x), float(y), float(yaw),
-                float(range_m), model.beta, model.max_range, model.tolerance,
-                model.max_occupied, model.epsilon, *self._clamp_logodds,
-                float(model.no_echo_reach), model.region_two == "floor")
-        kernels.cone_update(self.logodds, self.updates, *args)
+        # float(): one compiled signature whatever the caller passes (a float32 would be
+        # another, with other roundings); the kernel checks the pose itself (-1)
+        if kernels.cone_update(self.logodds, self.updates, self._cone_grid, float(x), float(y),
+                               float(yaw), float(range_m), model.kernel_parameters) < 0:
+            _check_pose(x, y, yaw)
 
     def update_scan(self, x: float, y: float, yaw: float, angles: np.ndarray,
                     ranges: np.ndarray, model: LaserModel) -> None:

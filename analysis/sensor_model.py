@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 from analysis.options import DEFAULT_LASER_MODEL, DEFAULT_SONAR_MODEL, REGION_TWO, SENSORS
@@ -247,6 +248,16 @@ class ConeModel:
     def half_angle(self) -> float:
         """The cone's half-angle beta (rad)."""
         return self.beta
+
+    @cached_property
+    def kernel_parameters(self) -> np.ndarray:
+        """(beta, R, tolerance, max_occupied, epsilon, no_echo_reach, floor) as the cone kernel
+        takes them (``analysis.kernels.cone_update``), made once a model."""
+        import numpy as np
+
+        return np.array([self.beta, self.max_range, self.tolerance, self.max_occupied,
+                         self.epsilon, float(self.no_echo_reach),
+                         1.0 if self.region_two == "floor" else 0.0])
 
     def update(self, grid: LogOddsGrid, x: float, y: float, yaw: float, reading: float) -> None:
         """One range (m) through the compiled cone kernel (``LogOddsGrid.update_cone``)."""

@@ -225,8 +225,9 @@ def test_bad_grid_and_scan_inputs_are_refused() -> None:
         grid.update_scan(0, 0, 0, np.array([0.0, math.nan]), np.ones(2), model)
     with pytest.raises(DflogError, match=r"within \[-pi, pi\]"):
         grid.update_scan(0, 0, 0, np.array([0.0, 3.5]), np.ones(2), model)
-    with pytest.raises(DflogError, match="finite"):
-        grid.update_cone(math.nan, 0, 0, 1.0, SONAR)
+    for pose in ((math.nan, 0, 0), (0, -math.inf, 0), (0, 0, math.inf)):  # the kernel's check
+        with pytest.raises(DflogError, match="finite"):
+            grid.update_cone(*pose, 1.0, SONAR)
     with pytest.raises(DflogError, match="finite"):
         grid.update_scan(0, 0, math.inf, np.zeros(1), np.ones(1), model)
     assert not grid.known().any()
