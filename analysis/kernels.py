@@ -61,7 +61,9 @@ class _SignalsDeferredOnLoad:
     printed ("Exception ignored"): a Ctrl-C landing there was lost and the command ran to the
     end. While loading, a signal is only noted, and its own handler runs once the load is over
     (``dflog.signals``). A compiled call itself needs no guard: the signal is handled once it
-    returns either way."""
+    returns either way, so once loaded the module's name is the kernel itself, and a caller
+    going through ``kernels.<name>`` pays no wrapper (half a microsecond of a sonar reading's
+    fourteen)."""
 
     def __init__(self, kernel: Any) -> None:
         self.kernel = kernel
@@ -74,6 +76,8 @@ class _SignalsDeferredOnLoad:
         with signals_deferred():
             result = self.kernel(*args)
             self._loaded = True  # before the noted signal is handed over: it may raise
+            if globals().get(self.kernel.__name__) is self:
+                globals()[self.kernel.__name__] = self.kernel
         return result
 
 

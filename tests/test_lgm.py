@@ -261,3 +261,10 @@ def test_kernel_logarithm_matches_numpy() -> None:
     expected = np.log(values)
     assert np.all(np.abs(logs - expected) <= 1e-15 * np.maximum(1.0, np.abs(expected)))
     assert logs[-6] == 0.0  # odds 1 (an untouched cell) adds exactly nothing
+
+
+def test_a_loaded_kernel_is_called_without_its_loading_guard() -> None:
+    LogOddsGrid(FRAME).update_cone(0.5, 0.5, 0.0, 1.0, SONAR)
+    assert not isinstance(kernels.cone_update, kernels._SignalsDeferredOnLoad)
+    assert kernels.cone_update.__name__ == "cone_update" and hasattr(kernels.cone_update,
+                                                                     "signatures")
