@@ -15,7 +15,8 @@ from PIL import Image
 from support.components import require
 
 from analysis.view import write_view
-from analysis.view.layout import MAP_ROW_SHARE, PLOT_ROW_SHARE
+from analysis.view.layout import MAP_ROW_SHARE, PANELS, PLOT_ROW_SHARE, ROWS, Contents
+from analysis.view.render import ViewPlan
 from analysis.view.serve import start_web_viewer
 
 REPO = Path(__file__).resolve().parents[1]
@@ -38,23 +39,22 @@ class Panel:
     name: str
     row: int
     column: int
+    columns: int  # views in its row
     kind: str  # "map", "3d", "plot", "log"
 
 
-PANELS = (
-    Panel("Blueprint (reference)", 0, 0, "map"),
-    Panel("Conventional (Stepan approach)", 0, 1, "map"),
-    Panel("Fused DF map", 0, 2, "map"),
-    Panel("Fused DF map in 3D", 0, 3, "3d"),
-    Panel("Sonar LGM", 1, 0, "map"),
-    Panel("Laser LGM", 1, 1, "map"),
-    Panel("DF sonar", 1, 2, "map"),
-    Panel("DF laser", 1, 3, "map"),
-    Panel("Sonar ranges", 2, 0, "plot"),
-    Panel("MATCH", 2, 1, "plot"),
-    Panel("Table 1", 2, 2, "plot"),
-    Panel("Events and notes", 2, 3, "log"),
-)
+KINDS = {"Spatial2DView": "map", "Spatial3DView": "3d", "TimeSeriesView": "plot",
+         "TextLogView": "log"}
+
+
+def shown_panels(contents: Contents) -> list[Panel]:
+    """The panels the layout shows for these contents, row by row, from the registered panels
+    (``analysis.view.layout.PANELS``): a newly registered panel is checked here unchanged."""
+    rows = [[view for panel in PANELS if panel.row == row
+             and (view := panel.view(contents)) is not None] for row in ROWS]
+    rows = [views for views in rows if views]
+    return [Panel(view.name, r, c, len(views), KINDS[type(view).__name__])
+            for r, views in enumerate(rows) for c, view in enumerate(views)]
 
 
 def panel_pixels(screenshot: np.ndarray, panel: Panel) -> np.ndarray:
@@ -62,7 +62,8 @@ def panel_pixels(screenshot: np.ndarray, panel: Panel) -> np.ndarray:
     usable = HEIGHT - TOP_BAR - TIME_PANEL
     edges = np.concatenate([[0.0], np.cumsum(ROW_SHARES)]) / sum(ROW_SHARES) * usable + TOP_BAR
     top, bottom = edges[panel.row], edges[panel.row + 1]
-    left, right = WIDTH * panel.column / 4, WIDTH * (panel.column + 1) / 4
+    left = WIDTH * panel.column / panel.columns
+    right = WIDTH * (panel.column + 1) / panel.columns
     dy, dx = (bottom - top) / 5, (right - left) / 5
     return screenshot[int(top + dy):int(bottom - dy), int(left + dx):int(right - dx)]
 
@@ -99,6 +100,10 @@ def test_every_panel_of_the_web_viewer_shows_content(tmp_path: Path, free_ports)
 
     rrd = tmp_path / "env1.rrd"
     write_view(SAMPLE, rrd)
+    panels = shown_panels(ViewPlan(SAMPLE).contents())
+    # the sample shows every map, 3D, plot and log kind, in the three rows the geometry knows
+    assert {p.kind for p in panels} == set(KINDS.values()) and len(ROW_SHARES) == 3
+    assert max(p.row for p in panels) == 2 and len(panels) >= 10
     web, grpc = free_ports(2)
     viewer = start_web_viewer(rrd, web_port=web.release(), grpc_port=grpc.release())
     problems: dict[str, str | None] = {}
@@ -122,7 +127,7 @@ def test_every_panel_of_the_web_viewer_shows_content(tmp_path: Path, free_ports)
                 png = page.screenshot(timeout=left_s * 1000)
                 shot = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
                 problems = {p.name: content_problem(panel_pixels(shot, p), p.kind)
-                            for p in PANELS}
+                            for p in panels}
                 if crashes or not any(problems.values()) or time.monotonic() > deadline:
                     break
             browser.close()
