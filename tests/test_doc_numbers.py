@@ -14,6 +14,7 @@ update the phrase here with the doc.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from collections.abc import Callable
@@ -632,17 +633,30 @@ def test_the_real_log_bars_quoted_are_the_tests() -> None:
 
 # --- benchmarks ----------------------------------------------------------------------------------
 
-def test_every_bench_key_the_readme_quotes_is_a_bench_key() -> None:
-    """The Speed table's figures are one run of `dflog bench` (not committed: the full run is
-    long); its keys at least are the benchmark's."""
-    source = "\n".join(p.read_text(encoding="utf-8")
-                       for p in (REPO / "dflog" / "app" / "bench").glob("*.py"))
+def quoted_within_rounding(shown: str, actual: float) -> bool:
+    """Whether ``shown`` ("61", "0.045", "4e-14") is ``actual`` rounded to the digits shown."""
+    mantissa, _, exponent = shown.partition("e")
+    decimals = len(mantissa.partition(".")[2])
+    unit = 10.0 ** (int(exponent or 0) - decimals)
+    return abs(float(shown) - actual) <= unit / 2 * (1 + 1e-9)
+
+
+def test_the_readme_speed_table_is_the_committed_bench_run() -> None:
+    """Every figure of README Speed is a key of docs/results/bench.json (one `dflog bench
+    --json`, written whole) at the digits it is quoted to."""
+    run = json.loads(raw("docs/results/bench.json"))
     speed = table(raw("README.md"), "key", "measured", "target", "what")
-    keys = [k for row in speed[1:] for k in re.findall(r"`(\w+)`", row[0])]
-    assert len(keys) >= 20
-    missing = [k for k in keys if f'"{k}"' not in source and f"'{k}'" not in source
-               and not re.search(rf"\b{k}\b", source)]
-    assert not missing, f"README Speed quotes keys the benchmark does not have: {missing}"
+    checked = 0
+    for row in speed[1:]:
+        keys = re.findall(r"`(\w+)`", row[0])
+        values = [v.strip() for v in row[1].split("/")]
+        assert len(keys) == len(values), f"README Speed row {row[0]}: keys and figures differ"
+        for key, shown in zip(keys, values, strict=True):
+            assert key in run, f"README Speed quotes {key}, not in docs/results/bench.json"
+            assert quoted_within_rounding(shown, run[key]), (
+                f"README Speed: {key} = {shown}, the bench run says {run[key]!r}")
+            checked += 1
+    assert checked >= 20
 
 
 def test_bench_figures_are_quoted_in_one_place() -> None:

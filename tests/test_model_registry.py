@@ -151,3 +151,21 @@ def test_a_registered_model_maps_a_shipped_room(toy_model: ModelKind, tmp_path: 
 
 def logit_of(prob: np.ndarray) -> np.ndarray:
     return np.log(prob / (1.0 - prob))
+
+
+def test_likelihoods_from_numpy_are_eq8_in_log_odds_clamped_and_checked() -> None:
+    grid = LogOddsGrid(FRAME, clamp=(0.05, 0.97))
+    rows, cols = np.array([0, 0, 29]), np.array([0, 1, 35])
+    for _ in range(3):
+        grid.add_likelihoods(rows, cols, np.array([0.9, 0.3, 0.6]))
+    assert grid.logodds[0, 0] == pytest.approx(logit(0.97))  # 3 logit(0.9) = 6.59, clamped
+    assert grid.logodds[0, 1] == pytest.approx(3 * logit(0.3))  # -2.54, above logit(0.05)
+    assert grid.logodds[29, 35] == pytest.approx(3 * logit(0.6))
+    assert grid.updates.sum() == 9 and grid.known().sum() == 3
+    for bad, why in (((rows, cols, np.array([0.5, 1.0, 0.5])), "in \\(0, 1\\)"),
+                     ((np.array([0, 0]), np.array([2, 2]), np.array([0.6, 0.6])), "twice"),
+                     ((np.array([30]), np.array([0]), np.array([0.6])), "outside"),
+                     ((rows, cols[:2], np.array([0.6, 0.6])), "one length")):
+        with pytest.raises(DflogError, match=why):
+            grid.add_likelihoods(*bad)
+    assert grid.updates.sum() == 9  # a refused call touches nothing
