@@ -16,6 +16,8 @@ import pytest
 
 import analysis
 import analysis.figures
+import analysis.lgm
+import analysis.sensor_model
 from analysis.rebuild.config_file import load_build_config
 from recorders.sim.session import simulate
 
@@ -27,7 +29,9 @@ PUBLIC: dict[str, Callable[..., Any]] = {
     "grid_figure": analysis.figures.grid_figure, "map_panel": analysis.figures.map_panel,
     "paired_plot": analysis.figures.paired_plot, "block_means": analysis.figures.block_means,
     "save_figure": analysis.figures.save_figure, "load_build_config": load_build_config,
-    "simulate": simulate,
+    "simulate": simulate, "register_model": analysis.sensor_model.register_model,
+    "ModelKind": analysis.sensor_model.ModelKind, "SensorSetup": analysis.sensor_model.SensorSetup,
+    "add_likelihoods": analysis.lgm.LogOddsGrid.add_likelihoods,
 }
 # `name(a, b=1, c="x")` in running text: a signature as the page writes it
 SIGNATURE = re.compile(r"`(\w+)\(((?:\w+(?:=[^,()`]*)?(?:, )?)*)\)(?: -> [^`]+)?`")
