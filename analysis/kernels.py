@@ -355,6 +355,121 @@ def _scan_segments(c0: int, c1: int, r0: int, r1: int, origin_x: float, origin_y
     return segments, count
 
 
+# Angular slack (rad) of the reach polygon's sector edges (``_reach_segments``): far above the
+# beam axes' and the bearings' rounding (1e-12), far below a cell at any range.
+_SECTOR_SLACK = 1e-7
+# Row crossings of the reach polygon past which it cannot pay (a room's scan crosses a row 2 to
+# 6 times; a ragged one, every beam a different wall, crosses it hundreds of times).
+_CROSSINGS_PER_ROW = 16
+
+
+@njit(cache=True, error_model="numpy")
+def _row_crossings(vx: np.ndarray, vy: np.ndarray, level: np.ndarray, r0: int, rows: int,
+                   origin_y: float, res: float, at: np.ndarray, crossings: np.ndarray) -> None:
+    """Where the closed polygon (vx, vy) crosses the centre lines of rows r0 .. r0 + rows - 1:
+    an edge crosses row j when j lies in (min, max] of its end points' ``level`` (the floor of
+    their y in rows, less the centres' half), which counts each line an even number of times
+    around the polygon. With an empty ``crossings``, count them into ``at`` (per row); else
+    write each row's x from ``at`` (its first slot) on."""
+    m = vx.shape[0]
+    for e in range(m):
+        b = e + 1 if e + 1 < m else 0
+        la, lb = level[e], level[b]
+        if la == lb:  # most edges: a chord shorter than a cell
+            continue
+        first, last = max(min(la, lb) + 1, r0), min(max(la, lb), r0 + rows - 1)
+        ax, ay, bx, by = vx[e], vy[e], vx[b], vy[b]
+        for row in range(first, last + 1):
+            if crossings.shape[0] == 0:
+                at[row - r0] += 1
+            else:
+                cy = origin_y + (row + 0.5) * res
+                crossings[at[row - r0]] = ax + (cy - ay) * (bx - ax) / (by - ay)
+                at[row - r0] += 1
+
+
+@njit(cache=True, error_model="numpy")
+def _reach_segments(c0: int, c1: int, r0: int, r1: int, origin_x: float, origin_y: float,
+                    res: float, x: float, y: float, angles: np.ndarray, beta: float,
+                    reach: np.ndarray, axis_x: np.ndarray, axis_y: np.ndarray,
+                    ) -> tuple[np.ndarray, int]:
+    """For evenly spaced beams, the (row, col_first, col_last) segments of the cells whose
+    centres lie inside the reach polygon, and their number (-1: no polygon, take the window).
+
+    The polygon is star-shaped around the sensor: each beam's sector (out to half the spacing
+    either side, the outer two to max(beta, half the spacing)) closed by a chord at its reach
+    plus a cell, pushed out by 1 / cos of the sector's half-width so that the chord never cuts
+    the disc of that radius. Where two sectors meet, the one that reaches farther extends
+    ``_SECTOR_SLACK`` past the bisector, so that a cell on it, whichever beam its rounded bearing
+    picks, lies inside. Every cell the scan touches has its centre within its nearest beam's
+    reach and sector, so the cells inside are a superset of the touched ones, smaller than the
+    window's disc wherever the beams end short of the longest (the scoring's exact tests then
+    decide, cell by cell)."""
+    n = angles.shape[0]
+    half = (angles[n - 1] - angles[0]) / (n - 1) / 2.0 if n > 1 else beta
+    outer = max(beta, half)
+    eps = _SECTOR_SLACK
+    none = np.empty((0, 3), np.int64)
+    if (angles[n - 1] - angles[0]) + 2.0 * (outer + eps) > 2.0 * math.pi - 0.01 or (
+            max(half, outer) + eps > math.pi / 4):
+        return none, -1
+    # A cell centre at the sensor has bearing 0 whatever the field of view (``_polar``), and
+    # one a hair from it has a bearing the polygon's apex cannot bound: the window then.
+    near_x = origin_x + (math.floor((x - origin_x) / res) + 0.5) * res - x
+    near_y = origin_y + (math.floor((y - origin_y) / res) + 0.5) * res - y
+    if abs(near_x) < 1e-6 and abs(near_y) < 1e-6:
+        return none, -1
+    inner_cos, outer_cos = math.cos(half + eps), math.cos((half + outer) / 2.0 + eps)
+    rot_cos = (math.cos(half - eps), math.cos(half + eps), math.cos(outer + eps))
+    rot_sin = (math.sin(half - eps), math.sin(half + eps), math.sin(outer + eps))
+    vx, vy = np.empty(2 * n + 1), np.empty(2 * n + 1)
+    level = np.empty(2 * n + 1, np.int64)
+    vx[0], vy[0] = x, y
+    for k in range(n):
+        radius = max(reach[k], 0.0) + res
+        # the lower edge passes the bisector when this sector reaches farther, the upper one
+        # when it reaches as far or farther: angles only ever increase around the polygon
+        below = max(reach[k - 1], 0.0) + res if k > 0 else 0.0
+        above = max(reach[k + 1], 0.0) + res if k + 1 < n else 0.0
+        lower = 2 if k == 0 else (1 if radius > below else 0)
+        upper = 2 if k == n - 1 else (1 if radius >= above else 0)
+        far = radius / (outer_cos if k == 0 or k == n - 1 else inner_cos)
+        c, s = axis_x[k], axis_y[k]
+        cl, sl, cu, su = rot_cos[lower], rot_sin[lower], rot_cos[upper], rot_sin[upper]
+        vx[2 * k + 1] = x + far * (c * cl + s * sl)
+        vy[2 * k + 1] = y + far * (s * cl - c * sl)
+        vx[2 * k + 2] = x + far * (c * cu - s * su)
+        vy[2 * k + 2] = y + far * (s * cu + c * su)
+    for v in range(2 * n + 1):
+        level[v] = math.floor((vy[v] - origin_y) / res - 0.5)
+    rows = r1 - r0 + 1
+    starts = np.zeros(rows + 1, np.int64)
+    _row_crossings(vx, vy, level, r0, rows, origin_y, res, starts[1:], np.empty(0))
+    for j in range(rows):
+        starts[j + 1] += starts[j]
+    if starts[rows] > _CROSSINGS_PER_ROW * rows:  # a ragged scan: no saving, the window then
+        return none, -1
+    crossings = np.empty(starts[rows])
+    _row_crossings(vx, vy, level, r0, rows, origin_y, res, starts[:rows].copy(), crossings)
+    segments = np.empty((starts[rows] // 2 + 1, 3), np.int64)
+    count = 0
+    for j in range(rows):
+        a, b = starts[j], starts[j + 1]
+        for i in range(a + 1, b):  # insertion sort: a row has a few crossings
+            value, at = crossings[i], i
+            while at > a and crossings[at - 1] > value:
+                crossings[at] = crossings[at - 1]
+                at -= 1
+            crossings[at] = value
+        for i in range(a, b - 1, 2):
+            first = max(math.ceil((crossings[i] - origin_x) / res - 0.5), c0)
+            last = min(math.floor((crossings[i + 1] - origin_x) / res - 0.5), c1)
+            if first <= last:
+                segments[count, 0], segments[count, 1], segments[count, 2] = r0 + j, first, last
+                count += 1
+    return segments, count
+
+
 @njit(cache=True, error_model="numpy")
 def _angle_layout(angles: np.ndarray) -> int:
     """1 when the (non-empty) beam angles are evenly spaced (to 1e-12 rad), 0 when merely
@@ -532,9 +647,16 @@ def _window_update(logodds: np.ndarray, updates: np.ndarray, origin_x: float, or
     r0, r1 = _cell_span(y_lo - slack, y_hi + slack, origin_y, res, logodds.shape[0])
     if c0 > c1 or r0 > r1:
         return 0
-    segments, count = _scan_segments(c0, c1, r0, r1, origin_x, origin_y, res, x, y,
-                                     yaw + angles[0] - beta, yaw + angles[-1] + beta,
-                                     max_reach)
+    # evenly spaced beams: the cells inside their reach polygon, else (or when it cannot be
+    # made) the window's disc and field of view
+    segments, count = np.empty((0, 3), np.int64), -1
+    if uniform:
+        segments, count = _reach_segments(c0, c1, r0, r1, origin_x, origin_y, res, x, y,
+                                          angles, beta, reach, axis_x, axis_y)
+    if count < 0:
+        segments, count = _scan_segments(c0, c1, r0, r1, origin_x, origin_y, res, x, y,
+                                         yaw + angles[0] - beta, yaw + angles[-1] + beta,
+                                         max_reach)
     cells, floats = _pack(segments, count, logodds.shape[1], origin_x, origin_y, res, x, y)
     at = cells.size
     return _score_cells(logodds, updates, cells, floats[0], floats[1], floats[2], floats[3],
