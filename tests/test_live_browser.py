@@ -30,11 +30,11 @@ REPO = Path(__file__).resolve().parents[1]
 EMULATED_RIG = REPO / "recorders" / "rigs" / "emulated.toml"
 ARTIFACT = REPO / "test-artifacts" / "live-view.png"
 MAP_PANELS = (
-    Panel("Conventional (Stepan approach)", 0, 1, "map"),
-    Panel("Fused DF map", 0, 2, "map"),
-    Panel("Sonar LGM", 1, 0, "map"),
-    Panel("Laser LGM", 1, 1, "map"),
-    Panel("DF laser", 1, 3, "map"),
+    Panel("Conventional (Stepan approach)", 0, 1, 4, "map"),
+    Panel("Fused DF map", 0, 2, 4, "map"),
+    Panel("Sonar LGM", 1, 0, 4, "map"),
+    Panel("Laser LGM", 1, 1, 4, "map"),
+    Panel("DF laser", 1, 3, 4, "map"),
 )
 GROWTH_WAIT_MS = 20_000
 
