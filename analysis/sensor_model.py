@@ -64,6 +64,7 @@ if TYPE_CHECKING:
 SONAR_TOLERANCE_M = 0.1
 LASER_TOLERANCE_M = 0.03
 
+
 @dataclass(frozen=True)
 class NoReturnPolicy:
     """What a reading with no echo does: clear (free evidence only) up to ``reach`` metres
