@@ -84,6 +84,10 @@ class SonarFeed:
         tally = np.bincount(codes, minlength=len(REASONS))
         counts.update(zip(REASONS, map(int, tally), strict=True))
         self.mapped = np.isin(codes, MAPPED_CODES)
+        # each row's update arguments as Python floats: a numpy scalar costs the update a
+        # conversion, and the per-row indexing of four arrays costs more than the list's
+        self._arguments = list(zip(self.x.tolist(), self.y.tolist(), self.yaw.tolist(),
+                                   self.range_m.tolist(), strict=True))
         self.cap = PoseCap(plan.config.readings_per_pose)
         if self.cap.cap is not None:
             for row in np.flatnonzero(self.mapped):
@@ -97,8 +101,8 @@ class SonarFeed:
             self.next_row += 1
             if self.mapped[row]:
                 yield int(self.stamp_ns[row]), partial(
-                    self.lgm.add_reading, self.sensors[self.which[row]].model, self.x[row],
-                    self.y[row], self.yaw[row], self.range_m[row])
+                    self.lgm.add_reading, self.sensors[self.which[row]].model,
+                    *self._arguments[row])
 
 
 class LaserFeed:

@@ -7,7 +7,10 @@
 
 Rates are per CPU second of this process (``time.process_time``): on a shared machine that is
 steadier than wall time, and it charges OctoMap for every OpenMP thread it uses, so both sides
-are compared per core. Compiled kernels are warmed up outside the timed loops.
+are compared per core. Compiled kernels are warmed up outside the timed loops. The poses and
+sonar ranges are handed over as Python floats, as a build hands them: unpacking a row of a numpy
+array into numpy scalars costs 2 us, a seventh of a sonar reading's update, and is no part of
+either side's work.
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ def laser_figures(scans: int, rng: np.random.Generator) -> dict[str, float]:
     """Laser LGM and OctoMap scans per second on the same scans."""
     import octomap
 
-    poses = _poses(scans, rng)
+    poses = _poses(scans, rng).tolist()
     ranges = [room_scan(px, py, yaw, rng) for px, py, yaw in poses]
     angles = (np.arange(BEAMS) - (BEAMS - 1) / 2) * BEAM_STEP
     model = LaserModel.for_scan(BEAM_STEP, LASER_MAX_RANGE, 0.05)
@@ -95,8 +98,8 @@ def sonar_figures(readings: int, literal_readings: int,
                   rng: np.random.Generator) -> dict[str, float]:
     """Sonar LGM and literal-reference readings per second on the same kind of readings."""
     frame = FRAME
-    poses = _poses(readings, rng)
-    ranges = rng.uniform(0.3, 3.0, readings)
+    poses = _poses(readings, rng).tolist()
+    ranges = rng.uniform(0.3, 3.0, readings).tolist()
     grid = LogOddsGrid(frame)
     grid.update_cone(*poses[0], ranges[0], SONAR)
     started = time.process_time()
