@@ -270,6 +270,27 @@ def test_poses_and_sonar_of_mixed_layouts_are_decoded_as_one_by_one(tmp_path):
                                 f32(r.field_of_view)) for _, r in written]
 
 
+def test_sonar_channels_read_across_chunks_keep_file_order_where_a_layout_changes(tmp_path):
+    """A channel's messages of every chunk are decoded together; where its frame id changes in
+    a later chunk only, they fall back to a chunk at a time. Either way the rows come in file
+    order (equal stamps of two channels keep it) with the one-message decoder's values."""
+    path = tmp_path / "chunks.mcap"
+    written = []
+    with RecordingWriter(path) as writer:
+        for k in range(80):  # 4 s at 20 Hz: several chunks of one second
+            stamp = T0 + k * 50_000_000
+            frame = "s1_renamed" if 30 <= k < 40 else "s1"
+            for topic, r in (("/sonar/s2", sonar(stamp, "s2", 0.3 + k / 100)),
+                             ("/sonar/s1", sonar(stamp, frame, 0.5 + k / 100))):
+                writer.write(topic, r, stamp)
+                written.append((topic, r))
+    rec = open_recording(path)
+    assert len(rec._chunks) >= 4
+    f32 = lambda v: float(np.float32(v))  # noqa: E731
+    assert rec.sonar().rows() == [(r.stamp_ns, r.stamp_ns, topic, r.frame_id, f32(r.range),
+                                   f32(r.min_range), f32(r.max_range), f32(r.field_of_view))
+                                  for topic, r in written]
+
 def test_messages_merge_channels_whose_chunks_overlap_in_time(tmp_path):
     path = tmp_path / "late.mcap"
     with RecordingWriter(path) as writer:

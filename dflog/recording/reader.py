@@ -508,32 +508,62 @@ class Recording:
                                                    np.ndarray, list[str]]:
         """(channel ids, log times, stamps, fields [N, count], frame ids) of the PoseStamped or
         Range messages on ``channel_ids`` (``cdr.decode_fixed``), chunk by chunk and channel by
-        channel in file order: a chunk's messages of one layout are decoded as one array, the
-        others one by one."""
+        channel in file order. A channel's messages of all chunks are decoded as one array when
+        they share one layout (one numpy pass, not one per chunk: a sonar fires a few times a
+        chunk), else chunk by chunk, and messages of another layout one by one."""
         dtype, count = cdr.FIXED_TAILS[schema_name][:2]
-        parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, list[str]]] = []
-        layouts: dict[int, cdr.FixedLayout] = {}
+        # (channel, log times, payloads) of each chunk and channel, in file order; the payloads
+        # copied, so that no chunk's decompressed records outlive their chunk
+        runs: list[tuple[int, np.ndarray, list[bytes]]] = []
         for _, selected in self._chunk_messages(channel_ids, start_ns, end_ns):
             for channel_id, (log_times, messages) in selected.items():
-                layout = layouts.get(channel_id)
-                decoded = None if layout is None else cdr.decode_fixed(messages, layout)
-                if decoded is None:
-                    layout = layouts[channel_id] = cdr.FixedLayout.of(schema_name, messages[0])
-                    decoded = cdr.decode_fixed(messages, layout)
-                if decoded is not None:
-                    parts.append((channel_id, log_times, *decoded,
-                                  [layout.frame_id] * len(messages)))
-                    continue
-                for i, message in enumerate(messages):  # the general path: one at a time
-                    one = cdr.FixedLayout.of(schema_name, message)
-                    parts.append((channel_id, log_times[i:i + 1],
-                                  *cdr.decode_fixed([message], one), [one.frame_id]))
+                runs.append((channel_id, log_times, [bytes(m) for m in messages]))
+        by_channel: dict[int, list[int]] = {}
+        for i, run in enumerate(runs):
+            by_channel.setdefault(run[0], []).append(i)
+        parts: list[tuple[float, int, np.ndarray, np.ndarray, np.ndarray, list[str]]] = []
+        for channel_id, mine in by_channel.items():
+            parts += [(key, *part) for key, part in self._channel_fields(
+                schema_name, channel_id, [runs[i] for i in mine], mine)]
         if not parts:
             empty = np.zeros(0, np.int64)
             return empty, empty, empty, np.zeros((0, count), dtype), []
-        return (np.concatenate([np.full(len(p[1]), p[0], np.int64) for p in parts]),
-                np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts]),
-                np.concatenate([p[3] for p in parts]), [f for p in parts for f in p[4]])
+        parts.sort(key=lambda part: part[0])  # back to file order
+        return (np.concatenate([np.full(len(p[2]), p[1], np.int64) for p in parts]),
+                np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]),
+                np.concatenate([p[4] for p in parts]), [f for p in parts for f in p[5]])
+
+    @staticmethod
+    def _channel_fields(schema_name: str, channel_id: int,
+                        runs: list[tuple[int, np.ndarray, list[bytes]]], order: list[int],
+                        ) -> Iterator[tuple[float, tuple[int, np.ndarray, np.ndarray,
+                                                         np.ndarray, list[str]]]]:
+        """(file-order key, (channel, log times, stamps, fields, frame ids)) of one channel's
+        runs, ``order`` holding each run's key."""
+        every = [message for run in runs for message in run[2]]
+        layout = cdr.FixedLayout.of(schema_name, every[0])
+        decoded = cdr.decode_fixed(every, layout)
+        if decoded is not None:  # one layout throughout: split back into the runs
+            at = 0
+            for key, (_, log_times, messages) in zip(order, runs, strict=True):
+                n = len(messages)
+                yield key, (channel_id, log_times, decoded[0][at:at + n],
+                            decoded[1][at:at + n], [layout.frame_id] * n)
+                at += n
+            return
+        for key, (_, log_times, messages) in zip(order, runs, strict=True):
+            decoded = cdr.decode_fixed(messages, layout)
+            if decoded is None:
+                layout = cdr.FixedLayout.of(schema_name, messages[0])
+                decoded = cdr.decode_fixed(messages, layout)
+            if decoded is not None:
+                yield key, (channel_id, log_times, *decoded, [layout.frame_id] * len(messages))
+                continue
+            for i, message in enumerate(messages):  # the general path: one at a time
+                one = cdr.FixedLayout.of(schema_name, message)
+                yield key + i / len(messages), (channel_id, log_times[i:i + 1],
+                                                *cdr.decode_fixed([message], one),
+                                                [one.frame_id])
 
     def _decoded(self, topic: str, schema_name: str, start_ns: int | None,
                  end_ns: int | None) -> Iterator[tuple[int, Message]]:
