@@ -123,10 +123,10 @@ def plan_build(recording: Recording | str | os.PathLike[str],
         raise RecordingError(f"{source}: no range channel: expected sonar readings "
                              f"({RANGE_SCHEMA}) or laser scans ({SCAN_SCHEMA})")
     gap_ns = None if config.max_pose_gap is None else int(config.max_pose_gap * 1e9)
-    poses = rec.poses(pose_topic)
+    poses, sonar_table = (rec.poses_and_sonar(pose_topic) if has_sonar
+                          else (rec.poses(pose_topic), None))
     track = PoseTrack.from_frame(poses, gap_ns)
     mounts = _mounts(rec)
-    sonar_table = rec.sonar() if has_sonar else None
     sonars = sonar_sensors(rec, sonar_table, mounts, config)
     first_scan = (next(iter(rec.iter_scans(batch=1, topic=laser_topic)), None)
                   if laser_topic else None)

@@ -115,6 +115,10 @@ class LaserScans(cdr.ScanParameters):
         return self.angle_min + np.arange(self.ranges.shape[1]) * self.angle_increment
 
 
+# (channel ids, log times, stamps, fields [N, count], frame ids) of fixed-layout messages
+_Fixed = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]
+
+
 def open_recording(path: str | os.PathLike[str], strict: bool = True) -> Recording:
     """Open a recording for reading (DflogError for a missing, non-MCAP or truncated file).
 
@@ -231,12 +235,37 @@ class Recording:
 
     def sonar(self, start_ns: int | None = None, end_ns: int | None = None) -> pl.DataFrame:
         """Every sensor_msgs/Range reading (all Range channels), sorted by ``stamp_ns``."""
+        ids = self._range_channels()
+        return self._sonar_frame(ids, self._fixed_fields(
+            dict.fromkeys(ids, Range.TYPE), start_ns, end_ns)[Range.TYPE])
+
+    def poses(self, topic: str = POSE, start_ns: int | None = None,
+              end_ns: int | None = None) -> pl.DataFrame:
+        """Poses on ``topic``: stamp, log time, frame, x, y and yaw ``theta`` (rad)."""
+        channel_id = self._channel_id(topic, PoseStamped.TYPE)
+        return self._pose_frame(self._fixed_fields(
+            {channel_id: PoseStamped.TYPE}, start_ns, end_ns)[PoseStamped.TYPE])
+
+    def poses_and_sonar(self, topic: str = POSE) -> tuple[pl.DataFrame, pl.DataFrame]:
+        """``poses(topic)`` and ``sonar()`` read in one pass, each chunk decompressed once (they
+        share chunks with the scans, which are most of their bytes)."""
+        ids = self._range_channels()
+        fields = self._fixed_fields({self._channel_id(topic, PoseStamped.TYPE):
+                                     PoseStamped.TYPE, **dict.fromkeys(ids, Range.TYPE)},
+                                    None, None)
+        return self._pose_frame(fields[PoseStamped.TYPE]), self._sonar_frame(ids,
+                                                                             fields[Range.TYPE])
+
+    def _range_channels(self) -> dict[int, str]:
+        """Channel id -> topic of every sensor_msgs/Range channel."""
+        return {c.id: c.topic for c in self._summary.channels.values()
+                if same_type(self._schema_name(c.id), Range.TYPE)}
+
+    @staticmethod
+    def _sonar_frame(ids: dict[int, str], fixed: _Fixed) -> pl.DataFrame:
         import polars as pl  # loads when a frame is asked for, not with the reader
 
-        ids = {c.id: c.topic for c in self._summary.channels.values()
-               if same_type(self._schema_name(c.id), Range.TYPE)}
-        channels, log_times, stamps, fields, frames = self._fixed_fields(
-            Range.TYPE, list(ids), start_ns, end_ns)
+        channels, log_times, stamps, fields, frames = fixed
         frame = pl.DataFrame({
             "stamp_ns": stamps, "log_time_ns": log_times,
             "topic": [ids[c] for c in channels.tolist()], "frame_id": frames,
@@ -247,13 +276,11 @@ class Recording:
             "max_range": pl.Float32, "field_of_view": pl.Float32})
         return frame.sort("stamp_ns", maintain_order=True)
 
-    def poses(self, topic: str = POSE, start_ns: int | None = None,
-              end_ns: int | None = None) -> pl.DataFrame:
-        """Poses on ``topic``: stamp, log time, frame, x, y and yaw ``theta`` (rad)."""
+    @staticmethod
+    def _pose_frame(fixed: _Fixed) -> pl.DataFrame:
         import polars as pl  # loads when a frame is asked for, not with the reader
 
-        _, log_times, stamps, fields, frames = self._fixed_fields(
-            PoseStamped.TYPE, [self._channel_id(topic, PoseStamped.TYPE)], start_ns, end_ns)
+        _, log_times, stamps, fields, frames = fixed
         return pl.DataFrame({
             "stamp_ns": stamps, "log_time_ns": log_times, "frame_id": frames,
             "x": fields[:, 0], "y": fields[:, 1],
@@ -503,35 +530,30 @@ class Recording:
         return [records[at + MESSAGE_PREFIX:at + 9 + unpack(records, at + 1)[0]]
                 for at in offsets.tolist()]
 
-    def _fixed_fields(self, schema_name: str, channel_ids: list[int], start_ns: int | None,
-                      end_ns: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                   np.ndarray, list[str]]:
-        """(channel ids, log times, stamps, fields [N, count], frame ids) of the PoseStamped or
-        Range messages on ``channel_ids`` (``cdr.decode_fixed``), chunk by chunk and channel by
-        channel in file order. A channel's messages of all chunks are decoded as one array when
-        they share one layout (one numpy pass, not one per chunk: a sonar fires a few times a
-        chunk), else chunk by chunk, and messages of another layout one by one."""
-        dtype, count = cdr.FIXED_TAILS[schema_name][:2]
+    def _fixed_fields(self, schemas: dict[int, str], start_ns: int | None,
+                      end_ns: int | None) -> dict[str, _Fixed]:
+        """Per schema, PoseStamped and Range: (channel ids, log times, stamps, fields [N,
+        count], frame ids) of the messages on its channels of ``schemas`` (channel id ->
+        schema; ``cdr.decode_fixed``), chunk by chunk and channel by channel in file order. A
+        channel's messages of all chunks are decoded as one array when they share one layout
+        (one numpy pass, not one per chunk: a sonar fires a few times a chunk), else chunk by
+        chunk, and messages of another layout one by one."""
         # (channel, log times, payloads) of each chunk and channel, in file order; the payloads
         # copied, so that no chunk's decompressed records outlive their chunk
         runs: list[tuple[int, np.ndarray, list[bytes]]] = []
-        for _, selected in self._chunk_messages(channel_ids, start_ns, end_ns):
+        for _, selected in self._chunk_messages(list(schemas), start_ns, end_ns):
             for channel_id, (log_times, messages) in selected.items():
                 runs.append((channel_id, log_times, [bytes(m) for m in messages]))
         by_channel: dict[int, list[int]] = {}
         for i, run in enumerate(runs):
             by_channel.setdefault(run[0], []).append(i)
-        parts: list[tuple[float, int, np.ndarray, np.ndarray, np.ndarray, list[str]]] = []
+        parts: dict[str, list[tuple[float, int, np.ndarray, np.ndarray, np.ndarray,
+                                    list[str]]]] = {name: [] for name in cdr.FIXED_TAILS}
         for channel_id, mine in by_channel.items():
-            parts += [(key, *part) for key, part in self._channel_fields(
-                schema_name, channel_id, [runs[i] for i in mine], mine)]
-        if not parts:
-            empty = np.zeros(0, np.int64)
-            return empty, empty, empty, np.zeros((0, count), dtype), []
-        parts.sort(key=lambda part: part[0])  # back to file order
-        return (np.concatenate([np.full(len(p[2]), p[1], np.int64) for p in parts]),
-                np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]),
-                np.concatenate([p[4] for p in parts]), [f for p in parts for f in p[5]])
+            name = schemas[channel_id]
+            parts[name] += [(key, *part) for key, part in self._channel_fields(
+                name, channel_id, [runs[i] for i in mine], mine)]
+        return {name: _joined(name, found) for name, found in parts.items()}
 
     @staticmethod
     def _channel_fields(schema_name: str, channel_id: int,
@@ -578,6 +600,20 @@ class Recording:
         log_time, _, _, channel_id, data = item
         return (self._summary.channels[channel_id].topic, log_time,
                 cdr.decode(self._schema_name(channel_id), data))
+
+
+def _joined(schema_name: str, parts: list[tuple[float, int, np.ndarray, np.ndarray,
+                                                np.ndarray, list[str]]]) -> _Fixed:
+    """The parts of ``Recording._fixed_fields`` (order key first) as one ``_Fixed``, in file
+    order."""
+    if not parts:
+        dtype, count = cdr.FIXED_TAILS[schema_name][:2]
+        empty = np.zeros(0, np.int64)
+        return empty, empty, empty, np.zeros((0, count), dtype), []
+    parts.sort(key=lambda part: part[0])
+    return (np.concatenate([np.full(len(p[2]), p[1], np.int64) for p in parts]),
+            np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]),
+            np.concatenate([p[4] for p in parts]), [f for p in parts for f in p[5]])
 
 
 class _ScanBatcher:
