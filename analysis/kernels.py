@@ -47,9 +47,6 @@ _MOREBITS = 6.123233995736765886130e-17
 # Beams whose axis _beam_axes takes from cos and sin: every one when unevenly spaced, else one in
 # this many, the ones between rotated from it.
 _AXIS_ANCHOR_EVERY = 64
-# Window cells per cell of the axis walk's bound at break-even (the bound overestimates the cells
-# the walk visits several times over): measured on the Intel log and a simulated Hokuyo drive.
-AXIS_COST_PER_WINDOW_CELL = 0.3
 
 
 class _SignalsDeferredOnLoad:

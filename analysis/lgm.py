@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from analysis import kernels
+from analysis.kernel_loader import AXIS_COST_PER_WINDOW_CELL, kernels
 from dflog.errors import DflogError
 
 if TYPE_CHECKING:
@@ -74,7 +74,7 @@ class LogOddsGrid:
         self._ibuf = np.empty((2, 0), np.int64)
         self._need = np.zeros(1, np.int64)
         # window cells one axis cell costs; 0 always walks the axes, inf never (tests)
-        self.axis_cost = kernels.AXIS_COST_PER_WINDOW_CELL
+        self.axis_cost = AXIS_COST_PER_WINDOW_CELL
 
     @property
     def frame(self) -> GridFrame:

@@ -771,7 +771,7 @@ def test_metric_constants_in_the_docs_are_the_code() -> None:
 
 
 def test_real_data_and_importer_constants_in_the_docs_are_the_code() -> None:
-    from analysis.kernels import AXIS_COST_PER_WINDOW_CELL
+    from analysis.kernel_loader import AXIS_COST_PER_WINDOW_CELL
     from analysis.octomap_reference import FAR_M, MAX_RANGE_M, MIN_RANGE_M
     from analysis.rebuild.config import EXTENT_MARGIN_CELLS
     from analysis.rebuild.plan import BYTES_PER_CELL
@@ -799,7 +799,7 @@ def test_real_data_and_importer_constants_in_the_docs_are_the_code() -> None:
         ("docs/real-data.md", "({} m < r < the log's no-return value and r < {} m) from the "
          "line's pose, maximum range {} m", (value(MIN_RANGE_M), value(FAR_M),
                                                value(MAX_RANGE_M))),
-        ("docs/real-data.md", "`kernels.AXIS_COST_PER_WINDOW_CELL`", ()),
+        ("docs/real-data.md", "`kernel_loader.AXIS_COST_PER_WINDOW_CELL`", ()),
         ("docs/real-data.md", "{} is still the best of", (value(AXIS_COST_PER_WINDOW_CELL),)),
         ("docs/real-data.md", "which the {} m default took for echoes",
          (value(DEFAULT_MAX_RANGE_M),)),

@@ -264,7 +264,9 @@ def test_kernel_logarithm_matches_numpy() -> None:
 
 
 def test_a_loaded_kernel_is_called_without_its_loading_guard() -> None:
-    LogOddsGrid(FRAME).update_cone(0.5, 0.5, 0.0, 1.0, SONAR)
+    grid = LogOddsGrid(FRAME)  # the JIT's kernel, whichever kind the grids call
+    kernels.cone_update(grid.logodds, grid.updates, grid._cone_grid, 0.5, 0.5, 0.0, 1.0,
+                        SONAR.kernel_parameters)
     assert not isinstance(kernels.cone_update, kernels._SignalsDeferredOnLoad)
     assert kernels.cone_update.__name__ == "cone_update" and hasattr(kernels.cone_update,
                                                                      "signatures")

@@ -110,7 +110,7 @@ def _package_files(site: Path) -> set[Path]:
             if "__pycache__" not in path.parts}
 
 
-@pytest.mark.slow  # about a minute: a build, an install, and numba compiling every kernel afresh
+@pytest.mark.slow  # about a minute: a build (the kernels compiled ahead of time), an install
 def test_the_installed_wheel_runs_the_demo_and_the_commands_from_an_empty_folder(
         installed: Installed, tmp_path: Path) -> None:
     assert installed.wheel.stat().st_size < 1_000_000  # the sample recordings stay out
@@ -122,6 +122,11 @@ def test_the_installed_wheel_runs_the_demo_and_the_commands_from_an_empty_folder
     assert Path(where).is_relative_to(installed.site)  # not the checkout's dflog
     assert packaged == "True"
     assert rooms.split(",") == shipped_environments()
+    # the wheel's build compiled the kernels ahead of time where it could (a C compiler)
+    kind = subprocess.run([str(installed.bin / "python"), "-c", "from analysis.kernel_loader "
+                           "import KIND; print(KIND)"], cwd=tmp_path, capture_output=True,
+                          text=True, check=True, timeout=60).stdout.strip()
+    assert kind in (("aot",) if os.environ.get("DFLOG_REQUIRE_AOT") == "1" else ("aot", "jit"))
     before = _package_files(installed.site)
 
     text = installed.run("demo", cwd=tmp_path)
