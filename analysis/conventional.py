@@ -41,6 +41,7 @@ import numpy as np
 
 from analysis.options import ConventionalParams
 from dflog.errors import DflogError
+from dflog.world.raster import box_dilation
 
 
 def conventional_map(sonar_prob: np.ndarray, sonar_known: np.ndarray, laser_prob: np.ndarray,
@@ -61,10 +62,7 @@ def conventional_map(sonar_prob: np.ndarray, sonar_known: np.ndarray, laser_prob
     laser_free = laser_known & (laser_prob < params.t_free)
     laser_undecided = ~laser_occ & ~laser_free
 
-    k = params.neighbourhood
-    from scipy.ndimage import binary_dilation  # scipy loads when a map is built
-
-    near_laser_occ = binary_dilation(laser_occ, structure=np.ones((k, k), bool))
+    near_laser_occ = box_dilation(laser_occ, params.neighbourhood)
     sonar_confirmed = sonar_occ & near_laser_occ
     occupied = laser_occ | sonar_confirmed
     free = ~occupied & (laser_free | (laser_undecided & sonar_free))

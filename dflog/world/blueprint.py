@@ -62,6 +62,7 @@ import tomli_w
 
 from dflog.errors import ConfigError, DflogError
 from dflog.world.files import check_regular, read_text
+from dflog.world.raster import region_of
 from dflog.world.rig import file_degrees
 from dflog.world.toml_checker import TomlChecker, parse_toml
 
@@ -236,11 +237,8 @@ class Blueprint:
         if occupied[row, col]:
             raise ConfigError(f"blueprint {self.name!r}: start cell {self.start_cell} is inside "
                               "a feature (expected free floor)")
-        from scipy import ndimage  # scipy loads only when a blueprint is drawn
-
-        regions, _ = ndimage.label(~occupied)
         data = np.full(occupied.shape, UNKNOWN, np.int8)
-        data[regions == regions[row, col]] = FREE
+        data[region_of(~occupied, row, col)] = FREE
         data[occupied] = OCCUPIED
         return MapGrid(data, frame.resolution, frame.origin_x, frame.origin_y)
 
