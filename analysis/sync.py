@@ -28,6 +28,8 @@ from dflog.world.se2 import wrap_angles
 if TYPE_CHECKING:
     import polars as pl
 
+    from dflog.recording.reader import Columns
+
 # Reason codes, one per reading. ECHO and NO_ECHO are mapped; every other code is not.
 ECHO, NO_ECHO, INVALID, TOO_CLOSE, BEFORE_TRACK, AFTER_TRACK, IN_GAP, UNKNOWN_FRAME = range(8)
 REASONS: tuple[str, ...] = (
@@ -85,10 +87,11 @@ class PoseTrack:
         self.gaps = int((intervals > self.max_gap_ns).sum())
 
     @classmethod
-    def from_frame(cls, poses: pl.DataFrame, max_gap_ns: int | None = None) -> PoseTrack:
-        """A track from ``Recording.poses()`` (columns stamp_ns, x, y, theta)."""
-        return cls(poses["stamp_ns"].to_numpy(), poses["x"].to_numpy(), poses["y"].to_numpy(),
-                   poses["theta"].to_numpy(), max_gap_ns)
+    def from_frame(cls, poses: pl.DataFrame | Columns, max_gap_ns: int | None = None,
+                   ) -> PoseTrack:
+        """A track from ``Recording.poses()`` or its numpy columns (stamp_ns, x, y, theta)."""
+        return cls(*(np.asarray(poses[name]) for name in ("stamp_ns", "x", "y", "theta")),
+                   max_gap_ns)
 
     @property
     def start_ns(self) -> int:

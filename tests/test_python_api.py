@@ -65,11 +65,11 @@ def test_importing_build_maps_loads_no_kernel_until_it_is_called() -> None:
              "print(sorted(m for m in heavy if m in sys.modules))\n"
              "import inspect\n"
              "print(list(inspect.signature(build_maps).parameters)[:3])\n"
-             "print('numba' in sys.modules)\n")
+             "print('analysis.rebuild.result' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", probe], check=True, capture_output=True,
                          text=True, cwd=REPO).stdout.splitlines()
     # nothing heavy at the import; the signature is the function's own, and asking for it
-    # imports the build (numba among it)
+    # imports the build
     assert out == ["[]", "['recording', 'config', 'out_dir']", "True"]
 
 

@@ -48,13 +48,18 @@ from dflog.recording.messages import (
     TransformStamped,
     quaternion_to_yaw,
 )
-from dflog.recording.reader import LaserScans
+from dflog.recording.reader import Columns, LaserScans
 from dflog.recording.schemas import same_type
 from dflog.world.blueprint import Blueprint, GridFrame
 from dflog.world.rig import Rig
 
 SONAR_COLUMNS = {"stamp_ns": pl.Int64, "frame_id": pl.String, "range_m": pl.Float32,
                  "min_range": pl.Float32, "max_range": pl.Float32, "field_of_view": pl.Float32}
+
+
+def _columns(frame: pl.DataFrame) -> Columns:
+    """A frame's columns as numpy arrays, as the build's feeds read a recording's tables."""
+    return {name: frame[name].to_numpy() for name in frame.columns}
 
 
 @dataclass
@@ -71,7 +76,7 @@ class _Step:
 
     config: BuildConfig
     track: PoseTrack
-    sonar_table: pl.DataFrame | None
+    sonar_table: Columns | None
     sonars: dict[str, Sensor]
     laser_sensor: Any
 
@@ -189,7 +194,7 @@ class LiveMapper:
         self.mapped += len(updates)
         return len(updates)
 
-    def _step(self, track: PoseTrack, table: pl.DataFrame | None) -> _Step:
+    def _step(self, track: PoseTrack, table: Columns | None) -> _Step:
         return _Step(self.config, track, table, self._sonars,
                      lambda scans: laser_sensor(self._source, scans, self._mounts, self.config))
 
@@ -203,9 +208,10 @@ class LiveMapper:
             "stamp_ns", maintain_order=True)
         new = table.filter(~pl.col("frame_id").is_in(list(self._sonars)))
         if new.height:
-            self._sonars.update(sonar_sensors(self._source, new, self._mounts, self.config))
+            self._sonars.update(sonar_sensors(self._source, _columns(new), self._mounts,
+                                              self.config))
         counts: dict[str, int] = {}
-        feed = SonarFeed(self._step(track, table), self.sonar_lgm, counts)
+        feed = SonarFeed(self._step(track, _columns(table)), self.sonar_lgm, counts)
         for reason, count in counts.items():
             self.counts.sonar[reason] += count
         self.fed_sonar.append(feed)

@@ -61,9 +61,9 @@ class SonarFeed:
     def __init__(self, plan: BuildPlan, lgm: LogOddsGrid, counts: dict[str, int]) -> None:
         table, sonars = plan.sonar_table, plan.sonars
         self.lgm, self.next_row = lgm, 0
-        self.stamp_ns = table["stamp_ns"].to_numpy()
-        self.range_m = table["range_m"].to_numpy().astype(np.float64)
-        self.frames, self.which = np.unique(table["frame_id"].to_numpy().astype(str),
+        self.stamp_ns = table["stamp_ns"]
+        self.range_m = table["range_m"].astype(np.float64)
+        self.frames, self.which = np.unique(table["frame_id"].astype(str),
                                             return_inverse=True)
         frames = self.frames
         unmounted = Sensor(0.0, 0.0, 0.0, math.nan, math.nan, None)

@@ -12,7 +12,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import polars as pl
 
 from analysis.filters import FilterPreset
 from analysis.rebuild.config import EXTENT_MARGIN_CELLS, BuildConfig, check_config
@@ -30,7 +29,7 @@ from dflog.recording.contract import (
     parse_station,
 )
 from dflog.recording.messages import TransformStamped, quaternion_to_yaw
-from dflog.recording.reader import LaserScans, Recording, open_recording
+from dflog.recording.reader import Columns, LaserScans, Recording, open_recording
 from dflog.world.blueprint import GridFrame
 from dflog.world.rig import Rig
 from dflog.world.se2 import compose_arrays
@@ -83,7 +82,7 @@ class BuildPlan:
     preset: FilterPreset
     track: PoseTrack
     mounts: dict[str, Mount]
-    sonar_table: pl.DataFrame | None
+    sonar_table: Columns | None  # the columns of Recording.sonar()
     sonars: dict[str, Sensor]
     laser_topic: str | None
     laser: Sensor | None
@@ -123,8 +122,7 @@ def plan_build(recording: Recording | str | os.PathLike[str],
         raise RecordingError(f"{source}: no range channel: expected sonar readings "
                              f"({RANGE_SCHEMA}) or laser scans ({SCAN_SCHEMA})")
     gap_ns = None if config.max_pose_gap is None else int(config.max_pose_gap * 1e9)
-    poses, sonar_table = (rec.poses_and_sonar(pose_topic) if has_sonar
-                          else (rec.poses(pose_topic), None))
+    poses, sonar_table = rec.pose_and_sonar_columns(pose_topic, sonar=has_sonar)
     track = PoseTrack.from_frame(poses, gap_ns)
     mounts = _mounts(rec)
     sonars = sonar_sensors(rec, sonar_table, mounts, config)
@@ -147,7 +145,7 @@ def plan_build(recording: Recording | str | os.PathLike[str],
     if first_scan is not None and laser is None:
         notes.append(f"laser frame {first_scan.frame_id!r} has no mount in the rig or "
                      f"{TF_STATIC}: its scans are not mapped")
-    unmounted = sorted(set(sonar_table["frame_id"].unique()) - set(sonars)
+    unmounted = sorted(set(sonar_table["frame_id"].tolist()) - set(sonars)
                        if sonar_table is not None else ())
     if unmounted:
         notes.append(f"sonar frames {', '.join(unmounted)} have no mount in the rig or "
@@ -159,10 +157,10 @@ def plan_build(recording: Recording | str | os.PathLike[str],
                      _pose_frame(poses))
 
 
-def _pose_frame(poses: pl.DataFrame) -> str:
+def _pose_frame(poses: Columns) -> str:
     """The frame the poses are in (their first's; a pose track has one frame): the maps are
     built in it, and ``grids.mcap`` says so, so that the grids chain with the recording's /tf."""
-    frame = poses["frame_id"][0] if poses.height else ""
+    frame = str(poses["frame_id"][0]) if len(poses["frame_id"]) else ""
     return frame.lstrip("/") or "map"
 
 
@@ -210,7 +208,7 @@ def sensor_mounts(static: list[TransformStamped],
     return mounts
 
 
-def sonar_sensors(rec: Recording, table: pl.DataFrame | None,
+def sonar_sensors(rec: Recording, table: Columns | None,
                    mounts: dict[str, tuple[float, float, float]],
                    config: BuildConfig) -> dict[str, Sensor]:
     """Sonar frame -> sensor, for the frames with a mount, with the configured model
@@ -221,15 +219,16 @@ def sonar_sensors(rec: Recording, table: pl.DataFrame | None,
     specs = {s.frame_id: s for s in rec.rig.sonars} if rec.rig else {}
     make = model_kind("sonar", config.sonar_model).make
     sensors = {}
-    for row in table.group_by("frame_id", maintain_order=True).first().iter_rows(named=True):
-        frame_id = row["frame_id"]
+    frames, first = np.unique(table["frame_id"].astype(str), return_index=True)
+    for frame_id, row in sorted(zip(frames.tolist(), first.tolist(), strict=True),
+                                key=lambda found: found[1]):  # in order of first reading
         if frame_id not in mounts:
             continue
         spec = specs.get(frame_id)
-        min_range = spec.min_range if spec else row["min_range"]
-        max_range = spec.max_range if spec else row["max_range"]
-        setup = SensorSetup(frame_id, float(max_range),
-                            half_angle=float(spec.beta if spec else row["field_of_view"] / 2.0))
+        min_range = spec.min_range if spec else table["min_range"][row]
+        max_range = spec.max_range if spec else table["max_range"][row]
+        setup = SensorSetup(frame_id, float(max_range), half_angle=float(
+            spec.beta if spec else table["field_of_view"][row] / 2.0))
         try:
             model = make(config, setup)
         except DflogError as error:
@@ -296,7 +295,7 @@ def _reach(ranges: np.ndarray, sensor: Sensor) -> np.ndarray:
 
 
 def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
-                   sonar_table: pl.DataFrame | None, sonars: dict[str, Sensor],
+                   sonar_table: Columns | None, sonars: dict[str, Sensor],
                    laser_topic: str | None, config: BuildConfig, kept: _KeptScans) -> Bounds:
     """(x_min, y_min, x_max, y_max) of the end points of every mapped laser beam and of the
     disc each mapped sonar reading reaches, placed at their stamps (the laser's mid-sweep
@@ -325,9 +324,9 @@ def _mapped_bounds(rec: Recording, track: PoseTrack, mounts: dict[str, Mount],
             include(x, y)
             include(x[:, None] + reach * np.cos(heading), y[:, None] + reach * np.sin(heading))
     if sonar_table is not None and sonars:
-        frames = sonar_table["frame_id"].to_numpy().astype(str)
-        stamps = sonar_table["stamp_ns"].to_numpy()
-        ranges = sonar_table["range_m"].to_numpy().astype(np.float64)
+        frames = sonar_table["frame_id"].astype(str)
+        stamps = sonar_table["stamp_ns"]
+        ranges = sonar_table["range_m"].astype(np.float64)
         for frame_id, sensor in sonars.items():
             rows = frames == frame_id
             placed = track.interpolate(stamps[rows])
@@ -374,6 +373,6 @@ def _station_ends(rec: Recording) -> list[int]:
     """Stamps (ns) of the ``end <k>`` station events, in time order."""
     if EVENTS not in rec.channels:
         return []
-    events = rec.events().filter(pl.col("name") == STATION_EVENT)
-    return sorted(int(stamp) for stamp, name, msg in events.select("stamp_ns", "name", "msg")
-                  .iter_rows() if (mark := parse_station(name, msg)) and not mark.begin)
+    return sorted(int(stamp) for stamp, _, _, name, msg in rec.iter_events()
+                  if name == STATION_EVENT and (mark := parse_station(name, msg))
+                  and not mark.begin)

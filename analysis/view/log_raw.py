@@ -203,9 +203,9 @@ def cone_strips(apex_x: np.ndarray, apex_y: np.ndarray, yaw: np.ndarray, half_an
 def sonar_names(build: MapBuild) -> dict[str, str]:
     """Sonar frame -> display name (the rig's sonar name, else the topic's last part), in the
     rig's order, then the others by frame."""
-    table = build.plan.sonar_table
-    if table is None:
+    if build.plan.sonar_table is None:
         return {}
+    table = pl.DataFrame(build.plan.sonar_table)
     rig = build.recording.rig
     names = {s.frame_id: s.name for s in rig.sonars} if rig else {}
     seen = table.select("frame_id", "topic").unique(maintain_order=True)
@@ -218,9 +218,9 @@ def sonar_names(build: MapBuild) -> dict[str, str]:
 def log_sonar(stream: rr.RecordingStream, clock: Clock, build: MapBuild) -> int:
     """Each sonar's cone at every reading (its range arc, or the maximum range for a no-echo)
     and its ranges as a time series; returns the readings sent."""
-    table = build.plan.sonar_table
-    if table is None:
+    if build.plan.sonar_table is None:
         return 0
+    table = pl.DataFrame(build.plan.sonar_table)
     sent = 0
     for index, (frame, name) in enumerate(sonar_names(build).items()):
         rows = table.filter(pl.col("frame_id") == frame)

@@ -81,7 +81,7 @@ class ViewPlan:
         self.build: MapBuild = iter_build(rec, config, progress)
         build, report = self.build, self.build.report
         self.grids = tuple(g for g in GRID_NAMES if g not in report.skipped)
-        sonar_stamps = (build.plan.sonar_table["stamp_ns"].to_numpy()
+        sonar_stamps = (build.plan.sonar_table["stamp_ns"]
                         if build.plan.sonar_table is not None else np.zeros(0, np.int64))
         begins = _station_begins(rec) if config.snapshot == "station" else []
         self.clock = Clock(np.concatenate([sonar_stamps, log_raw.scan_stamps(build)]), begins)

@@ -117,6 +117,8 @@ class LaserScans(cdr.ScanParameters):
 
 # (channel ids, log times, stamps, fields [N, count], frame ids) of fixed-layout messages
 _Fixed = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]
+# A table as numpy columns (name -> array of one length), polars' frames without polars
+Columns = dict[str, np.ndarray]
 
 
 def open_recording(path: str | os.PathLike[str], strict: bool = True) -> Recording:
@@ -235,26 +237,37 @@ class Recording:
 
     def sonar(self, start_ns: int | None = None, end_ns: int | None = None) -> pl.DataFrame:
         """Every sensor_msgs/Range reading (all Range channels), sorted by ``stamp_ns``."""
+        import polars as pl  # loads when a frame is asked for, not with the reader
+
         ids = self._range_channels()
-        return self._sonar_frame(ids, self._fixed_fields(
-            dict.fromkeys(ids, Range.TYPE), start_ns, end_ns)[Range.TYPE])
+        return pl.DataFrame(self._sonar_columns(ids, self._fixed_fields(
+            dict.fromkeys(ids, Range.TYPE), start_ns, end_ns)[Range.TYPE]), schema={
+            "stamp_ns": pl.Int64, "log_time_ns": pl.Int64, "topic": pl.String,
+            "frame_id": pl.String, "range_m": pl.Float32, "min_range": pl.Float32,
+            "max_range": pl.Float32, "field_of_view": pl.Float32})
 
     def poses(self, topic: str = POSE, start_ns: int | None = None,
               end_ns: int | None = None) -> pl.DataFrame:
         """Poses on ``topic``: stamp, log time, frame, x, y and yaw ``theta`` (rad)."""
-        channel_id = self._channel_id(topic, PoseStamped.TYPE)
-        return self._pose_frame(self._fixed_fields(
-            {channel_id: PoseStamped.TYPE}, start_ns, end_ns)[PoseStamped.TYPE])
+        import polars as pl
 
-    def poses_and_sonar(self, topic: str = POSE) -> tuple[pl.DataFrame, pl.DataFrame]:
-        """``poses(topic)`` and ``sonar()`` read in one pass, each chunk decompressed once (they
-        share chunks with the scans, which are most of their bytes)."""
-        ids = self._range_channels()
+        channel_id = self._channel_id(topic, PoseStamped.TYPE)
+        return pl.DataFrame(self._pose_columns(self._fixed_fields(
+            {channel_id: PoseStamped.TYPE}, start_ns, end_ns)[PoseStamped.TYPE]), schema={
+            "stamp_ns": pl.Int64, "log_time_ns": pl.Int64, "frame_id": pl.String,
+            "x": pl.Float64, "y": pl.Float64, "theta": pl.Float64})
+
+    def pose_and_sonar_columns(self, topic: str = POSE, sonar: bool = True,
+                               ) -> tuple[Columns, Columns | None]:
+        """``poses(topic)`` and (with ``sonar``) ``sonar()`` as numpy columns of the same names
+        and values, read in one pass, each chunk decompressed once (they share chunks with the
+        scans, which are most of their bytes): what a build reads, without loading polars."""
+        ids = self._range_channels() if sonar else {}
         fields = self._fixed_fields({self._channel_id(topic, PoseStamped.TYPE):
                                      PoseStamped.TYPE, **dict.fromkeys(ids, Range.TYPE)},
                                     None, None)
-        return self._pose_frame(fields[PoseStamped.TYPE]), self._sonar_frame(ids,
-                                                                             fields[Range.TYPE])
+        return (self._pose_columns(fields[PoseStamped.TYPE]),
+                self._sonar_columns(ids, fields[Range.TYPE]) if sonar else None)
 
     def _range_channels(self) -> dict[int, str]:
         """Channel id -> topic of every sensor_msgs/Range channel."""
@@ -262,41 +275,36 @@ class Recording:
                 if same_type(self._schema_name(c.id), Range.TYPE)}
 
     @staticmethod
-    def _sonar_frame(ids: dict[int, str], fixed: _Fixed) -> pl.DataFrame:
-        import polars as pl  # loads when a frame is asked for, not with the reader
-
+    def _sonar_columns(ids: dict[int, str], fixed: _Fixed) -> Columns:
+        """The columns of ``sonar()``, sorted by stamp (ties in file order)."""
         channels, log_times, stamps, fields, frames = fixed
-        frame = pl.DataFrame({
-            "stamp_ns": stamps, "log_time_ns": log_times,
-            "topic": [ids[c] for c in channels.tolist()], "frame_id": frames,
-            "range_m": fields[:, 3], "min_range": fields[:, 1], "max_range": fields[:, 2],
-            "field_of_view": fields[:, 0]}, schema={
-            "stamp_ns": pl.Int64, "log_time_ns": pl.Int64, "topic": pl.String,
-            "frame_id": pl.String, "range_m": pl.Float32, "min_range": pl.Float32,
-            "max_range": pl.Float32, "field_of_view": pl.Float32})
-        return frame.sort("stamp_ns", maintain_order=True)
+        order = np.argsort(stamps, kind="stable")
+        topics = np.array([ids[c] for c in channels.tolist()], dtype=str)
+        return {"stamp_ns": stamps[order], "log_time_ns": log_times[order],
+                "topic": topics[order], "frame_id": np.array(frames, dtype=str)[order],
+                "range_m": fields[order, 3], "min_range": fields[order, 1],
+                "max_range": fields[order, 2], "field_of_view": fields[order, 0]}
 
     @staticmethod
-    def _pose_frame(fixed: _Fixed) -> pl.DataFrame:
-        import polars as pl  # loads when a frame is asked for, not with the reader
-
+    def _pose_columns(fixed: _Fixed) -> Columns:
+        """The columns of ``poses()``."""
         _, log_times, stamps, fields, frames = fixed
-        return pl.DataFrame({
-            "stamp_ns": stamps, "log_time_ns": log_times, "frame_id": frames,
-            "x": fields[:, 0], "y": fields[:, 1],
-            "theta": quaternions_to_yaws(*fields[:, 3:7].T)}, schema={
-            "stamp_ns": pl.Int64, "log_time_ns": pl.Int64, "frame_id": pl.String,
-            "x": pl.Float64, "y": pl.Float64, "theta": pl.Float64})
+        return {"stamp_ns": stamps, "log_time_ns": log_times,
+                "frame_id": np.array(frames, dtype=str), "x": fields[:, 0].copy(),
+                "y": fields[:, 1].copy(), "theta": quaternions_to_yaws(*fields[:, 3:7].T)}
+
+    def iter_events(self, start_ns: int | None = None, end_ns: int | None = None,
+                    ) -> Iterator[tuple[int, int, int, str, str]]:
+        """(stamp_ns, log_time_ns, level, name, msg) of each /events log entry."""
+        if EVENTS in self._topics:
+            for log_time, log in self._decoded(EVENTS, Log.TYPE, start_ns, end_ns):
+                yield log.stamp_ns, log_time, log.level, log.name, log.msg
 
     def events(self, start_ns: int | None = None, end_ns: int | None = None) -> pl.DataFrame:
         """The /events log (empty when the recording has none)."""
         import polars as pl  # loads when a frame is asked for, not with the reader
 
-        rows: list[tuple] = []
-        if EVENTS in self._topics:
-            for log_time, log in self._decoded(EVENTS, Log.TYPE, start_ns, end_ns):
-                rows.append((log.stamp_ns, log_time, log.level, log.name, log.msg))
-        return pl.DataFrame(rows, orient="row", schema={
+        return pl.DataFrame(list(self.iter_events(start_ns, end_ns)), orient="row", schema={
             "stamp_ns": pl.Int64, "log_time_ns": pl.Int64, "level": pl.UInt8,
             "name": pl.String, "msg": pl.String})
 
