@@ -509,21 +509,28 @@ def test_the_cold_start_benchmark_alternates_fresh_builds_with_a_bare_numpy_impo
 
     def fake_seconds(argv: list[str], env: dict[str, str]) -> float:
         timed.append((argv, env))
-        return 3.0 if "build" in argv else 0.5  # every build 3 s, every numpy import 0.5 s
+        if "build" not in argv:
+            return 0.5  # every numpy import 0.5 s
+        return 4.0 if env.get("DFLOG_KERNELS") == "jit" else 2.0  # every build 2 s, JIT 4 s
 
     monkeypatch.setattr(cold_start, "_seconds", fake_seconds)
     figures = cold_start.run(quick=False)
-    assert figures == {"build_small_room_wall_seconds": 3.0,
+    from analysis.kernel_loader import KIND
+
+    assert figures == {"build_small_room_wall_seconds": 2.0,
                        "build_small_room_numpy_import_seconds": 0.5,
-                       "build_small_room_ratio_vs_python_startup": 6.0}
+                       "build_small_room_ratio_vs_python_startup": 4.0,
+                       "build_small_room_wall_seconds_jit": 4.0,
+                       "kernels_ahead_of_time": float(KIND == "aot")}
     numpy = [sys.executable, "-c", "import numpy"]
-    kinds = ["build" if argv[:4] == [sys.executable, "-m", "dflog.app.cli", "build"]
-             else "numpy" if argv == numpy else "?" for argv, _ in timed]
+    kinds = [("jit" if env.get("DFLOG_KERNELS") == "jit" else "build")
+             if argv[:4] == [sys.executable, "-m", "dflog.app.cli", "build"]
+             else "numpy" if argv == numpy else "?" for argv, env in timed]
     # an untimed warm-up of each, then five of each in turn, each build into a new folder
-    assert kinds == ["build", "numpy"] + ["numpy", "build"] * 5
+    assert kinds == ["build", "jit", "numpy"] + ["numpy", "build", "jit"] * 5
     builds = [argv for argv, _ in timed if argv != numpy]
     assert all(argv[4] == str(cold_start.SMALL_ROOM) for argv in builds)
-    assert len({argv[-1] for argv in builds}) == 6
+    assert len({argv[-1] for argv in builds}) == 12
     # bytecode cached as for a user, whatever the benchmark's own environment says
     assert all("PYTHONDONTWRITEBYTECODE" not in env and env["PYTHONPYCACHEPREFIX"]
                for _, env in timed)

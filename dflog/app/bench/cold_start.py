@@ -7,6 +7,10 @@
   timed in turn with each build, so that load from other processes falls on both alike.
 - ``build_small_room_ratio_vs_python_startup``: the first over the second, which makes the
   figure comparable across machines.
+- ``build_small_room_wall_seconds_jit``: the same build with numba's JIT kernels
+  (``DFLOG_KERNELS=jit``), timed in turn with the others: what the kernels compiled ahead of
+  time spare. ``kernels_ahead_of_time`` is 1 when the builds above ran those (the install
+  compiled them), 0 when they ran the JIT too.
 
 Both are timed as a user who has run dflog before sees them: one untimed build first loads (or
 compiles) the kernels into numba's cache, and every child reads and writes Python's bytecode in
@@ -52,19 +56,27 @@ def run(quick: bool) -> dict[str, float]:
         env["PYTHONPYCACHEPREFIX"] = str(folder / "bytecode")
         numpy = [sys.executable, "-c", "import numpy"]
 
+        jit_env = {**env, "DFLOG_KERNELS": "jit"}
+
         def build(out: str) -> list[str]:
             return [sys.executable, "-m", "dflog.app.cli", "build", str(SMALL_ROOM), "--out",
                     str(folder / out)]
 
         _seconds(build("warm-up"), env)
+        _seconds(build("warm-up-jit"), jit_env)
         _seconds(numpy, env)
-        builds, baselines = [], []
+        builds, jit_builds, baselines = [], [], []
         for k in range(repeats):
             baselines.append(_seconds(numpy, env))
             builds.append(_seconds(build(f"out-{k}"), env))
+            jit_builds.append(_seconds(build(f"jit-{k}"), jit_env))
     wall, baseline = statistics.median(builds), statistics.median(baselines)
+    from analysis.kernel_loader import KIND
+
     return {
         "build_small_room_wall_seconds": wall,
         "build_small_room_numpy_import_seconds": baseline,
         "build_small_room_ratio_vs_python_startup": wall / baseline,
+        "build_small_room_wall_seconds_jit": statistics.median(jit_builds),
+        "kernels_ahead_of_time": float(KIND == "aot"),
     }
