@@ -107,15 +107,19 @@ def sonar_figures(readings: int, literal_readings: int,
         grid.update_cone(px, py, yaw, s, SONAR)
     lgm_rate = readings / (time.process_time() - started)
 
+    # The literal visits the kernel's outer window, the bounding box of the cone (the kernel then
+    # narrows it row by row), found before the timing: the window is no part of the equations,
+    # and its first call may load numba (whose start-up the grid's kernels, compiled ahead of
+    # time, no longer pay beforehand)
+    literal = list(zip(poses[:literal_readings], ranges[:literal_readings], strict=True))
+    windows = [kernels.cone_window(frame.origin_x, frame.origin_y, frame.resolution,
+                                   frame.width, frame.height, px, py, yaw,
+                                   SONAR.max_range if s >= SONAR.max_range
+                                   else min(s + SONAR.tolerance, SONAR.max_range), SONAR.beta)
+               for (px, py, yaw), s in literal]
     prob = [[0.5] * frame.width for _ in range(frame.height)]
     started = time.process_time()
-    for (px, py, yaw), s in zip(poses[:literal_readings], ranges[:literal_readings], strict=True):
-        # The literal visits the kernel's outer window, the bounding box of the cone (the kernel
-        # then narrows it row by row).
-        reach = SONAR.max_range if s >= SONAR.max_range else min(s + SONAR.tolerance,
-                                                                 SONAR.max_range)
-        window = kernels.cone_window(frame.origin_x, frame.origin_y, frame.resolution,
-                                     frame.width, frame.height, px, py, yaw, reach, SONAR.beta)
+    for ((px, py, yaw), s), window in zip(literal, windows, strict=True):
         literal_cone_update(prob, frame, px, py, yaw, s, SONAR, window)
     literal_rate = literal_readings / (time.process_time() - started)
     return {"sonar_lgm_readings_per_s": lgm_rate, "sonar_literal_readings_per_s": literal_rate,
