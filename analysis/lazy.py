@@ -2,7 +2,7 @@
 light module of it, does not load every heavy module it can reach.
 
 A function may also be handed out before its module is imported at all (``DeferredFunction``):
-``from analysis import build_maps`` then costs nothing, and numba, polars and the kernels load
+``from analysis import build_maps`` then costs nothing, and the build's modules and kernels load
 when the build is first run, not when a notebook's first cell imports the name.
 """
 

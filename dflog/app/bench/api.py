@@ -4,9 +4,10 @@
 the median of five runs (three with ``--quick``). The name is handed out before its module is
 imported (``analysis.lazy.DeferredFunction``), so the import loads neither numba nor polars;
 ``python_import_build_modules_seconds``, measured the same way, is what the first call of
-``build_maps`` pays instead: importing ``analysis.rebuild.result`` with the kernels, numba and
-polars. Baseline, in the same run: the interpreter starting and doing nothing
-(``python_startup_seconds``). Target (issue 21): ``python_import_build_maps_seconds`` <= 1.0 s.
+``build_maps`` pays instead: importing ``analysis.rebuild.result`` with the kernels (compiled
+ahead of time; numba's JIT where the install could not compile them). Baseline, in the same
+run: the interpreter starting and doing nothing (``python_startup_seconds``). Target (issue
+21): ``python_import_build_maps_seconds`` <= 1.0 s.
 """
 
 from __future__ import annotations
