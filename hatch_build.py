@@ -11,6 +11,7 @@ their first use through numba's JIT, as they always did, to the same maps.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -28,7 +29,8 @@ class KernelsAheadOfTime(BuildHookInterface):
             return
         root = Path(self.root)
         editable = version == "editable"
-        out = root / "analysis" if editable else Path(tempfile.mkdtemp(prefix="dflog-aot-"))
+        self._scratch = None if editable else Path(tempfile.mkdtemp(prefix="dflog-aot-"))
+        out = self._scratch or root / "analysis"
         done = subprocess.run([sys.executable, "-m", "analysis.aot", str(out)], cwd=root,
                               capture_output=True, text=True, check=False)
         if done.returncode != 0:
@@ -44,3 +46,8 @@ class KernelsAheadOfTime(BuildHookInterface):
             build_data["force_include"][str(built)] = f"analysis/{built.name}"
             build_data["pure_python"] = False
             build_data["infer_tag"] = True
+
+    def finalize(self, version: str, build_data: dict[str, Any], artifact_path: str) -> None:
+        """The wheel holds its copy of the module now: the scratch folder goes."""
+        if getattr(self, "_scratch", None) is not None:
+            shutil.rmtree(self._scratch, ignore_errors=True)

@@ -140,10 +140,9 @@ def plan_views(plan: BuildPlan) -> list[View]:
     placements = []
     track = plan.track
     if plan.sonar_table is not None:
+        frames, stamps = plan.sonar_table["frame_id"].astype(str), plan.sonar_table["stamp_ns"]
         for frame_id, sensor in plan.sonars.items():
-            table = plan.sonar_table
-            stamps = table["stamp_ns"][table["frame_id"].astype(str) == frame_id]
-            placements.append(_placed(track.interpolate(stamps), sensor,
+            placements.append(_placed(track.interpolate(stamps[frames == frame_id]), sensor,
                                       sensor.model.half_angle if sensor.model else 0.0, 0.0))
     if plan.laser_topic is not None and plan.laser is not None:
         # The plan keeps a small recording's scans from its extent pass: read them only once.

@@ -5,6 +5,7 @@ numba; a stale or missing module falls back to the JIT, or is refused where aske
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 
@@ -32,9 +33,11 @@ def built_module() -> object:
     return module
 
 
-def test_the_grids_call_the_ahead_of_time_kernels_when_they_are_built() -> None:
+def test_the_grids_call_the_ahead_of_time_kernels_when_they_are_built(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     module = built_module()
-    assert kernel_loader.KIND == "aot" and kernel_loader.kernels is module
+    monkeypatch.setenv("DFLOG_KERNELS", "auto")  # the default, whatever the caller set
+    assert kernel_loader._load() == (module, "aot")
     assert module.source_digest() == aot.source_digest()
 
 
@@ -99,7 +102,7 @@ def test_a_build_with_the_ahead_of_time_kernels_loads_no_numba(tmp_path) -> None
             f"{str(tmp_path / 'maps')!r}); print(sorted(m for m in sys.modules "
             "if m.split('.')[0] in ('numba', 'llvmlite')))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True, timeout=300)
+                          check=True, timeout=300, env={**os.environ, "DFLOG_KERNELS": "auto"})
     assert done.stdout.strip() == "[]"
     assert (tmp_path / "maps" / "fused.prob.npy").is_file()
 

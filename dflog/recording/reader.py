@@ -249,7 +249,7 @@ class Recording:
     def poses(self, topic: str = POSE, start_ns: int | None = None,
               end_ns: int | None = None) -> pl.DataFrame:
         """Poses on ``topic``: stamp, log time, frame, x, y and yaw ``theta`` (rad)."""
-        import polars as pl
+        import polars as pl  # loads when a frame is asked for, not with the reader
 
         channel_id = self._channel_id(topic, PoseStamped.TYPE)
         return pl.DataFrame(self._pose_columns(self._fixed_fields(
